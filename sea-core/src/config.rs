@@ -1,0 +1,565 @@
+//! Configuration: TOML with `deny_unknown_fields`, layered as
+//! built-in defaults (`config/default.toml`, `config/baselines.toml`) <- user
+//! file <- `--set key=value` overrides, then validated as a whole.
+//!
+//! A [`Config`] can only be obtained through [`Config::load`] (or
+//! [`Config::default`]), so every `Config` in the program has passed
+//! [`Config::validate`].
+
+use serde::{Deserialize, Serialize};
+
+use crate::{ConfigError, NominalModel};
+
+/// The built-in default configuration (`config/default.toml`).
+pub const DEFAULT_TOML: &str = include_str!("../../config/default.toml");
+/// The built-in baseline gains (`config/baselines.toml`, written by `sea tune`).
+pub const BASELINES_TOML: &str = include_str!("../../config/baselines.toml");
+
+/// The whole configuration of a run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Config {
+    /// Sampling.
+    pub timing: TimingConfig,
+    /// The model observer and controller assume.
+    pub nominal: NominalModel,
+    /// Disturbance observer.
+    pub observer: ObserverConfig,
+    /// Force controller and baselines.
+    pub controller: ControllerConfig,
+    /// The simulated plant (true parameters, sensing, environment).
+    pub plant: PlantConfig,
+    /// The force reference.
+    pub scenario: ScenarioConfig,
+}
+
+/// Sampling.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TimingConfig {
+    /// Control sample period T, s.
+    pub sample_period_s: f64,
+}
+
+/// How the measured state enters the exact discretisation of the observer.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum StateHold {
+    /// Held constant at the start-of-sample value.
+    Zoh,
+    /// Linear between consecutive samples.
+    Foh,
+    /// Quadratic through the last three samples (exact for quadratic motion).
+    Quadratic,
+}
+
+/// Disturbance-observer settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ObserverConfig {
+    /// DOb bandwidth g, rad/s (triple pole at -g).
+    pub bandwidth_rad_s: f64,
+    /// Largest allowed `g T`.
+    pub max_gt: f64,
+    /// State hold used in the discretisation.
+    pub state_hold: StateHold,
+}
+
+impl ObserverConfig {
+    /// Largest bandwidth allowed at sample period `period_s`, rad/s.
+    pub fn max_bandwidth_rad_s(&self, period_s: f64) -> f64 {
+        self.max_gt / period_s
+    }
+}
+
+/// Which force controller runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ControllerKind {
+    /// Differential-flatness references + state feedback + second-order DOb.
+    Dfdob,
+    /// PID on spring torque with feed-forward.
+    Pid,
+    /// Cascade: outer force loop, inner motor-velocity loop.
+    Cascade,
+    /// Cascade with a disturbance observer on the motor-velocity loop.
+    Vdob,
+}
+
+impl ControllerKind {
+    /// Every kind, in report order.
+    pub const ALL: [ControllerKind; 4] = [Self::Dfdob, Self::Pid, Self::Cascade, Self::Vdob];
+
+    /// The name used in config files and on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Dfdob => "dfdob",
+            Self::Pid => "pid",
+            Self::Cascade => "cascade",
+            Self::Vdob => "vdob",
+        }
+    }
+}
+
+/// Controller settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControllerConfig {
+    /// Which controller runs.
+    pub kind: ControllerKind,
+    /// Closed-loop poles of `A - B K`, rad/s.
+    pub poles_rad_s: [f64; 4],
+    /// Output limit of every controller, N m.
+    pub u_max_nm: f64,
+    /// PID baseline gains.
+    pub pid: PidGains,
+    /// Cascade baseline gains.
+    pub cascade: CascadeGains,
+    /// Velocity-loop DOb baseline gains.
+    pub vdob: VdobGains,
+}
+
+/// `u = F_des + kp e + ki ∫e + kd e'` with `e = F_des - F_spring`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PidGains {
+    /// Proportional gain, N m per N m.
+    pub kp: f64,
+    /// Integral gain, 1/s.
+    pub ki_per_s: f64,
+    /// Derivative gain, s.
+    pub kd_s: f64,
+    /// Low-pass on the derivative, Hz.
+    pub derivative_filter_hz: f64,
+}
+
+/// Outer PI force loop giving a motor-velocity reference, inner PI velocity loop.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CascadeGains {
+    /// Force error to velocity reference, rad/s per N m.
+    pub force_kp_rad_per_nms: f64,
+    /// Integrated force error to velocity reference, rad/s per N m s.
+    pub force_ki_rad_per_nms2: f64,
+    /// Velocity error to torque, N m s/rad.
+    pub velocity_kp_nms_per_rad: f64,
+    /// Integrated velocity error to torque, N m/rad.
+    pub velocity_ki_nm_per_rad: f64,
+}
+
+/// Outer PI force loop, inner P velocity loop made robust by a first-order
+/// disturbance observer on the motor (the classical velocity-loop DOb).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct VdobGains {
+    /// Force error to velocity reference, rad/s per N m.
+    pub force_kp_rad_per_nms: f64,
+    /// Integrated force error to velocity reference, rad/s per N m s.
+    pub force_ki_rad_per_nms2: f64,
+    /// Velocity-loop bandwidth (u = m1 w (w_ref - q1')), rad/s.
+    pub velocity_bandwidth_rad_s: f64,
+    /// Bandwidth of the motor-side DOb's Q filter, rad/s.
+    pub dob_bandwidth_rad_s: f64,
+}
+
+/// The simulated plant.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlantConfig {
+    /// True physical parameters (may differ from `nominal`).
+    pub model: NominalModel,
+    /// Motor Coulomb friction, N m.
+    pub coulomb_nm: f64,
+    /// Motor breakaway (static) friction, N m; `>= coulomb_nm`.
+    pub breakaway_nm: f64,
+    /// Stribeck velocity, rad/s.
+    pub stribeck_velocity_rad_s: f64,
+    /// Width of the tanh that replaces sign(q1'), rad/s.
+    pub friction_smoothing_rad_s: f64,
+    /// Total dead band in the spring, rad.
+    pub backlash_rad: f64,
+    /// Motor torque saturation, N m.
+    pub tau_max_nm: f64,
+    /// RK4 substeps per control sample.
+    pub substeps: u32,
+    /// Encoders and measurement noise.
+    pub encoder: EncoderConfig,
+    /// What the link touches.
+    pub environment: EnvironmentConfig,
+}
+
+/// Encoders, noise and velocity estimation.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EncoderConfig {
+    /// Motor encoder resolution, counts per revolution (0 = ideal).
+    pub motor_counts_per_rev: u32,
+    /// Link encoder resolution, counts per revolution (0 = ideal).
+    pub link_counts_per_rev: u32,
+    /// Standard deviation of white noise added before quantisation, rad.
+    pub noise_std_rad: f64,
+    /// Cut-off of the low-pass on finite-difference velocities, Hz (0 = none).
+    pub velocity_filter_hz: f64,
+    /// Seed of the noise generator.
+    pub seed: u64,
+}
+
+/// Kind of link-side environment.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum EnvironmentKind {
+    /// No contact.
+    Free,
+    /// Soft pad (sponge) then a stiff stop (metal), unilateral.
+    SpongeMetal,
+}
+
+/// Link-side contact model: unilateral spring-dampers that push back on `q2`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EnvironmentConfig {
+    /// Which environment.
+    pub kind: EnvironmentKind,
+    /// Link angle at which the sponge is touched, rad.
+    pub sponge_q2_rad: f64,
+    /// Sponge stiffness, N m/rad.
+    pub sponge_stiffness_nm_per_rad: f64,
+    /// Sponge damping, N m s/rad.
+    pub sponge_damping_nms_per_rad: f64,
+    /// Link angle at which the metal stop is touched, rad (> sponge).
+    pub metal_q2_rad: f64,
+    /// Metal stiffness, N m/rad.
+    pub metal_stiffness_nm_per_rad: f64,
+    /// Metal damping, N m s/rad.
+    pub metal_damping_nms_per_rad: f64,
+}
+
+/// Name of a force-reference scenario.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum ScenarioName {
+    /// The regulation step sequence.
+    #[serde(rename = "steps")]
+    Steps,
+    /// 7 + 3 sin(2 pi t) mN m.
+    #[serde(rename = "sine-1hz")]
+    Sine1Hz,
+    /// 7 + 3 sin(10 pi t) mN m.
+    #[serde(rename = "sine-5hz")]
+    Sine5Hz,
+    /// Linear chirp around the offset.
+    #[serde(rename = "chirp")]
+    Chirp,
+}
+
+impl ScenarioName {
+    /// Every scenario.
+    pub const ALL: [ScenarioName; 4] = [Self::Steps, Self::Sine1Hz, Self::Sine5Hz, Self::Chirp];
+
+    /// The name used in config files and on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Steps => "steps",
+            Self::Sine1Hz => "sine-1hz",
+            Self::Sine5Hz => "sine-5hz",
+            Self::Chirp => "chirp",
+        }
+    }
+}
+
+/// Force-reference scenario settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScenarioConfig {
+    /// Which scenario.
+    pub name: ScenarioName,
+    /// Run length, s (0 = the scenario's natural length).
+    pub duration_s: f64,
+    /// Step levels, N m.
+    pub levels_nm: Vec<f64>,
+    /// Hold per step level, s.
+    pub hold_s: f64,
+    /// Step prefilter bandwidth, rad/s (0 = raw steps).
+    pub prefilter_rad_s: f64,
+    /// Offset of sines and chirp, N m.
+    pub offset_nm: f64,
+    /// Amplitude of sines and chirp, N m.
+    pub amplitude_nm: f64,
+    /// Fade-in of sines and chirp, s.
+    pub onset_s: f64,
+    /// Chirp start frequency, Hz.
+    pub chirp_f0_hz: f64,
+    /// Chirp end frequency, Hz.
+    pub chirp_f1_hz: f64,
+    /// Chirp sweep time, s.
+    pub chirp_sweep_s: f64,
+}
+
+impl Default for Config {
+    /// The built-in defaults (always valid; a test proves it).
+    fn default() -> Self {
+        match Config::load(None, &[]) {
+            Ok(c) => c,
+            Err(e) => unreachable!("built-in config is invalid: {e}"),
+        }
+    }
+}
+
+impl Config {
+    /// Build a validated config: defaults, then the user TOML text (if any),
+    /// then `key=value` overrides (dotted keys, TOML values; bare words are strings).
+    pub fn load(user_toml: Option<&str>, sets: &[String]) -> Result<Config, ConfigError> {
+        let mut table = parse_table(DEFAULT_TOML)?;
+        merge(&mut table, parse_table(BASELINES_TOML)?);
+        if let Some(text) = user_toml {
+            merge(&mut table, parse_table(text)?);
+        }
+        for assignment in sets {
+            apply_set(&mut table, assignment)?;
+        }
+        let config: Config = serde_path_to_error::deserialize(toml::Value::Table(table))
+            .map_err(|e| ConfigError::Parse(format!("`{}`: {}", e.path(), e.inner())))?;
+        config.validate()?;
+        Ok(config)
+    }
+
+    /// This config with extra `key=value` overrides applied and re-validated.
+    pub fn with_sets(&self, sets: &[String]) -> Result<Config, ConfigError> {
+        let text = self.to_toml();
+        Config::load(Some(&text), sets)
+    }
+
+    /// The full config as TOML text.
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).unwrap_or_default()
+    }
+
+    /// Check every value against its allowed range.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let t = self.timing.sample_period_s;
+        check("timing.sample_period_s", t, t > 0.0 && t <= 0.1, "> 0 and <= 0.1 s")?;
+        validate_model("nominal", &self.nominal)?;
+        validate_model("plant.model", &self.plant.model)?;
+
+        let o = &self.observer;
+        check("observer.max_gt", o.max_gt, o.max_gt > 0.0 && o.max_gt <= 10.0, "> 0 and <= 10")?;
+        let gmax = o.max_bandwidth_rad_s(t);
+        let g = o.bandwidth_rad_s;
+        check("observer.bandwidth_rad_s", g, g > 0.0 && g <= gmax, &format!("> 0 and <= {gmax} rad/s (observer.max_gt / T)"))?;
+
+        let c = &self.controller;
+        let pmax = 1.0 / t;
+        for (i, &p) in c.poles_rad_s.iter().enumerate() {
+            let key = format!("controller.poles_rad_s[{i}]");
+            check(&key, p, p < 0.0 && p >= -pmax, &format!("< 0 and >= -{pmax} rad/s (|p| T <= 1)"))?;
+        }
+        positive("controller.u_max_nm", c.u_max_nm)?;
+        non_negative("controller.pid.kp", c.pid.kp)?;
+        non_negative("controller.pid.ki_per_s", c.pid.ki_per_s)?;
+        non_negative("controller.pid.kd_s", c.pid.kd_s)?;
+        below_nyquist("controller.pid.derivative_filter_hz", c.pid.derivative_filter_hz, t)?;
+        non_negative("controller.cascade.force_kp_rad_per_nms", c.cascade.force_kp_rad_per_nms)?;
+        non_negative("controller.cascade.force_ki_rad_per_nms2", c.cascade.force_ki_rad_per_nms2)?;
+        non_negative("controller.cascade.velocity_kp_nms_per_rad", c.cascade.velocity_kp_nms_per_rad)?;
+        non_negative("controller.cascade.velocity_ki_nm_per_rad", c.cascade.velocity_ki_nm_per_rad)?;
+        non_negative("controller.vdob.force_kp_rad_per_nms", c.vdob.force_kp_rad_per_nms)?;
+        non_negative("controller.vdob.force_ki_rad_per_nms2", c.vdob.force_ki_rad_per_nms2)?;
+        let wmax = 1.0 / t;
+        let vb = c.vdob.velocity_bandwidth_rad_s;
+        check("controller.vdob.velocity_bandwidth_rad_s", vb, vb >= 0.0 && vb <= wmax, &format!(">= 0 and <= {wmax} rad/s"))?;
+        let db = c.vdob.dob_bandwidth_rad_s;
+        check("controller.vdob.dob_bandwidth_rad_s", db, db > 0.0 && db <= wmax, &format!("> 0 and <= {wmax} rad/s"))?;
+
+        let p = &self.plant;
+        non_negative("plant.coulomb_nm", p.coulomb_nm)?;
+        non_negative("plant.breakaway_nm", p.breakaway_nm)?;
+        ordered("plant.coulomb_nm", p.coulomb_nm, "plant.breakaway_nm", p.breakaway_nm, true)?;
+        positive("plant.stribeck_velocity_rad_s", p.stribeck_velocity_rad_s)?;
+        positive("plant.friction_smoothing_rad_s", p.friction_smoothing_rad_s)?;
+        non_negative("plant.backlash_rad", p.backlash_rad)?;
+        positive("plant.tau_max_nm", p.tau_max_nm)?;
+        let s = p.substeps as f64;
+        check("plant.substeps", s, (1.0..=1000.0).contains(&s), "an integer in 1..=1000")?;
+        let e = &p.encoder;
+        for (key, counts) in [
+            ("plant.encoder.motor_counts_per_rev", e.motor_counts_per_rev),
+            ("plant.encoder.link_counts_per_rev", e.link_counts_per_rev),
+        ] {
+            let v = counts as f64;
+            check(key, v, counts == 0 || counts >= 16, "0 (ideal) or >= 16")?;
+        }
+        non_negative("plant.encoder.noise_std_rad", e.noise_std_rad)?;
+        below_nyquist("plant.encoder.velocity_filter_hz", e.velocity_filter_hz, t)?;
+        let env = &p.environment;
+        finite("plant.environment.sponge_q2_rad", env.sponge_q2_rad)?;
+        finite("plant.environment.metal_q2_rad", env.metal_q2_rad)?;
+        ordered("plant.environment.sponge_q2_rad", env.sponge_q2_rad, "plant.environment.metal_q2_rad", env.metal_q2_rad, false)?;
+        non_negative("plant.environment.sponge_stiffness_nm_per_rad", env.sponge_stiffness_nm_per_rad)?;
+        non_negative("plant.environment.sponge_damping_nms_per_rad", env.sponge_damping_nms_per_rad)?;
+        non_negative("plant.environment.metal_stiffness_nm_per_rad", env.metal_stiffness_nm_per_rad)?;
+        non_negative("plant.environment.metal_damping_nms_per_rad", env.metal_damping_nms_per_rad)?;
+
+        let sc = &self.scenario;
+        let d = sc.duration_s;
+        check("scenario.duration_s", d, (0.0..=86_400.0).contains(&d), ">= 0 and <= 86400 s (0 = natural length)")?;
+        check("scenario.levels_nm", sc.levels_nm.len() as f64, !sc.levels_nm.is_empty(), "a non-empty list")?;
+        for (i, &l) in sc.levels_nm.iter().enumerate() {
+            finite(&format!("scenario.levels_nm[{i}]"), l)?;
+        }
+        positive("scenario.hold_s", sc.hold_s)?;
+        non_negative("scenario.prefilter_rad_s", sc.prefilter_rad_s)?;
+        finite("scenario.offset_nm", sc.offset_nm)?;
+        finite("scenario.amplitude_nm", sc.amplitude_nm)?;
+        non_negative("scenario.onset_s", sc.onset_s)?;
+        positive("scenario.chirp_f0_hz", sc.chirp_f0_hz)?;
+        below_nyquist("scenario.chirp_f1_hz", sc.chirp_f1_hz, t)?;
+        ordered("scenario.chirp_f0_hz", sc.chirp_f0_hz, "scenario.chirp_f1_hz", sc.chirp_f1_hz, false)?;
+        positive("scenario.chirp_sweep_s", sc.chirp_sweep_s)?;
+        Ok(())
+    }
+}
+
+fn validate_model(prefix: &str, m: &NominalModel) -> Result<(), ConfigError> {
+    positive(&format!("{prefix}.m1_kgm2"), m.m1_kgm2)?;
+    positive(&format!("{prefix}.m2_kgm2"), m.m2_kgm2)?;
+    positive(&format!("{prefix}.k_nm_per_rad"), m.k_nm_per_rad)?;
+    non_negative(&format!("{prefix}.b1_nms_per_rad"), m.b1_nms_per_rad)?;
+    non_negative(&format!("{prefix}.b2_nms_per_rad"), m.b2_nms_per_rad)
+}
+
+fn check(key: &str, value: f64, ok: bool, allowed: &str) -> Result<(), ConfigError> {
+    if ok && value.is_finite() {
+        Ok(())
+    } else {
+        Err(ConfigError::OutOfRange { key: key.into(), value: value.to_string(), allowed: allowed.into() })
+    }
+}
+
+fn finite(key: &str, v: f64) -> Result<(), ConfigError> {
+    check(key, v, true, "finite")
+}
+
+fn positive(key: &str, v: f64) -> Result<(), ConfigError> {
+    check(key, v, v > 0.0, "finite and > 0")
+}
+
+fn non_negative(key: &str, v: f64) -> Result<(), ConfigError> {
+    check(key, v, v >= 0.0, "finite and >= 0")
+}
+
+fn below_nyquist(key: &str, v: f64, period_s: f64) -> Result<(), ConfigError> {
+    let nyquist = 0.5 / period_s;
+    check(key, v, v >= 0.0 && v < nyquist, &format!(">= 0 and < {nyquist} Hz (Nyquist)"))
+}
+
+fn ordered(low: &str, lv: f64, high: &str, hv: f64, allow_equal: bool) -> Result<(), ConfigError> {
+    if lv < hv || (allow_equal && lv == hv) {
+        Ok(())
+    } else {
+        Err(ConfigError::Order { low: low.into(), low_value: lv, high: high.into(), high_value: hv })
+    }
+}
+
+fn parse_table(text: &str) -> Result<toml::Table, ConfigError> {
+    text.parse::<toml::Table>().map_err(|e| {
+        let line = e.span().map(|s| text[..s.start.min(text.len())].lines().count().max(1));
+        let msg = e.message().trim().replace('\n', " ");
+        ConfigError::Parse(match line {
+            Some(l) => format!("line {l}: {msg}"),
+            None => msg,
+        })
+    })
+}
+
+/// Deep-merge `over` into `base` (tables merge, everything else replaces).
+fn merge(base: &mut toml::Table, over: toml::Table) {
+    for (k, v) in over {
+        match (base.get_mut(&k), v) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),
+            (_, v) => {
+                base.insert(k, v);
+            }
+        }
+    }
+}
+
+fn apply_set(table: &mut toml::Table, assignment: &str) -> Result<(), ConfigError> {
+    let err = |reason: &str| ConfigError::Set { assignment: assignment.into(), reason: reason.into() };
+    let (key, raw) = assignment.split_once('=').ok_or_else(|| err("expected key=value"))?;
+    let key = key.trim();
+    let raw = raw.trim();
+    if key.is_empty() || key.split('.').any(str::is_empty) {
+        return Err(err("the key is empty"));
+    }
+    let value = match format!("v = {raw}").parse::<toml::Table>() {
+        Ok(mut t) => t.remove("v").unwrap_or(toml::Value::String(raw.into())),
+        Err(_) => toml::Value::String(raw.into()),
+    };
+    let mut parts: Vec<&str> = key.split('.').collect();
+    let last = parts.pop().unwrap_or_default();
+    let mut node = table;
+    let mut path = String::new();
+    for p in parts {
+        path = if path.is_empty() { p.to_string() } else { format!("{path}.{p}") };
+        node = match node.get_mut(p) {
+            Some(toml::Value::Table(t)) => t,
+            Some(_) => return Err(err(&format!("`{path}` is not a table"))),
+            None => return Err(err(&format!("unknown key `{path}`"))),
+        };
+    }
+    match node.get(last) {
+        Some(toml::Value::Table(_)) => Err(err(&format!("`{key}` is a table; set one of its keys"))),
+        Some(_) => {
+            node.insert(last.to_string(), value);
+            Ok(())
+        }
+        None => Err(err(&format!("unknown key `{key}`"))),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn built_in_defaults_are_valid_and_match_the_paper() {
+        let c = Config::default();
+        assert_eq!(c.nominal, NominalModel::default());
+        assert_eq!(c.plant.model, NominalModel::default());
+        assert_eq!(c.timing.sample_period_s, 0.0005);
+        assert_eq!(c.controller.poles_rad_s, [-75.0, -75.0, -100.0, -100.0]);
+    }
+
+    #[test]
+    fn sets_override_and_are_validated() {
+        let c = Config::load(None, &["observer.bandwidth_rad_s=100".into(), "controller.kind=pid".into()]).unwrap();
+        assert_eq!(c.observer.bandwidth_rad_s, 100.0);
+        assert_eq!(c.controller.kind, ControllerKind::Pid);
+        let e = Config::load(None, &["observer.bandwidth_rad_s=0".into()]).unwrap_err();
+        assert!(e.to_string().contains("observer.bandwidth_rad_s"), "{e}");
+        let e = Config::load(None, &["observer.bandwdth_rad_s=5".into()]).unwrap_err();
+        assert!(e.to_string().contains("unknown key `observer.bandwdth_rad_s`"), "{e}");
+        let e = Config::load(None, &["plant.model.m2_kgm2=abc".into()]).unwrap_err();
+        assert!(e.to_string().contains("plant.model.m2_kgm2"), "{e}");
+        let e = Config::load(None, &["plant.model.m2_kgm2=nan".into()]).unwrap_err();
+        assert!(e.to_string().contains("plant.model.m2_kgm2"), "{e}");
+    }
+
+    #[test]
+    fn user_files_are_partial_and_strict() {
+        let c = Config::load(Some("[plant.model]\nm2_kgm2 = 6e-6\n"), &[]).unwrap();
+        assert_eq!(c.plant.model.m2_kgm2, 6e-6);
+        assert_eq!(c.nominal.m2_kgm2, 4e-6);
+        let e = Config::load(Some("[plant]\nfoo = 1\n"), &[]).unwrap_err();
+        assert!(e.to_string().contains("foo"), "{e}");
+        let e = Config::load(Some("[plant\n"), &[]).unwrap_err();
+        assert!(e.to_string().contains("line 1"), "{e}");
+        let e = Config::load(Some("[plant.environment]\nmetal_q2_rad = -1.0\n"), &[]).unwrap_err();
+        assert!(matches!(e, ConfigError::Order { .. }), "{e}");
+    }
+
+    #[test]
+    fn round_trip_through_toml() {
+        let c = Config::default();
+        assert_eq!(Config::load(Some(&c.to_toml()), &[]).unwrap(), c);
+    }
+}
