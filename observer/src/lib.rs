@@ -3,23 +3,38 @@
 //! It estimates `dis`, `dis'` and `dis''` in all four channels of
 //! `x' = A x + B u - dis` from the measured state and the applied torque only.
 //! The observer is linear and is discretised exactly (matrix exponential of the
-//! augmented system): the torque is zero-order held, as the drive holds it, and
-//! the state is held or interpolated linearly between samples (`state_hold`).
+//! augmented system): the torque is zero-order held, as the drive holds it.
+//! What the exact discretisation cannot know is the state *between* two
+//! samples; `state_hold` says how it is reconstructed:
+//!
+//! - `zoh`: held at the start value (the textbook choice; its error is a
+//!   fictitious disturbance of ~1 mN m on a moving plant).
+//! - `foh`: linear between the samples (~1e-5 N m).
+//! - `model`: the nominal model itself, driven by the held torque and the
+//!   current estimates (a disturbance polynomial of degree two, the observer's
+//!   own assumption), plus a linear correction so that the reconstruction ends
+//!   on the measured sample. This is exact whenever the model and the
+//!   estimates are, so an undisturbed nominal plant gives estimates of zero to
+//!   rounding, and the estimate error still decays with the designed poles.
 //!
 //! Internally the auxiliary vectors are scaled, `w1 = z1`, `w2 = z2/g`,
 //! `w3 = z3/g^2`, so that the observer matrix has entries of order `g` and its
-//! exponential stays accurate for any bandwidth. Because all `L_i` are scalar
-//! multiples of the identity, the 12-state observer is four identical 3-state
-//! filters, one per channel, driven by a coupled input.
+//! exponential stays accurate for any bandwidth. Vectors of 12 are ordered
+//! `[w1 (4 channels), w2, w3]` and `[dis, dis', dis'']`.
 //!
 //! A step is allocation-free; only a bandwidth change recomputes the
 //! discretisation.
 
-use nalgebra::{DMatrix, Matrix3, Matrix3x4, Matrix4, RowVector4, Vector4};
+use nalgebra::{DMatrix, Matrix4, SMatrix, SVector, Vector4};
 use sea_core::config::{ObserverConfig, StateHold};
 use sea_core::discretize::sample_polynomial;
 use sea_core::{Estimate, NominalModel, State};
 use thiserror::Error;
+
+type V12 = SVector<f64, 12>;
+type M12 = SMatrix<f64, 12, 12>;
+type M12x4 = SMatrix<f64, 12, 4>;
+type M4x12 = SMatrix<f64, 4, 12>;
 
 /// Why the observer refused an input or a setting.
 #[derive(Debug, Error, Clone, PartialEq)]
@@ -37,6 +52,25 @@ pub enum ObserverError {
     NonFinite,
 }
 
+/// The matrices of one sampled update, recomputed when g changes.
+#[derive(Debug, Clone, Default)]
+struct Update {
+    /// w(k) = phi_w w(k-1) + ... (the observer's own dynamics).
+    phi_w: M12,
+    /// Response of w to the state at the start of the sample (held, or as the model moves it).
+    from_x0: M12x4,
+    /// Response of w to the torque over the sample.
+    from_u: V12,
+    /// Response of w to a linear-in-time state term ending at `Δx` (foh and model correction).
+    ramp: M12x4,
+    /// Model mode: response of w to the estimates at the start (through the reconstructed x).
+    from_est: M12,
+    /// Model mode: predicted x(k) = pred_x x0 + pred_est est + pred_u u.
+    pred_x: Matrix4<f64>,
+    pred_est: M4x12,
+    pred_u: Vector4<f64>,
+}
+
 /// The second-order DOb of CONTROL.md section 2.
 #[derive(Debug, Clone)]
 pub struct DisturbanceObserver {
@@ -46,14 +80,15 @@ pub struct DisturbanceObserver {
     hold: StateHold,
     max_bandwidth_rad_s: f64,
     g: f64,
-    phi: Matrix3<f64>,
-    /// `P_j = ∫_0^T exp(F3 (T - s)) (s/T)^j ds`, j = 0 (hold), 1 (ramp), 2 (quadratic).
-    p: [Matrix3<f64>; 3],
-    /// Scaled auxiliary state: rows w1, w2, w3; one column per channel.
-    w: Matrix3x4<f64>,
+    m: Update,
+    /// Scaled auxiliary state `[w1, w2, w3]`.
+    w: V12,
     x_prev: Vector4<f64>,
-    x_prev2: Vector4<f64>,
     estimate: Estimate,
+}
+
+fn block<const R: usize, const C: usize>(e: &DMatrix<f64>, r: usize, c: usize) -> SMatrix<f64, R, C> {
+    SMatrix::<f64, R, C>::from_fn(|i, j| e[(r + i, c + j)])
 }
 
 impl DisturbanceObserver {
@@ -66,10 +101,8 @@ impl DisturbanceObserver {
             hold: config.state_hold,
             max_bandwidth_rad_s: config.max_bandwidth_rad_s(period_s),
             g: 0.0,
-            phi: Matrix3::zeros(),
-            p: [Matrix3::zeros(); 3],
-            x_prev2: Vector4::zeros(),
-            w: Matrix3x4::zeros(),
+            m: Update::default(),
+            w: V12::zeros(),
             x_prev: Vector4::zeros(),
             estimate: Estimate::default(),
         };
@@ -92,7 +125,6 @@ impl DisturbanceObserver {
     /// (used at start and restart so nothing kicks).
     pub fn reset(&mut self, x: &State) {
         self.x_prev = x.vector();
-        self.x_prev2 = self.x_prev;
         self.estimate = Estimate::default();
         self.seed_from_estimate();
     }
@@ -103,15 +135,81 @@ impl DisturbanceObserver {
         if !(g.is_finite() && g > 0.0 && g <= self.max_bandwidth_rad_s) {
             return Err(ObserverError::Bandwidth { value: g, max: self.max_bandwidth_rad_s });
         }
-        let f3 = DMatrix::from_row_slice(3, 3, &[-3.0 * g, g, 0.0, -3.0 * g, 0.0, g, -g, 0.0, 0.0]);
-        let (phi, p) = sample_polynomial(&f3, &DMatrix::identity(3, 3), self.period_s, 2);
-        self.phi = Matrix3::from_column_slice(phi.as_slice());
-        for (dst, src) in self.p.iter_mut().zip(&p) {
-            *dst = Matrix3::from_column_slice(src.as_slice());
-        }
         self.g = g;
+        self.m = self.discretise();
         self.seed_from_estimate();
         Ok(())
+    }
+
+    /// Observer gains as scaled rows: `S_i = alpha_i r - beta_i x`, `r = A x + B u + L1 x`.
+    fn alpha_beta(&self) -> ([f64; 3], [f64; 3]) {
+        let g = self.g;
+        ([3.0 * g, 3.0 * g, g], [3.0 * g * g, g * g, 0.0])
+    }
+
+    /// `(G_x, G_u)`: how x and u drive w' (12x4 and 12x1).
+    fn input_matrices(&self) -> (M12x4, V12) {
+        let (alpha, beta) = self.alpha_beta();
+        let ar = self.a + Matrix4::identity() * (3.0 * self.g);
+        let mut gx = M12x4::zeros();
+        let mut gu = V12::zeros();
+        for i in 0..3 {
+            gx.fixed_view_mut::<4, 4>(4 * i, 0).copy_from(&(ar * alpha[i] - Matrix4::identity() * beta[i]));
+            gu.fixed_view_mut::<4, 1>(4 * i, 0).copy_from(&(self.b * alpha[i]));
+        }
+        (gx, gu)
+    }
+
+    fn discretise(&self) -> Update {
+        let g = self.g;
+        let t = self.period_s;
+        let f3 = [[-3.0 * g, g, 0.0], [-3.0 * g, 0.0, g], [-g, 0.0, 0.0]];
+        let (gx, gu) = self.input_matrices();
+        // The observer alone: w' = F w + [G_x G_u] [x; u] (F = F3 (x) I4), exact for
+        // an input that is constant plus a ramp over the sample.
+        let mut fw = DMatrix::<f64>::zeros(12, 12);
+        for i in 0..3 {
+            for j in 0..3 {
+                for c in 0..4 {
+                    fw[(4 * i + c, 4 * j + c)] = f3[i][j];
+                }
+            }
+        }
+        let mut gxu = DMatrix::<f64>::zeros(12, 5);
+        gxu.view_mut((0, 0), (12, 4)).copy_from(&gx);
+        gxu.view_mut((0, 4), (12, 1)).copy_from(&gu);
+        let (phi, gam) = sample_polynomial(&fw, &gxu, t, 1);
+        let mut m = Update {
+            phi_w: block::<12, 12>(&phi, 0, 0),
+            from_x0: block::<12, 4>(&gam[0], 0, 0),
+            from_u: block::<12, 1>(&gam[0], 0, 4),
+            ramp: block::<12, 4>(&gam[1], 0, 0),
+            ..Update::default()
+        };
+        if self.hold == StateHold::Model {
+            // Joint system over one sample, u constant: the model state x, the
+            // disturbance chain d (dis, dis', dis''; dis''' = 0) and w.
+            // States [x 0..4, d 4..16, w 16..28, u 28]. The couplings into w are
+            // scaled down by `c` so that they do not inflate the exponential's
+            // norm; everything they produce is linear in them.
+            let c = (gx.abs().max() * t).max(1.0);
+            let mut j = DMatrix::<f64>::zeros(29, 29);
+            j.view_mut((0, 0), (4, 4)).copy_from(&self.a);
+            j.view_mut((0, 4), (4, 4)).copy_from(&(-Matrix4::<f64>::identity()));
+            j.view_mut((0, 28), (4, 1)).copy_from(&self.b);
+            j.view_mut((4, 8), (8, 8)).fill_with_identity();
+            j.view_mut((16, 16), (12, 12)).copy_from(&fw);
+            j.view_mut((16, 0), (12, 4)).copy_from(&(gx / c));
+            j.view_mut((16, 28), (12, 1)).copy_from(&(gu / c));
+            let e = (j * t).exp();
+            m.pred_x = block::<4, 4>(&e, 0, 0);
+            m.pred_est = block::<4, 12>(&e, 0, 4);
+            m.pred_u = block::<4, 1>(&e, 0, 28);
+            m.from_x0 = block::<12, 4>(&e, 16, 0) * c;
+            m.from_est = block::<12, 12>(&e, 16, 4) * c;
+            m.from_u = block::<12, 1>(&e, 16, 28) * c;
+        }
+        m
     }
 
     /// Advance one sample: `x` is the state measured now (sample k), `u_prev_nm`
@@ -121,62 +219,66 @@ impl DisturbanceObserver {
         if !(x.is_finite() && u_prev_nm.is_finite()) {
             return Err(ObserverError::NonFinite);
         }
-        let (xm, x0) = (self.x_prev2, self.x_prev);
-        let mut w = self.phi * self.w + self.p[0] * self.input_terms(&x0, u_prev_nm, true);
+        let x0 = self.x_prev;
+        let m = &self.m;
+        let mut w = m.phi_w * self.w + m.from_x0 * x0 + m.from_u * u_prev_nm;
         match self.hold {
             StateHold::Zoh => {}
-            StateHold::Foh => w += self.p[1] * self.input_terms(&(x1 - x0), 0.0, false),
-            StateHold::Quadratic => {
-                // x(τ) = x0 + τ (x1 - x-1)/2 + τ^2 (x1 - 2 x0 + x-1)/2 through samples k-2, k-1, k.
-                w += self.p[1] * self.input_terms(&((x1 - xm) * 0.5), 0.0, false);
-                w += self.p[2] * self.input_terms(&((x1 - x0 * 2.0 + xm) * 0.5), 0.0, false);
+            StateHold::Foh => w += m.ramp * (x1 - x0),
+            StateHold::Model => {
+                let est = stack(&self.estimate);
+                w += m.from_est * est;
+                let predicted = m.pred_x * x0 + m.pred_est * est + m.pred_u * u_prev_nm;
+                w += m.ramp * (x1 - predicted);
             }
         }
         self.w = w;
-        self.x_prev2 = x0;
         self.x_prev = x1;
         self.estimate = self.output(&x1);
         Ok(&self.estimate)
     }
 
-    /// Rows of the scaled observer input for state `x` and torque `u`:
-    /// with `r = A x + B u + L1 x`, `S1 = L1 r - L2 x`, `S2 = (L2 r - L3 x)/g`, `S3 = L3 r / g^2`.
-    fn input_terms(&self, x: &Vector4<f64>, u: f64, with_input: bool) -> Matrix3x4<f64> {
-        let g = self.g;
-        let mut r = self.a * x + x * (3.0 * g);
-        if with_input {
-            r += self.b * u;
-        }
-        let r = r.transpose();
-        let xt = x.transpose();
-        Matrix3x4::from_rows(&[
-            r * (3.0 * g) - xt * (3.0 * g * g),
-            r * (3.0 * g) - xt * (g * g),
-            RowVector4::from(r * g),
-        ])
-    }
-
     /// Estimates from the scaled state: `dis^ = z1 - L1 x` etc.
     fn output(&self, x: &Vector4<f64>) -> Estimate {
         let g = self.g;
+        let w = &self.w;
         Estimate {
-            dis: (self.w.row(0) - x.transpose() * (3.0 * g)).transpose(),
-            dis_dot: (self.w.row(1) * g - x.transpose() * (3.0 * g * g)).transpose(),
-            dis_ddot: (self.w.row(2) * (g * g) - x.transpose() * (g * g * g)).transpose(),
+            dis: w.fixed_rows::<4>(0) - x * (3.0 * g),
+            dis_dot: w.fixed_rows::<4>(4) * g - x * (3.0 * g * g),
+            dis_ddot: w.fixed_rows::<4>(8) * (g * g) - x * (g * g * g),
         }
     }
 
     /// `z_i = est_i + L_i x` at the last state, in scaled form.
     fn seed_from_estimate(&mut self) {
         let g = self.g;
-        let x = self.x_prev.transpose();
+        let x = self.x_prev;
         let e = &self.estimate;
-        self.w = Matrix3x4::from_rows(&[
-            e.dis.transpose() + x * (3.0 * g),
-            (e.dis_dot.transpose() + x * (3.0 * g * g)) / g,
-            (e.dis_ddot.transpose() + x * (g * g * g)) / (g * g),
-        ]);
+        self.w.fixed_rows_mut::<4>(0).copy_from(&(e.dis + x * (3.0 * g)));
+        self.w.fixed_rows_mut::<4>(4).copy_from(&((e.dis_dot + x * (3.0 * g * g)) / g));
+        self.w.fixed_rows_mut::<4>(8).copy_from(&((e.dis_ddot + x * (g * g * g)) / (g * g)));
     }
+
+    /// Spectral radius of the undriven update (x = 0, u = 0): the discrete
+    /// estimate-error dynamics. For zoh/foh it is `exp(-g T)` exactly.
+    pub fn error_dynamics_radius(&self) -> f64 {
+        let g = self.g;
+        let d = M12::from_diagonal(&V12::from_fn(|i, _| [1.0, g, g * g][i / 4]));
+        let mut h = self.m.phi_w;
+        if self.hold == StateHold::Model {
+            h += (self.m.from_est - self.m.ramp * self.m.pred_est) * d;
+        }
+        h.complex_eigenvalues().iter().fold(0.0, |r, c| r.max(c.norm()))
+    }
+}
+
+/// `[dis, dis', dis'']` as one 12-vector.
+fn stack(e: &Estimate) -> V12 {
+    let mut v = V12::zeros();
+    v.fixed_rows_mut::<4>(0).copy_from(&e.dis);
+    v.fixed_rows_mut::<4>(4).copy_from(&e.dis_dot);
+    v.fixed_rows_mut::<4>(8).copy_from(&e.dis_ddot);
+    v
 }
 
 #[cfg(test)]

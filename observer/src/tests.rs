@@ -166,11 +166,12 @@ fn tracks_ramps_exactly_in_every_channel() {
 
 #[test]
 fn tracks_parabolas_and_their_derivatives_in_every_channel() {
-    // A quadratic state is interpolated exactly by the quadratic hold, so the
-    // estimates match to rounding; the linear hold leaves an O((gT)^2) residue
-    // in the derivatives (measured 5e-5 / 5e-2 / 6 relative for dis / dis' / dis'').
+    // The model reconstruction is exact for this class, so only the decaying
+    // start-up transient remains (measured 7e-10 / 1.4e-6 / 2e-4 relative for
+    // dis / dis' / dis'' after 30 ms); the linear hold leaves an O((gT)^2)
+    // residue in the derivatives (measured 5e-5 / 5e-2 / 6).
     let g = 1000.0;
-    for (hold, tol) in [(StateHold::Quadratic, [1e-9, 1e-6, 1e-4]), (StateHold::Foh, [1e-4, 0.1, 10.0])] {
+    for (hold, tol) in [(StateHold::Model, [1e-8, 1e-5, 1e-3]), (StateHold::Foh, [1e-4, 0.1, 10.0])] {
         let trace = run_polynomial_with(g, hold, [p0(), p1(), p2()], 0.1);
         let mut worst = [0.0_f64; 3];
         for (_, est, truth) in trace.iter().filter(|(t, _, _)| *t >= 0.03) {
@@ -210,7 +211,7 @@ fn tracks_a_parabolic_disturbance_on_the_moving_plant_in_every_channel() {
 
 #[test]
 fn exact_model_without_disturbance_keeps_estimates_at_zero() {
-    for hold in [StateHold::Quadratic, StateHold::Foh, StateHold::Zoh] {
+    for hold in [StateHold::Model, StateHold::Foh, StateHold::Zoh] {
         let trace = run(1000.0, hold, 0.5, &|_| [Vector4::zeros(); 3]);
         let m = NominalModel::default();
         let worst = trace.iter().fold(0.0_f64, |a, (_, e, _)| {
@@ -223,6 +224,28 @@ fn exact_model_without_disturbance_keeps_estimates_at_zero() {
         eprintln!("{hold:?}: largest fictitious torque {worst:.3e} N m");
         let bound = if hold == StateHold::Zoh { 2e-3 } else { 1e-5 };
         assert!(worst < bound, "{hold:?}: largest fictitious torque {worst} N m");
+    }
+}
+
+#[test]
+fn model_reconstruction_converges_close_to_the_designed_response() {
+    // During the transient the model reconstruction uses estimates that are
+    // still wrong, which perturbs the error dynamics a little (measured: at
+    // most 0.4 / 4.8 / 19 % of the step away from the designed response at
+    // g = 300 / 1000 / 2000 rad/s); it stays stable and exact in steady state.
+    for (g, tol) in [(300.0, 0.01), (1000.0, 0.06), (2000.0, 0.2)] {
+        let trace = run_polynomial_with(g, StateHold::Model, [p0(), Vector4::zeros(), Vector4::zeros()], 0.15);
+        for (t, est, truth) in &trace {
+            for ch in [1, 3] {
+                let d = truth[0][ch];
+                let want = d * (1.0 - step_error(g, *t));
+                assert!((est.dis[ch] - want).abs() <= tol * d.abs(), "g {g} ch {ch} t {t}: {} vs {want}", est.dis[ch]);
+            }
+        }
+        let (_, last, truth) = trace.last().unwrap();
+        for ch in 0..4 {
+            assert!((last.dis[ch] - truth[0][ch]).abs() < 1e-9 * truth[0][ch].abs().max(1.0), "g {g} ch {ch}");
+        }
     }
 }
 
@@ -279,10 +302,12 @@ proptest::proptest! {
         let dob = DisturbanceObserver::new(&m, T, &config(g, StateHold::Foh)).unwrap();
         // Triple eigenvalue exp(-g T): the trace and determinant pin it down.
         let z = (-g * T).exp();
-        proptest::prop_assert!((dob.phi.trace() - 3.0 * z).abs() < 1e-9);
-        proptest::prop_assert!((dob.phi.determinant() - z * z * z).abs() < 1e-9);
+        proptest::prop_assert!((dob.error_dynamics_radius() - z).abs() < 1e-3, "foh {}", dob.error_dynamics_radius());
+        let model = DisturbanceObserver::new(&m, T, &config(g, StateHold::Model)).unwrap();
+        proptest::prop_assert!(model.error_dynamics_radius() < 1.0, "model {}", model.error_dynamics_radius());
     }
 }
+
 
 
 

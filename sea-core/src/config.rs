@@ -49,8 +49,11 @@ pub enum StateHold {
     Zoh,
     /// Linear between consecutive samples.
     Foh,
-    /// Quadratic through the last three samples (exact for quadratic motion).
-    Quadratic,
+    /// The nominal model, driven by the held torque and the current
+    /// disturbance estimates, reconstructs x between samples; a linear
+    /// correction makes it end on the measured sample. Exact when the model
+    /// and the estimates are.
+    Model,
 }
 
 /// Disturbance-observer settings.
@@ -101,6 +104,16 @@ impl ControllerKind {
     }
 }
 
+/// How the feedback gain K is designed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum GainDesign {
+    /// Ackermann on the continuous (A, B): eig(A - B K) = poles.
+    Continuous,
+    /// Ackermann on the zero-order-hold (Φ, Γ): eig(Φ - Γ K) = exp(poles T).
+    Discrete,
+}
+
 /// Controller settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -109,6 +122,10 @@ pub struct ControllerConfig {
     pub kind: ControllerKind,
     /// Closed-loop poles of `A - B K`, rad/s.
     pub poles_rad_s: [f64; 4],
+    /// How K is computed from the poles.
+    pub gain_design: GainDesign,
+    /// Advance the DF feed-forward to the middle of the torque hold interval.
+    pub zoh_compensation: bool,
     /// Output limit of every controller, N m.
     pub u_max_nm: f64,
     /// PID baseline gains.
@@ -200,8 +217,20 @@ pub struct EncoderConfig {
     pub noise_std_rad: f64,
     /// Cut-off of the low-pass on finite-difference velocities, Hz (0 = none).
     pub velocity_filter_hz: f64,
+    /// Where velocities come from.
+    pub velocity: VelocitySource,
     /// Seed of the noise generator.
     pub seed: u64,
+}
+
+/// How the simulated sensors produce velocities.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum VelocitySource {
+    /// Backward difference of the measured angles, low-pass filtered (as a real drive).
+    FilteredDifference,
+    /// The true velocities (plus noise): an idealised sensor for verification.
+    Exact,
 }
 
 /// Kind of link-side environment.
@@ -375,6 +404,12 @@ impl Config {
         ordered("plant.coulomb_nm", p.coulomb_nm, "plant.breakaway_nm", p.breakaway_nm, true)?;
         positive("plant.stribeck_velocity_rad_s", p.stribeck_velocity_rad_s)?;
         positive("plant.friction_smoothing_rad_s", p.friction_smoothing_rad_s)?;
+        // Explicit RK4 is stable on the friction's steepest slope (breakaway / eps) / m1
+        // only while h * slope / m1 < 2.7 (the real-axis limit is 2.785).
+        let h = t / p.substeps.max(1) as f64;
+        let eps_min = h * p.breakaway_nm.max(p.coulomb_nm) / (2.7 * p.model.m1_kgm2);
+        let eps = p.friction_smoothing_rad_s;
+        check("plant.friction_smoothing_rad_s", eps, eps >= eps_min, &format!(">= {eps_min:.4} rad/s for a stable RK4 at these substeps (or raise plant.substeps)"))?;
         non_negative("plant.backlash_rad", p.backlash_rad)?;
         positive("plant.tau_max_nm", p.tau_max_nm)?;
         let s = p.substeps as f64;

@@ -1,1 +1,10 @@
-//! placeholder
+//! The `sea` command's library: the in-process harness, metrics, traces,
+//! figures, experiments, tuning and benchmarks. `main.rs` only parses the
+//! command line and dispatches here.
+
+pub mod cli;
+pub mod harness;
+pub mod metrics;
+pub mod plots;
+pub mod run;
+pub mod trace;

@@ -1,1 +1,5 @@
-fn main() {}
+//! `sea`: parse the command line and run (see `sea --help`).
+
+fn main() -> std::process::ExitCode {
+    sea::cli::main()
+}

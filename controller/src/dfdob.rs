@@ -1,0 +1,152 @@
+//! Differential-flatness reference generation + state feedback (CONTROL.md 3-4).
+
+use nalgebra::{DMatrix, Matrix2, RowVector4, Vector2, Vector4};
+use sea_core::config::GainDesign;
+use sea_core::discretize::sample;
+use sea_core::poles::{continuous_gains, discrete_gains};
+use sea_core::model::DisturbanceTorques;
+use sea_core::{ForceRef, ModelError, NominalModel, State};
+
+use crate::{check_input, limit, ControlError, ControlInput, ControlOutput, ForceController};
+
+/// The proposed controller. The flat output is the link angle `y = q2`; its
+/// desired trajectory comes from the force goal and the estimated link-side
+/// disturbance, `m2 y'' + b2 y' = F_des - d2^`, integrated online (exactly,
+/// with the right-hand side varying linearly over a sample as its derivative
+/// says). References and the feed-forward follow in continuous time:
+///
+/// `x_ref = [y + F/k, y' + F'/k, y, y']`,
+/// `u_ref = m1 (y'' + F''/k) + b1 (y' + F'/k) + F + d1^`,
+/// `u = u_ref - K (x - x_ref)`.
+#[derive(Debug, Clone)]
+pub struct DfDob {
+    model: NominalModel,
+    gain: RowVector4<f64>,
+    period_s: f64,
+    u_max_nm: f64,
+    /// Flat output and its derivative `[y, y']`.
+    flat: Vector2<f64>,
+    /// Evaluate the feed-forward at the middle of the hold interval.
+    zoh_compensation: bool,
+    /// `F''` of the previous sample (for `F'''` by difference), None right after a reset.
+    ddf_prev: Option<f64>,
+    phi: Matrix2<f64>,
+    gamma_hold: Vector2<f64>,
+    gamma_ramp: Vector2<f64>,
+}
+
+impl DfDob {
+    /// A controller for `model` at `period_s` with closed-loop `poles_rad_s`.
+    pub fn new(
+        model: &NominalModel,
+        period_s: f64,
+        poles_rad_s: &[f64; 4],
+        design: GainDesign,
+        u_max_nm: f64,
+        zoh_compensation: bool,
+    ) -> Result<Self, ModelError> {
+        let gain = match design {
+            GainDesign::Continuous => continuous_gains(model, poles_rad_s)?,
+            GainDesign::Discrete => discrete_gains(model, poles_rad_s, period_s)?,
+        };
+        let (m2, b2) = (model.m2_kgm2, model.b2_nms_per_rad);
+        let f = DMatrix::from_row_slice(2, 2, &[0.0, 1.0, 0.0, -b2 / m2]);
+        let g = DMatrix::from_row_slice(2, 1, &[0.0, 1.0 / m2]);
+        let s = sample(&f, &g, period_s);
+        Ok(Self {
+            model: *model,
+            gain,
+            period_s,
+            u_max_nm,
+            flat: Vector2::zeros(),
+            zoh_compensation,
+            ddf_prev: None,
+            phi: Matrix2::from_column_slice(s.phi.as_slice()),
+            gamma_hold: Vector2::from_column_slice(s.gamma_hold.as_slice()),
+            gamma_ramp: Vector2::from_column_slice(s.gamma_ramp.as_slice()),
+        })
+    }
+
+    /// The feedback gain K (state order q1, q1', q2, q2').
+    pub fn gain(&self) -> RowVector4<f64> {
+        self.gain
+    }
+
+    /// Change the closed-loop poles between steps (continuous design).
+    pub fn set_poles(&mut self, poles_rad_s: &[f64; 4], design: GainDesign) -> Result<(), ModelError> {
+        self.gain = match design {
+            GainDesign::Continuous => continuous_gains(&self.model, poles_rad_s)?,
+            GainDesign::Discrete => discrete_gains(&self.model, poles_rad_s, self.period_s)?,
+        };
+        Ok(())
+    }
+}
+
+/// References of one sample from the flat output and the force goal.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FlatReferences {
+    /// `x_ref = [q1_ref, q1_ref', q2_ref, q2_ref']`.
+    pub x_ref: Vector4<f64>,
+    /// Feed-forward torque `u_ref`, N m.
+    pub u_ref_nm: f64,
+    /// `y''`, rad/s^2.
+    pub y_ddot: f64,
+}
+
+impl DfDob {
+    /// The differential-flatness map at one instant: from `y, y'`, the force
+    /// goal `F, F', F''` and the disturbances `d1^, d2^` to `x_ref` and `u_ref`.
+    pub fn references(model: &NominalModel, y: f64, y_dot: f64, f: [f64; 3], d1: f64, d2: f64) -> FlatReferences {
+        let (m1, m2, k) = (model.m1_kgm2, model.m2_kgm2, model.k_nm_per_rad);
+        let (b1, b2) = (model.b1_nms_per_rad, model.b2_nms_per_rad);
+        let y_ddot = (f[0] - d2 - b2 * y_dot) / m2;
+        let x_ref = Vector4::new(y + f[0] / k, y_dot + f[1] / k, y, y_dot);
+        let u_ref_nm = m1 * (y_ddot + f[2] / k) + b1 * (y_dot + f[1] / k) + f[0] + d1;
+        FlatReferences { x_ref, u_ref_nm, y_ddot }
+    }
+}
+
+impl DfDob {
+    /// `(T/2) u_nom'`: the drive holds u over the whole period, so the
+    /// feed-forward is advanced to the middle of the hold, removing the
+    /// first-order (half-sample delay) error of the zero-order hold.
+    /// `u_nom = m1 (y'' + F''/k) + b1 (y' + F'/k) + F` (d1^ is not advanced:
+    /// its derivative is the noisiest estimate). `F'''` comes from a difference.
+    fn hold_lead(&mut self, refs: &FlatReferences, r: &ForceRef, d: &DisturbanceTorques) -> f64 {
+        let ddf_prev = self.ddf_prev.replace(r.ddf_nm_s2);
+        if !self.zoh_compensation {
+            return 0.0;
+        }
+        let m = &self.model;
+        let (m1, m2, k) = (m.m1_kgm2, m.m2_kgm2, m.k_nm_per_rad);
+        let (b1, b2) = (m.b1_nms_per_rad, m.b2_nms_per_rad);
+        let dddf = ddf_prev.map_or(0.0, |p| (r.ddf_nm_s2 - p) / self.period_s);
+        let y_dddot = (r.df_nm_s - d.d2_dot_nm_s - b2 * refs.y_ddot) / m2;
+        let u_dot = m1 * (y_dddot + dddf / k) + b1 * (refs.y_ddot + r.ddf_nm_s2 / k) + r.df_nm_s;
+        0.5 * self.period_s * u_dot
+    }
+}
+
+impl ForceController for DfDob {
+    fn reset(&mut self, x: &State) {
+        self.flat = Vector2::new(x.q2_rad, x.dq2_rad_s);
+        self.ddf_prev = None;
+    }
+
+    fn step(&mut self, input: &ControlInput) -> Result<ControlOutput, ControlError> {
+        check_input(input)?;
+        let d = input.disturbance.unwrap_or_default();
+        let r = &input.reference;
+        let (y, y_dot) = (self.flat[0], self.flat[1]);
+        let refs = Self::references(&self.model, y, y_dot, [r.f_nm, r.df_nm_s, r.ddf_nm_s2], d.d1_nm, d.d2_nm);
+        let e = input.x.vector() - refs.x_ref;
+        let u_ff = refs.u_ref_nm + self.hold_lead(&refs, r, &d);
+        let (u, saturated) = limit(u_ff - (self.gain * e)[0], self.u_max_nm);
+        // Advance y over the sample: m2 y'' + b2 y' = c(t), c = F - d2^ with slope F' - d2^'.
+        let c0 = r.f_nm - d.d2_nm;
+        let slope = r.df_nm_s - d.d2_dot_nm_s;
+        self.flat = self.phi * self.flat + self.gamma_hold * c0 + self.gamma_ramp * (slope * self.period_s);
+        let x_ref = [refs.x_ref[0], refs.x_ref[1], refs.x_ref[2], refs.x_ref[3]];
+        Ok(ControlOutput { u_nm: u, y_rad: y, x_ref, saturated })
+    }
+}

@@ -1,0 +1,86 @@
+//! Unit tests of the controllers' algebra; closed-loop behaviour is tested in tests/.
+
+use super::*;
+use sea_core::model::DisturbanceTorques;
+use sea_core::NominalModel;
+
+#[test]
+fn flat_references_satisfy_the_model_equations() {
+    // With x = x_ref and u = u_ref the nominal model's accelerations must be
+    // those of the references: the link equation gives y'', the spring torque is F.
+    let m = NominalModel::default();
+    let (y, yd) = (0.01, -0.3);
+    let f = [0.007, 0.02, -1.5];
+    let (d1, d2) = (2e-4, 5e-3);
+    let r = DfDob::references(&m, y, yd, f, d1, d2);
+    let x = r.x_ref;
+    assert!((m.k_nm_per_rad * (x[0] - x[2]) - f[0]).abs() < 1e-15);
+    // link: m2 q2'' = k (q1 - q2) - b2 q2' - d2  =>  q2'' = y''
+    let q2dd = (m.k_nm_per_rad * (x[0] - x[2]) - m.b2_nms_per_rad * x[3] - d2) / m.m2_kgm2;
+    assert!((q2dd - r.y_ddot).abs() < 1e-9 * r.y_ddot.abs());
+    // motor: m1 q1'' = u - k (q1 - q2) - b1 q1' - d1  =>  q1'' = y'' + F''/k
+    let q1dd = (r.u_ref_nm - m.k_nm_per_rad * (x[0] - x[2]) - m.b1_nms_per_rad * x[1] - d1) / m.m1_kgm2;
+    assert!((q1dd - (r.y_ddot + f[2] / m.k_nm_per_rad)).abs() < 1e-6 * q1dd.abs());
+}
+
+#[test]
+fn every_controller_refuses_non_finite_input() {
+    let config = Config::default();
+    for kind in ControllerKind::ALL {
+        let mut c = config.clone();
+        c.controller.kind = kind;
+        let mut ctrl = AnyController::from_config(&c).unwrap();
+        let bad_state = ControlInput { x: State { q2_rad: f64::NAN, ..State::default() }, ..ControlInput::default() };
+        assert!(ctrl.step(&bad_state).is_err(), "{kind:?}");
+        let bad_ref = ControlInput {
+            reference: ForceRef { f_nm: f64::INFINITY, ..ForceRef::default() },
+            ..ControlInput::default()
+        };
+        assert!(ctrl.step(&bad_ref).is_err(), "{kind:?}");
+        let bad_est = ControlInput {
+            disturbance: Some(DisturbanceTorques { d2_nm: f64::NAN, ..DisturbanceTorques::default() }),
+            ..ControlInput::default()
+        };
+        assert!(ctrl.step(&bad_est).is_err(), "{kind:?}");
+        // and still works afterwards
+        let ok = ctrl.step(&ControlInput::default()).unwrap();
+        assert!(ok.u_nm.is_finite());
+    }
+}
+
+#[test]
+fn output_never_exceeds_the_limit() {
+    let config = Config::default();
+    for kind in ControllerKind::ALL {
+        let mut c = config.clone();
+        c.controller.kind = kind;
+        let mut ctrl = AnyController::from_config(&c).unwrap();
+        for i in 0..200 {
+            let input = ControlInput {
+                reference: ForceRef { f_nm: if i % 2 == 0 { 1.0 } else { -1.0 }, df_nm_s: 50.0, ddf_nm_s2: 1e4 },
+                ..ControlInput::default()
+            };
+            let out = ctrl.step(&input).unwrap();
+            assert!(out.u_nm.abs() <= c.controller.u_max_nm, "{kind:?}: {}", out.u_nm);
+            assert!(out.saturated);
+        }
+    }
+}
+
+#[test]
+fn reset_seeds_the_flat_output_from_the_measured_state() {
+    let c = Config::default();
+    let mut ctrl = AnyController::from_config(&c).unwrap();
+    let x = State { q1_rad: 0.3 + 0.005 / 0.14, dq1_rad_s: 0.1, q2_rad: 0.3, dq2_rad_s: 0.1 };
+    ctrl.reset(&x);
+    // Holding the measured spring torque with its disturbance estimate: no kick.
+    let f = c.nominal.spring_torque_nm(&x);
+    let input = ControlInput {
+        x,
+        reference: ForceRef { f_nm: f, ..ForceRef::default() },
+        disturbance: Some(DisturbanceTorques { d2_nm: f - c.nominal.b2_nms_per_rad * 0.1, ..Default::default() }),
+    };
+    let out = ctrl.step(&input).unwrap();
+    assert!((out.y_rad - 0.3).abs() < 1e-12);
+    assert!((out.u_nm - (f + c.nominal.b1_nms_per_rad * 0.1)).abs() < 1e-9, "u {}", out.u_nm);
+}

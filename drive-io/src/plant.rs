@@ -1,0 +1,298 @@
+//! The simulated two-mass SEA: RK4 with substeps between samples, true
+//! parameters independent of the nominal ones, Coulomb/Stribeck friction on
+//! the motor, optional backlash, torque saturation and link-side contact.
+
+use nalgebra::Vector4;
+use sea_core::config::{EnvironmentConfig, EnvironmentKind, PlantConfig};
+use sea_core::{NominalModel, State};
+
+use crate::sensing::Sensors;
+
+/// A fault the plant saw in its input; the plant stays safe (zero torque).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PlantFault {
+    /// A torque command was NaN or infinite and was replaced by zero.
+    NonFiniteTorque,
+}
+
+/// What the plant actually applied over one period.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Applied {
+    /// Torque applied, N m (after saturation; zero for a rejected command).
+    pub u_nm: f64,
+    /// The command exceeded the torque saturation.
+    pub clipped: bool,
+    /// The command was not finite and zero torque was applied instead.
+    pub rejected: bool,
+}
+
+/// Right-hand side of the true dynamics (all the physics in one place).
+#[derive(Debug, Clone)]
+struct Dynamics {
+    model: NominalModel,
+    coulomb_nm: f64,
+    stribeck_extra_nm: f64,
+    stribeck_velocity_rad_s: f64,
+    smoothing_rad_s: f64,
+    half_backlash_rad: f64,
+    environment: EnvironmentConfig,
+}
+
+impl Dynamics {
+    /// Spring torque for a deflection `q1 - q2` (dead band for backlash), N m.
+    fn spring_nm(&self, deflection_rad: f64) -> f64 {
+        let b = self.half_backlash_rad;
+        let effective = if deflection_rad > b {
+            deflection_rad - b
+        } else if deflection_rad < -b {
+            deflection_rad + b
+        } else {
+            0.0
+        };
+        self.model.k_nm_per_rad * effective
+    }
+
+    /// Motor friction beyond the viscous part, N m.
+    fn friction_nm(&self, v: f64) -> f64 {
+        if self.coulomb_nm == 0.0 && self.stribeck_extra_nm == 0.0 {
+            return 0.0;
+        }
+        let mut level = self.coulomb_nm;
+        if self.stribeck_extra_nm != 0.0 {
+            let r = v / self.stribeck_velocity_rad_s;
+            level += self.stribeck_extra_nm * (-r * r).exp();
+        }
+        level * (v / self.smoothing_rad_s).tanh()
+    }
+
+    /// Environment reaction torque on the link (>= 0 pushes toward -q2), N m.
+    fn environment_nm(&self, q2: f64, dq2: f64) -> f64 {
+        let e = &self.environment;
+        if e.kind == EnvironmentKind::Free {
+            return 0.0;
+        }
+        let pad = |at: f64, k: f64, c: f64| {
+            let pen = q2 - at;
+            if pen > 0.0 {
+                (k * pen + c * dq2).max(0.0)
+            } else {
+                0.0
+            }
+        };
+        pad(e.sponge_q2_rad, e.sponge_stiffness_nm_per_rad, e.sponge_damping_nms_per_rad)
+            + pad(e.metal_q2_rad, e.metal_stiffness_nm_per_rad, e.metal_damping_nms_per_rad)
+    }
+
+    fn derivative(&self, x: &Vector4<f64>, u: f64) -> Vector4<f64> {
+        let m = &self.model;
+        let f = self.spring_nm(x[0] - x[2]);
+        let motor = u - f - m.b1_nms_per_rad * x[1] - self.friction_nm(x[1]);
+        let link = f - m.b2_nms_per_rad * x[3] - self.environment_nm(x[2], x[3]);
+        Vector4::new(x[1], motor / m.m1_kgm2, x[3], link / m.m2_kgm2)
+    }
+}
+
+/// The simulated plant with its sensors.
+#[derive(Debug, Clone)]
+pub struct SimPlant {
+    dynamics: Dynamics,
+    sensors: Sensors,
+    period_s: f64,
+    substeps: u32,
+    tau_max_nm: f64,
+    x: Vector4<f64>,
+    time_s: f64,
+    fault: Option<PlantFault>,
+}
+
+impl SimPlant {
+    /// A plant at rest at the origin, sampled every `period_s`.
+    pub fn new(config: &PlantConfig, period_s: f64) -> Self {
+        Self {
+            dynamics: Dynamics {
+                model: config.model,
+                coulomb_nm: config.coulomb_nm,
+                stribeck_extra_nm: config.breakaway_nm - config.coulomb_nm,
+                stribeck_velocity_rad_s: config.stribeck_velocity_rad_s,
+                smoothing_rad_s: config.friction_smoothing_rad_s,
+                half_backlash_rad: 0.5 * config.backlash_rad,
+                environment: config.environment.clone(),
+            },
+            sensors: Sensors::new(&config.encoder, period_s),
+            period_s,
+            substeps: config.substeps.max(1),
+            tau_max_nm: config.tau_max_nm,
+            x: Vector4::zeros(),
+            time_s: 0.0,
+            fault: None,
+        }
+    }
+
+    /// Simulated time, s.
+    pub fn time_s(&self) -> f64 {
+        self.time_s
+    }
+
+    /// The true state (not what the sensors report).
+    pub fn true_state(&self) -> State {
+        State::from_vector(&self.x)
+    }
+
+    /// True spring torque, N m.
+    pub fn spring_torque_nm(&self) -> f64 {
+        self.dynamics.spring_nm(self.x[0] - self.x[2])
+    }
+
+    /// True environment (contact) torque on the link, N m.
+    pub fn contact_torque_nm(&self) -> f64 {
+        self.dynamics.environment_nm(self.x[2], self.x[3])
+    }
+
+    /// The first input fault seen, if any (latched).
+    pub fn fault(&self) -> Option<PlantFault> {
+        self.fault
+    }
+
+    /// Sample the sensors now.
+    pub fn measure(&mut self) -> State {
+        self.sensors.measure(&State::from_vector(&self.x))
+    }
+
+    /// Apply `u_nm` for one period (saturated; a non-finite command applies
+    /// zero torque and latches [`PlantFault::NonFiniteTorque`]).
+    pub fn step(&mut self, u_nm: f64) -> Applied {
+        self.step_split(u_nm, u_nm, 0.0)
+    }
+
+    /// Apply `before_nm` for the first `fraction` of the period and `after_nm`
+    /// for the rest (a command that arrived part-way through the period).
+    pub fn step_split(&mut self, before_nm: f64, after_nm: f64, fraction: f64) -> Applied {
+        let before = self.sanitise(before_nm);
+        let after = self.sanitise(after_nm);
+        let fraction = if fraction.is_finite() { fraction.clamp(0.0, 1.0) } else { 0.0 };
+        let n = self.substeps;
+        let h = self.period_s / n as f64;
+        let switch = fraction * n as f64;
+        for i in 0..n {
+            let i = i as f64;
+            if i + 1.0 <= switch {
+                self.rk4(before.u_nm, h);
+            } else if i >= switch {
+                self.rk4(after.u_nm, h);
+            } else {
+                let first = (switch - i) * h;
+                self.rk4(before.u_nm, first);
+                self.rk4(after.u_nm, h - first);
+            }
+        }
+        self.time_s += self.period_s;
+        Applied { u_nm: after.u_nm, clipped: before.clipped || after.clipped, rejected: before.rejected || after.rejected }
+    }
+
+    fn sanitise(&mut self, u_nm: f64) -> Applied {
+        if !u_nm.is_finite() {
+            self.fault.get_or_insert(PlantFault::NonFiniteTorque);
+            return Applied { u_nm: 0.0, clipped: false, rejected: true };
+        }
+        let u = u_nm.clamp(-self.tau_max_nm, self.tau_max_nm);
+        Applied { u_nm: u, clipped: u != u_nm, rejected: false }
+    }
+
+    fn rk4(&mut self, u: f64, h: f64) {
+        let d = &self.dynamics;
+        let x = self.x;
+        let k1 = d.derivative(&x, u);
+        let k2 = d.derivative(&(x + k1 * (0.5 * h)), u);
+        let k3 = d.derivative(&(x + k2 * (0.5 * h)), u);
+        let k4 = d.derivative(&(x + k3 * h), u);
+        self.x = x + (k1 + (k2 + k3) * 2.0 + k4) * (h / 6.0);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use sea_core::Config;
+
+    fn free_plant() -> (Config, SimPlant) {
+        let mut c = Config::default();
+        c.plant.environment.kind = EnvironmentKind::Free;
+        let p = SimPlant::new(&c.plant, c.timing.sample_period_s);
+        (c, p)
+    }
+
+    #[test]
+    fn linear_plant_matches_the_exact_sampled_model() {
+        let (c, mut plant) = free_plant();
+        let (phi, gamma) = sea_core::poles::zoh_model(&c.plant.model, c.timing.sample_period_s);
+        let mut x = Vector4::zeros();
+        for k in 0..400 {
+            let u = 2e-3 * (k as f64 * 0.05).sin();
+            plant.step(u);
+            x = phi * x + gamma * u;
+        }
+        let err = (plant.true_state().vector() - x).norm() / x.norm();
+        assert!(err < 1e-6, "relative error {err}");
+    }
+
+    #[test]
+    fn saturation_and_non_finite_commands() {
+        let (c, mut plant) = free_plant();
+        let a = plant.step(1.0);
+        assert_eq!(a.u_nm, c.plant.tau_max_nm);
+        assert!(a.clipped);
+        let before = plant.true_state();
+        let a = plant.step(f64::NAN);
+        assert!(a.rejected && a.u_nm == 0.0);
+        assert_eq!(plant.fault(), Some(PlantFault::NonFiniteTorque));
+        assert!(plant.true_state().is_finite());
+        assert_ne!(plant.true_state(), before, "the plant keeps moving under zero torque");
+    }
+
+    #[test]
+    fn contact_holds_the_link_and_energy_is_bounded() {
+        let c = Config::default();
+        let mut plant = SimPlant::new(&c.plant, c.timing.sample_period_s);
+        for _ in 0..4000 {
+            plant.step(0.015);
+        }
+        // 15 mN m pushes through the sponge onto the metal stop and stays there.
+        let q2 = plant.true_state().q2_rad;
+        let e = &c.plant.environment;
+        assert!(q2 > e.metal_q2_rad && q2 < e.metal_q2_rad + 0.01, "q2 {q2}");
+        assert!((plant.contact_torque_nm() - 0.015).abs() < 1e-4, "{}", plant.contact_torque_nm());
+    }
+
+    #[test]
+    fn coulomb_friction_holds_the_motor_below_breakaway() {
+        let mut c = Config::default();
+        c.plant.coulomb_nm = 1e-3;
+        c.plant.breakaway_nm = 1.5e-3;
+        let mut plant = SimPlant::new(&c.plant, c.timing.sample_period_s);
+        for _ in 0..200 {
+            plant.step(0.5e-3);
+        }
+        // Regularised stiction creeps at about eps * atanh(u / level) = 0.02 * 0.35 rad/s.
+        assert!(plant.true_state().dq1_rad_s.abs() < 0.01, "{}", plant.true_state().dq1_rad_s);
+        let stuck_at = plant.true_state().q1_rad;
+        // Above breakaway it moves, until the spring carries what friction does not.
+        for _ in 0..400 {
+            plant.step(3e-3);
+        }
+        assert!(plant.true_state().q1_rad - stuck_at > 0.01, "{:?}", plant.true_state());
+        assert!(plant.spring_torque_nm() > 1.4e-3, "{}", plant.spring_torque_nm());
+    }
+
+    #[test]
+    fn split_step_equals_two_half_periods() {
+        let (c, mut a) = free_plant();
+        a.step_split(1e-3, 3e-3, 0.5);
+        let mut half = c.plant.clone();
+        half.substeps = c.plant.substeps / 2;
+        let mut p = SimPlant::new(&half, c.timing.sample_period_s / 2.0);
+        p.step(1e-3);
+        p.step(3e-3);
+        let err = (a.true_state().vector() - p.true_state().vector()).norm();
+        assert!(err < 1e-12, "{err}");
+    }
+}

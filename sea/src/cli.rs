@@ -1,0 +1,221 @@
+//! Command-line interface of `sea` (clap). Bad input of any kind — a flag, a
+//! config file, a `--set` — ends with one line on stderr and exit code 2.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::Context;
+use clap::{Args, Parser, Subcommand};
+use sea_core::{Config, ConfigError};
+
+/// Robust force control of series elastic actuators.
+#[derive(Debug, Parser)]
+#[command(name = "sea", version, about, long_about = None)]
+pub struct Cli {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// The `sea` subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Print the state-feedback gain K for a pole set.
+    Gains(GainsArgs),
+    /// Run one closed loop in process and write trace.csv, summary.json and figures.
+    Sim(SimArgs),
+}
+
+/// Config file and overrides shared by every subcommand.
+#[derive(Debug, Args, Clone, Default)]
+pub struct ConfigArgs {
+    /// A TOML file whose keys override the built-in defaults.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Override one key, e.g. `--set plant.model.m2_kgm2=6e-6` (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub sets: Vec<String>,
+}
+
+/// `sea gains`.
+#[derive(Debug, Args)]
+pub struct GainsArgs {
+    /// Closed-loop poles, rad/s, e.g. `--poles=-75,-75,-100,-100` (default: from the config).
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true, num_args = 1)]
+    pub poles: Option<Vec<f64>>,
+    /// Design on the zero-order-hold model (eig(Φ - Γ K) = exp(p T)) instead of the continuous one.
+    #[arg(long)]
+    pub discrete: bool,
+    /// Config file and overrides.
+    #[command(flatten)]
+    pub config: ConfigArgs,
+}
+
+/// Flags of a closed-loop run that map onto config keys.
+#[derive(Debug, Args, Clone, Default)]
+pub struct LoopArgs {
+    /// Force reference: steps, sine-1hz, sine-5hz or chirp (`scenario.name`).
+    #[arg(long, value_name = "NAME")]
+    pub scenario: Option<String>,
+    /// Controller: dfdob, pid, cascade or vdob (`controller.kind`).
+    #[arg(long, value_name = "NAME")]
+    pub controller: Option<String>,
+    /// DOb bandwidth g, rad/s (`observer.bandwidth_rad_s`).
+    #[arg(long, value_name = "G")]
+    pub dob_bandwidth: Option<f64>,
+    /// Closed-loop poles, rad/s (`controller.poles_rad_s`), e.g. `--poles=-120,-120,-125,-125`.
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true, num_args = 1)]
+    pub poles: Option<Vec<f64>>,
+    /// Simulated time, s (`scenario.duration_s`; default: the scenario's natural length).
+    #[arg(long, value_name = "S")]
+    pub duration: Option<f64>,
+    /// Config file and overrides.
+    #[command(flatten)]
+    pub config: ConfigArgs,
+}
+
+/// `sea sim`.
+#[derive(Debug, Args)]
+pub struct SimArgs {
+    /// Loop settings.
+    #[command(flatten)]
+    pub run: LoopArgs,
+    /// Output directory.
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+}
+
+/// Input the user got wrong (exit code 2).
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct UsageError(pub String);
+
+fn toml_value(v: impl Into<toml::Value>) -> String {
+    v.into().to_string()
+}
+
+fn poles_set(poles: &[f64]) -> String {
+    let arr: Vec<toml::Value> = poles.iter().map(|&p| toml::Value::Float(p)).collect();
+    format!("controller.poles_rad_s={}", toml_value(arr))
+}
+
+impl ConfigArgs {
+    /// Load the defaults, the file and the overrides (plus `extra` overrides) into a validated config.
+    pub fn load(&self, extra: &[String]) -> anyhow::Result<Config> {
+        let text = match &self.config {
+            Some(path) => Some(
+                std::fs::read_to_string(path)
+                    .map_err(|e| UsageError(format!("cannot read config file {}: {e}", path.display())))?,
+            ),
+            None => None,
+        };
+        let mut sets = self.sets.clone();
+        sets.extend_from_slice(extra);
+        Config::load(text.as_deref(), &sets).map_err(|e| match (&self.config, e) {
+            (Some(path), ConfigError::Parse(m)) => UsageError(format!("config file {}: {m}", path.display())).into(),
+            (_, e) => anyhow::Error::new(e),
+        })
+    }
+}
+
+impl LoopArgs {
+    /// The config these flags describe.
+    pub fn load(&self) -> anyhow::Result<Config> {
+        let mut extra = Vec::new();
+        if let Some(s) = &self.scenario {
+            extra.push(format!("scenario.name={}", toml_value(s.as_str())));
+        }
+        if let Some(c) = &self.controller {
+            extra.push(format!("controller.kind={}", toml_value(c.as_str())));
+        }
+        if let Some(g) = self.dob_bandwidth {
+            extra.push(format!("observer.bandwidth_rad_s={}", toml_value(g)));
+        }
+        if let Some(p) = &self.poles {
+            extra.push(poles_set(p));
+        }
+        if let Some(d) = self.duration {
+            if !(d.is_finite() && d > 0.0) {
+                return Err(UsageError(format!("--duration {d}: must be a finite number of seconds > 0")).into());
+            }
+            extra.push(format!("scenario.duration_s={}", toml_value(d)));
+        }
+        self.config.load(&extra)
+    }
+}
+
+/// Format a gain vector as `K = [k1, k2, k3, k4]`.
+pub fn format_gains(k: &nalgebra::RowVector4<f64>) -> String {
+    format!("K = [{:.6e}, {:.6e}, {:.6e}, {:.6e}]", k[0], k[1], k[2], k[3])
+}
+
+fn gains(args: &GainsArgs) -> anyhow::Result<()> {
+    let extra: Vec<String> = args.poles.iter().map(|p| poles_set(p)).collect();
+    let config = args.config.load(&extra)?;
+    let poles = config.controller.poles_rad_s;
+    let k = if args.discrete {
+        sea_core::poles::discrete_gains(&config.nominal, &poles, config.timing.sample_period_s)?
+    } else {
+        sea_core::poles::continuous_gains(&config.nominal, &poles)?
+    };
+    println!("{}", format_gains(&k));
+    Ok(())
+}
+
+fn sim(args: &SimArgs) -> anyhow::Result<()> {
+    let config = args.run.load()?;
+    let run = crate::run::run(&config)?;
+    crate::run::write_run(&args.out, &config, &run).with_context(|| format!("writing {}", args.out.display()))?;
+    let m = &run.summary.metrics;
+    println!(
+        "{} / {}: rms error {:.4} mN m, max error {:.4} mN m, u noise {:.4} mN m -> {}",
+        run.summary.controller,
+        run.summary.scenario,
+        m.rms_error_nm * 1e3,
+        m.max_error_nm * 1e3,
+        m.u_noise_rms_nm * 1e3,
+        args.out.display()
+    );
+    Ok(())
+}
+
+/// Whether an error is the user's input (exit 2) rather than a failure (exit 1).
+fn is_usage(e: &anyhow::Error) -> bool {
+    e.chain().any(|c| c.is::<UsageError>() || c.is::<ConfigError>() || c.is::<sea_core::ModelError>())
+}
+
+/// Parse, run, and map every outcome to an exit code.
+pub fn main() -> ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(c) => c,
+        Err(e) => {
+            use clap::error::ErrorKind;
+            if matches!(e.kind(), ErrorKind::DisplayHelp | ErrorKind::DisplayVersion | ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand) {
+                let _ = e.print();
+                return ExitCode::SUCCESS;
+            }
+            // One line: clap's first line names the problem.
+            let text = e.render().to_string();
+            eprintln!("{}", text.lines().next().unwrap_or("error: invalid arguments"));
+            return ExitCode::from(2);
+        }
+    };
+    init_tracing();
+    let result = match &cli.command {
+        Command::Gains(a) => gains(a),
+        Command::Sim(a) => sim(a),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            let msg = e.chain().map(|c| c.to_string()).collect::<Vec<_>>().join(": ");
+            eprintln!("error: {}", msg.replace('\n', " "));
+            ExitCode::from(if is_usage(&e) { 2 } else { 1 })
+        }
+    }
+}
+
+fn init_tracing() {
+    let filter = tracing_subscriber::EnvFilter::try_from_env("SEA_LOG").unwrap_or_else(|_| "warn".into());
+    let _ = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).try_init();
+}
