@@ -36,9 +36,12 @@ struct Dynamics {
     smoothing_rad_s: f64,
     half_backlash_rad: f64,
     environment: EnvironmentConfig,
+    inv_m1: f64,
+    inv_m2: f64,
 }
 
 impl Dynamics {
+    #[inline]
     /// Spring torque for a deflection `q1 - q2` (dead band for backlash), N m.
     fn spring_nm(&self, deflection_rad: f64) -> f64 {
         let b = self.half_backlash_rad;
@@ -53,6 +56,7 @@ impl Dynamics {
     }
 
     /// Motor friction beyond the viscous part, N m.
+    #[inline]
     fn friction_nm(&self, v: f64) -> f64 {
         if self.coulomb_nm == 0.0 && self.stribeck_extra_nm == 0.0 {
             return 0.0;
@@ -66,6 +70,7 @@ impl Dynamics {
     }
 
     /// Environment reaction torque on the link (>= 0 pushes toward -q2), N m.
+    #[inline]
     fn environment_nm(&self, q2: f64, dq2: f64) -> f64 {
         let e = &self.environment;
         if e.kind == EnvironmentKind::Free {
@@ -83,12 +88,13 @@ impl Dynamics {
             + pad(e.metal_q2_rad, e.metal_stiffness_nm_per_rad, e.metal_damping_nms_per_rad)
     }
 
+    #[inline]
     fn derivative(&self, x: &Vector4<f64>, u: f64) -> Vector4<f64> {
         let m = &self.model;
         let f = self.spring_nm(x[0] - x[2]);
         let motor = u - f - m.b1_nms_per_rad * x[1] - self.friction_nm(x[1]);
         let link = f - m.b2_nms_per_rad * x[3] - self.environment_nm(x[2], x[3]);
-        Vector4::new(x[1], motor / m.m1_kgm2, x[3], link / m.m2_kgm2)
+        Vector4::new(x[1], motor * self.inv_m1, x[3], link * self.inv_m2)
     }
 }
 
@@ -117,6 +123,8 @@ impl SimPlant {
                 smoothing_rad_s: config.friction_smoothing_rad_s,
                 half_backlash_rad: 0.5 * config.backlash_rad,
                 environment: config.environment.clone(),
+                inv_m1: 1.0 / config.model.m1_kgm2,
+                inv_m2: 1.0 / config.model.m2_kgm2,
             },
             sensors: Sensors::new(&config.encoder, period_s),
             period_s,
@@ -198,6 +206,7 @@ impl SimPlant {
         Applied { u_nm: u, clipped: u != u_nm, rejected: false }
     }
 
+    #[inline]
     fn rk4(&mut self, u: f64, h: f64) {
         let d = &self.dynamics;
         let x = self.x;

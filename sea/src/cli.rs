@@ -24,6 +24,79 @@ pub enum Command {
     Gains(GainsArgs),
     /// Run one closed loop in process and write trace.csv, summary.json and figures.
     Sim(SimArgs),
+    /// Tune the baselines by grid search (see README) and print or write their gains.
+    Tune(TuneArgs),
+    /// Run a set of experiments and write a report.
+    Experiment(ExperimentArgs),
+    /// Benchmarks (timing; results belong in the README, never in tests).
+    Bench(BenchArgs),
+}
+
+/// `sea bench`.
+#[derive(Debug, Args)]
+pub struct BenchArgs {
+    /// What to time.
+    #[command(subcommand)]
+    pub which: BenchKind,
+    /// Print one JSON object instead of a table.
+    #[arg(long, global = true)]
+    pub json: bool,
+}
+
+/// The benchmarks.
+#[derive(Debug, Subcommand)]
+pub enum BenchKind {
+    /// Observer update and controller step, ns per call.
+    Core {
+        /// Loop settings (controller, g, ...).
+        #[command(flatten)]
+        run: LoopArgs,
+    },
+    /// The whole in-process closed loop with plant substeps: real-time factor.
+    Sim {
+        /// Loop settings (scenario, substeps, ...).
+        #[command(flatten)]
+        run: LoopArgs,
+    },
+}
+
+/// `sea experiment`.
+#[derive(Debug, Args)]
+pub struct ExperimentArgs {
+    /// Which experiment set.
+    #[command(subcommand)]
+    pub which: ExperimentKind,
+}
+
+/// The experiment sets.
+#[derive(Debug, Subcommand)]
+pub enum ExperimentKind {
+    /// Every experiment of CONTROL.md section 5: regulation, tracking, robustness, baselines.
+    Paper {
+        /// Output directory (report.md, results.json, figures).
+        #[arg(long, value_name = "DIR")]
+        out: PathBuf,
+        /// Config file and overrides (the base every case starts from).
+        #[command(flatten)]
+        config: ConfigArgs,
+    },
+}
+
+/// `sea tune`.
+#[derive(Debug, Args)]
+pub struct TuneArgs {
+    /// Baseline to tune: pid, cascade, vdob or all.
+    #[arg(long, default_value = "all", value_name = "NAME")]
+    pub controller: String,
+    /// Points per axis of the coarse grid.
+    #[arg(long, default_value_t = 7, value_parser = clap::value_parser!(u32).range(3..=20))]
+    pub points: u32,
+    /// Write the gains to this file (normally config/baselines.toml) instead of printing them.
+    #[arg(long, value_name = "FILE")]
+    pub write: Option<PathBuf>,
+    /// Config file and overrides (the plant the baselines are tuned on).
+    #[command(flatten)]
+    pub config: ConfigArgs,
 }
 
 /// Config file and overrides shared by every subcommand.
@@ -61,13 +134,13 @@ pub struct LoopArgs {
     #[arg(long, value_name = "NAME")]
     pub controller: Option<String>,
     /// DOb bandwidth g, rad/s (`observer.bandwidth_rad_s`).
-    #[arg(long, value_name = "G")]
+    #[arg(long, value_name = "G", allow_hyphen_values = true)]
     pub dob_bandwidth: Option<f64>,
     /// Closed-loop poles, rad/s (`controller.poles_rad_s`), e.g. `--poles=-120,-120,-125,-125`.
     #[arg(long, value_delimiter = ',', allow_hyphen_values = true, num_args = 1)]
     pub poles: Option<Vec<f64>>,
     /// Simulated time, s (`scenario.duration_s`; default: the scenario's natural length).
-    #[arg(long, value_name = "S")]
+    #[arg(long, value_name = "S", allow_hyphen_values = true)]
     pub duration: Option<f64>,
     /// Config file and overrides.
     #[command(flatten)]
@@ -179,6 +252,71 @@ fn sim(args: &SimArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+fn bench(args: &BenchArgs) -> anyhow::Result<()> {
+    let cpu = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|s| s.lines().find(|l| l.starts_with("model name")).map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string()))
+        .unwrap_or_else(|| "unknown CPU".into());
+    match &args.which {
+        BenchKind::Core { run } => {
+            let b = crate::bench::core(&run.load()?, 15)?;
+            if args.json {
+                println!("{}", serde_json::to_string(&b)?);
+            } else {
+                println!("machine: {cpu}, {} threads", std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));
+                println!("observer update          {:8.1} ns (median of {} batches of {})", b.observer_ns, b.batches, b.steps_per_batch);
+                println!("controller step (dfdob)  {:8.1} ns", b.controller_ns);
+                println!("observer + controller    {:8.1} ns", b.observer_plus_controller_ns);
+            }
+        }
+        BenchKind::Sim { run } => {
+            let b = crate::bench::sim(&run.load()?, 7)?;
+            if args.json {
+                println!("{}", serde_json::to_string(&b)?);
+            } else {
+                println!("machine: {cpu}");
+                println!(
+                    "closed loop: {:.1} s simulated in {:.4} s wall (median of 7): {:.0}x real time, {:.0} ns per sample ({} RK4 substeps)",
+                    b.simulated_s, b.wall_s, b.realtime_factor, b.ns_per_sample, b.substeps
+                );
+            }
+        }
+    }
+    Ok(())
+}
+
+fn experiment_paper(out: &std::path::Path, config: &ConfigArgs) -> anyhow::Result<()> {
+    let base = config.load(&[])?;
+    let results = crate::experiment::paper(&base, out)?;
+    println!("{} runs -> {}", results.runs.len(), out.join("report.md").display());
+    Ok(())
+}
+
+fn tune(args: &TuneArgs) -> anyhow::Result<()> {
+    use sea_core::config::ControllerKind;
+    let kinds: Vec<ControllerKind> = match args.controller.as_str() {
+        "all" => vec![ControllerKind::Pid, ControllerKind::Cascade, ControllerKind::Vdob],
+        "pid" => vec![ControllerKind::Pid],
+        "cascade" => vec![ControllerKind::Cascade],
+        "vdob" => vec![ControllerKind::Vdob],
+        other => return Err(UsageError(format!("--controller {other}: expected pid, cascade, vdob or all")).into()),
+    };
+    let base = args.config.load(&[])?;
+    let mut tuned = Vec::new();
+    for kind in kinds {
+        let start = std::time::Instant::now();
+        let t = crate::tune::tune(&base, kind, args.points as usize)?;
+        eprintln!("{}: objective {:.4} after {} candidates in {:.1} s", kind.name(), t.objective, t.evaluated, start.elapsed().as_secs_f64());
+        tuned.push(t);
+    }
+    let text = crate::tune::baselines_toml(&base, &tuned);
+    match &args.write {
+        Some(path) => std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))?,
+        None => print!("{text}"),
+    }
+    Ok(())
+}
+
 /// Whether an error is the user's input (exit 2) rather than a failure (exit 1).
 fn is_usage(e: &anyhow::Error) -> bool {
     e.chain().any(|c| c.is::<UsageError>() || c.is::<ConfigError>() || c.is::<sea_core::ModelError>())
@@ -204,6 +342,9 @@ pub fn main() -> ExitCode {
     let result = match &cli.command {
         Command::Gains(a) => gains(a),
         Command::Sim(a) => sim(a),
+        Command::Tune(a) => tune(a),
+        Command::Experiment(ExperimentArgs { which: ExperimentKind::Paper { out, config } }) => experiment_paper(out, config),
+        Command::Bench(a) => bench(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -2,9 +2,12 @@
 //! figures, experiments, tuning and benchmarks. `main.rs` only parses the
 //! command line and dispatches here.
 
+pub mod bench;
 pub mod cli;
+pub mod experiment;
 pub mod harness;
 pub mod metrics;
 pub mod plots;
 pub mod run;
 pub mod trace;
+pub mod tune;

@@ -6,7 +6,8 @@ use serde::Serialize;
 
 use crate::harness::Sample;
 
-/// Cut-off of the low-pass whose residue is the "noise" part of u, Hz.
+/// Corner of the high-pass that extracts the "noise" part of u, Hz (three
+/// cascaded first-order sections: a 5 Hz signal leaks through at 1.3e-4).
 pub const U_NOISE_CUTOFF_HZ: f64 = 100.0;
 /// Settling band: the larger of this fraction of the step and [`SETTLE_FLOOR_NM`].
 pub const SETTLE_FRACTION: f64 = 0.05;
@@ -33,13 +34,17 @@ pub struct Summary {
     pub samples: usize,
     /// Start of the metrics window, s.
     pub metrics_start_s: f64,
-    /// RMS of F_des - F_spring, N m.
+    /// RMS of F_des - F_spring (true spring torque), N m.
     pub rms_error_nm: f64,
+    /// RMS of F_des - k_nominal (q1 - q2): the error in the force the
+    /// controller can know (equal to `rms_error_nm` unless k is mismatched,
+    /// which no controller can correct: it is a force-sensor calibration error), N m.
+    pub rms_error_sensed_nm: f64,
     /// Largest |F_des - F_spring|, N m.
     pub max_error_nm: f64,
     /// RMS of F_des (for relative figures), N m.
     pub rms_reference_nm: f64,
-    /// RMS of the high-pass part of u (u minus a 100 Hz first-order low-pass of u), N m.
+    /// RMS of the high-pass part of u (third-order high-pass at 100 Hz), N m.
     pub u_noise_rms_nm: f64,
     /// RMS of u, N m.
     pub u_rms_nm: f64,
@@ -71,15 +76,11 @@ fn rms(values: impl Iterator<Item = f64>) -> f64 {
 }
 
 /// Compute the summary of `trace` for the scenario it ran, at sample period `period_s`.
-pub fn summarize(trace: &[Sample], scenario: &Scenario, period_s: f64) -> Summary {
+pub fn summarize(trace: &[Sample], scenario: &Scenario, period_s: f64, k_nominal_nm_per_rad: f64) -> Summary {
     let start = scenario.metrics_start_s();
     let window: Vec<&Sample> = trace.iter().filter(|s| s.t_s >= start - 1e-12).collect();
     let err = |s: &Sample| s.f_des_nm - s.f_spring_nm;
-    let mut lp = LowPass::new(U_NOISE_CUTOFF_HZ, period_s);
-    if let Some(first) = trace.first() {
-        lp.reset(first.u_nm);
-    }
-    let hp: Vec<f64> = trace.iter().map(|s| s.u_nm - lp.step(s.u_nm)).collect();
+    let hp = high_pass(trace.iter().map(|s| s.u_nm), period_s);
     let hp_window = trace.iter().zip(&hp).filter(|(s, _)| s.t_s >= start - 1e-12).map(|(_, h)| *h);
     let (ymin, ymax) = window.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), s| (a.min(s.y_rad), b.max(s.y_rad)));
     let max_error_nm = window.iter().map(|s| err(s).abs()).fold(0.0, f64::max);
@@ -92,6 +93,7 @@ pub fn summarize(trace: &[Sample], scenario: &Scenario, period_s: f64) -> Summar
         samples: window.len(),
         metrics_start_s: start,
         rms_error_nm: rms(window.iter().map(|s| err(s))),
+        rms_error_sensed_nm: rms(window.iter().map(|s| s.f_des_nm - k_nominal_nm_per_rad * (s.q1_rad - s.q2_rad))),
         max_error_nm,
         rms_reference_nm: rms(window.iter().map(|s| s.f_des_nm)),
         u_noise_rms_nm: rms(hp_window),
@@ -105,6 +107,25 @@ pub fn summarize(trace: &[Sample], scenario: &Scenario, period_s: f64) -> Summar
         steps,
         stable: finite && max_error_nm < 10.0 * f_scale,
     }
+}
+
+/// Third-order high-pass (three cascaded first-order sections) of a signal.
+fn high_pass(signal: impl Iterator<Item = f64>, period_s: f64) -> Vec<f64> {
+    let mut lps = [LowPass::new(U_NOISE_CUTOFF_HZ, period_s); 3];
+    let mut first = true;
+    signal
+        .map(|x| {
+            let mut v = x;
+            for lp in lps.iter_mut() {
+                if first {
+                    lp.reset(v);
+                }
+                v -= lp.step(v);
+            }
+            first = false;
+            v
+        })
+        .collect()
 }
 
 fn step_metrics(trace: &[Sample], scenario: &Scenario) -> Vec<StepMetrics> {

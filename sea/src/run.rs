@@ -45,7 +45,7 @@ pub struct Run {
 pub fn run(config: &Config) -> anyhow::Result<Run> {
     let mut h = Harness::new(config).context("assembling the closed loop")?;
     let trace = h.run();
-    let metrics = summarize(&trace, h.scenario(), config.timing.sample_period_s);
+    let metrics = summarize(&trace, h.scenario(), config.timing.sample_period_s, config.nominal.k_nm_per_rad);
     let summary = RunSummary {
         controller: config.controller.kind.name().into(),
         scenario: config.scenario.name.name().into(),

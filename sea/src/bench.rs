@@ -1,0 +1,119 @@
+//! `sea bench core|sim`: timing of the pure cores (benchmarks, never tests).
+
+use std::hint::black_box;
+use std::time::Instant;
+
+use controller::{AnyController, ControlInput, ForceController};
+use observer::DisturbanceObserver;
+use sea_core::scenario::Scenario;
+use sea_core::{Config, State};
+use serde::Serialize;
+
+use crate::harness::Harness;
+
+/// Result of `sea bench core`.
+#[derive(Debug, Serialize)]
+pub struct CoreBench {
+    /// Median over batches of one observer update, ns.
+    pub observer_ns: f64,
+    /// Median over batches of one DF+DOb controller step, ns.
+    pub controller_ns: f64,
+    /// Median over batches of observer update + controller step, ns.
+    pub observer_plus_controller_ns: f64,
+    /// Steps per batch.
+    pub steps_per_batch: usize,
+    /// Batches.
+    pub batches: usize,
+}
+
+/// Result of `sea bench sim`.
+#[derive(Debug, Serialize)]
+pub struct SimBench {
+    /// Simulated seconds per run.
+    pub simulated_s: f64,
+    /// Median wall time of one run, s.
+    pub wall_s: f64,
+    /// Simulated time / wall time.
+    pub realtime_factor: f64,
+    /// Median wall time per control sample (plant substeps + sensing + observer + controller), ns.
+    pub ns_per_sample: f64,
+    /// Plant substeps per sample.
+    pub substeps: u32,
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+/// A recorded input sequence from a real closed-loop run, so the cores see realistic data.
+fn recorded_inputs(config: &Config, n: usize) -> Vec<(State, f64, f64)> {
+    let mut h = match Harness::new(config) {
+        Ok(h) => h,
+        Err(_) => return Vec::new(),
+    };
+    (0..n)
+        .map(|_| {
+            let s = h.cycle();
+            (State { q1_rad: s.q1_rad, dq1_rad_s: s.dq1_rad_s, q2_rad: s.q2_rad, dq2_rad_s: s.dq2_rad_s }, s.u_nm, s.t_s)
+        })
+        .collect()
+}
+
+/// Time the observer update and the controller step.
+pub fn core(config: &Config, batches: usize) -> anyhow::Result<CoreBench> {
+    let steps = 20_000;
+    let inputs = recorded_inputs(config, steps);
+    let scenario = Scenario::from_config(&config.scenario);
+    let refs: Vec<_> = inputs.iter().map(|(_, _, t)| scenario.sample(*t)).collect();
+    let t = config.timing.sample_period_s;
+    let mut dob = DisturbanceObserver::new(&config.nominal, t, &config.observer)?;
+    let mut ctrl = AnyController::from_config(config)?;
+    let est = *dob.estimate();
+    let d = est.torques(&config.nominal);
+    let (mut o, mut c, mut both) = (Vec::new(), Vec::new(), Vec::new());
+    for _ in 0..batches {
+        let start = Instant::now();
+        for (x, u, _) in &inputs {
+            black_box(dob.update(black_box(x), black_box(*u)).ok());
+        }
+        o.push(start.elapsed().as_nanos() as f64 / steps as f64);
+        let start = Instant::now();
+        for ((x, _, _), r) in inputs.iter().zip(&refs) {
+            black_box(ctrl.step(&ControlInput { x: *black_box(x), reference: *r, disturbance: Some(d) }).ok());
+        }
+        c.push(start.elapsed().as_nanos() as f64 / steps as f64);
+        let start = Instant::now();
+        for ((x, u, _), r) in inputs.iter().zip(&refs) {
+            let e = dob.update(black_box(x), black_box(*u)).map(|e| e.torques(&config.nominal)).ok();
+            black_box(ctrl.step(&ControlInput { x: *x, reference: *r, disturbance: e }).ok());
+        }
+        both.push(start.elapsed().as_nanos() as f64 / steps as f64);
+    }
+    Ok(CoreBench { observer_ns: median(o), controller_ns: median(c), observer_plus_controller_ns: median(both), steps_per_batch: steps, batches })
+}
+
+/// Time whole in-process closed-loop runs (no trace kept beyond the harness's own).
+pub fn sim(config: &Config, runs: usize) -> anyhow::Result<SimBench> {
+    let mut walls = Vec::new();
+    let mut samples = 0u64;
+    let mut simulated = 0.0;
+    for _ in 0..runs {
+        let mut h = Harness::new(config)?;
+        samples = h.samples();
+        simulated = h.duration_s();
+        let start = Instant::now();
+        for _ in 0..samples {
+            black_box(h.cycle());
+        }
+        walls.push(start.elapsed().as_secs_f64());
+    }
+    let wall = median(walls);
+    Ok(SimBench {
+        simulated_s: simulated,
+        wall_s: wall,
+        realtime_factor: simulated / wall,
+        ns_per_sample: wall * 1e9 / samples as f64,
+        substeps: config.plant.substeps,
+    })
+}

@@ -1,0 +1,154 @@
+//! The `sea` command end to end: outputs, and bad input refused with one
+//! line on stderr and exit code 2.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn sea(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_sea")).args(args).output().expect("run sea")
+}
+
+/// Assert exit code 2, exactly one line on stderr, containing `needle`.
+fn refused(args: &[&str], needle: &str) {
+    let o = sea(args);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{args:?}: status {:?}, stderr {err}", o.status);
+    assert_eq!(err.trim_end().lines().count(), 1, "{args:?}: expected one line, got {err:?}");
+    assert!(err.contains(needle), "{args:?}: {err:?} lacks {needle:?}");
+}
+
+#[test]
+fn gains_prints_one_line_in_state_order() {
+    let o = sea(&["gains", "--poles=-75,-75,-100,-100"]);
+    assert!(o.status.success());
+    let text = String::from_utf8(o.stdout).unwrap();
+    assert_eq!(text.lines().count(), 1);
+    assert!(text.starts_with("K = [-1.342522e-1, 5.978250e-4, 1.377879e-1, -5.548690e-4]"), "{text}");
+}
+
+#[test]
+fn sim_writes_trace_summary_and_figures() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let o = sea(&[
+        "sim", "--scenario", "sine-5hz", "--controller", "dfdob", "--dob-bandwidth", "500", "--poles=-120,-120,-125,-125",
+        "--duration", "2", "--out", out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let csv = std::fs::read_to_string(out.join("trace.csv")).unwrap();
+    let header = csv.lines().next().unwrap();
+    assert!(header.starts_with("t_s,f_des_nm,f_spring_nm,u_nm,d1_hat_nm,d2_hat_nm,y_rad,q1_rad,q2_rad"), "{header}");
+    assert_eq!(csv.lines().count(), 1 + 4000, "one row per control sample");
+    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    for key in ["rms_error_nm", "max_error_nm", "u_noise_rms_nm", "steady_state_error_nm", "settling_time_mean_s"] {
+        assert!(summary.get(key).is_some(), "summary lacks {key}");
+    }
+    assert_eq!(summary["dob_bandwidth_rad_s"], 500.0);
+    for png in ["force.png", "control.png", "disturbance.png", "flat.png"] {
+        let bytes = std::fs::read(out.join(png)).unwrap();
+        assert_eq!(&bytes[1..4], b"PNG", "{png}");
+    }
+}
+
+#[test]
+fn steps_summary_has_settling_metrics() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("steps");
+    let o = sea(&["sim", "--scenario", "steps", "--out", out.to_str().unwrap()]);
+    assert!(o.status.success());
+    let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(s["steps"].as_array().unwrap().len(), 15);
+    assert!(s["settling_time_max_s"].as_f64().unwrap() < 1.0);
+}
+
+#[test]
+fn experiment_paper_writes_a_readable_report() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("paper");
+    let o = sea(&["experiment", "paper", "--out", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    for section in ["## 1. Regulation", "## 2. Tracking", "### 1 Hz", "### 5 Hz", "## 3. Robustness", "PID+FF", "cascade", "velocity DOb", "g=100", "g=1000"] {
+        assert!(md.contains(section), "report lacks {section}");
+    }
+    for line in md.lines().filter(|l| l.starts_with("![")) {
+        let file = line.split('(').nth(1).unwrap().trim_end_matches(')');
+        assert!(Path::new(&out.join(file)).exists(), "{file} missing");
+    }
+    let results: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("results.json")).unwrap()).unwrap();
+    assert!(results["runs"].as_array().unwrap().len() >= 100);
+}
+
+#[test]
+fn bad_flags_are_refused_with_one_line() {
+    let out = tempfile::tempdir().unwrap();
+    let o = out.path().join("x");
+    let o = o.to_str().unwrap();
+    refused(&["sim", "--out", o, "--dob-bandwidth", "0"], "observer.bandwidth_rad_s");
+    refused(&["sim", "--out", o, "--dob-bandwidth", "-5"], "observer.bandwidth_rad_s");
+    refused(&["sim", "--out", o, "--dob-bandwidth", "nan"], "observer.bandwidth_rad_s");
+    refused(&["sim", "--out", o, "--dob-bandwidth", "1e9"], "observer.bandwidth_rad_s");
+    refused(&["sim", "--out", o, "--dob-bandwidth", "fast"], "--dob-bandwidth");
+    refused(&["sim", "--out", o, "--poles=-75,-75,100,-100"], "controller.poles_rad_s[2]");
+    refused(&["sim", "--out", o, "--poles=-75,-75,-100"], "controller.poles_rad_s");
+    refused(&["sim", "--out", o, "--poles=-75,-75,-100,inf"], "controller.poles_rad_s[3]");
+    refused(&["sim", "--out", o, "--scenario", "sine-9hz"], "scenario.name");
+    refused(&["sim", "--out", o, "--controller", "lqr"], "controller.kind");
+    refused(&["sim", "--out", o, "--duration", "-1"], "--duration");
+    refused(&["sim", "--out", o, "--frobnicate"], "--frobnicate");
+    refused(&["sim"], "--out");
+    refused(&["gains", "--poles=1,2,3,4"], "poles");
+    assert!(!Path::new(o).exists(), "nothing may be written for refused input");
+}
+
+#[test]
+fn bad_sets_are_refused_with_one_line() {
+    let out = tempfile::tempdir().unwrap();
+    let o = out.path().join("x");
+    let o = o.to_str().unwrap();
+    refused(&["sim", "--out", o, "--set", "plant.model.m2_kgm2=-1"], "plant.model.m2_kgm2");
+    refused(&["sim", "--out", o, "--set", "plant.model.m2_kgm2=nan"], "plant.model.m2_kgm2");
+    refused(&["sim", "--out", o, "--set", "plant.model.m2_kgm2=heavy"], "plant.model.m2_kgm2");
+    refused(&["sim", "--out", o, "--set", "plant.model.m3_kgm2=1"], "unknown key `plant.model.m3_kgm2`");
+    refused(&["sim", "--out", o, "--set", "plant.model"], "expected key=value");
+    refused(&["sim", "--out", o, "--set", "plant=3"], "is a table");
+    refused(&["sim", "--out", o, "--set", "timing.sample_period_s=0"], "timing.sample_period_s");
+    refused(&["sim", "--out", o, "--set", "plant.coulomb_nm=0.002"], "plant.breakaway_nm");
+    refused(&["sim", "--out", o, "--set", "plant.encoder.velocity_filter_hz=5000"], "Nyquist");
+    refused(&["sim", "--out", o, "--set", "plant.environment.metal_q2_rad=-0.1"], "plant.environment.sponge_q2_rad");
+    refused(&["sim", "--out", o, "--set", "plant.substeps=0"], "plant.substeps");
+    assert!(!Path::new(o).exists());
+}
+
+#[test]
+fn bad_config_files_are_refused_with_one_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let o = dir.path().join("x");
+    let o = o.to_str().unwrap();
+    let write = |name: &str, text: &str| {
+        let p = dir.path().join(name);
+        std::fs::write(&p, text).unwrap();
+        p.to_str().unwrap().to_string()
+    };
+    let syntax = write("syntax.toml", "[plant\nm2 = 1\n");
+    refused(&["sim", "--out", o, "--config", &syntax], "line 1");
+    let unknown = write("unknown.toml", "[observer]\nbandwith_rad_s = 100.0\n");
+    refused(&["sim", "--out", o, "--config", &unknown], "bandwith_rad_s");
+    let range = write("range.toml", "[observer]\nbandwidth_rad_s = -3.0\n");
+    refused(&["sim", "--out", o, "--config", &range], "observer.bandwidth_rad_s");
+    let wrong_type = write("type.toml", "[controller]\nkind = 3\n");
+    refused(&["sim", "--out", o, "--config", &wrong_type], "controller.kind");
+    refused(&["sim", "--out", o, "--config", "/nonexistent/sea.toml"], "cannot read config file");
+    let good = write("good.toml", "[observer]\nbandwidth_rad_s = 250.0\n");
+    let run = sea(&["sim", "--out", o, "--config", &good, "--duration", "0.1"]);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+}
+
+#[test]
+fn default_config_file_in_the_repo_is_what_the_binary_uses() {
+    let dir = tempfile::tempdir().unwrap();
+    let o = dir.path().join("x");
+    let repo = concat!(env!("CARGO_MANIFEST_DIR"), "/../config/default.toml");
+    let run = sea(&["sim", "--out", o.to_str().unwrap(), "--config", repo, "--duration", "0.1"]);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+}
