@@ -17,12 +17,7 @@ fn spring(model: &NominalModel, x: &State) -> (f64, f64) {
 
 /// Output of a baseline: no flat output, the reference state is the measured one.
 fn output(x: &State, u_nm: f64, saturated: bool) -> ControlOutput {
-    ControlOutput {
-        u_nm,
-        y_rad: x.q2_rad,
-        x_ref: [x.q1_rad, x.dq1_rad_s, x.q2_rad, x.dq2_rad_s],
-        saturated,
-    }
+    ControlOutput { u_nm, y_rad: x.q2_rad, x_ref: [x.q1_rad, x.dq1_rad_s, x.q2_rad, x.dq2_rad_s], saturated }
 }
 
 /// An integrator that stops integrating while the output it feeds is clipped
@@ -132,7 +127,8 @@ impl ForceController for Cascade {
         let (f, _) = spring(&self.model, x);
         let e = r.f_nm - f;
         let fi = self.force_integral.candidate(e, self.period_s);
-        let w_ref = x.dq2_rad_s + r.df_nm_s / self.model.k_nm_per_rad
+        let w_ref = x.dq2_rad_s
+            + r.df_nm_s / self.model.k_nm_per_rad
             + g.force_kp_rad_per_nms * e
             + g.force_ki_rad_per_nms2 * fi;
         let ev = w_ref - x.dq1_rad_s;

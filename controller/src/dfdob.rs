@@ -3,8 +3,8 @@
 use nalgebra::{DMatrix, Matrix2, RowVector4, Vector2, Vector4};
 use sea_core::config::GainDesign;
 use sea_core::discretize::sample;
-use sea_core::poles::{continuous_gains, discrete_gains};
 use sea_core::model::DisturbanceTorques;
+use sea_core::poles::{continuous_gains, discrete_gains};
 use sea_core::{ForceRef, ModelError, NominalModel, State};
 
 use crate::{check_input, limit, ControlError, ControlInput, ControlOutput, ForceController};

@@ -75,7 +75,9 @@ impl AnyController {
         let t = config.timing.sample_period_s;
         let m = &config.nominal;
         Ok(match c.kind {
-            ControllerKind::Dfdob => Self::DfDob(DfDob::new(m, t, &c.poles_rad_s, c.gain_design, c.u_max_nm, c.zoh_compensation)?),
+            ControllerKind::Dfdob => {
+                Self::DfDob(DfDob::new(m, t, &c.poles_rad_s, c.gain_design, c.u_max_nm, c.zoh_compensation)?)
+            }
             ControllerKind::Pid => Self::Pid(Pid::new(m, t, c.pid, c.u_max_nm)),
             ControllerKind::Cascade => Self::Cascade(Cascade::new(m, t, c.cascade, c.u_max_nm)),
             ControllerKind::Vdob => Self::VelocityDob(VelocityDob::new(m, t, c.vdob, c.u_max_nm)),

@@ -194,7 +194,11 @@ impl SimPlant {
             }
         }
         self.time_s += self.period_s;
-        Applied { u_nm: after.u_nm, clipped: before.clipped || after.clipped, rejected: before.rejected || after.rejected }
+        Applied {
+            u_nm: after.u_nm,
+            clipped: before.clipped || after.clipped,
+            rejected: before.rejected || after.rejected,
+        }
     }
 
     fn sanitise(&mut self, u_nm: f64) -> Applied {

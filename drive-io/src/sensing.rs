@@ -110,8 +110,14 @@ mod tests {
     fn noise_is_seeded_and_reproducible() {
         let c = Config::default().plant.encoder;
         let truth = State { q1_rad: 0.1, ..State::default() };
-        let a: Vec<_> = { let mut s = Sensors::new(&c, 5e-4); (0..50).map(|_| s.measure(&truth).q1_rad).collect() };
-        let b: Vec<_> = { let mut s = Sensors::new(&c, 5e-4); (0..50).map(|_| s.measure(&truth).q1_rad).collect() };
+        let a: Vec<_> = {
+            let mut s = Sensors::new(&c, 5e-4);
+            (0..50).map(|_| s.measure(&truth).q1_rad).collect()
+        };
+        let b: Vec<_> = {
+            let mut s = Sensors::new(&c, 5e-4);
+            (0..50).map(|_| s.measure(&truth).q1_rad).collect()
+        };
         assert_eq!(a, b);
         assert!(a.iter().any(|&q| q != a[0]), "noise should move the reading");
     }

@@ -1,4 +1,6 @@
 //! Observer tests against a finely integrated nominal plant with known disturbances.
+// Channel loops index several vectors at once; an index reads best there.
+#![allow(clippy::needless_range_loop)]
 
 use super::*;
 use sea_core::Config;
@@ -102,7 +104,12 @@ fn run_polynomial(g: f64, p: [Vector4<f64>; 3], seconds: f64) -> Vec<(f64, Estim
     run_polynomial_with(g, StateHold::Foh, p, seconds)
 }
 
-fn run_polynomial_with(g: f64, hold: StateHold, p: [Vector4<f64>; 3], seconds: f64) -> Vec<(f64, Estimate, [Vector4<f64>; 3])> {
+fn run_polynomial_with(
+    g: f64,
+    hold: StateHold,
+    p: [Vector4<f64>; 3],
+    seconds: f64,
+) -> Vec<(f64, Estimate, [Vector4<f64>; 3])> {
     let m = NominalModel::default();
     let a = m.a();
     let mut dob = DisturbanceObserver::new(&m, T, &config(g, hold)).unwrap();
@@ -144,7 +151,11 @@ fn converges_to_constant_disturbances_at_the_designed_rate_in_every_channel() {
             for ch in 0..4 {
                 let d = truth[0][ch];
                 let want = d * (1.0 - step_error(g, *t));
-                assert!((est.dis[ch] - want).abs() <= 1e-9 * d.abs().max(1.0), "g {g} ch {ch} t {t}: {} vs {want}", est.dis[ch]);
+                assert!(
+                    (est.dis[ch] - want).abs() <= 1e-9 * d.abs().max(1.0),
+                    "g {g} ch {ch} t {t}: {} vs {want}",
+                    est.dis[ch]
+                );
             }
         }
     }
@@ -176,7 +187,8 @@ fn tracks_parabolas_and_their_derivatives_in_every_channel() {
         let mut worst = [0.0_f64; 3];
         for (_, est, truth) in trace.iter().filter(|(t, _, _)| *t >= 0.03) {
             for ch in 0..4 {
-                let pairs = [(est.dis[ch], truth[0][ch]), (est.dis_dot[ch], truth[1][ch]), (est.dis_ddot[ch], truth[2][ch])];
+                let pairs =
+                    [(est.dis[ch], truth[0][ch]), (est.dis_dot[ch], truth[1][ch]), (est.dis_ddot[ch], truth[2][ch])];
                 for (i, (e, w)) in pairs.iter().enumerate() {
                     worst[i] = worst[i].max((e - w).abs() / w.abs().max(1.0));
                 }
@@ -200,7 +212,12 @@ fn tracks_a_parabolic_disturbance_on_the_moving_plant_in_every_channel() {
             [unit(ch) * (c0 + c1 * t + c2 * t * t), unit(ch) * (c1 + 2.0 * c2 * t), unit(ch) * (2.0 * c2)]
         });
         for (t, est, truth) in trace.iter().filter(|(t, _, _)| *t > 0.03) {
-            assert!((est.dis[ch] - truth[0][ch]).abs() < floor(ch), "ch {ch} t {t} dis {} vs {}", est.dis[ch], truth[0][ch]);
+            assert!(
+                (est.dis[ch] - truth[0][ch]).abs() < floor(ch),
+                "ch {ch} t {t} dis {} vs {}",
+                est.dis[ch],
+                truth[0][ch]
+            );
         }
         let (_, last, _) = trace.last().unwrap();
         for other in (0..4).filter(|&o| o != ch) {
@@ -307,7 +324,3 @@ proptest::proptest! {
         proptest::prop_assert!(model.error_dynamics_radius() < 1.0, "model {}", model.error_dynamics_radius());
     }
 }
-
-
-
-

@@ -31,6 +31,28 @@ pub struct Config {
     pub plant: PlantConfig,
     /// The force reference.
     pub scenario: ScenarioConfig,
+    /// Safety limits (latched trips, safe state = zero torque).
+    pub supervisor: SupervisorConfig,
+}
+
+/// Safety limits the supervisor rules check every cycle.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SupervisorConfig {
+    /// Check the limits at all (off only for idealised verification runs).
+    pub enabled: bool,
+    /// Largest allowed |torque command|, N m.
+    pub torque_max_nm: f64,
+    /// Largest allowed |q1 - q2| (measured), rad.
+    pub deflection_max_rad: f64,
+    /// Largest allowed |q2'| (measured), rad/s.
+    pub link_speed_max_rad_s: f64,
+    /// Lowest allowed link angle, rad.
+    pub link_position_min_rad: f64,
+    /// Highest allowed link angle, rad.
+    pub link_position_max_rad: f64,
+    /// Largest plausible |d1^| or |d2^|, N m.
+    pub disturbance_max_nm: f64,
 }
 
 /// Sampling.
@@ -373,7 +395,12 @@ impl Config {
         check("observer.max_gt", o.max_gt, o.max_gt > 0.0 && o.max_gt <= 10.0, "> 0 and <= 10")?;
         let gmax = o.max_bandwidth_rad_s(t);
         let g = o.bandwidth_rad_s;
-        check("observer.bandwidth_rad_s", g, g > 0.0 && g <= gmax, &format!("> 0 and <= {gmax} rad/s (observer.max_gt / T)"))?;
+        check(
+            "observer.bandwidth_rad_s",
+            g,
+            g > 0.0 && g <= gmax,
+            &format!("> 0 and <= {gmax} rad/s (observer.max_gt / T)"),
+        )?;
 
         let c = &self.controller;
         let pmax = 1.0 / t;
@@ -394,7 +421,12 @@ impl Config {
         non_negative("controller.vdob.force_ki_rad_per_nms2", c.vdob.force_ki_rad_per_nms2)?;
         let wmax = 1.0 / t;
         let vb = c.vdob.velocity_bandwidth_rad_s;
-        check("controller.vdob.velocity_bandwidth_rad_s", vb, vb >= 0.0 && vb <= wmax, &format!(">= 0 and <= {wmax} rad/s"))?;
+        check(
+            "controller.vdob.velocity_bandwidth_rad_s",
+            vb,
+            vb >= 0.0 && vb <= wmax,
+            &format!(">= 0 and <= {wmax} rad/s"),
+        )?;
         let db = c.vdob.dob_bandwidth_rad_s;
         check("controller.vdob.dob_bandwidth_rad_s", db, db > 0.0 && db <= wmax, &format!("> 0 and <= {wmax} rad/s"))?;
 
@@ -409,7 +441,12 @@ impl Config {
         let h = t / p.substeps.max(1) as f64;
         let eps_min = h * p.breakaway_nm.max(p.coulomb_nm) / (2.7 * p.model.m1_kgm2);
         let eps = p.friction_smoothing_rad_s;
-        check("plant.friction_smoothing_rad_s", eps, eps >= eps_min, &format!(">= {eps_min:.4} rad/s for a stable RK4 at these substeps (or raise plant.substeps)"))?;
+        check(
+            "plant.friction_smoothing_rad_s",
+            eps,
+            eps >= eps_min,
+            &format!(">= {eps_min:.4} rad/s for a stable RK4 at these substeps (or raise plant.substeps)"),
+        )?;
         non_negative("plant.backlash_rad", p.backlash_rad)?;
         positive("plant.tau_max_nm", p.tau_max_nm)?;
         let s = p.substeps as f64;
@@ -427,11 +464,32 @@ impl Config {
         let env = &p.environment;
         finite("plant.environment.sponge_q2_rad", env.sponge_q2_rad)?;
         finite("plant.environment.metal_q2_rad", env.metal_q2_rad)?;
-        ordered("plant.environment.sponge_q2_rad", env.sponge_q2_rad, "plant.environment.metal_q2_rad", env.metal_q2_rad, false)?;
+        ordered(
+            "plant.environment.sponge_q2_rad",
+            env.sponge_q2_rad,
+            "plant.environment.metal_q2_rad",
+            env.metal_q2_rad,
+            false,
+        )?;
         non_negative("plant.environment.sponge_stiffness_nm_per_rad", env.sponge_stiffness_nm_per_rad)?;
         non_negative("plant.environment.sponge_damping_nms_per_rad", env.sponge_damping_nms_per_rad)?;
         non_negative("plant.environment.metal_stiffness_nm_per_rad", env.metal_stiffness_nm_per_rad)?;
         non_negative("plant.environment.metal_damping_nms_per_rad", env.metal_damping_nms_per_rad)?;
+
+        let sv = &self.supervisor;
+        positive("supervisor.torque_max_nm", sv.torque_max_nm)?;
+        positive("supervisor.deflection_max_rad", sv.deflection_max_rad)?;
+        positive("supervisor.link_speed_max_rad_s", sv.link_speed_max_rad_s)?;
+        finite("supervisor.link_position_min_rad", sv.link_position_min_rad)?;
+        finite("supervisor.link_position_max_rad", sv.link_position_max_rad)?;
+        ordered(
+            "supervisor.link_position_min_rad",
+            sv.link_position_min_rad,
+            "supervisor.link_position_max_rad",
+            sv.link_position_max_rad,
+            false,
+        )?;
+        positive("supervisor.disturbance_max_nm", sv.disturbance_max_nm)?;
 
         let sc = &self.scenario;
         let d = sc.duration_s;

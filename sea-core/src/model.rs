@@ -23,13 +23,7 @@ pub struct NominalModel {
 impl Default for NominalModel {
     /// The laboratory actuator of CONTROL.md section 1.
     fn default() -> Self {
-        Self {
-            m1_kgm2: 2.2e-6,
-            m2_kgm2: 4.0e-6,
-            k_nm_per_rad: 0.14,
-            b1_nms_per_rad: 1.18e-4,
-            b2_nms_per_rad: 9.85e-5,
-        }
+        Self { m1_kgm2: 2.2e-6, m2_kgm2: 4.0e-6, k_nm_per_rad: 0.14, b1_nms_per_rad: 1.18e-4, b2_nms_per_rad: 9.85e-5 }
     }
 }
 
@@ -39,10 +33,22 @@ impl NominalModel {
         let (m1, m2, k) = (self.m1_kgm2, self.m2_kgm2, self.k_nm_per_rad);
         let (b1, b2) = (self.b1_nms_per_rad, self.b2_nms_per_rad);
         Matrix4::new(
-            0.0, 1.0, 0.0, 0.0, //
-            -k / m1, -b1 / m1, k / m1, 0.0, //
-            0.0, 0.0, 0.0, 1.0, //
-            k / m2, 0.0, -k / m2, -b2 / m2,
+            0.0,
+            1.0,
+            0.0,
+            0.0, //
+            -k / m1,
+            -b1 / m1,
+            k / m1,
+            0.0, //
+            0.0,
+            0.0,
+            0.0,
+            1.0, //
+            k / m2,
+            0.0,
+            -k / m2,
+            -b2 / m2,
         )
     }
 

@@ -16,11 +16,7 @@ pub fn continuous_gains(model: &NominalModel, poles: &[f64; 4]) -> Result<RowVec
 
 /// Discrete-time design on the zero-order-hold model `(Φ, Γ)` at period
 /// `period_s`: `K` such that `Φ - Γ K` has the poles `z = exp(p T)`.
-pub fn discrete_gains(
-    model: &NominalModel,
-    poles: &[f64; 4],
-    period_s: f64,
-) -> Result<RowVector4<f64>, ModelError> {
+pub fn discrete_gains(model: &NominalModel, poles: &[f64; 4], period_s: f64) -> Result<RowVector4<f64>, ModelError> {
     check_stable(poles)?;
     let (phi, gamma) = zoh_model(model, period_s);
     ackermann(&phi, &gamma, &poles.map(|p| (p * period_s).exp()))
@@ -51,11 +47,7 @@ pub fn monic_coefficients(roots: &[f64; 4]) -> [f64; 4] {
 /// Ackermann's formula: the `K` that gives `A - B K` the characteristic
 /// polynomial with the given roots. Works for continuous (s-plane) and
 /// discrete (z-plane, with `Φ`, `Γ`) pairs alike; the roots are not checked.
-pub fn ackermann(
-    a: &Matrix4<f64>,
-    b: &Vector4<f64>,
-    roots: &[f64; 4],
-) -> Result<RowVector4<f64>, ModelError> {
+pub fn ackermann(a: &Matrix4<f64>, b: &Vector4<f64>, roots: &[f64; 4]) -> Result<RowVector4<f64>, ModelError> {
     // Scale time so that the matrix powers stay well conditioned:
     // (A/w) - (B/w) K has the roots r/w, and K is unchanged.
     let w = roots.iter().fold(1.0_f64, |acc, r| acc.max(r.abs()));
@@ -131,7 +123,8 @@ mod tests {
     #[test]
     fn continuous_closed_loop_has_the_requested_poles() {
         let model = NominalModel::default();
-        for poles in [[-75.0, -75.0, -100.0, -100.0], [-120.0, -120.0, -125.0, -125.0], [-50.0, -80.0, -300.0, -900.0]] {
+        for poles in [[-75.0, -75.0, -100.0, -100.0], [-120.0, -120.0, -125.0, -125.0], [-50.0, -80.0, -300.0, -900.0]]
+        {
             let k = continuous_gains(&model, &poles).unwrap();
             let acl = model.a() - model.b() * k;
             // Characteristic polynomial coefficients are the well-conditioned check.

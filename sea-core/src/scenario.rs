@@ -111,9 +111,7 @@ impl Scenario {
     /// Step instants and target levels (N m); empty for non-step scenarios.
     pub fn step_edges(&self) -> Vec<(f64, f64)> {
         match self {
-            Scenario::Steps(s) => {
-                s.levels_nm.iter().enumerate().map(|(i, &l)| (i as f64 * s.hold_s, l)).collect()
-            }
+            Scenario::Steps(s) => s.levels_nm.iter().enumerate().map(|(i, &l)| (i as f64 * s.hold_s, l)).collect(),
             _ => Vec::new(),
         }
     }
@@ -130,8 +128,7 @@ impl Scenario {
             Scenario::Chirp(c) => {
                 let tc = t.min(c.sweep_s);
                 let rate = (c.f1_hz - c.f0_hz) / c.sweep_s;
-                let phase = 2.0 * PI * (c.f0_hz * tc + 0.5 * rate * tc * tc)
-                    + 2.0 * PI * c.f1_hz * (t - tc);
+                let phase = 2.0 * PI * (c.f0_hz * tc + 0.5 * rate * tc * tc) + 2.0 * PI * c.f1_hz * (t - tc);
                 let (dphase, ddphase) = if t < c.sweep_s {
                     (2.0 * PI * (c.f0_hz + rate * t), 2.0 * PI * rate)
                 } else {

@@ -55,7 +55,11 @@ fn recorded_inputs(config: &Config, n: usize) -> Vec<(State, f64, f64)> {
     (0..n)
         .map(|_| {
             let s = h.cycle();
-            (State { q1_rad: s.q1_rad, dq1_rad_s: s.dq1_rad_s, q2_rad: s.q2_rad, dq2_rad_s: s.dq2_rad_s }, s.u_nm, s.t_s)
+            (
+                State { q1_rad: s.q1_rad, dq1_rad_s: s.dq1_rad_s, q2_rad: s.q2_rad, dq2_rad_s: s.dq2_rad_s },
+                s.u_nm,
+                s.t_s,
+            )
         })
         .collect()
 }
@@ -90,7 +94,13 @@ pub fn core(config: &Config, batches: usize) -> anyhow::Result<CoreBench> {
         }
         both.push(start.elapsed().as_nanos() as f64 / steps as f64);
     }
-    Ok(CoreBench { observer_ns: median(o), controller_ns: median(c), observer_plus_controller_ns: median(both), steps_per_batch: steps, batches })
+    Ok(CoreBench {
+        observer_ns: median(o),
+        controller_ns: median(c),
+        observer_plus_controller_ns: median(both),
+        steps_per_batch: steps,
+        batches,
+    })
 }
 
 /// Time whole in-process closed-loop runs (no trace kept beyond the harness's own).

@@ -240,6 +240,9 @@ fn sim(args: &SimArgs) -> anyhow::Result<()> {
     let run = crate::run::run(&config)?;
     crate::run::write_run(&args.out, &config, &run).with_context(|| format!("writing {}", args.out.display()))?;
     let m = &run.summary.metrics;
+    if let Some(t) = &run.summary.trip {
+        println!("supervisor tripped at t = {:.4} s: {} (safe state from then on)", t.t_s, t.reason);
+    }
     println!(
         "{} / {}: rms error {:.4} mN m, max error {:.4} mN m, u noise {:.4} mN m -> {}",
         run.summary.controller,
@@ -255,7 +258,11 @@ fn sim(args: &SimArgs) -> anyhow::Result<()> {
 fn bench(args: &BenchArgs) -> anyhow::Result<()> {
     let cpu = std::fs::read_to_string("/proc/cpuinfo")
         .ok()
-        .and_then(|s| s.lines().find(|l| l.starts_with("model name")).map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string()))
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("model name"))
+                .map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string())
+        })
         .unwrap_or_else(|| "unknown CPU".into());
     match &args.which {
         BenchKind::Core { run } => {
@@ -263,8 +270,14 @@ fn bench(args: &BenchArgs) -> anyhow::Result<()> {
             if args.json {
                 println!("{}", serde_json::to_string(&b)?);
             } else {
-                println!("machine: {cpu}, {} threads", std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));
-                println!("observer update          {:8.1} ns (median of {} batches of {})", b.observer_ns, b.batches, b.steps_per_batch);
+                println!(
+                    "machine: {cpu}, {} threads",
+                    std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
+                );
+                println!(
+                    "observer update          {:8.1} ns (median of {} batches of {})",
+                    b.observer_ns, b.batches, b.steps_per_batch
+                );
                 println!("controller step (dfdob)  {:8.1} ns", b.controller_ns);
                 println!("observer + controller    {:8.1} ns", b.observer_plus_controller_ns);
             }
@@ -306,7 +319,13 @@ fn tune(args: &TuneArgs) -> anyhow::Result<()> {
     for kind in kinds {
         let start = std::time::Instant::now();
         let t = crate::tune::tune(&base, kind, args.points as usize)?;
-        eprintln!("{}: objective {:.4} after {} candidates in {:.1} s", kind.name(), t.objective, t.evaluated, start.elapsed().as_secs_f64());
+        eprintln!(
+            "{}: objective {:.4} after {} candidates in {:.1} s",
+            kind.name(),
+            t.objective,
+            t.evaluated,
+            start.elapsed().as_secs_f64()
+        );
         tuned.push(t);
     }
     let text = crate::tune::baselines_toml(&base, &tuned);
@@ -328,13 +347,19 @@ pub fn main() -> ExitCode {
         Ok(c) => c,
         Err(e) => {
             use clap::error::ErrorKind;
-            if matches!(e.kind(), ErrorKind::DisplayHelp | ErrorKind::DisplayVersion | ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand) {
+            if matches!(
+                e.kind(),
+                ErrorKind::DisplayHelp
+                    | ErrorKind::DisplayVersion
+                    | ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand
+            ) {
                 let _ = e.print();
                 return ExitCode::SUCCESS;
             }
-            // One line: clap's first line names the problem.
+            // One line: clap's first paragraph names the problem (usage and hints follow).
             let text = e.render().to_string();
-            eprintln!("{}", text.lines().next().unwrap_or("error: invalid arguments"));
+            let first: Vec<&str> = text.lines().take_while(|l| !l.trim().is_empty()).map(str::trim).collect();
+            eprintln!("{}", if first.is_empty() { "error: invalid arguments".to_string() } else { first.join(" ") });
             return ExitCode::from(2);
         }
     };
@@ -343,7 +368,9 @@ pub fn main() -> ExitCode {
         Command::Gains(a) => gains(a),
         Command::Sim(a) => sim(a),
         Command::Tune(a) => tune(a),
-        Command::Experiment(ExperimentArgs { which: ExperimentKind::Paper { out, config } }) => experiment_paper(out, config),
+        Command::Experiment(ExperimentArgs { which: ExperimentKind::Paper { out, config } }) => {
+            experiment_paper(out, config)
+        }
         Command::Bench(a) => bench(a),
     };
     match result {

@@ -30,7 +30,9 @@ struct Contender {
 fn contenders(gs: &[f64]) -> Vec<Contender> {
     let mut v: Vec<Contender> =
         gs.iter().map(|&g| Contender { label: format!("DF+DOb g={g}"), kind: ControllerKind::Dfdob, g }).collect();
-    for (kind, label) in [(ControllerKind::Pid, "PID+FF"), (ControllerKind::Cascade, "cascade"), (ControllerKind::Vdob, "velocity DOb")] {
+    for (kind, label) in
+        [(ControllerKind::Pid, "PID+FF"), (ControllerKind::Cascade, "cascade"), (ControllerKind::Vdob, "velocity DOb")]
+    {
         v.push(Contender { label: label.into(), kind, g: gs[0] });
     }
     v
@@ -53,7 +55,12 @@ const PERTURBATIONS: &[Perturbation] = &[
     Perturbation { name: "noise x4", sets: &["plant.encoder.noise_std_rad=8e-5"] },
     Perturbation {
         name: "combined",
-        sets: &["plant.model.m2_kgm2=6.0e-6", "plant.model.k_nm_per_rad=0.112", "plant.coulomb_nm=0.0005", "plant.breakaway_nm=0.0008"],
+        sets: &[
+            "plant.model.m2_kgm2=6.0e-6",
+            "plant.model.k_nm_per_rad=0.112",
+            "plant.coulomb_nm=0.0005",
+            "plant.breakaway_nm=0.0008",
+        ],
     },
 ];
 
@@ -77,7 +84,13 @@ pub struct ResultRow {
     pub summary: RunSummary,
 }
 
-fn configure(base: &Config, scenario: ScenarioName, poles: [f64; 4], c: &Contender, sets: &[&str]) -> anyhow::Result<Config> {
+fn configure(
+    base: &Config,
+    scenario: ScenarioName,
+    poles: [f64; 4],
+    c: &Contender,
+    sets: &[&str],
+) -> anyhow::Result<Config> {
     let mut cfg = base.with_sets(&sets.iter().map(|s| s.to_string()).collect::<Vec<_>>())?;
     cfg.scenario.name = scenario;
     cfg.controller.kind = c.kind;
@@ -140,7 +153,12 @@ pub fn paper(base: &Config, dir: &Path) -> anyhow::Result<Results> {
             opt_ms(m.settling_time_max_s),
             mnm(m.u_noise_rms_nm)
         );
-        rows.push(ResultRow { section: "regulation".into(), case: "steps".into(), controller: c.label.clone(), summary: r.summary.clone() });
+        rows.push(ResultRow {
+            section: "regulation".into(),
+            case: "steps".into(),
+            controller: c.label.clone(),
+            summary: r.summary.clone(),
+        });
     }
     let trace_of = |runs: &[(Contender, Run)], i: usize| runs[i].1.trace.clone();
     let (df_hi, df_lo) = (trace_of(&reg_runs, 0), trace_of(&reg_runs, 1));
@@ -161,7 +179,11 @@ pub fn paper(base: &Config, dir: &Path) -> anyhow::Result<Results> {
         "t [s]",
         "torque [mN m]",
         &[
-            Series { label: "contact torque (true)", points: points(&df_hi, |s| s.f_ext_nm * 1e3), color: colors::REFERENCE },
+            Series {
+                label: "contact torque (true)",
+                points: points(&df_hi, |s| s.f_ext_nm * 1e3),
+                color: colors::REFERENCE,
+            },
             Series { label: "d2^ g=1000", points: points(&df_hi, |s| s.d2_hat_nm * 1e3), color: colors::A },
             Series { label: "d2^ g=100", points: points(&df_lo, |s| s.d2_hat_nm * 1e3), color: colors::B },
         ],
@@ -171,7 +193,9 @@ pub fn paper(base: &Config, dir: &Path) -> anyhow::Result<Results> {
         md,
         "The link meets the sponge from the first step and the metal stop from about {:.0} mN m on; \
          d2^ follows the contact torque, faster and noisier at g = 1000 rad/s.\n",
-        base.plant.environment.sponge_stiffness_nm_per_rad * (base.plant.environment.metal_q2_rad - base.plant.environment.sponge_q2_rad) * 1e3
+        base.plant.environment.sponge_stiffness_nm_per_rad
+            * (base.plant.environment.metal_q2_rad - base.plant.environment.sponge_q2_rad)
+            * 1e3
     );
 
     // 2. Tracking
@@ -198,7 +222,12 @@ pub fn paper(base: &Config, dir: &Path) -> anyhow::Result<Results> {
                 mnm(m.u_noise_rms_nm),
                 m.flat_output_range_rad
             );
-            rows.push(ResultRow { section: "tracking".into(), case: format!("sine {f} Hz"), controller: c.label.clone(), summary: r.summary.clone() });
+            rows.push(ResultRow {
+                section: "tracking".into(),
+                case: format!("sine {f} Hz"),
+                controller: c.label.clone(),
+                summary: r.summary.clone(),
+            });
         }
         let (hi, lo) = (trace_of(&runs, 0), trace_of(&runs, 1));
         let tail = |t: &[crate::harness::Sample]| -> Vec<crate::harness::Sample> {
@@ -216,7 +245,11 @@ pub fn paper(base: &Config, dir: &Path) -> anyhow::Result<Results> {
             let file = format!("tracking_{f}hz_{name}.png");
             let mut series = Vec::new();
             if name == "force" {
-                series.push(Series { label: "F_des", points: points(&hi, |s| s.f_des_nm * 1e3), color: colors::REFERENCE });
+                series.push(Series {
+                    label: "F_des",
+                    points: points(&hi, |s| s.f_des_nm * 1e3),
+                    color: colors::REFERENCE,
+                });
             }
             series.push(Series { label: "g=1000", points: points(&hi, f_of), color: colors::A });
             series.push(Series { label: "g=100", points: points(&lo, f_of), color: colors::B });
@@ -257,9 +290,22 @@ pub fn paper(base: &Config, dir: &Path) -> anyhow::Result<Results> {
                 if i == 0 {
                     reference = e;
                 }
-                let stable = if r.summary.metrics.stable { "" } else { " (unstable)" };
-                cells.push(if i == 0 { format!("{}{stable}", mnm(e)) } else { format!("{} ({:.1}x){stable}", mnm(e), e / reference) });
-                rows.push(ResultRow { section: "robustness".into(), case: format!("{title}: {}", p.name), controller: c.label.clone(), summary: r.summary });
+                let stable = match (&r.summary.trip, r.summary.metrics.stable) {
+                    (Some(_), _) => " (tripped)",
+                    (None, false) => " (unstable)",
+                    (None, true) => "",
+                };
+                cells.push(if i == 0 {
+                    format!("{}{stable}", mnm(e))
+                } else {
+                    format!("{} ({:.1}x){stable}", mnm(e), e / reference)
+                });
+                rows.push(ResultRow {
+                    section: "robustness".into(),
+                    case: format!("{title}: {}", p.name),
+                    controller: c.label.clone(),
+                    summary: r.summary,
+                });
             }
             let _ = writeln!(md, "| {} | {} |", p.name, cells.join(" | "));
         }
@@ -267,6 +313,7 @@ pub fn paper(base: &Config, dir: &Path) -> anyhow::Result<Results> {
     }
     fs::write(dir.join("report.md"), md).context("writing report.md")?;
     let results = Results { runs: rows };
-    fs::write(dir.join("results.json"), serde_json::to_string_pretty(&results)? + "\n").context("writing results.json")?;
+    fs::write(dir.join("results.json"), serde_json::to_string_pretty(&results)? + "\n")
+        .context("writing results.json")?;
     Ok(results)
 }

@@ -44,6 +44,8 @@ pub struct Sample {
     pub saturated: bool,
     /// The controller refused its input this cycle (zero torque was applied).
     pub fault: bool,
+    /// The supervisor's latch is tripped (safe state: zero torque).
+    pub tripped: bool,
 }
 
 /// The closed loop assembled from a validated config.
@@ -54,6 +56,8 @@ pub struct Harness {
     plant: SimPlant,
     observer: DisturbanceObserver,
     controller: AnyController,
+    supervisor: supervisor::Latch,
+    trip_time_s: Option<f64>,
     u_prev_nm: f64,
     k: u64,
 }
@@ -79,6 +83,8 @@ impl Harness {
             plant: SimPlant::new(&config.plant, t),
             observer: DisturbanceObserver::new(&config.nominal, t, &config.observer)?,
             controller: AnyController::from_config(config)?,
+            supervisor: supervisor::Latch::default(),
+            trip_time_s: None,
             u_prev_nm: 0.0,
             k: 0,
         })
@@ -134,7 +140,12 @@ impl Harness {
             Ok(o) => (o.u_nm, o.y_rad, o.saturated, false),
             Err(_) => (0.0, f64::NAN, false, true),
         };
-        let applied = self.plant.step(u_cmd);
+        let check = supervisor::Inputs { x, u_nm: u_cmd, disturbance };
+        let tripped = self.supervisor.update(&self.config.supervisor, &check).is_some();
+        if tripped && self.trip_time_s.is_none() {
+            self.trip_time_s = Some(t);
+        }
+        let applied = self.plant.step(if tripped { 0.0 } else { u_cmd });
         self.u_prev_nm = applied.u_nm;
         self.k += 1;
         let d = disturbance.unwrap_or_default();
@@ -154,7 +165,13 @@ impl Harness {
             f_meas_nm: self.config.nominal.spring_torque_nm(&x),
             saturated,
             fault: fault || applied.rejected,
+            tripped,
         }
+    }
+
+    /// The supervisor's latched trip and when it happened, if any.
+    pub fn trip(&self) -> Option<(f64, supervisor::Trip)> {
+        self.supervisor.trip().zip(self.trip_time_s).map(|(t, at)| (at, t))
     }
 
     /// Run the whole configured duration and collect every sample.

@@ -82,7 +82,8 @@ pub fn summarize(trace: &[Sample], scenario: &Scenario, period_s: f64, k_nominal
     let err = |s: &Sample| s.f_des_nm - s.f_spring_nm;
     let hp = high_pass(trace.iter().map(|s| s.u_nm), period_s);
     let hp_window = trace.iter().zip(&hp).filter(|(s, _)| s.t_s >= start - 1e-12).map(|(_, h)| *h);
-    let (ymin, ymax) = window.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), s| (a.min(s.y_rad), b.max(s.y_rad)));
+    let (ymin, ymax) =
+        window.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), s| (a.min(s.y_rad), b.max(s.y_rad)));
     let max_error_nm = window.iter().map(|s| err(s).abs()).fold(0.0, f64::max);
     let finite = trace.iter().all(|s| s.f_spring_nm.is_finite() && s.u_nm.is_finite() && s.q2_rad.is_finite());
     let f_scale = window.iter().map(|s| s.f_des_nm.abs()).fold(1e-3, f64::max);
@@ -101,9 +102,12 @@ pub fn summarize(trace: &[Sample], scenario: &Scenario, period_s: f64, k_nominal
         u_max_abs_nm: window.iter().map(|s| s.u_nm.abs()).fold(0.0, f64::max),
         saturated_fraction: window.iter().filter(|s| s.saturated).count() as f64 / window.len().max(1) as f64,
         flat_output_range_rad: if ymax >= ymin { ymax - ymin } else { 0.0 },
-        steady_state_error_nm: is_steps.then(|| steps.iter().map(|s| s.steady_state_error_nm).sum::<f64>() / steps.len() as f64),
-        settling_time_mean_s: (is_steps && !settled.is_empty()).then(|| settled.iter().sum::<f64>() / settled.len() as f64),
-        settling_time_max_s: (is_steps && settled.len() == steps.len()).then(|| settled.iter().copied().fold(0.0, f64::max)),
+        steady_state_error_nm: is_steps
+            .then(|| steps.iter().map(|s| s.steady_state_error_nm).sum::<f64>() / steps.len() as f64),
+        settling_time_mean_s: (is_steps && !settled.is_empty())
+            .then(|| settled.iter().sum::<f64>() / settled.len() as f64),
+        settling_time_max_s: (is_steps && settled.len() == steps.len())
+            .then(|| settled.iter().copied().fold(0.0, f64::max)),
         steps,
         stable: finite && max_error_nm < 10.0 * f_scale,
     }
@@ -149,7 +153,8 @@ fn step_metrics(trace: &[Sample], scenario: &Scenario) -> Vec<StepMetrics> {
             Some(_) => None,
         };
         let tail_start = t0 + 0.8 * (t1 - t0);
-        let tail: Vec<f64> = hold.iter().filter(|s| s.t_s >= tail_start).map(|s| (s.f_spring_nm - level).abs()).collect();
+        let tail: Vec<f64> =
+            hold.iter().filter(|s| s.t_s >= tail_start).map(|s| (s.f_spring_nm - level).abs()).collect();
         let steady_state_error_nm = tail.iter().sum::<f64>() / tail.len().max(1) as f64;
         out.push(StepMetrics { t_s: t0, level_nm: level, settling_time_s, steady_state_error_nm });
     }

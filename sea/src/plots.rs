@@ -60,10 +60,13 @@ pub fn line_chart(path: &Path, title: &str, x_label: &str, y_label: &str, series
             y1 = y1.max(y);
         }
     }
-    if !(x0 < x1) {
+    if x0.is_infinite() {
+        (x0, y0, y1) = (0.0, 0.0, 0.0);
+    }
+    if x1 <= x0 || x1.is_infinite() {
         x1 = x0 + 1.0;
     }
-    if !(y0 < y1) {
+    if y1 <= y0 {
         y0 -= 1.0;
         y1 += 1.0;
     }
@@ -80,7 +83,10 @@ pub fn line_chart(path: &Path, title: &str, x_label: &str, y_label: &str, series
     for s in series {
         let color = s.color;
         chart
-            .draw_series(LineSeries::new(s.points.iter().copied().filter(|(x, y)| x.is_finite() && y.is_finite()), color.stroke_width(2)))?
+            .draw_series(LineSeries::new(
+                s.points.iter().copied().filter(|(x, y)| x.is_finite() && y.is_finite()),
+                color.stroke_width(2),
+            ))?
             .label(s.label)
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
     }

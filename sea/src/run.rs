@@ -27,9 +27,22 @@ pub struct RunSummary {
     pub poles_rad_s: [f64; 4],
     /// Simulated time, s.
     pub duration_s: f64,
+    /// The supervisor trip, if the run tripped (then the rest ran in the safe state).
+    pub trip: Option<TripSummary>,
     /// Metrics.
     #[serde(flatten)]
     pub metrics: Summary,
+}
+
+/// When and why the supervisor tripped.
+#[derive(Debug, Clone, Serialize)]
+pub struct TripSummary {
+    /// Time of the trip, s.
+    pub t_s: f64,
+    /// Reason code (see `supervisor::Trip::code`).
+    pub code: u16,
+    /// Reason in words.
+    pub reason: String,
 }
 
 /// A finished run: its samples and summary.
@@ -52,6 +65,7 @@ pub fn run(config: &Config) -> anyhow::Result<Run> {
         dob_bandwidth_rad_s: config.observer.bandwidth_rad_s,
         poles_rad_s: config.controller.poles_rad_s,
         duration_s: h.duration_s(),
+        trip: h.trip().map(|(t_s, trip)| TripSummary { t_s, code: trip.code(), reason: trip.to_string() }),
         metrics,
     };
     Ok(Run { trace, summary })
@@ -100,7 +114,11 @@ fn plot_run(dir: &Path, label: &str, trace: &[Sample]) -> anyhow::Result<()> {
         "t [s]",
         "torque [mN m]",
         &[
-            Series { label: "contact torque (true)", points: points(trace, |s| mnm(s.f_ext_nm)), color: colors::REFERENCE },
+            Series {
+                label: "contact torque (true)",
+                points: points(trace, |s| mnm(s.f_ext_nm)),
+                color: colors::REFERENCE,
+            },
             Series { label: "d2^", points: points(trace, |s| mnm(s.d2_hat_nm)), color: colors::B },
             Series { label: "d1^", points: points(trace, |s| mnm(s.d1_hat_nm)), color: colors::C },
         ],

@@ -8,7 +8,7 @@ use std::io::{self, BufRead, Write};
 use crate::harness::Sample;
 
 /// The header row (column order of every trace file).
-pub const HEADER: &str = "t_s,f_des_nm,f_spring_nm,u_nm,d1_hat_nm,d2_hat_nm,y_rad,q1_rad,q2_rad,dq1_rad_s,dq2_rad_s,f_ext_nm,f_meas_nm,saturated,fault";
+pub const HEADER: &str = "t_s,f_des_nm,f_spring_nm,u_nm,d1_hat_nm,d2_hat_nm,y_rad,q1_rad,q2_rad,dq1_rad_s,dq2_rad_s,f_ext_nm,f_meas_nm,saturated,fault,tripped";
 
 /// Write `samples` as CSV with the header.
 pub fn write_csv(mut out: impl Write, samples: &[Sample]) -> io::Result<()> {
@@ -16,7 +16,7 @@ pub fn write_csv(mut out: impl Write, samples: &[Sample]) -> io::Result<()> {
     for s in samples {
         writeln!(
             out,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             s.t_s,
             s.f_des_nm,
             s.f_spring_nm,
@@ -31,7 +31,8 @@ pub fn write_csv(mut out: impl Write, samples: &[Sample]) -> io::Result<()> {
             s.f_ext_nm,
             s.f_meas_nm,
             u8::from(s.saturated),
-            u8::from(s.fault)
+            u8::from(s.fault),
+            u8::from(s.tripped)
         )?;
     }
     Ok(())
@@ -39,7 +40,8 @@ pub fn write_csv(mut out: impl Write, samples: &[Sample]) -> io::Result<()> {
 
 /// Read a trace written by [`write_csv`].
 pub fn read_csv(input: impl BufRead) -> io::Result<Vec<Sample>> {
-    let bad = |line: usize, what: &str| io::Error::new(io::ErrorKind::InvalidData, format!("trace line {line}: {what}"));
+    let bad =
+        |line: usize, what: &str| io::Error::new(io::ErrorKind::InvalidData, format!("trace line {line}: {what}"));
     let mut lines = input.lines();
     match lines.next() {
         Some(Ok(h)) if h.trim() == HEADER => {}
@@ -48,9 +50,13 @@ pub fn read_csv(input: impl BufRead) -> io::Result<Vec<Sample>> {
     let mut out = Vec::new();
     for (i, line) in lines.enumerate() {
         let line = line?;
-        let v: Vec<f64> = line.split(',').map(|f| f.trim().parse::<f64>()).collect::<Result<_, _>>().map_err(|_| bad(i + 2, "not a number"))?;
-        if v.len() != 15 {
-            return Err(bad(i + 2, "expected 15 columns"));
+        let v: Vec<f64> = line
+            .split(',')
+            .map(|f| f.trim().parse::<f64>())
+            .collect::<Result<_, _>>()
+            .map_err(|_| bad(i + 2, "not a number"))?;
+        if v.len() != 16 {
+            return Err(bad(i + 2, "expected 16 columns"));
         }
         out.push(Sample {
             t_s: v[0],
@@ -68,6 +74,7 @@ pub fn read_csv(input: impl BufRead) -> io::Result<Vec<Sample>> {
             f_meas_nm: v[12],
             saturated: v[13] != 0.0,
             fault: v[14] != 0.0,
+            tripped: v[15] != 0.0,
         });
     }
     Ok(out)
@@ -79,7 +86,14 @@ mod tests {
 
     #[test]
     fn round_trip_is_bit_exact() {
-        let s = Sample { t_s: 0.1 + 0.2, f_des_nm: 1.0 / 3.0, u_nm: -1e-300, y_rad: f64::NAN, saturated: true, ..Sample::default() };
+        let s = Sample {
+            t_s: 0.1 + 0.2,
+            f_des_nm: 1.0 / 3.0,
+            u_nm: -1e-300,
+            y_rad: f64::NAN,
+            saturated: true,
+            ..Sample::default()
+        };
         let mut buf = Vec::new();
         write_csv(&mut buf, &[s]).unwrap();
         let back = read_csv(&buf[..]).unwrap();

@@ -31,15 +31,26 @@ fn sim_writes_trace_summary_and_figures() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("run");
     let o = sea(&[
-        "sim", "--scenario", "sine-5hz", "--controller", "dfdob", "--dob-bandwidth", "500", "--poles=-120,-120,-125,-125",
-        "--duration", "2", "--out", out.to_str().unwrap(),
+        "sim",
+        "--scenario",
+        "sine-5hz",
+        "--controller",
+        "dfdob",
+        "--dob-bandwidth",
+        "500",
+        "--poles=-120,-120,-125,-125",
+        "--duration",
+        "2",
+        "--out",
+        out.to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let csv = std::fs::read_to_string(out.join("trace.csv")).unwrap();
     let header = csv.lines().next().unwrap();
     assert!(header.starts_with("t_s,f_des_nm,f_spring_nm,u_nm,d1_hat_nm,d2_hat_nm,y_rad,q1_rad,q2_rad"), "{header}");
     assert_eq!(csv.lines().count(), 1 + 4000, "one row per control sample");
-    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     for key in ["rms_error_nm", "max_error_nm", "u_noise_rms_nm", "steady_state_error_nm", "settling_time_mean_s"] {
         assert!(summary.get(key).is_some(), "summary lacks {key}");
     }
@@ -56,7 +67,8 @@ fn steps_summary_has_settling_metrics() {
     let out = dir.path().join("steps");
     let o = sea(&["sim", "--scenario", "steps", "--out", out.to_str().unwrap()]);
     assert!(o.status.success());
-    let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     assert_eq!(s["steps"].as_array().unwrap().len(), 15);
     assert!(s["settling_time_max_s"].as_f64().unwrap() < 1.0);
 }
@@ -68,14 +80,26 @@ fn experiment_paper_writes_a_readable_report() {
     let o = sea(&["experiment", "paper", "--out", out.to_str().unwrap()]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();
-    for section in ["## 1. Regulation", "## 2. Tracking", "### 1 Hz", "### 5 Hz", "## 3. Robustness", "PID+FF", "cascade", "velocity DOb", "g=100", "g=1000"] {
+    for section in [
+        "## 1. Regulation",
+        "## 2. Tracking",
+        "### 1 Hz",
+        "### 5 Hz",
+        "## 3. Robustness",
+        "PID+FF",
+        "cascade",
+        "velocity DOb",
+        "g=100",
+        "g=1000",
+    ] {
         assert!(md.contains(section), "report lacks {section}");
     }
     for line in md.lines().filter(|l| l.starts_with("![")) {
         let file = line.split('(').nth(1).unwrap().trim_end_matches(')');
         assert!(Path::new(&out.join(file)).exists(), "{file} missing");
     }
-    let results: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("results.json")).unwrap()).unwrap();
+    let results: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("results.json")).unwrap()).unwrap();
     assert!(results["runs"].as_array().unwrap().len() >= 100);
 }
 

@@ -1,1 +1,250 @@
-//! placeholder
+//! Safety rules of the SEA stack as pure code: no clock, no I/O. Every cycle
+//! the measured state, the torque command and the disturbance estimate are
+//! checked against the limits of `[supervisor]`; the first violation trips a
+//! latch that only an operator reset clears, and only once every condition
+//! is clear again. The safe state is zero torque.
+
+use sea_core::config::SupervisorConfig;
+use sea_core::model::DisturbanceTorques;
+use sea_core::State;
+
+/// Why the supervisor tripped (values in SI units).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Trip {
+    /// A value was NaN or infinite.
+    NonFinite(&'static str),
+    /// |torque command| above the limit, N m.
+    Torque {
+        /// Commanded torque, N m.
+        value: f64,
+        /// Limit, N m.
+        limit: f64,
+    },
+    /// |q1 - q2| above the limit, rad.
+    Deflection {
+        /// Measured deflection, rad.
+        value: f64,
+        /// Limit, rad.
+        limit: f64,
+    },
+    /// |q2'| above the limit, rad/s.
+    LinkSpeed {
+        /// Measured link speed, rad/s.
+        value: f64,
+        /// Limit, rad/s.
+        limit: f64,
+    },
+    /// q2 outside [min, max], rad.
+    LinkPosition {
+        /// Measured link angle, rad.
+        value: f64,
+        /// Lower limit, rad.
+        min: f64,
+        /// Upper limit, rad.
+        max: f64,
+    },
+    /// |d1^| or |d2^| above the plausible bound, N m.
+    Disturbance {
+        /// The estimate, N m.
+        value: f64,
+        /// Bound, N m.
+        limit: f64,
+    },
+}
+
+impl Trip {
+    /// A stable numeric code per reason (for messages and records).
+    pub fn code(&self) -> u16 {
+        match self {
+            Trip::NonFinite(_) => 1,
+            Trip::Torque { .. } => 2,
+            Trip::Deflection { .. } => 3,
+            Trip::LinkSpeed { .. } => 4,
+            Trip::LinkPosition { .. } => 5,
+            Trip::Disturbance { .. } => 6,
+        }
+    }
+}
+
+impl std::fmt::Display for Trip {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Trip::NonFinite(what) => write!(f, "non-finite {what}"),
+            Trip::Torque { value, limit } => write!(f, "torque command {value:.4e} N m beyond ±{limit} N m"),
+            Trip::Deflection { value, limit } => write!(f, "spring deflection {value:.4e} rad beyond ±{limit} rad"),
+            Trip::LinkSpeed { value, limit } => write!(f, "link speed {value:.4e} rad/s beyond ±{limit} rad/s"),
+            Trip::LinkPosition { value, min, max } => {
+                write!(f, "link angle {value:.4e} rad outside [{min}, {max}] rad")
+            }
+            Trip::Disturbance { value, limit } => write!(f, "disturbance estimate {value:.4e} N m beyond ±{limit} N m"),
+        }
+    }
+}
+
+/// What one cycle is checked on.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Inputs {
+    /// Measured state.
+    pub x: State,
+    /// Torque command, N m.
+    pub u_nm: f64,
+    /// Disturbance estimate, if the observer delivered one.
+    pub disturbance: Option<DisturbanceTorques>,
+}
+
+/// The first limit `inputs` violate, if any.
+pub fn check(limits: &SupervisorConfig, inputs: &Inputs) -> Option<Trip> {
+    let x = &inputs.x;
+    if !x.is_finite() {
+        return Some(Trip::NonFinite("state"));
+    }
+    if !inputs.u_nm.is_finite() {
+        return Some(Trip::NonFinite("torque command"));
+    }
+    if inputs.u_nm.abs() > limits.torque_max_nm {
+        return Some(Trip::Torque { value: inputs.u_nm, limit: limits.torque_max_nm });
+    }
+    let deflection = x.q1_rad - x.q2_rad;
+    if deflection.abs() > limits.deflection_max_rad {
+        return Some(Trip::Deflection { value: deflection, limit: limits.deflection_max_rad });
+    }
+    if x.dq2_rad_s.abs() > limits.link_speed_max_rad_s {
+        return Some(Trip::LinkSpeed { value: x.dq2_rad_s, limit: limits.link_speed_max_rad_s });
+    }
+    if x.q2_rad < limits.link_position_min_rad || x.q2_rad > limits.link_position_max_rad {
+        return Some(Trip::LinkPosition {
+            value: x.q2_rad,
+            min: limits.link_position_min_rad,
+            max: limits.link_position_max_rad,
+        });
+    }
+    if let Some(d) = &inputs.disturbance {
+        for v in [d.d1_nm, d.d2_nm, d.d2_dot_nm_s, d.d2_ddot_nm_s2] {
+            if !v.is_finite() {
+                return Some(Trip::NonFinite("disturbance estimate"));
+            }
+        }
+        let worst = if d.d1_nm.abs() > d.d2_nm.abs() { d.d1_nm } else { d.d2_nm };
+        if worst.abs() > limits.disturbance_max_nm {
+            return Some(Trip::Disturbance { value: worst, limit: limits.disturbance_max_nm });
+        }
+    }
+    None
+}
+
+/// A latched trip: once set, it stays until [`Latch::reset`] succeeds.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Latch {
+    trip: Option<Trip>,
+}
+
+impl Latch {
+    /// Check one cycle; returns the latched trip (the first one), if any.
+    pub fn update(&mut self, limits: &SupervisorConfig, inputs: &Inputs) -> Option<Trip> {
+        if !limits.enabled {
+            return self.trip;
+        }
+        if self.trip.is_none() {
+            self.trip = check(limits, inputs);
+        }
+        self.trip
+    }
+
+    /// The latched trip.
+    pub fn trip(&self) -> Option<Trip> {
+        self.trip
+    }
+
+    /// Torque enabled (no trip latched).
+    pub fn enabled(&self) -> bool {
+        self.trip.is_none()
+    }
+
+    /// Operator reset: clears the latch only if `inputs` are clear now.
+    /// Returns the condition that is still violated otherwise.
+    pub fn reset(&mut self, limits: &SupervisorConfig, inputs: &Inputs) -> Result<(), Trip> {
+        match check(limits, inputs) {
+            Some(t) => Err(t),
+            None => {
+                self.trip = None;
+                Ok(())
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use sea_core::Config;
+
+    fn limits() -> SupervisorConfig {
+        Config::default().supervisor
+    }
+
+    fn ok_inputs() -> Inputs {
+        Inputs {
+            x: State { q1_rad: 0.05, dq1_rad_s: 1.0, q2_rad: 0.01, dq2_rad_s: 0.5 },
+            u_nm: 0.01,
+            disturbance: Some(DisturbanceTorques::default()),
+        }
+    }
+
+    #[test]
+    fn each_limit_trips_with_its_reason() {
+        let l = limits();
+        assert_eq!(check(&l, &ok_inputs()), None);
+        let cases: Vec<(Inputs, u16)> = vec![
+            (Inputs { u_nm: f64::NAN, ..ok_inputs() }, 1),
+            (Inputs { x: State { q2_rad: f64::INFINITY, ..ok_inputs().x }, ..ok_inputs() }, 1),
+            (Inputs { u_nm: -0.031, ..ok_inputs() }, 2),
+            (Inputs { x: State { q1_rad: 0.2, ..ok_inputs().x }, ..ok_inputs() }, 3),
+            (Inputs { x: State { dq2_rad_s: -250.0, ..ok_inputs().x }, ..ok_inputs() }, 4),
+            (Inputs { x: State { q1_rad: 10.5, q2_rad: 10.5, ..ok_inputs().x }, ..ok_inputs() }, 5),
+            (Inputs { disturbance: Some(DisturbanceTorques { d2_nm: 0.06, ..Default::default() }), ..ok_inputs() }, 6),
+            (
+                Inputs {
+                    disturbance: Some(DisturbanceTorques { d2_dot_nm_s: f64::NAN, ..Default::default() }),
+                    ..ok_inputs()
+                },
+                1,
+            ),
+        ];
+        for (inputs, code) in cases {
+            let t = check(&l, &inputs).expect("trip");
+            assert_eq!(t.code(), code, "{t}");
+            assert!(!t.to_string().is_empty());
+        }
+    }
+
+    #[test]
+    fn trips_latch_until_a_reset_with_everything_clear() {
+        let l = limits();
+        let mut latch = Latch::default();
+        let bad = Inputs { u_nm: 0.05, ..ok_inputs() };
+        assert_eq!(latch.update(&l, &bad).map(|t| t.code()), Some(2));
+        // Clear again, but still latched.
+        assert!(latch.update(&l, &ok_inputs()).is_some());
+        assert!(!latch.enabled());
+        // A reset while something is violated is refused.
+        assert!(latch.reset(&l, &bad).is_err());
+        assert!(!latch.enabled());
+        assert!(latch.reset(&l, &ok_inputs()).is_ok());
+        assert!(latch.enabled());
+    }
+
+    proptest::proptest! {
+        #[test]
+        fn inputs_inside_every_limit_never_trip(
+            q2 in -9.9_f64..9.9, defl in -0.149_f64..0.149, dq2 in -199.0_f64..199.0,
+            u in -0.0299_f64..0.0299, d in -0.049_f64..0.049,
+        ) {
+            let inputs = Inputs {
+                x: State { q1_rad: q2 + defl, dq1_rad_s: 3.0, q2_rad: q2, dq2_rad_s: dq2 },
+                u_nm: u,
+                disturbance: Some(DisturbanceTorques { d1_nm: d, d2_nm: -d, ..Default::default() }),
+            };
+            proptest::prop_assert_eq!(check(&limits(), &inputs), None);
+        }
+    }
+}

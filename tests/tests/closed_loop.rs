@@ -23,6 +23,8 @@ fn ideal(mut c: Config) -> Config {
     c.plant.encoder.velocity = VelocitySource::Exact;
     c.plant.environment.kind = EnvironmentKind::Free;
     c.observer.state_hold = StateHold::Model;
+    // The free link runs away by design here; the position and speed limits would trip.
+    c.supervisor.enabled = false;
     c
 }
 
@@ -79,12 +81,21 @@ fn perturbed_plant_stays_stable_and_beats_every_tuned_baseline_at_5_hz() {
     // Bounded: the force the controller can know stays within 0.2 mN m of the goal after the fade-in.
     let k_nom = Config::default().nominal.k_nm_per_rad;
     let start = dm.metrics_start_s;
-    let worst = df.trace.iter().filter(|s| s.t_s >= start).map(|s| (s.f_des_nm - k_nom * (s.q1_rad - s.q2_rad)).abs()).fold(0.0, f64::max);
+    let worst = df
+        .trace
+        .iter()
+        .filter(|s| s.t_s >= start)
+        .map(|s| (s.f_des_nm - k_nom * (s.q1_rad - s.q2_rad)).abs())
+        .fold(0.0, f64::max);
     assert!(worst < 0.2e-3, "bounded: max sensed error {worst}");
     for kind in [ControllerKind::Pid, ControllerKind::Cascade, ControllerKind::Vdob] {
         let b = go(&perturbed(config(ScenarioName::Sine5Hz, kind, 1000.0, TRACKING_POLES)));
         let ratio = b.summary.metrics.rms_error_sensed_nm / dm.rms_error_sensed_nm;
-        eprintln!("{kind:?}: {:.4} mN m vs DF+DOb {:.4} mN m: {ratio:.2}x", b.summary.metrics.rms_error_sensed_nm * 1e3, dm.rms_error_sensed_nm * 1e3);
+        eprintln!(
+            "{kind:?}: {:.4} mN m vs DF+DOb {:.4} mN m: {ratio:.2}x",
+            b.summary.metrics.rms_error_sensed_nm * 1e3,
+            dm.rms_error_sensed_nm * 1e3
+        );
         // Measured: PID 2.6x, cascade 3.6x, velocity DOb 1.26x.
         assert!(ratio > 1.1, "{kind:?} is not clearly worse: {ratio}");
     }
@@ -125,7 +136,12 @@ fn higher_bandwidth_tracks_5_hz_better_with_a_noisier_control_and_a_smaller_flat
     let lo = go(&config(ScenarioName::Sine5Hz, ControllerKind::Dfdob, 100.0, TRACKING_POLES)).summary.metrics;
     assert!(hi.rms_error_nm < 0.6 * lo.rms_error_nm, "error {} vs {}", hi.rms_error_nm, lo.rms_error_nm);
     assert!(hi.u_noise_rms_nm > 3.0 * lo.u_noise_rms_nm, "noise {} vs {}", hi.u_noise_rms_nm, lo.u_noise_rms_nm);
-    assert!(hi.flat_output_range_rad < lo.flat_output_range_rad, "y range {} vs {}", hi.flat_output_range_rad, lo.flat_output_range_rad);
+    assert!(
+        hi.flat_output_range_rad < lo.flat_output_range_rad,
+        "y range {} vs {}",
+        hi.flat_output_range_rad,
+        lo.flat_output_range_rad
+    );
 }
 
 #[test]
@@ -152,4 +168,17 @@ fn a_bandwidth_change_mid_run_does_not_kick_the_force() {
     let around = (3990..4040).map(step).fold(0.0, f64::max);
     let before = (3000..3990).map(step).fold(0.0, f64::max);
     assert!(around < 2.0 * before, "kick: {around} vs ordinary {before}");
+}
+
+#[test]
+fn a_limit_violation_trips_the_supervisor_and_the_torque_stays_zero() {
+    // A free link under 7 mN m runs away and leaves the position window.
+    let mut c = config(ScenarioName::Sine1Hz, ControllerKind::Dfdob, 1000.0, TRACKING_POLES);
+    c.plant.environment.kind = EnvironmentKind::Free;
+    let r = go(&c);
+    let trip = r.summary.trip.as_ref().expect("tripped");
+    assert_eq!(trip.code, 5, "{}", trip.reason);
+    let after: Vec<_> = r.trace.iter().filter(|s| s.t_s >= trip.t_s).collect();
+    assert!(!after.is_empty() && after.iter().all(|s| s.tripped && s.u_nm == 0.0));
+    assert!(r.trace.iter().all(|s| s.u_nm.is_finite()));
 }

@@ -11,7 +11,8 @@ use sea_core::config::{ObserverConfig, StateHold};
 use sea_core::{NominalModel, State};
 
 fn reference() -> serde_json::Value {
-    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/data/reference.json")).expect("reference.json");
+    let text =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/data/reference.json")).expect("reference.json");
     serde_json::from_str(&text).expect("valid JSON")
 }
 
@@ -65,7 +66,12 @@ fn observer_matches_the_unscaled_z_form_discretised_by_scipy() {
                         // The unscaled reference cancels L3 x ~ 1e7 against dis'' ~ 1e4,
                         // so it carries ~1e-7 relative rounding itself.
                         for ch in 0..4 {
-                            assert!((got[ch] - want[ch]).abs() <= 1e-6 * scale, "g {g} k {k} {name}[{ch}]: {} vs {}", got[ch], want[ch]);
+                            assert!(
+                                (got[ch] - want[ch]).abs() <= 1e-6 * scale,
+                                "g {g} k {k} {name}[{ch}]: {} vs {}",
+                                got[ch],
+                                want[ch]
+                            );
                         }
                     }
                     next.next();
