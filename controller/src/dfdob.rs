@@ -143,8 +143,18 @@ impl ForceController for DfDob {
         let u_ff = refs.u_ref_nm + self.hold_lead(&refs, r, &d);
         let (u, saturated) = limit(u_ff - (self.gain * e)[0], self.u_max_nm);
         // Advance y over the sample: m2 y'' + b2 y' = c(t), c = F - d2^ with slope F' - d2^'.
-        let c0 = r.f_nm - d.d2_nm;
-        let slope = r.df_nm_s - d.d2_dot_nm_s;
+        // While the torque is clipped the goal is not reachable: drive y with the
+        // spring torque actually measured instead, so the flat output does not
+        // wind up away from the link (anti-windup of the reference generator).
+        let (f_drive, df_drive) = if saturated {
+            let k = self.model.k_nm_per_rad;
+            let x = &input.x;
+            (k * (x.q1_rad - x.q2_rad), k * (x.dq1_rad_s - x.dq2_rad_s))
+        } else {
+            (r.f_nm, r.df_nm_s)
+        };
+        let c0 = f_drive - d.d2_nm;
+        let slope = df_drive - d.d2_dot_nm_s;
         self.flat = self.phi * self.flat + self.gamma_hold * c0 + self.gamma_ramp * (slope * self.period_s);
         let x_ref = [refs.x_ref[0], refs.x_ref[1], refs.x_ref[2], refs.x_ref[3]];
         Ok(ControlOutput { u_nm: u, y_rad: y, x_ref, saturated })

@@ -89,12 +89,12 @@ impl Dynamics {
     }
 
     #[inline]
-    fn derivative(&self, x: &Vector4<f64>, u: f64) -> Vector4<f64> {
+    fn derivative(&self, x: &[f64; 4], u: f64) -> [f64; 4] {
         let m = &self.model;
         let f = self.spring_nm(x[0] - x[2]);
         let motor = u - f - m.b1_nms_per_rad * x[1] - self.friction_nm(x[1]);
         let link = f - m.b2_nms_per_rad * x[3] - self.environment_nm(x[2], x[3]);
-        Vector4::new(x[1], motor * self.inv_m1, x[3], link * self.inv_m2)
+        [x[1], motor * self.inv_m1, x[3], link * self.inv_m2]
     }
 }
 
@@ -213,12 +213,14 @@ impl SimPlant {
     #[inline]
     fn rk4(&mut self, u: f64, h: f64) {
         let d = &self.dynamics;
-        let x = self.x;
+        let x: [f64; 4] = self.x.into();
+        let along = |k: &[f64; 4], s: f64| [x[0] + s * k[0], x[1] + s * k[1], x[2] + s * k[2], x[3] + s * k[3]];
         let k1 = d.derivative(&x, u);
-        let k2 = d.derivative(&(x + k1 * (0.5 * h)), u);
-        let k3 = d.derivative(&(x + k2 * (0.5 * h)), u);
-        let k4 = d.derivative(&(x + k3 * h), u);
-        self.x = x + (k1 + (k2 + k3) * 2.0 + k4) * (h / 6.0);
+        let k2 = d.derivative(&along(&k1, 0.5 * h), u);
+        let k3 = d.derivative(&along(&k2, 0.5 * h), u);
+        let k4 = d.derivative(&along(&k3, h), u);
+        let w = h / 6.0;
+        self.x = Vector4::from_fn(|i, _| x[i] + w * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]));
     }
 }
 

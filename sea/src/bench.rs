@@ -33,8 +33,10 @@ pub struct SimBench {
     pub simulated_s: f64,
     /// Median wall time of one run, s.
     pub wall_s: f64,
-    /// Simulated time / wall time.
+    /// Simulated time / median wall time.
     pub realtime_factor: f64,
+    /// Simulated time / fastest wall time (least disturbed by other load).
+    pub realtime_factor_best: f64,
     /// Median wall time per control sample (plant substeps + sensing + observer + controller), ns.
     pub ns_per_sample: f64,
     /// Plant substeps per sample.
@@ -118,11 +120,13 @@ pub fn sim(config: &Config, runs: usize) -> anyhow::Result<SimBench> {
         }
         walls.push(start.elapsed().as_secs_f64());
     }
+    let best = walls.iter().copied().fold(f64::INFINITY, f64::min);
     let wall = median(walls);
     Ok(SimBench {
         simulated_s: simulated,
         wall_s: wall,
         realtime_factor: simulated / wall,
+        realtime_factor_best: simulated / best,
         ns_per_sample: wall * 1e9 / samples as f64,
         substeps: config.plant.substeps,
     })

@@ -283,14 +283,14 @@ fn bench(args: &BenchArgs) -> anyhow::Result<()> {
             }
         }
         BenchKind::Sim { run } => {
-            let b = crate::bench::sim(&run.load()?, 7)?;
+            let b = crate::bench::sim(&run.load()?, 15)?;
             if args.json {
                 println!("{}", serde_json::to_string(&b)?);
             } else {
                 println!("machine: {cpu}");
                 println!(
-                    "closed loop: {:.1} s simulated in {:.4} s wall (median of 7): {:.0}x real time, {:.0} ns per sample ({} RK4 substeps)",
-                    b.simulated_s, b.wall_s, b.realtime_factor, b.ns_per_sample, b.substeps
+                    "closed loop: {:.1} s simulated in {:.4} s wall (median of 15): {:.0}x real time (best {:.0}x), {:.0} ns per sample ({} RK4 substeps)",
+                    b.simulated_s, b.wall_s, b.realtime_factor, b.realtime_factor_best, b.ns_per_sample, b.substeps
                 );
             }
         }

@@ -51,7 +51,7 @@ const PERTURBATIONS: &[Perturbation] = &[
     Perturbation { name: "k +20 %", sets: &["plant.model.k_nm_per_rad=0.168"] },
     Perturbation { name: "k -20 %", sets: &["plant.model.k_nm_per_rad=0.112"] },
     Perturbation { name: "Coulomb 0.5 mN m", sets: &["plant.coulomb_nm=0.0005", "plant.breakaway_nm=0.0008"] },
-    Perturbation { name: "saturation 12 mN m", sets: &["plant.tau_max_nm=0.012"] },
+    Perturbation { name: "saturation 12 mN m", sets: &["plant.tau_max_nm=0.012", "controller.u_max_nm=0.012"] },
     Perturbation { name: "noise x4", sets: &["plant.encoder.noise_std_rad=8e-5"] },
     Perturbation {
         name: "combined",

@@ -182,3 +182,18 @@ fn a_limit_violation_trips_the_supervisor_and_the_torque_stays_zero() {
     assert!(!after.is_empty() && after.iter().all(|s| s.tripped && s.u_nm == 0.0));
     assert!(r.trace.iter().all(|s| s.u_nm.is_finite()));
 }
+
+#[test]
+fn flat_output_does_not_wind_up_while_the_torque_saturates() {
+    // 12 mN m of torque cannot hold the 13 and 15 mN m steps; afterwards the
+    // DF controller must recover as fast as a PID with anti-windup.
+    let sat = |kind| {
+        let mut c = config(ScenarioName::Steps, kind, 1000.0, REGULATION_POLES);
+        c.plant.tau_max_nm = 0.012;
+        c.controller.u_max_nm = 0.012;
+        go(&c).summary.metrics
+    };
+    let (df, pid) = (sat(ControllerKind::Dfdob), sat(ControllerKind::Pid));
+    assert!(df.rms_error_nm < 1.05 * pid.rms_error_nm, "DF {} vs PID {}", df.rms_error_nm, pid.rms_error_nm);
+    assert!(df.max_error_nm < 3.05e-3, "max error {} (the unreachable 3 mN m only)", df.max_error_nm);
+}
