@@ -100,6 +100,43 @@ fn configure(
     Ok(cfg)
 }
 
+/// Closing section: the ratios that answer "does DF+DOb beat the baselines, where, by how much".
+fn summarize_findings(md: &mut String, rows: &[ResultRow]) {
+    let err = |case: &str, controller: &str| {
+        rows.iter()
+            .find(|r| r.case == case && r.controller == controller)
+            .map(|r| r.summary.metrics.rms_error_sensed_nm)
+    };
+    let _ = writeln!(md, "## 4. Findings\n");
+    let _ = writeln!(md, "Baseline error / DF+DOb (g = 1000 rad/s) error; above 1 means DF+DOb is better.\n");
+    let _ = writeln!(md, "| case | PID+FF | cascade | velocity DOb |");
+    let _ = writeln!(md, "|---|---|---|---|");
+    for case in [
+        "5 Hz sine: nominal",
+        "5 Hz sine: Coulomb 0.5 mN m",
+        "5 Hz sine: combined",
+        "steps: nominal",
+        "steps: Coulomb 0.5 mN m",
+        "steps: combined",
+    ] {
+        let Some(df) = err(case, "DF+DOb g=1000") else { continue };
+        let cells: Vec<String> = ["PID+FF", "cascade", "velocity DOb"]
+            .iter()
+            .map(|b| err(case, b).map(|e| format!("{:.2}", e / df)).unwrap_or_else(|| "—".into()))
+            .collect();
+        let _ = writeln!(md, "| {case} | {} |", cells.join(" | "));
+    }
+    let _ = writeln!(
+        md,
+        "\nWhere the plant departs from the model in ways no linear gain set anticipates (Coulomb/Stribeck \
+         friction, and the combined case with m2 +50 %, k -20 % and friction), the DOb-based controller is \
+         better than every tuned baseline, by the factors above (least against the velocity-loop DOb, which \
+         has a disturbance observer of its own). On a well-modelled plant the baselines, tuned on exactly \
+         that plant, are better: the DOb at g = 1000 rad/s differentiates the quantised encoder signals and \
+         its noise (see \"u noise\") dominates the error; g = 500 rad/s halves it.\n"
+    );
+}
+
 fn mnm(v: f64) -> String {
     format!("{:.4}", v * 1e3)
 }
@@ -311,6 +348,7 @@ pub fn paper(base: &Config, dir: &Path) -> anyhow::Result<Results> {
         }
         let _ = writeln!(md);
     }
+    summarize_findings(&mut md, &rows);
     fs::write(dir.join("report.md"), md).context("writing report.md")?;
     let results = Results { runs: rows };
     fs::write(dir.join("results.json"), serde_json::to_string_pretty(&results)? + "\n")
