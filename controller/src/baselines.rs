@@ -41,6 +41,41 @@ impl Integrator {
     }
 }
 
+/// The outer PI force loop of the cascade baselines: a motor-velocity
+/// reference `q2' + F_des'/k + kp e + ki ∫e` (the first two terms are the
+/// velocity the spring deflection needs), with anti-windup on the integral.
+#[derive(Debug, Clone, Copy)]
+struct ForceLoop {
+    kp: f64,
+    ki: f64,
+    integral: Integrator,
+}
+
+/// One evaluation of [`ForceLoop`]: the reference and what commit needs.
+struct ForceLoopStep {
+    w_ref: f64,
+    error: f64,
+    candidate: f64,
+}
+
+impl ForceLoop {
+    fn new(kp: f64, ki: f64) -> Self {
+        Self { kp, ki, integral: Integrator::default() }
+    }
+
+    fn reference(&self, model: &NominalModel, input: &ControlInput, dt: f64) -> ForceLoopStep {
+        let (r, x) = (&input.reference, &input.x);
+        let error = r.f_nm - spring(model, x).0;
+        let candidate = self.integral.candidate(error, dt);
+        let w_ref = x.dq2_rad_s + r.df_nm_s / model.k_nm_per_rad + self.kp * error + self.ki * candidate;
+        ForceLoopStep { w_ref, error, candidate }
+    }
+
+    fn commit(&mut self, s: &ForceLoopStep, u_unclipped: f64, saturated: bool) {
+        self.integral.commit(s.candidate, s.error, u_unclipped, saturated);
+    }
+}
+
 /// PID on the spring torque with torque feed-forward:
 /// `u = F_des + kp e + ki ∫e + kd LPF(e')`, `e = F_des - k (q1 - q2)`.
 #[derive(Debug, Clone)]
@@ -97,7 +132,7 @@ pub struct Cascade {
     gains: CascadeGains,
     period_s: f64,
     u_max_nm: f64,
-    force_integral: Integrator,
+    force_loop: ForceLoop,
     velocity_integral: Integrator,
 }
 
@@ -109,7 +144,7 @@ impl Cascade {
             gains,
             period_s,
             u_max_nm,
-            force_integral: Integrator::default(),
+            force_loop: ForceLoop::new(gains.force_kp_rad_per_nms, gains.force_ki_rad_per_nms2),
             velocity_integral: Integrator::default(),
         }
     }
@@ -117,25 +152,19 @@ impl Cascade {
 
 impl ForceController for Cascade {
     fn reset(&mut self, _x: &State) {
-        self.force_integral = Integrator::default();
+        self.force_loop.integral = Integrator::default();
         self.velocity_integral = Integrator::default();
     }
 
     fn step(&mut self, input: &ControlInput) -> Result<ControlOutput, ControlError> {
         check_input(input)?;
-        let (r, x, g) = (&input.reference, &input.x, &self.gains);
-        let (f, _) = spring(&self.model, x);
-        let e = r.f_nm - f;
-        let fi = self.force_integral.candidate(e, self.period_s);
-        let w_ref = x.dq2_rad_s
-            + r.df_nm_s / self.model.k_nm_per_rad
-            + g.force_kp_rad_per_nms * e
-            + g.force_ki_rad_per_nms2 * fi;
-        let ev = w_ref - x.dq1_rad_s;
+        let (x, g) = (&input.x, &self.gains);
+        let outer = self.force_loop.reference(&self.model, input, self.period_s);
+        let ev = outer.w_ref - x.dq1_rad_s;
         let vi = self.velocity_integral.candidate(ev, self.period_s);
-        let raw = r.f_nm + g.velocity_kp_nms_per_rad * ev + g.velocity_ki_nm_per_rad * vi;
+        let raw = input.reference.f_nm + g.velocity_kp_nms_per_rad * ev + g.velocity_ki_nm_per_rad * vi;
         let (u, sat) = limit(raw, self.u_max_nm);
-        self.force_integral.commit(fi, e, raw, sat);
+        self.force_loop.commit(&outer, raw, sat);
         self.velocity_integral.commit(vi, ev, raw, sat);
         Ok(output(x, u, sat))
     }
@@ -152,7 +181,7 @@ pub struct VelocityDob {
     gains: VdobGains,
     period_s: f64,
     u_max_nm: f64,
-    force_integral: Integrator,
+    force_loop: ForceLoop,
     q_filter: LowPass,
     u_prev: f64,
 }
@@ -166,7 +195,7 @@ impl VelocityDob {
             gains,
             period_s,
             u_max_nm,
-            force_integral: Integrator::default(),
+            force_loop: ForceLoop::new(gains.force_kp_rad_per_nms, gains.force_ki_rad_per_nms2),
             q_filter: LowPass::new(q_hz, period_s),
             u_prev: 0.0,
         }
@@ -175,7 +204,7 @@ impl VelocityDob {
 
 impl ForceController for VelocityDob {
     fn reset(&mut self, x: &State) {
-        self.force_integral = Integrator::default();
+        self.force_loop.integral = Integrator::default();
         // Seed the Q filter so that the load estimate starts at the measured spring torque.
         let (f, _) = spring(&self.model, x);
         let a = self.model.m1_kgm2 * self.gains.dob_bandwidth_rad_s;
@@ -185,18 +214,13 @@ impl ForceController for VelocityDob {
 
     fn step(&mut self, input: &ControlInput) -> Result<ControlOutput, ControlError> {
         check_input(input)?;
-        let (r, x, g) = (&input.reference, &input.x, &self.gains);
-        let m = &self.model;
-        let (f, _) = spring(m, x);
-        let e = r.f_nm - f;
-        let fi = self.force_integral.candidate(e, self.period_s);
-        let w_ref =
-            x.dq2_rad_s + r.df_nm_s / m.k_nm_per_rad + g.force_kp_rad_per_nms * e + g.force_ki_rad_per_nms2 * fi;
+        let (x, g, m) = (&input.x, &self.gains, &self.model);
+        let outer = self.force_loop.reference(m, input, self.period_s);
         let a = m.m1_kgm2 * g.dob_bandwidth_rad_s;
         let load = self.q_filter.step(self.u_prev + (a - m.b1_nms_per_rad) * x.dq1_rad_s) - a * x.dq1_rad_s;
-        let raw = m.m1_kgm2 * g.velocity_bandwidth_rad_s * (w_ref - x.dq1_rad_s) + load;
+        let raw = m.m1_kgm2 * g.velocity_bandwidth_rad_s * (outer.w_ref - x.dq1_rad_s) + load;
         let (u, sat) = limit(raw, self.u_max_nm);
-        self.force_integral.commit(fi, e, raw, sat);
+        self.force_loop.commit(&outer, raw, sat);
         self.u_prev = u;
         Ok(output(x, u, sat))
     }

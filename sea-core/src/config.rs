@@ -462,14 +462,11 @@ impl Config {
         non_negative("plant.encoder.noise_std_rad", e.noise_std_rad)?;
         below_nyquist("plant.encoder.velocity_filter_hz", e.velocity_filter_hz, t)?;
         let env = &p.environment;
-        finite("plant.environment.sponge_q2_rad", env.sponge_q2_rad)?;
-        finite("plant.environment.metal_q2_rad", env.metal_q2_rad)?;
-        ordered(
+        finite_ordered(
             "plant.environment.sponge_q2_rad",
             env.sponge_q2_rad,
             "plant.environment.metal_q2_rad",
             env.metal_q2_rad,
-            false,
         )?;
         non_negative("plant.environment.sponge_stiffness_nm_per_rad", env.sponge_stiffness_nm_per_rad)?;
         non_negative("plant.environment.sponge_damping_nms_per_rad", env.sponge_damping_nms_per_rad)?;
@@ -480,14 +477,11 @@ impl Config {
         positive("supervisor.torque_max_nm", sv.torque_max_nm)?;
         positive("supervisor.deflection_max_rad", sv.deflection_max_rad)?;
         positive("supervisor.link_speed_max_rad_s", sv.link_speed_max_rad_s)?;
-        finite("supervisor.link_position_min_rad", sv.link_position_min_rad)?;
-        finite("supervisor.link_position_max_rad", sv.link_position_max_rad)?;
-        ordered(
+        finite_ordered(
             "supervisor.link_position_min_rad",
             sv.link_position_min_rad,
             "supervisor.link_position_max_rad",
             sv.link_position_max_rad,
-            false,
         )?;
         positive("supervisor.disturbance_max_nm", sv.disturbance_max_nm)?;
 
@@ -550,6 +544,13 @@ fn ordered(low: &str, lv: f64, high: &str, hv: f64, allow_equal: bool) -> Result
     } else {
         Err(ConfigError::Order { low: low.into(), low_value: lv, high: high.into(), high_value: hv })
     }
+}
+
+/// Both finite, and `low < high`.
+fn finite_ordered(low: &str, lv: f64, high: &str, hv: f64) -> Result<(), ConfigError> {
+    finite(low, lv)?;
+    finite(high, hv)?;
+    ordered(low, lv, high, hv, false)
 }
 
 fn parse_table(text: &str) -> Result<toml::Table, ConfigError> {
