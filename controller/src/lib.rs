@@ -6,6 +6,8 @@
 
 mod baselines;
 mod dfdob;
+pub mod process;
+pub mod stage;
 
 pub use baselines::{Cascade, Pid, VelocityDob};
 pub use dfdob::DfDob;

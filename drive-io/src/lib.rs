@@ -3,6 +3,8 @@
 //! comes with the multi-process stack.
 
 pub mod plant;
+pub mod process;
 pub mod sensing;
+pub mod stage;
 
 pub use plant::{Applied, PlantFault, SimPlant};

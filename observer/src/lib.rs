@@ -31,6 +31,9 @@ use sea_core::discretize::sample_polynomial;
 use sea_core::{Estimate, NominalModel, State};
 use thiserror::Error;
 
+pub mod process;
+pub mod stage;
+
 type V12 = SVector<f64, 12>;
 type M12 = SMatrix<f64, 12, 12>;
 type M12x4 = SMatrix<f64, 12, 4>;

@@ -33,6 +33,18 @@ pub struct Config {
     pub scenario: ScenarioConfig,
     /// Safety limits (latched trips, safe state = zero torque).
     pub supervisor: SupervisorConfig,
+    /// The cycle owner's fallback and deadline.
+    pub drive: DriveConfig,
+}
+
+/// drive-io settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DriveConfig {
+    /// Cycles a late or missing command is replaced by the last one before zero torque.
+    pub hold_cycles: u32,
+    /// Deadline for the command of a cycle, as a fraction of the period.
+    pub deadline_fraction: f64,
 }
 
 /// Safety limits the supervisor rules check every cycle.
@@ -484,6 +496,12 @@ impl Config {
             sv.link_position_max_rad,
         )?;
         positive("supervisor.disturbance_max_nm", sv.disturbance_max_nm)?;
+
+        let dr = &self.drive;
+        let hc = dr.hold_cycles as f64;
+        check("drive.hold_cycles", hc, hc <= 1000.0, "an integer in 0..=1000")?;
+        let df = dr.deadline_fraction;
+        check("drive.deadline_fraction", df, df > 0.0 && df < 1.0, "> 0 and < 1")?;
 
         let sc = &self.scenario;
         let d = sc.duration_s;

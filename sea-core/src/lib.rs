@@ -22,6 +22,7 @@ pub mod discretize;
 pub mod error;
 pub mod filter;
 pub mod model;
+pub mod msg;
 pub mod poles;
 pub mod scenario;
 

@@ -30,6 +30,46 @@ pub enum Command {
     Experiment(ExperimentArgs),
     /// Benchmarks (timing; results belong in the README, never in tests).
     Bench(BenchArgs),
+    /// Start the whole stack (observer, controller, drive-io on the simulated plant).
+    Up(UpArgs),
+    /// Convert a record to trace.csv (the columns of `sea sim`).
+    Export(ExportArgs),
+}
+
+/// `sea up`.
+#[derive(Debug, Args)]
+pub struct UpArgs {
+    /// Stack prefix (several stacks with different prefixes never meet).
+    #[arg(long, default_value = "default")]
+    pub prefix: String,
+    /// Cycle clock: realtime (wall clock) or lockstep (deterministic).
+    #[arg(long, value_enum, default_value = "realtime")]
+    pub clock: sea_ipc::process::ClockMode,
+    /// No live display (scripted runs).
+    #[arg(long)]
+    pub headless: bool,
+    /// Stop after this many seconds of cycles (default: until Ctrl-C).
+    #[arg(long, value_name = "S", allow_hyphen_values = true)]
+    pub duration: Option<f64>,
+    /// Record every message to this file.
+    #[arg(long, value_name = "FILE")]
+    pub record: Option<PathBuf>,
+    /// Do not ask for SCHED_FIFO priorities and locked memory.
+    #[arg(long)]
+    pub no_rt: bool,
+    /// Config file and overrides (passed to every process).
+    #[command(flatten)]
+    pub config: ConfigArgs,
+}
+
+/// `sea export`.
+#[derive(Debug, Args)]
+pub struct ExportArgs {
+    /// The record file.
+    pub record: PathBuf,
+    /// Write trace.csv here.
+    #[arg(long, value_name = "OUT")]
+    pub csv: PathBuf,
 }
 
 /// `sea bench`.
@@ -255,6 +295,56 @@ fn sim(args: &SimArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+fn up(args: &UpArgs) -> anyhow::Result<()> {
+    let config = args.config.load(&[])?;
+    if let Some(d) = args.duration {
+        if !(d.is_finite() && d > 0.0) {
+            return Err(UsageError(format!("--duration {d}: must be a finite number of seconds > 0")).into());
+        }
+    }
+    let stop = sea_ipc::stop::StopFlag::install()?;
+    let opts = crate::up::UpOptions {
+        prefix: args.prefix.clone(),
+        clock: args.clock,
+        headless: args.headless,
+        duration_s: args.duration,
+        record: args.record.clone(),
+        config_file: args.config.config.clone(),
+        sets: args.config.sets.clone(),
+        realtime_setup: !args.no_rt,
+        bin_dir: None,
+    };
+    let outcome = crate::up::up(&opts, &config, &stop)?;
+    for (role, code) in &outcome.exits {
+        if *code != Some(0) {
+            eprintln!("{} exited with {:?}", role.name(), code);
+        }
+    }
+    if let Some(path) = &args.record {
+        println!("{} frames -> {}", outcome.frames, path.display());
+    }
+    if outcome.clean() {
+        Ok(())
+    } else {
+        anyhow::bail!("a process of the stack did not exit cleanly")
+    }
+}
+
+fn export(args: &ExportArgs) -> anyhow::Result<()> {
+    let record = crate::record::read(&args.record).with_context(|| format!("reading {}", args.record.display()))?;
+    let ex = crate::export::export(&record)?;
+    let file = std::fs::File::create(&args.csv).with_context(|| format!("creating {}", args.csv.display()))?;
+    crate::trace::write_csv(std::io::BufWriter::new(file), &ex.samples)?;
+    println!(
+        "{} cycles -> {}{}{}",
+        ex.samples.len(),
+        args.csv.display(),
+        if ex.missing.is_empty() { String::new() } else { format!(", {} cycles incomplete", ex.missing.len()) },
+        if record.torn { ", the record ends in a torn frame" } else { "" }
+    );
+    Ok(())
+}
+
 fn bench(args: &BenchArgs) -> anyhow::Result<()> {
     let cpu = std::fs::read_to_string("/proc/cpuinfo")
         .ok()
@@ -372,6 +462,8 @@ pub fn main() -> ExitCode {
             experiment_paper(out, config)
         }
         Command::Bench(a) => bench(a),
+        Command::Up(a) => up(a),
+        Command::Export(a) => export(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -5,9 +5,10 @@
 //! u(k-1); the controller computes u(k) from x(k), the estimate and F_des(t_k);
 //! the plant integrates u(k) over [t_k, t_k+1).
 
-use controller::{AnyController, ControlInput, ForceController};
-use drive_io::SimPlant;
-use observer::DisturbanceObserver;
+use controller::stage::ControllerStage;
+use drive_io::stage::{DriveStage, Finish};
+use observer::stage::ObserverStage;
+use sea_core::msg::{CommandMsg, EstimateMsg, ParamsMsg, StateMsg};
 use sea_core::scenario::Scenario;
 use sea_core::Config;
 
@@ -48,18 +49,18 @@ pub struct Sample {
     pub tripped: bool,
 }
 
-/// The closed loop assembled from a validated config.
+/// The closed loop assembled from a validated config: the three process
+/// stages (drive-io, observer, controller) called in cycle order, plus the
+/// supervisor rules.
 #[derive(Debug, Clone)]
 pub struct Harness {
     config: Config,
     scenario: Scenario,
-    plant: SimPlant,
-    observer: DisturbanceObserver,
-    controller: AnyController,
+    drive: DriveStage,
+    observer: ObserverStage,
+    controller: ControllerStage,
     supervisor: supervisor::Latch,
     trip_time_s: Option<f64>,
-    u_prev_nm: f64,
-    k: u64,
 }
 
 /// A model or design error while assembling the loop.
@@ -73,20 +74,48 @@ pub enum HarnessError {
     Observer(#[from] observer::ObserverError),
 }
 
+/// The trace row of one cycle from the messages the stages exchanged.
+pub fn sample_of(
+    state: &StateMsg,
+    estimate: &EstimateMsg,
+    command: &CommandMsg,
+    applied_nm: f64,
+    model: &sea_core::NominalModel,
+    tripped: bool,
+    period_s: f64,
+) -> Sample {
+    let d = estimate.torques(model).unwrap_or_default();
+    Sample {
+        t_s: state.seq as f64 * period_s,
+        f_des_nm: command.f_des[0],
+        f_spring_nm: state.truth[4],
+        u_nm: applied_nm,
+        d1_hat_nm: d.d1_nm,
+        d2_hat_nm: d.d2_nm,
+        y_rad: command.y_rad,
+        q1_rad: state.truth[0],
+        q2_rad: state.truth[2],
+        dq1_rad_s: state.truth[1],
+        dq2_rad_s: state.truth[3],
+        f_ext_nm: state.truth[5],
+        f_meas_nm: model.spring_torque_nm(&state.state()),
+        saturated: command.saturated != 0,
+        fault: command.fault != 0,
+        tripped,
+    }
+}
+
 impl Harness {
     /// Assemble plant, observer and controller; everything starts at rest.
     pub fn new(config: &Config) -> Result<Self, HarnessError> {
-        let t = config.timing.sample_period_s;
         Ok(Self {
             config: config.clone(),
             scenario: Scenario::from_config(&config.scenario),
-            plant: SimPlant::new(&config.plant, t),
-            observer: DisturbanceObserver::new(&config.nominal, t, &config.observer)?,
-            controller: AnyController::from_config(config)?,
+            drive: DriveStage::new(config),
+            observer: ObserverStage::new(config)?,
+            controller: ControllerStage::new(config)?,
             supervisor: supervisor::Latch::default(),
             trip_time_s: None,
-            u_prev_nm: 0.0,
-            k: 0,
         })
     }
 
@@ -113,60 +142,36 @@ impl Harness {
         &self.config
     }
 
-    /// Mutable access to the observer (bandwidth changes between cycles).
-    pub fn observer_mut(&mut self) -> &mut DisturbanceObserver {
-        &mut self.observer
+    /// Apply a parameter request between cycles, as the processes do.
+    pub fn apply_params(&mut self, params: &ParamsMsg) -> Result<(), observer::ObserverError> {
+        self.observer.apply(params)
     }
 
     /// Run one cycle and return its sample.
     pub fn cycle(&mut self) -> Sample {
-        let t = self.k as f64 * self.config.timing.sample_period_s;
-        let truth = self.plant.true_state();
-        let f_spring_nm = self.plant.spring_torque_nm();
-        let f_ext_nm = self.plant.contact_torque_nm();
-        let x = self.plant.measure();
-        if self.k == 0 {
-            self.observer.reset(&x);
-            self.controller.reset(&x);
-        }
-        let estimate = match self.observer.update(&x, self.u_prev_nm) {
-            Ok(e) => Some(*e),
-            Err(_) => None,
+        let (state, estimate, command) = self.exchange();
+        let period = self.config.timing.sample_period_s;
+        let check = supervisor::Inputs {
+            x: state.state(),
+            u_nm: command.u_nm,
+            disturbance: estimate.torques(&self.config.nominal),
         };
-        let disturbance = estimate.map(|e| e.torques(&self.config.nominal));
-        let reference = self.scenario.sample(t);
-        let out = self.controller.step(&ControlInput { x, reference, disturbance });
-        let (u_cmd, y_rad, saturated, fault) = match out {
-            Ok(o) => (o.u_nm, o.y_rad, o.saturated, false),
-            Err(_) => (0.0, f64::NAN, false, true),
-        };
-        let check = supervisor::Inputs { x, u_nm: u_cmd, disturbance };
         let tripped = self.supervisor.update(&self.config.supervisor, &check).is_some();
         if tripped && self.trip_time_s.is_none() {
-            self.trip_time_s = Some(t);
+            self.trip_time_s = Some(state.seq as f64 * period);
         }
-        let applied = self.plant.step(if tripped { 0.0 } else { u_cmd });
-        self.u_prev_nm = applied.u_nm;
-        self.k += 1;
-        let d = disturbance.unwrap_or_default();
-        Sample {
-            t_s: t,
-            f_des_nm: reference.f_nm,
-            f_spring_nm,
-            u_nm: applied.u_nm,
-            d1_hat_nm: d.d1_nm,
-            d2_hat_nm: d.d2_nm,
-            y_rad,
-            q1_rad: truth.q1_rad,
-            q2_rad: truth.q2_rad,
-            dq1_rad_s: truth.dq1_rad_s,
-            dq2_rad_s: truth.dq2_rad_s,
-            f_ext_nm,
-            f_meas_nm: self.config.nominal.spring_torque_nm(&x),
-            saturated,
-            fault: fault || applied.rejected,
-            tripped,
-        }
+        let finish = if tripped { Finish::Safe } else { Finish::Command { u_nm: command.u_nm, fraction: 0.0 } };
+        let applied = self.drive.finish(finish);
+        sample_of(&state, &estimate, &command, applied.u_nm, &self.config.nominal, tripped, period)
+    }
+
+    /// The three messages of the current cycle (drive-io sample, estimate, command).
+    fn exchange(&mut self) -> (StateMsg, EstimateMsg, CommandMsg) {
+        let t_ns = self.drive.seq() * (self.config.timing.sample_period_s * 1e9).round() as u64;
+        let state = self.drive.sample(t_ns);
+        let estimate = self.observer.on_state(&state, t_ns);
+        let command = self.controller.on_inputs(&state, Some(&estimate), t_ns);
+        (state, estimate, command)
     }
 
     /// The supervisor's latched trip and when it happened, if any.

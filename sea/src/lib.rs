@@ -5,9 +5,12 @@
 pub mod bench;
 pub mod cli;
 pub mod experiment;
+pub mod export;
 pub mod harness;
 pub mod metrics;
 pub mod plots;
+pub mod record;
 pub mod run;
 pub mod trace;
 pub mod tune;
+pub mod up;

@@ -159,7 +159,13 @@ fn a_bandwidth_change_mid_run_does_not_kick_the_force() {
     let mut trace = Vec::new();
     for k in 0..8000 {
         if k == 4000 {
-            h.observer_mut().set_bandwidth(1000.0).unwrap();
+            let p = sea_core::msg::ParamsMsg {
+                request_id: 1,
+                dob_bandwidth_rad_s: 1000.0,
+                poles_rad_s: TRACKING_POLES,
+                ..Default::default()
+            };
+            h.apply_params(&p).unwrap();
         }
         trace.push(h.cycle());
     }

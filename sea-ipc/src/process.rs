@@ -1,0 +1,105 @@
+//! What every process's `main` does before its loop: parse the common
+//! flags, load and validate the config, set up logging, real time and the
+//! stop flag.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use clap::{Args, ValueEnum};
+use sea_core::msg::Role;
+use sea_core::Config;
+
+use crate::rt::{apply, RtRequest};
+use crate::stop::StopFlag;
+
+/// How the cycle is clocked.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum ClockMode {
+    /// Wall clock: drive-io samples on absolute deadlines.
+    Realtime,
+    /// drive-io advances only when the cycle's command has arrived (deterministic).
+    Lockstep,
+}
+
+/// Flags every process of the stack takes.
+#[derive(Debug, Clone, Args)]
+pub struct ProcessArgs {
+    /// Stack prefix: processes with the same prefix form one stack.
+    #[arg(long, default_value = "default")]
+    pub prefix: String,
+    /// A TOML file whose keys override the built-in defaults.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Override one key, e.g. `--set observer.bandwidth_rad_s=300` (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub sets: Vec<String>,
+    /// Cycle clock.
+    #[arg(long, value_enum, default_value = "realtime")]
+    pub clock: ClockMode,
+    /// SCHED_FIFO priority (1-99) for this process; 0 = keep the default scheduler.
+    #[arg(long, default_value_t = 0)]
+    pub rt_priority: i32,
+    /// Pin this process to one CPU.
+    #[arg(long)]
+    pub cpu: Option<usize>,
+    /// Lock memory (mlockall).
+    #[arg(long)]
+    pub lock_memory: bool,
+    /// Write logs to this file instead of stderr.
+    #[arg(long, value_name = "FILE")]
+    pub log: Option<PathBuf>,
+}
+
+/// The set-up process: config, stop flag.
+#[derive(Debug)]
+pub struct Setup {
+    /// The validated config.
+    pub config: Config,
+    /// Set by SIGINT/SIGTERM.
+    pub stop: StopFlag,
+}
+
+impl ProcessArgs {
+    /// Load the config, init tracing, apply the real-time requests, install the stop flag.
+    pub fn setup(&self, role: Role) -> anyhow::Result<Setup> {
+        let text = match &self.config {
+            Some(p) => {
+                Some(std::fs::read_to_string(p).with_context(|| format!("cannot read config file {}", p.display()))?)
+            }
+            None => None,
+        };
+        let config = Config::load(text.as_deref(), &self.sets).context("invalid configuration")?;
+        init_tracing(self.log.as_ref())?;
+        let rt = apply(&RtRequest {
+            fifo_priority: (self.rt_priority > 0).then_some(self.rt_priority),
+            lock_memory: self.lock_memory,
+            cpu: self.cpu,
+        });
+        for line in rt.lines {
+            if line.starts_with("not") {
+                tracing::warn!(process = role.name(), "{line}");
+            } else {
+                tracing::info!(process = role.name(), "{line}");
+            }
+        }
+        let stop = StopFlag::install().context("installing the SIGINT/SIGTERM handler")?;
+        Ok(Setup { config, stop })
+    }
+}
+
+fn init_tracing(log: Option<&PathBuf>) -> anyhow::Result<()> {
+    let filter = tracing_subscriber::EnvFilter::try_from_env("SEA_LOG").unwrap_or_else(|_| "warn".into());
+    let builder = tracing_subscriber::fmt().with_env_filter(filter);
+    let result = match log {
+        Some(path) => {
+            let file = std::fs::OpenOptions::new()
+                .create(true)
+                .append(true)
+                .open(path)
+                .with_context(|| format!("opening log file {}", path.display()))?;
+            builder.with_ansi(false).with_writer(std::sync::Mutex::new(file)).try_init()
+        }
+        None => builder.with_writer(std::io::stderr).try_init(),
+    };
+    result.map_err(|e| anyhow::anyhow!("tracing: {e}"))
+}

@@ -1,0 +1,264 @@
+//! The iceoryx2 services of one stack. Every stack has its own iceoryx2
+//! prefix (`sea_<prefix>_`), so several stacks and parallel tests never meet,
+//! and its files can be found and removed by that prefix.
+//!
+//! Each topic is a publish-subscribe service plus an event service of the
+//! same name: a sender publishes then notifies; a receiver polls, or blocks
+//! on the event when it has nothing better to do.
+
+use std::fmt::Debug;
+use std::time::Duration;
+
+use iceoryx2::node::NodeState;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use thiserror::Error;
+
+/// A failure of the IPC layer, naming the topic.
+#[derive(Debug, Error)]
+pub enum IpcError {
+    /// The stack prefix is not usable.
+    #[error("invalid stack prefix `{0}`: use 1-32 characters a-z, A-Z, 0-9, '-' or '_'")]
+    Prefix(String),
+    /// A service exists with another message layout (an older or newer binary).
+    #[error("topic `{topic}` was created with another message layout than contract v{version} of this binary; stop the other processes of stack `{prefix}` or rebuild them")]
+    Incompatible {
+        /// Topic name.
+        topic: &'static str,
+        /// Stack prefix.
+        prefix: String,
+        /// Contract version of this binary.
+        version: u32,
+    },
+    /// Any other iceoryx2 failure.
+    #[error("iceoryx2 {what} `{topic}`: {detail}")]
+    Iceoryx {
+        /// What was attempted.
+        what: &'static str,
+        /// Topic (or node) name.
+        topic: String,
+        /// The error as iceoryx2 reports it.
+        detail: String,
+    },
+}
+
+/// The topics of a stack.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Topic {
+    /// drive-io → all: the sampled state.
+    State,
+    /// observer → controller: the estimate.
+    Estimate,
+    /// controller → drive-io: the command.
+    Command,
+    /// tui → observer, controller: parameter requests.
+    Params,
+    /// every process → tui, launcher: status.
+    Status,
+}
+
+impl Topic {
+    /// Service name of the topic.
+    pub fn name(self) -> &'static str {
+        match self {
+            Topic::State => "sea/state",
+            Topic::Estimate => "sea/estimate",
+            Topic::Command => "sea/command",
+            Topic::Params => "sea/params",
+            Topic::Status => "sea/status",
+        }
+    }
+}
+
+/// Largest queue a subscriber may ask for (the recorder's).
+pub const MAX_BUFFER: usize = 4096;
+
+/// The iceoryx2 prefix of a stack's files.
+pub fn file_prefix(prefix: &str) -> String {
+    format!("sea_{prefix}_")
+}
+
+fn valid_prefix(prefix: &str) -> bool {
+    (1..=32).contains(&prefix.len()) && prefix.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'-' || b == b'_')
+}
+
+fn ice(what: &'static str, topic: impl Into<String>, e: impl Debug) -> IpcError {
+    IpcError::Iceoryx { what, topic: topic.into(), detail: format!("{e:?}") }
+}
+
+/// One process's connection to a stack.
+pub struct Stack {
+    node: Node<ipc::Service>,
+    prefix: String,
+}
+
+impl Debug for Stack {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Stack").field("prefix", &self.prefix).finish()
+    }
+}
+
+/// Publisher side of a topic: publish, then wake the listeners.
+pub struct Sender<T: Debug + ZeroCopySend + Copy + 'static> {
+    publisher: Publisher<ipc::Service, T, ()>,
+    notifier: Notifier<ipc::Service>,
+    topic: Topic,
+}
+
+/// Subscriber side of a topic.
+pub struct Receiver<T: Debug + ZeroCopySend + Copy + 'static> {
+    subscriber: Subscriber<ipc::Service, T, ()>,
+    listener: Listener<ipc::Service>,
+    topic: Topic,
+}
+
+impl Stack {
+    /// Join stack `prefix` as node `node_name` (cleans up dead nodes of the stack on the way).
+    pub fn join(prefix: &str, node_name: &str) -> Result<Self, IpcError> {
+        if !valid_prefix(prefix) {
+            return Err(IpcError::Prefix(prefix.into()));
+        }
+        let mut config = Config::default();
+        config.global.prefix = FileName::new(file_prefix(prefix).as_bytes()).map_err(|e| ice("prefix", prefix, e))?;
+        let name = NodeName::new(node_name).map_err(|e| ice("node name", node_name, e))?;
+        let node = NodeBuilder::new()
+            .name(&name)
+            .config(&config)
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<ipc::Service>()
+            .map_err(|e| ice("node", node_name, e))?;
+        Ok(Self { node, prefix: prefix.into() })
+    }
+
+    /// The stack prefix.
+    pub fn prefix(&self) -> &str {
+        &self.prefix
+    }
+
+    fn pubsub<T: Debug + ZeroCopySend + Copy + 'static>(
+        &self,
+        topic: Topic,
+    ) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>, IpcError> {
+        let name = ServiceName::new(topic.name()).map_err(|e| ice("service name", topic.name(), e))?;
+        self.node
+            .service_builder(&name)
+            .publish_subscribe::<T>()
+            .max_publishers(4)
+            .max_subscribers(16)
+            .max_nodes(32)
+            .history_size(1)
+            .subscriber_max_buffer_size(MAX_BUFFER)
+            .subscriber_max_borrowed_samples(4)
+            .enable_safe_overflow(true)
+            .open_or_create()
+            .map_err(|e| match e {
+                iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(
+                    iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError::IncompatibleTypes,
+                ) => IpcError::Incompatible { topic: topic.name(), prefix: self.prefix.clone(), version: sea_core::msg::CONTRACT_VERSION },
+                e => ice("service", topic.name(), e),
+            })
+    }
+
+    fn event(
+        &self,
+        topic: Topic,
+    ) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>, IpcError> {
+        let name = ServiceName::new(topic.name()).map_err(|e| ice("service name", topic.name(), e))?;
+        self.node
+            .service_builder(&name)
+            .event()
+            .max_notifiers(8)
+            .max_listeners(16)
+            .max_nodes(32)
+            .open_or_create()
+            .map_err(|e| ice("event", topic.name(), e))
+    }
+
+    /// A sender on `topic`.
+    pub fn sender<T: Debug + ZeroCopySend + Copy + 'static>(&self, topic: Topic) -> Result<Sender<T>, IpcError> {
+        let publisher =
+            self.pubsub::<T>(topic)?.publisher_builder().create().map_err(|e| ice("publisher", topic.name(), e))?;
+        let notifier = self.event(topic)?.notifier_builder().create().map_err(|e| ice("notifier", topic.name(), e))?;
+        Ok(Sender { publisher, notifier, topic })
+    }
+
+    /// A receiver on `topic` keeping up to `buffer` unread messages (the oldest are dropped).
+    pub fn receiver<T: Debug + ZeroCopySend + Copy + 'static>(
+        &self,
+        topic: Topic,
+        buffer: usize,
+    ) -> Result<Receiver<T>, IpcError> {
+        let subscriber = self
+            .pubsub::<T>(topic)?
+            .subscriber_builder()
+            .buffer_size(buffer.clamp(1, MAX_BUFFER))
+            .create()
+            .map_err(|e| ice("subscriber", topic.name(), e))?;
+        let listener = self.event(topic)?.listener_builder().create().map_err(|e| ice("listener", topic.name(), e))?;
+        Ok(Receiver { subscriber, listener, topic })
+    }
+
+    /// Names of the live nodes of this stack (dead ones are cleaned up on the way).
+    pub fn live_nodes(&self) -> Vec<String> {
+        let mut names = Vec::new();
+        let _ = Node::<ipc::Service>::list(self.node.config(), |state| {
+            match state {
+                NodeState::Alive(view) => {
+                    if let Some(d) = iceoryx2::node::NodeView::details(&view) {
+                        names.push(d.name().to_string());
+                    }
+                }
+                NodeState::Dead(view) => {
+                    let _ = view.try_remove_stale_resources();
+                }
+                _ => {}
+            }
+            CallbackProgression::Continue
+        });
+        names
+    }
+}
+
+impl<T: Debug + ZeroCopySend + Copy + 'static> Sender<T> {
+    /// Publish `msg` and wake the listeners. Never blocks (safe overflow).
+    pub fn send(&self, msg: T) -> Result<(), IpcError> {
+        self.publisher.send_copy(msg).map_err(|e| ice("send", self.topic.name(), e))?;
+        self.notifier.notify().map_err(|e| ice("notify", self.topic.name(), e))?;
+        Ok(())
+    }
+}
+
+impl<T: Debug + ZeroCopySend + Copy + 'static> Receiver<T> {
+    /// The next unread message, if any.
+    pub fn try_next(&self) -> Result<Option<T>, IpcError> {
+        Ok(self.subscriber.receive().map_err(|e| ice("receive", self.topic.name(), e))?.map(|s| *s))
+    }
+
+    /// Drain the queue and return the newest message, if any.
+    pub fn latest(&self) -> Result<Option<T>, IpcError> {
+        let mut last = None;
+        while let Some(m) = self.try_next()? {
+            last = Some(m);
+        }
+        Ok(last)
+    }
+
+    /// Block until a notification arrives or `timeout` passes (millisecond
+    /// granularity: a fallback wait, never a cycle deadline). Pending
+    /// notifications are consumed.
+    pub fn wait(&self, timeout: Duration) -> Result<(), IpcError> {
+        match self.listener.timed_wait(|_| {}, timeout) {
+            Ok(_) => Ok(()),
+            Err(iceoryx2::port::listener::ListenerWaitError::InterruptSignal) => Ok(()),
+            Err(e) => Err(ice("wait", self.topic.name(), e)),
+        }
+    }
+
+    /// Consume pending notifications without blocking.
+    pub fn clear_wakeups(&self) {
+        let _ = self.listener.try_wait(|_| {});
+    }
+}

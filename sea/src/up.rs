@@ -1,0 +1,319 @@
+//! `sea up`: start the stack (observer, controller, drive-io) with one
+//! command, record every message, stop everything cleanly on Ctrl-C,
+//! SIGTERM or when the run's duration is over, and remove the stack's
+//! shared-memory files.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus};
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context};
+use sea_core::msg::{CommandMsg, EstimateMsg, ParamsMsg, Role, StateMsg, StatusMsg};
+use sea_core::Config;
+use sea_ipc::process::ClockMode;
+use sea_ipc::services::{file_prefix, Receiver, Stack, Topic, MAX_BUFFER};
+use sea_ipc::stop::StopFlag;
+
+use crate::record::{Frame, Header, RecordWriter};
+
+/// The processes `sea up` starts, in start order (drive-io last: it owns the clock).
+pub const ROLES: [Role; 3] = [Role::Observer, Role::Controller, Role::DriveIo];
+
+/// Options of one `sea up`.
+#[derive(Debug, Clone)]
+pub struct UpOptions {
+    /// Stack prefix.
+    pub prefix: String,
+    /// Clock mode.
+    pub clock: ClockMode,
+    /// No live status on the terminal.
+    pub headless: bool,
+    /// Stop after this simulated/real duration, s.
+    pub duration_s: Option<f64>,
+    /// Write every message here.
+    pub record: Option<PathBuf>,
+    /// Config file passed to every process.
+    pub config_file: Option<PathBuf>,
+    /// `--set` overrides passed to every process.
+    pub sets: Vec<String>,
+    /// Ask for SCHED_FIFO and locked memory in the processes.
+    pub realtime_setup: bool,
+    /// Where the process binaries are (default: next to `sea`).
+    pub bin_dir: Option<PathBuf>,
+}
+
+/// How a `sea up` ended.
+#[derive(Debug, Clone)]
+pub struct UpOutcome {
+    /// Exit status per process.
+    pub exits: Vec<(Role, Option<i32>)>,
+    /// Frames written to the record.
+    pub frames: u64,
+}
+
+impl UpOutcome {
+    /// Every process exited with status 0.
+    pub fn clean(&self) -> bool {
+        self.exits.iter().all(|(_, c)| *c == Some(0))
+    }
+}
+
+/// The directory holding the process binaries, building them first when
+/// `sea` runs from a source checkout (so one command works on a fresh clone).
+pub fn binaries(explicit: Option<&Path>) -> anyhow::Result<PathBuf> {
+    let dir = match explicit.map(Path::to_path_buf).or_else(|| std::env::var_os("SEA_BIN_DIR").map(PathBuf::from)) {
+        Some(d) => d,
+        None => std::env::current_exe()?.parent().context("sea has no parent directory")?.to_path_buf(),
+    };
+    let missing = |d: &Path| ROLES.iter().any(|r| !d.join(r.name()).exists());
+    if missing(&dir) {
+        let workspace = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+        if workspace.join("Cargo.toml").exists() {
+            let release = dir.file_name().is_some_and(|n| n == "release");
+            let mut cmd = Command::new(std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into()));
+            cmd.current_dir(&workspace).args(["build", "-p", "drive-io", "-p", "observer", "-p", "controller"]);
+            if release {
+                cmd.arg("--release");
+            }
+            eprintln!("building the stack's processes ({})", if release { "release" } else { "debug" });
+            let status = cmd.status().context("running cargo to build the processes")?;
+            if !status.success() {
+                bail!("building the processes failed ({status})");
+            }
+        }
+    }
+    if missing(&dir) {
+        bail!(
+            "the process binaries (drive-io, observer, controller) are not in {}; build the workspace first",
+            dir.display()
+        );
+    }
+    Ok(dir)
+}
+
+struct Recorder {
+    writer: RecordWriter,
+    state: Receiver<StateMsg>,
+    estimate: Receiver<EstimateMsg>,
+    command: Receiver<CommandMsg>,
+    params: Receiver<ParamsMsg>,
+    status: Receiver<StatusMsg>,
+    frames: u64,
+}
+
+impl Recorder {
+    fn drain(&mut self) -> anyhow::Result<()> {
+        while let Some(m) = self.state.try_next()? {
+            self.writer.frame(&Frame::State(m))?;
+            self.frames += 1;
+        }
+        while let Some(m) = self.estimate.try_next()? {
+            self.writer.frame(&Frame::Estimate(m))?;
+            self.frames += 1;
+        }
+        while let Some(m) = self.command.try_next()? {
+            self.writer.frame(&Frame::Command(m))?;
+            self.frames += 1;
+        }
+        while let Some(m) = self.params.try_next()? {
+            self.writer.frame(&Frame::Params(m))?;
+            self.frames += 1;
+        }
+        while let Some(m) = self.status.try_next()? {
+            self.writer.frame(&Frame::Status(m))?;
+            self.frames += 1;
+        }
+        Ok(())
+    }
+}
+
+fn spawn(dir: &Path, role: Role, opts: &UpOptions, extra: &[String]) -> anyhow::Result<Child> {
+    let mut cmd = Command::new(dir.join(role.name()));
+    cmd.arg("--prefix").arg(&opts.prefix);
+    cmd.arg("--clock").arg(match opts.clock {
+        ClockMode::Realtime => "realtime",
+        ClockMode::Lockstep => "lockstep",
+    });
+    if let Some(f) = &opts.config_file {
+        cmd.arg("--config").arg(f);
+    }
+    for s in &opts.sets {
+        cmd.arg("--set").arg(s);
+    }
+    if opts.realtime_setup {
+        let prio = match role {
+            Role::DriveIo => 80,
+            Role::Observer => 79,
+            Role::Controller => 78,
+            _ => 50,
+        };
+        cmd.arg("--rt-priority").arg(prio.to_string()).arg("--lock-memory");
+    }
+    cmd.args(extra);
+    cmd.spawn().with_context(|| format!("starting {}", role.name()))
+}
+
+fn code(status: ExitStatus) -> Option<i32> {
+    status.code()
+}
+
+fn terminate(children: &mut [(Role, Child, Option<i32>)], grace: Duration) {
+    for (_, child, exit) in children.iter_mut() {
+        if exit.is_none() {
+            signal(child.id(), libc::SIGTERM);
+        }
+    }
+    let until = Instant::now() + grace;
+    for (_, child, exit) in children.iter_mut() {
+        while exit.is_none() {
+            match child.try_wait() {
+                Ok(Some(s)) => *exit = code(s).or(Some(-1)),
+                Ok(None) if Instant::now() < until => std::thread::sleep(Duration::from_millis(5)),
+                _ => {
+                    let _ = child.kill();
+                    *exit = child.wait().ok().and_then(code).or(Some(-9));
+                }
+            }
+        }
+    }
+}
+
+#[allow(unsafe_code)]
+fn signal(pid: u32, sig: libc::c_int) {
+    // SAFETY: kill() only sends a signal to a child we started and have not reaped.
+    unsafe {
+        libc::kill(pid as libc::pid_t, sig);
+    }
+}
+
+/// Remove the files iceoryx2 leaves for a stack (its global-management segment
+/// persists by design); call only when no process of the stack runs.
+pub fn remove_stack_files(prefix: &str) {
+    let p = file_prefix(prefix);
+    for dir in ["/dev/shm", "/tmp/iceoryx2", "/tmp/iceoryx2/services", "/tmp/iceoryx2/nodes"] {
+        if let Ok(entries) = std::fs::read_dir(dir) {
+            for e in entries.flatten() {
+                if e.file_name().to_string_lossy().starts_with(&p) {
+                    let path = e.path();
+                    let _ = if path.is_dir() { std::fs::remove_dir_all(&path) } else { std::fs::remove_file(&path) };
+                }
+            }
+        }
+    }
+}
+
+/// Run the stack until its duration ends or `stop` is set.
+pub fn up(opts: &UpOptions, config: &Config, stop: &StopFlag) -> anyhow::Result<UpOutcome> {
+    let dir = binaries(opts.bin_dir.as_deref())?;
+    let stack = Stack::join(&opts.prefix, "launcher")?;
+    let mut recorder = match &opts.record {
+        Some(path) => {
+            let header = Header {
+                contract_version: sea_core::msg::CONTRACT_VERSION,
+                prefix: opts.prefix.clone(),
+                clock: format!("{:?}", opts.clock).to_lowercase(),
+                config_toml: config.to_toml(),
+            };
+            Some(Recorder {
+                writer: RecordWriter::create(path, &header).with_context(|| format!("creating {}", path.display()))?,
+                state: stack.receiver(Topic::State, MAX_BUFFER)?,
+                estimate: stack.receiver(Topic::Estimate, MAX_BUFFER)?,
+                command: stack.receiver(Topic::Command, MAX_BUFFER)?,
+                params: stack.receiver(Topic::Params, MAX_BUFFER)?,
+                status: stack.receiver(Topic::Status, MAX_BUFFER)?,
+                frames: 0,
+            })
+        }
+        None => None,
+    };
+    let status_rx: Receiver<StatusMsg> = stack.receiver(Topic::Status, 64)?;
+    let cycles = opts.duration_s.map(|d| (d / config.timing.sample_period_s).round() as u64).unwrap_or(0);
+    let mut children: Vec<(Role, Child, Option<i32>)> = Vec::new();
+    for role in ROLES {
+        if role == Role::DriveIo {
+            // Start the clock only once the others are connected (bounded wait).
+            let until = Instant::now() + Duration::from_secs(10);
+            while Instant::now() < until {
+                let live = stack.live_nodes();
+                if live.iter().any(|n| n == "observer") && live.iter().any(|n| n == "controller") {
+                    break;
+                }
+                std::thread::sleep(Duration::from_millis(10));
+            }
+        }
+        let extra = if role == Role::DriveIo { vec!["--cycles".to_string(), cycles.to_string()] } else { vec![] };
+        match spawn(&dir, role, opts, &extra) {
+            Ok(c) => children.push((role, c, None)),
+            Err(e) => {
+                terminate(&mut children, Duration::from_secs(2));
+                return Err(e);
+            }
+        }
+    }
+    let mut last_print = Instant::now();
+    let mut statuses: Vec<StatusMsg> = Vec::new();
+    loop {
+        if let Some(r) = recorder.as_mut() {
+            r.drain()?;
+        }
+        while let Some(s) = status_rx.try_next()? {
+            statuses.retain(|o| o.role != s.role);
+            statuses.push(s);
+        }
+        if !opts.headless && last_print.elapsed() >= Duration::from_secs(1) {
+            last_print = Instant::now();
+            print_status(&statuses);
+        }
+        for (_, child, exit) in children.iter_mut() {
+            if exit.is_none() {
+                if let Ok(Some(s)) = child.try_wait() {
+                    *exit = code(s).or(Some(-1));
+                }
+            }
+        }
+        let drive_done = children.iter().any(|(r, _, e)| *r == Role::DriveIo && e.is_some());
+        let someone_died = children.iter().any(|(_, _, e)| e.is_some());
+        if stop.requested() || drive_done || someone_died {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(if recorder.is_some() { 1 } else { 20 }));
+    }
+    // Let the last messages arrive, then stop the others.
+    std::thread::sleep(Duration::from_millis(50));
+    if let Some(r) = recorder.as_mut() {
+        r.drain()?;
+    }
+    terminate(&mut children, Duration::from_secs(3));
+    let frames = match recorder.as_mut() {
+        Some(r) => {
+            r.drain()?;
+            r.writer.flush()?;
+            r.frames
+        }
+        None => 0,
+    };
+    drop(recorder);
+    drop(status_rx);
+    drop(stack);
+    remove_stack_files(&opts.prefix);
+    Ok(UpOutcome { exits: children.iter().map(|(r, _, e)| (*r, *e)).collect(), frames })
+}
+
+fn print_status(statuses: &[StatusMsg]) {
+    let mut line = String::new();
+    for s in statuses {
+        let role = match s.role {
+            1 => "drive-io",
+            2 => "observer",
+            3 => "controller",
+            _ => "other",
+        };
+        line.push_str(&format!(
+            "{role}: {} cycles, {} misses, p99 {:.0} us | ",
+            s.cycles,
+            s.misses,
+            s.latency_ns[1] as f64 / 1e3
+        ));
+    }
+    println!("{}", line.trim_end_matches(" | "));
+}
