@@ -10,15 +10,13 @@
 use sea_core::msg::{CommandMsg, Role, StateMsg};
 use sea_ipc::clock::{now_ns, sleep_until};
 use sea_ipc::process::{ClockMode, Setup};
-use sea_ipc::services::{Stack, Topic};
+use sea_ipc::services::{Stack, Topic, STAGE_BUFFER};
 use sea_ipc::status::StatusReporter;
 
 use crate::stage::{DriveStage, Finish};
 
-/// Spin this long for the command before sleeping between polls, ns.
-const SPIN_NS: u64 = 60_000;
-/// Poll step once spinning is over, ns.
-const POLL_STEP_NS: u64 = 20_000;
+/// After the polling window, look again every this often (absolute sleeps), ns.
+const POLL_STEP_NS: u64 = 10_000;
 /// Lockstep: how often to look at the stop flag while waiting, ms.
 const LOCKSTEP_WAIT_MS: u64 = 50;
 
@@ -26,11 +24,12 @@ const LOCKSTEP_WAIT_MS: u64 = 50;
 pub fn run(setup: &Setup, prefix: &str, clock: ClockMode, cycles: u64) -> anyhow::Result<()> {
     let stack = Stack::join(prefix, Role::DriveIo.name())?;
     let state_tx = stack.sender::<StateMsg>(Topic::State)?;
-    let command_rx = stack.receiver::<CommandMsg>(Topic::Command, 16)?;
+    let command_rx = stack.receiver::<CommandMsg>(Topic::Command, STAGE_BUFFER)?;
     let mut status = StatusReporter::new(&stack, Role::DriveIo)?;
     let mut drive = DriveStage::new(&setup.config);
     let period_ns = (setup.config.timing.sample_period_s * 1e9).round() as u64;
     let deadline_ns = (setup.config.drive.deadline_fraction * period_ns as f64) as u64;
+    let spin_ns = ((setup.config.stack.drive_spin_us * 1e3) as u64).min(deadline_ns);
     let t0 = now_ns() + 20 * period_ns;
     while !setup.stop.requested() && (cycles == 0 || drive.seq() < cycles) {
         let k = drive.seq();
@@ -45,7 +44,7 @@ pub fn run(setup: &Setup, prefix: &str, clock: ClockMode, cycles: u64) -> anyhow
         let state = drive.sample(start);
         state_tx.send(state)?;
         let finish = match clock {
-            ClockMode::Realtime => wait_realtime(&command_rx, k, start, deadline_ns, period_ns)?,
+            ClockMode::Realtime => wait_realtime(&command_rx, k, start, deadline_ns, spin_ns, period_ns)?,
             ClockMode::Lockstep => match wait_lockstep(&command_rx, k, setup)? {
                 Some(c) => Finish::Command { u_nm: c.u_nm, fraction: 0.0 },
                 None => break,
@@ -78,9 +77,11 @@ fn wait_realtime(
     k: u64,
     start: u64,
     deadline_ns: u64,
+    spin_ns: u64,
     period_ns: u64,
 ) -> anyhow::Result<Finish> {
     let deadline = start + deadline_ns;
+    let spin_until = start + spin_ns;
     loop {
         if let Some(c) = matching(command_rx, k)? {
             let arrived = now_ns();
@@ -91,10 +92,10 @@ fn wait_realtime(
         if now >= deadline {
             return Ok(Finish::Missed);
         }
-        if now > start + SPIN_NS {
-            sleep_until((now + POLL_STEP_NS).min(deadline));
-        } else {
+        if now < spin_until {
             std::hint::spin_loop();
+        } else {
+            sleep_until((now + POLL_STEP_NS).min(deadline));
         }
     }
 }

@@ -84,9 +84,10 @@ impl DriveStage {
         let applied = match how {
             Finish::Command { u_nm, fraction } => {
                 self.held = 0;
+                // The previous command stays on until the new one arrives.
+                let applied = self.plant.step_split(self.last_command_nm, u_nm, fraction);
                 self.last_command_nm = u_nm;
-                // The previous torque stays on until the new command arrives.
-                self.plant.step_split(self.u_applied_nm, u_nm, fraction)
+                applied
             }
             Finish::Missed => {
                 self.misses = self.misses.saturating_add(1);

@@ -303,7 +303,7 @@ fn bad_bandwidths_and_inputs_are_refused_without_changing_state() {
     let mut dob = DisturbanceObserver::new(&m, T, &c.observer).unwrap();
     for g in [0.0, -5.0, f64::NAN, f64::INFINITY, 2000.1, 1e9] {
         assert!(dob.set_bandwidth(g).is_err(), "{g}");
-        assert_eq!(dob.bandwidth_rad_s(), 1000.0);
+        assert_eq!(dob.bandwidth_rad_s(), c.observer.bandwidth_rad_s);
     }
     let before = dob.clone().estimate;
     let bad = State { q1_rad: f64::NAN, ..State::default() };

@@ -35,6 +35,34 @@ pub struct Config {
     pub supervisor: SupervisorConfig,
     /// The cycle owner's fallback and deadline.
     pub drive: DriveConfig,
+    /// How the stages of the process stack wait for their inputs.
+    pub stack: StackConfig,
+}
+
+/// How observer and controller wait in realtime mode.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum WaitMode {
+    /// Absolute-deadline sleep to just before the input is due, then poll.
+    Poll,
+    /// Block on the iceoryx2 event.
+    Event,
+}
+
+/// Scheduling of the process stack.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StackConfig {
+    /// How the observer waits for the state.
+    pub observer_wait: WaitMode,
+    /// How the controller waits for the estimate.
+    pub controller_wait: WaitMode,
+    /// Wake this long before the input is due, µs.
+    pub wake_lead_us: f64,
+    /// Poll for at most this long after the input was due, µs.
+    pub spin_us: f64,
+    /// drive-io polls for the command this long before sleeping between looks, µs.
+    pub drive_spin_us: f64,
 }
 
 /// drive-io settings.
@@ -502,6 +530,16 @@ impl Config {
         check("drive.hold_cycles", hc, hc <= 1000.0, "an integer in 0..=1000")?;
         let df = dr.deadline_fraction;
         check("drive.deadline_fraction", df, df > 0.0 && df < 1.0, "> 0 and < 1")?;
+
+        // The processes clamp these to the period; here only their range is checked.
+        let st = &self.stack;
+        for (key, v) in [
+            ("stack.wake_lead_us", st.wake_lead_us),
+            ("stack.spin_us", st.spin_us),
+            ("stack.drive_spin_us", st.drive_spin_us),
+        ] {
+            check(key, v, (0.0..=1e6).contains(&v), ">= 0 and <= 1e6 us")?;
+        }
 
         let sc = &self.scenario;
         let d = sc.duration_s;

@@ -10,5 +10,6 @@ pub mod rt;
 pub mod services;
 pub mod status;
 pub mod stop;
+pub mod wait;
 
 pub use services::{IpcError, Stack};

@@ -73,8 +73,11 @@ impl Topic {
     }
 }
 
-/// Largest queue a subscriber may ask for (the recorder's).
+/// Largest queue a subscriber may ask for (the recorder's: 2 s at 2 kHz).
 pub const MAX_BUFFER: usize = 4096;
+/// Queue of a stage's inputs: rides out a 128 ms stall at 2 kHz without
+/// dropping a message (a dropped state would force the observer to re-seed).
+pub const STAGE_BUFFER: usize = 256;
 
 /// The iceoryx2 prefix of a stack's files.
 pub fn file_prefix(prefix: &str) -> String {

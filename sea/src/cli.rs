@@ -92,6 +92,27 @@ pub enum BenchKind {
         #[command(flatten)]
         run: LoopArgs,
     },
+    /// Round trip over iceoryx2 (event-driven and polling) and a Unix socket pair.
+    Ipc {
+        /// Round trips per transport.
+        #[arg(long, default_value_t = 20_000)]
+        samples: u64,
+    },
+    /// The real stack in realtime mode: latency per hop and end to end, misses, jitter, CPU.
+    Pipeline {
+        /// Cycle rate, Hz.
+        #[arg(long, default_value_t = 2000.0)]
+        rate: f64,
+        /// Run length, s.
+        #[arg(long, default_value_t = 10.0)]
+        duration: f64,
+        /// Do not ask for SCHED_FIFO and locked memory.
+        #[arg(long)]
+        no_rt: bool,
+        /// Config file and overrides.
+        #[command(flatten)]
+        config: ConfigArgs,
+    },
     /// The whole in-process closed loop with plant substeps: real-time factor.
     Sim {
         /// Loop settings (scenario, substeps, ...).
@@ -333,13 +354,36 @@ fn up(args: &UpArgs) -> anyhow::Result<()> {
 fn export(args: &ExportArgs) -> anyhow::Result<()> {
     let record = crate::record::read(&args.record).with_context(|| format!("reading {}", args.record.display()))?;
     let ex = crate::export::export(&record)?;
+    for s in crate::export::last_statuses(&record) {
+        eprintln!(
+            "{}: {} cycles, {} misses, latency p50 {:.1} us, p99 {:.1} us, p99.9 {:.1} us, max {:.1} us",
+            crate::export::role_name(s.role),
+            s.cycles,
+            s.misses,
+            s.latency_ns[0] as f64 / 1e3,
+            s.latency_ns[1] as f64 / 1e3,
+            s.latency_ns[2] as f64 / 1e3,
+            s.latency_ns[3] as f64 / 1e3
+        );
+    }
     let file = std::fs::File::create(&args.csv).with_context(|| format!("creating {}", args.csv.display()))?;
     crate::trace::write_csv(std::io::BufWriter::new(file), &ex.samples)?;
     println!(
         "{} cycles -> {}{}{}",
         ex.samples.len(),
         args.csv.display(),
-        if ex.missing.is_empty() { String::new() } else { format!(", {} cycles incomplete", ex.missing.len()) },
+        if ex.missing.is_empty() {
+            String::new()
+        } else {
+            let [s, e, c] = ex.missing_by_kind;
+            let first: Vec<String> = ex.missing.iter().take(8).map(|k| k.to_string()).collect();
+            format!(
+                ", {} cycles incomplete (missing {s} states, {e} estimates, {c} commands; cycles {}{})",
+                ex.missing.len(),
+                first.join(" "),
+                if ex.missing.len() > 8 { " ..." } else { "" }
+            )
+        },
         if record.torn { ", the record ends in a torn frame" } else { "" }
     );
     Ok(())
@@ -370,6 +414,46 @@ fn bench(args: &BenchArgs) -> anyhow::Result<()> {
                 );
                 println!("controller step (dfdob)  {:8.1} ns", b.controller_ns);
                 println!("observer + controller    {:8.1} ns", b.observer_plus_controller_ns);
+            }
+        }
+        BenchKind::Pipeline { rate, duration, no_rt, config } => {
+            if !(rate.is_finite() && *rate >= 10.0 && *rate <= 50_000.0) {
+                return Err(UsageError(format!("--rate {rate}: must be between 10 and 50000 Hz")).into());
+            }
+            if !(duration.is_finite() && *duration > 0.0) {
+                return Err(UsageError(format!("--duration {duration}: must be > 0 s")).into());
+            }
+            let base = config.load(&[])?;
+            let p = crate::bench_pipeline::pipeline(&base, &config.sets, *rate, *duration, !no_rt)?;
+            if args.json {
+                println!("{}", serde_json::to_string(&p)?);
+            } else {
+                println!(
+                    "machine: {cpu}; {} Hz, {} cycles, {} misses ({:.1e})",
+                    p.rate_hz, p.cycles, p.misses, p.miss_rate
+                );
+                println!(
+                    "end to end (state -> command) us: p50 {:.1} p99 {:.1} p99.9 {:.1} max {:.1}",
+                    p.e2e_p50_us, p.e2e_p99_us, p.e2e_p999_us, p.e2e_max_us
+                );
+                println!("observer hop us: {:?}; controller hop us: {:?}", p.observer_hop_us, p.controller_hop_us);
+                println!("period jitter us (p50, p99, p99.9, max): {:?}", p.jitter_us);
+                println!("CPU % of one core: {:?}, total {:.1}", p.cpu_percent, p.cpu_percent_total);
+                println!("RMS force error {:.4} mN m", p.rms_error_nm * 1e3);
+            }
+        }
+        BenchKind::Ipc { samples } => {
+            let rows = crate::bench_ipc::ipc(*samples)?;
+            if args.json {
+                println!("{}", serde_json::to_string(&rows)?);
+            } else {
+                println!("machine: {cpu}; round trip, µs");
+                for r in rows {
+                    println!(
+                        "{:32} n={:6} p50 {:7.1} p99 {:7.1} p99.9 {:7.1} max {:8.1}",
+                        r.transport, r.samples, r.p50_us, r.p99_us, r.p999_us, r.max_us
+                    );
+                }
             }
         }
         BenchKind::Sim { run } => {

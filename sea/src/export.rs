@@ -16,6 +16,8 @@ pub struct Exported {
     pub samples: Vec<Sample>,
     /// Cycles (below the last one recorded) missing a state, estimate or command.
     pub missing: Vec<u64>,
+    /// How many cycles lack each kind: [state, estimate, command].
+    pub missing_by_kind: [u64; 3],
     /// The config from the header.
     pub config: Config,
 }
@@ -45,7 +47,11 @@ pub fn export(record: &Record) -> anyhow::Result<Exported> {
     let period = config.timing.sample_period_s;
     let mut samples = Vec::new();
     let mut missing = Vec::new();
+    let mut missing_by_kind = [0u64; 3];
     for k in 0..last {
+        missing_by_kind[0] += u64::from(!states.contains_key(&k));
+        missing_by_kind[1] += u64::from(!estimates.contains_key(&k));
+        missing_by_kind[2] += u64::from(!commands.contains_key(&k));
         match (states.get(&k), estimates.get(&k), commands.get(&k), states.get(&(k + 1))) {
             (Some(s), Some(e), Some(c), Some(next)) => {
                 samples.push(sample_of(s, e, c, next.u_applied_nm, &config.nominal, false, period));
@@ -53,5 +59,26 @@ pub fn export(record: &Record) -> anyhow::Result<Exported> {
             _ => missing.push(k),
         }
     }
-    Ok(Exported { samples, missing, config })
+    Ok(Exported { samples, missing, missing_by_kind, config })
+}
+
+/// The last status each process published in the record, in role order.
+pub fn last_statuses(record: &Record) -> Vec<sea_core::msg::StatusMsg> {
+    let mut last: BTreeMap<u32, sea_core::msg::StatusMsg> = BTreeMap::new();
+    for f in &record.frames {
+        if let Frame::Status(s) = f {
+            last.insert(s.role, *s);
+        }
+    }
+    last.into_values().collect()
+}
+
+/// Process name of a status message's role number.
+pub fn role_name(role: u32) -> &'static str {
+    use sea_core::msg::Role;
+    [Role::DriveIo, Role::Observer, Role::Controller, Role::Supervisor, Role::Tui]
+        .into_iter()
+        .find(|r| *r as u32 == role)
+        .map(Role::name)
+        .unwrap_or("unknown")
 }

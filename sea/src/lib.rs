@@ -3,6 +3,8 @@
 //! command line and dispatches here.
 
 pub mod bench;
+pub mod bench_ipc;
+pub mod bench_pipeline;
 pub mod cli;
 pub mod experiment;
 pub mod export;

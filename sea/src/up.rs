@@ -141,10 +141,11 @@ fn spawn(dir: &Path, role: Role, opts: &UpOptions, extra: &[String]) -> anyhow::
         cmd.arg("--set").arg(s);
     }
     if opts.realtime_setup {
+        // drive-io highest (the clock; it never spins), the two stages that
+        // poll below it and equal, so a poller never starves its producer.
         let prio = match role {
             Role::DriveIo => 80,
-            Role::Observer => 79,
-            Role::Controller => 78,
+            Role::Observer | Role::Controller => 79,
             _ => 50,
         };
         cmd.arg("--rt-priority").arg(prio.to_string()).arg("--lock-memory");
@@ -205,6 +206,18 @@ pub fn remove_stack_files(prefix: &str) {
 /// Run the stack until its duration ends or `stop` is set.
 pub fn up(opts: &UpOptions, config: &Config, stop: &StopFlag) -> anyhow::Result<UpOutcome> {
     let dir = binaries(opts.bin_dir.as_deref())?;
+    // Real-time scheduling only matters on the wall clock; lockstep runs as fast as it can.
+    let realtime = opts.realtime_setup && opts.clock == ClockMode::Realtime;
+    let opts = &UpOptions { realtime_setup: realtime, ..opts.clone() };
+    if realtime {
+        // The recorder must keep up with the stack, below it in priority.
+        for line in sea_ipc::rt::apply(&sea_ipc::rt::RtRequest { fifo_priority: Some(60), ..Default::default() }).lines
+        {
+            if line.starts_with("not") {
+                eprintln!("sea up: {line}");
+            }
+        }
+    }
     let stack = Stack::join(&opts.prefix, "launcher")?;
     let mut recorder = match &opts.record {
         Some(path) => {
