@@ -12,7 +12,7 @@ use sea_ipc::stop::StopFlag;
 use serde::Serialize;
 
 use crate::export::{last_statuses, role_name};
-use crate::record::{read, Frame};
+use crate::record::read;
 use crate::up::{up, UpOptions};
 
 /// Result of one pipeline run (times in µs).
@@ -85,21 +85,7 @@ pub fn pipeline(
     }
     let rec = read(&record)?;
     let _ = std::fs::remove_dir_all(&dir);
-    let (mut states, mut estimates, mut commands) = (BTreeMap::new(), BTreeMap::new(), BTreeMap::new());
-    for f in &rec.frames {
-        match f {
-            Frame::State(s) => {
-                states.insert(s.seq, *s);
-            }
-            Frame::Estimate(e) => {
-                estimates.insert(e.seq, *e);
-            }
-            Frame::Command(c) => {
-                commands.insert(c.seq, *c);
-            }
-            _ => {}
-        }
-    }
+    let crate::export::Cycles { states, estimates, commands } = crate::export::cycles(&rec);
     let (mut e2e, mut obs, mut ctl, mut jitter) =
         (Histogram::default(), Histogram::default(), Histogram::default(), Histogram::default());
     let period_ns = 1e9 / rate_hz;

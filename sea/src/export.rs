@@ -22,27 +22,42 @@ pub struct Exported {
     pub config: Config,
 }
 
-/// Map a record to trace samples. The torque applied over cycle k is the
-/// `u_applied_nm` reported with state k+1.
-pub fn export(record: &Record) -> anyhow::Result<Exported> {
-    let config = Config::load(Some(&record.header.config_toml), &[])?;
-    let mut states: BTreeMap<u64, StateMsg> = BTreeMap::new();
-    let mut estimates: BTreeMap<u64, EstimateMsg> = BTreeMap::new();
-    let mut commands: BTreeMap<u64, CommandMsg> = BTreeMap::new();
+/// A record's cycle messages by `seq` (the newest wins for a repeated seq).
+#[derive(Debug, Clone, Default)]
+pub struct Cycles {
+    /// States by cycle.
+    pub states: BTreeMap<u64, StateMsg>,
+    /// Estimates by cycle.
+    pub estimates: BTreeMap<u64, EstimateMsg>,
+    /// Commands by cycle.
+    pub commands: BTreeMap<u64, CommandMsg>,
+}
+
+/// Index a record's state, estimate and command frames by cycle.
+pub fn cycles(record: &Record) -> Cycles {
+    let mut c = Cycles::default();
     for f in &record.frames {
         match f {
             Frame::State(s) => {
-                states.insert(s.seq, *s);
+                c.states.insert(s.seq, *s);
             }
             Frame::Estimate(e) => {
-                estimates.insert(e.seq, *e);
+                c.estimates.insert(e.seq, *e);
             }
-            Frame::Command(c) => {
-                commands.insert(c.seq, *c);
+            Frame::Command(m) => {
+                c.commands.insert(m.seq, *m);
             }
             Frame::Params(_) | Frame::Status(_) => {}
         }
     }
+    c
+}
+
+/// Map a record to trace samples. The torque applied over cycle k is the
+/// `u_applied_nm` reported with state k+1.
+pub fn export(record: &Record) -> anyhow::Result<Exported> {
+    let config = Config::load(Some(&record.header.config_toml), &[])?;
+    let Cycles { states, estimates, commands } = cycles(record);
     let last = states.keys().next_back().copied().unwrap_or(0);
     let period = config.timing.sample_period_s;
     let mut samples = Vec::new();
