@@ -4,7 +4,7 @@
 //! Realtime: it sleeps until the next state is due, then polls for the
 //! estimate of that cycle; lockstep: it blocks on the estimate event.
 
-use sea_core::msg::{CommandMsg, EstimateMsg, Role, StateMsg};
+use sea_core::msg::{CommandMsg, EstimateMsg, ParamsMsg, Role, StateMsg};
 use sea_ipc::clock::now_ns;
 use sea_ipc::process::{ClockMode, Setup};
 use sea_ipc::services::{Stack, Topic, STAGE_BUFFER};
@@ -22,6 +22,7 @@ pub fn run(setup: &Setup, prefix: &str, clock: ClockMode) -> anyhow::Result<()> 
     let state_rx = stack.receiver::<StateMsg>(Topic::State, STAGE_BUFFER)?;
     let estimate_rx = stack.receiver::<EstimateMsg>(Topic::Estimate, STAGE_BUFFER)?;
     let command_tx = stack.sender::<CommandMsg>(Topic::Command)?;
+    let params_rx = stack.receiver::<ParamsMsg>(Topic::Params, 4)?;
     let mut status = StatusReporter::new(&stack, Role::Controller)?;
     let mut stage = ControllerStage::new(&setup.config)?;
     let period_ns = (setup.config.timing.sample_period_s * 1e9).round() as u64;
@@ -58,6 +59,11 @@ pub fn run(setup: &Setup, prefix: &str, clock: ClockMode) -> anyhow::Result<()> 
             if state.seq != prev + 1 {
                 status.miss();
                 stage.reseed();
+            }
+        }
+        if let Some(p) = params_rx.latest()? {
+            if let Err(e) = stage.apply(&p) {
+                tracing::warn!("parameter request {} refused: {e}", p.request_id);
             }
         }
         let command = stage.on_inputs(&state, Some(&estimate), now_ns());

@@ -2,7 +2,7 @@
 //! in-process harness: seed on the first state, compute u(k) from x(k), the
 //! estimate and F_des(k T).
 
-use sea_core::msg::{CommandMsg, EstimateMsg, StateMsg};
+use sea_core::msg::{CommandMsg, EstimateMsg, ParamsMsg, StateMsg};
 use sea_core::scenario::Scenario;
 use sea_core::{Config, ModelError, NominalModel};
 
@@ -16,6 +16,8 @@ pub struct ControllerStage {
     model: NominalModel,
     period_s: f64,
     seeded: bool,
+    poles_rad_s: [f64; 4],
+    design: sea_core::config::GainDesign,
 }
 
 impl ControllerStage {
@@ -27,12 +29,26 @@ impl ControllerStage {
             model: config.nominal,
             period_s: config.timing.sample_period_s,
             seeded: false,
+            poles_rad_s: config.controller.poles_rad_s,
+            design: config.controller.gain_design,
         })
     }
 
     /// Re-seed from the next state.
     pub fn reseed(&mut self) {
         self.seeded = false;
+    }
+
+    /// Apply a parameter request between cycles: new closed-loop poles for
+    /// the DF controller (the gain changes; the references stay continuous).
+    pub fn apply(&mut self, params: &ParamsMsg) -> Result<(), ModelError> {
+        if let AnyController::DfDob(c) = &mut self.controller {
+            if params.poles_rad_s != self.poles_rad_s {
+                c.set_poles(&params.poles_rad_s, self.design)?;
+                self.poles_rad_s = params.poles_rad_s;
+            }
+        }
+        Ok(())
     }
 
     /// The command of cycle `state.seq`, stamped `t_ns`; `estimate` only if it is of the same cycle.

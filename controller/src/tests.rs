@@ -84,3 +84,21 @@ fn reset_seeds_the_flat_output_from_the_measured_state() {
     assert!((out.y_rad - 0.3).abs() < 1e-12);
     assert!((out.u_nm - (f + c.nominal.b1_nms_per_rad * 0.1)).abs() < 1e-9, "u {}", out.u_nm);
 }
+
+#[test]
+fn pole_requests_change_the_gain_and_bad_ones_are_refused() {
+    use sea_core::msg::ParamsMsg;
+    let c = Config::default();
+    let mut stage = crate::stage::ControllerStage::new(&c).unwrap();
+    let ok = ParamsMsg {
+        request_id: 1,
+        dob_bandwidth_rad_s: 500.0,
+        poles_rad_s: [-120.0, -120.0, -125.0, -125.0],
+        ..Default::default()
+    };
+    assert!(stage.apply(&ok).is_ok());
+    let bad = ParamsMsg { poles_rad_s: [-120.0, 5.0, -125.0, -125.0], ..ok };
+    assert!(stage.apply(&bad).is_err());
+    // The accepted poles stay in force: re-applying them is a no-op success.
+    assert!(stage.apply(&ok).is_ok());
+}

@@ -143,8 +143,10 @@ impl Harness {
     }
 
     /// Apply a parameter request between cycles, as the processes do.
-    pub fn apply_params(&mut self, params: &ParamsMsg) -> Result<(), observer::ObserverError> {
-        self.observer.apply(params)
+    pub fn apply_params(&mut self, params: &ParamsMsg) -> Result<(), HarnessError> {
+        self.observer.apply(params)?;
+        self.controller.apply(params)?;
+        Ok(())
     }
 
     /// Run one cycle and return its sample.
