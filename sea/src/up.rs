@@ -315,12 +315,7 @@ pub fn up(opts: &UpOptions, config: &Config, stop: &StopFlag) -> anyhow::Result<
 fn print_status(statuses: &[StatusMsg]) {
     let mut line = String::new();
     for s in statuses {
-        let role = match s.role {
-            1 => "drive-io",
-            2 => "observer",
-            3 => "controller",
-            _ => "other",
-        };
+        let role = crate::export::role_name(s.role);
         line.push_str(&format!(
             "{role}: {} cycles, {} misses, p99 {:.0} us | ",
             s.cycles,
