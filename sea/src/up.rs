@@ -101,28 +101,28 @@ struct Recorder {
     frames: u64,
 }
 
+/// Write every pending message of `rx` as a frame; returns how many.
+fn drain_into<T: std::fmt::Debug + iceoryx2::prelude::ZeroCopySend + Copy + 'static>(
+    rx: &Receiver<T>,
+    writer: &mut RecordWriter,
+    frame: fn(T) -> Frame,
+) -> anyhow::Result<u64> {
+    let mut n = 0;
+    while let Some(m) = rx.try_next()? {
+        writer.frame(&frame(m))?;
+        n += 1;
+    }
+    Ok(n)
+}
+
 impl Recorder {
     fn drain(&mut self) -> anyhow::Result<()> {
-        while let Some(m) = self.state.try_next()? {
-            self.writer.frame(&Frame::State(m))?;
-            self.frames += 1;
-        }
-        while let Some(m) = self.estimate.try_next()? {
-            self.writer.frame(&Frame::Estimate(m))?;
-            self.frames += 1;
-        }
-        while let Some(m) = self.command.try_next()? {
-            self.writer.frame(&Frame::Command(m))?;
-            self.frames += 1;
-        }
-        while let Some(m) = self.params.try_next()? {
-            self.writer.frame(&Frame::Params(m))?;
-            self.frames += 1;
-        }
-        while let Some(m) = self.status.try_next()? {
-            self.writer.frame(&Frame::Status(m))?;
-            self.frames += 1;
-        }
+        let w = &mut self.writer;
+        self.frames += drain_into(&self.state, w, Frame::State)?
+            + drain_into(&self.estimate, w, Frame::Estimate)?
+            + drain_into(&self.command, w, Frame::Command)?
+            + drain_into(&self.params, w, Frame::Params)?
+            + drain_into(&self.status, w, Frame::Status)?;
         Ok(())
     }
 }
