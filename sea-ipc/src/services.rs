@@ -259,9 +259,4 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Receiver<T> {
             Err(e) => Err(ice("wait", self.topic.name(), e)),
         }
     }
-
-    /// Consume pending notifications without blocking.
-    pub fn clear_wakeups(&self) {
-        let _ = self.listener.try_wait(|_| {});
-    }
 }

@@ -44,11 +44,6 @@ impl StatusReporter {
         self.misses += 1;
     }
 
-    /// The latency histogram so far.
-    pub fn histogram(&self) -> &Histogram {
-        &self.histogram
-    }
-
     /// The status now.
     pub fn message(&self) -> StatusMsg {
         StatusMsg {

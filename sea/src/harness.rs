@@ -137,11 +137,6 @@ impl Harness {
         &self.scenario
     }
 
-    /// The config the loop was built from.
-    pub fn config(&self) -> &Config {
-        &self.config
-    }
-
     /// Apply a parameter request between cycles, as the processes do.
     pub fn apply_params(&mut self, params: &ParamsMsg) -> Result<(), HarnessError> {
         self.observer.apply(params)?;

@@ -27,8 +27,6 @@ pub mod colors {
     pub const B: RGBColor = RGBColor(214, 39, 40);
     /// Third series.
     pub const C: RGBColor = RGBColor(44, 160, 44);
-    /// Fourth series.
-    pub const D: RGBColor = RGBColor(148, 103, 189);
 }
 
 fn register_fonts() {

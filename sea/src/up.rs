@@ -4,7 +4,7 @@
 //! shared-memory files.
 
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitStatus};
+use std::process::{Child, Command};
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context};
@@ -154,10 +154,6 @@ fn spawn(dir: &Path, role: Role, opts: &UpOptions, extra: &[String]) -> anyhow::
     cmd.spawn().with_context(|| format!("starting {}", role.name()))
 }
 
-fn code(status: ExitStatus) -> Option<i32> {
-    status.code()
-}
-
 fn terminate(children: &mut [(Role, Child, Option<i32>)], grace: Duration) {
     for (_, child, exit) in children.iter_mut() {
         if exit.is_none() {
@@ -168,11 +164,11 @@ fn terminate(children: &mut [(Role, Child, Option<i32>)], grace: Duration) {
     for (_, child, exit) in children.iter_mut() {
         while exit.is_none() {
             match child.try_wait() {
-                Ok(Some(s)) => *exit = code(s).or(Some(-1)),
+                Ok(Some(s)) => *exit = s.code().or(Some(-1)),
                 Ok(None) if Instant::now() < until => std::thread::sleep(Duration::from_millis(5)),
                 _ => {
                     let _ = child.kill();
-                    *exit = child.wait().ok().and_then(code).or(Some(-9));
+                    *exit = child.wait().ok().and_then(|s| s.code()).or(Some(-9));
                 }
             }
         }
@@ -280,7 +276,7 @@ pub fn up(opts: &UpOptions, config: &Config, stop: &StopFlag) -> anyhow::Result<
         for (_, child, exit) in children.iter_mut() {
             if exit.is_none() {
                 if let Ok(Some(s)) = child.try_wait() {
-                    *exit = code(s).or(Some(-1));
+                    *exit = s.code().or(Some(-1));
                 }
             }
         }
