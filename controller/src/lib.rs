@@ -7,6 +7,7 @@
 mod baselines;
 mod dfdob;
 pub mod process;
+pub mod reference;
 pub mod stage;
 
 pub use baselines::{Cascade, Pid, VelocityDob};

@@ -1,47 +1,81 @@
 //! One cycle of the controller process, the same in the process and in the
 //! in-process harness: seed on the first state, compute u(k) from x(k), the
 //! estimate and F_des(k T).
+//!
+//! Without an estimate of its cycle (the observer is late or lost) the last
+//! estimate's d1^, d2^ fade linearly to zero over
+//! `controller.observer_loss_fade_s` (their derivatives are dropped) and the
+//! command is flagged [`COMMAND_FLAG_NO_ESTIMATE`]; a fresh estimate takes
+//! over again at once.
 
-use sea_core::msg::{CommandMsg, EstimateMsg, ParamsMsg, StateMsg};
-use sea_core::scenario::Scenario;
+use sea_core::model::DisturbanceTorques;
+use sea_core::msg::{CommandMsg, EstimateMsg, ParamsMsg, SetpointMsg, StateMsg, COMMAND_FLAG_NO_ESTIMATE};
+use sea_core::request::{validate_params, validate_setpoint, RequestError};
 use sea_core::{Config, ModelError, NominalModel};
 
+use crate::reference::Reference;
 use crate::{AnyController, ControlInput, ForceController};
+
+/// Why a request was not applied.
+#[derive(Debug, thiserror::Error)]
+pub enum ApplyError {
+    /// A value is out of range (nothing was changed).
+    #[error(transparent)]
+    Refused(#[from] RequestError),
+    /// The gains could not be designed (nothing was changed).
+    #[error(transparent)]
+    Design(#[from] ModelError),
+}
 
 /// The controller with its reference and seeding logic.
 #[derive(Debug, Clone)]
 pub struct ControllerStage {
     controller: AnyController,
-    scenario: Scenario,
+    reference: Reference,
+    config: Config,
     model: NominalModel,
-    period_s: f64,
     seeded: bool,
     poles_rad_s: [f64; 4],
     design: sea_core::config::GainDesign,
+    last_disturbance: Option<DisturbanceTorques>,
+    cycles_without_estimate: u64,
+    fade_cycles: u64,
 }
 
 impl ControllerStage {
     /// An unseeded controller from the config.
     pub fn new(config: &Config) -> Result<Self, ModelError> {
+        let period = config.timing.sample_period_s;
         Ok(Self {
             controller: AnyController::from_config(config)?,
-            scenario: Scenario::from_config(&config.scenario),
+            reference: Reference::new(&config.scenario, period),
+            config: config.clone(),
             model: config.nominal,
-            period_s: config.timing.sample_period_s,
             seeded: false,
             poles_rad_s: config.controller.poles_rad_s,
             design: config.controller.gain_design,
+            last_disturbance: None,
+            cycles_without_estimate: 0,
+            fade_cycles: (config.controller.observer_loss_fade_s / period).round() as u64,
         })
     }
 
     /// Re-seed from the next state.
     pub fn reseed(&mut self) {
         self.seeded = false;
+        self.last_disturbance = None;
     }
 
-    /// Apply a parameter request between cycles: new closed-loop poles for
-    /// the DF controller (the gain changes; the references stay continuous).
-    pub fn apply(&mut self, params: &ParamsMsg) -> Result<(), ModelError> {
+    /// The closed-loop poles in effect, rad/s.
+    pub fn poles_rad_s(&self) -> [f64; 4] {
+        self.poles_rad_s
+    }
+
+    /// Apply a parameter request between cycles, checked whole first: new
+    /// closed-loop poles for the DF controller (the gain changes; the
+    /// references stay continuous). On error nothing changes.
+    pub fn apply(&mut self, params: &ParamsMsg) -> Result<(), ApplyError> {
+        validate_params(&self.config, params)?;
         if let AnyController::DfDob(c) = &mut self.controller {
             if params.poles_rad_s != self.poles_rad_s {
                 c.set_poles(&params.poles_rad_s, self.design)?;
@@ -51,6 +85,31 @@ impl ControllerStage {
         Ok(())
     }
 
+    /// Switch the force reference from cycle `seq` on (checked first).
+    pub fn set_reference(&mut self, setpoint: &SetpointMsg, seq: u64) -> Result<(), ApplyError> {
+        validate_setpoint(&self.config, setpoint)?;
+        self.reference.set(setpoint, seq);
+        Ok(())
+    }
+
+    /// The disturbance to compensate this cycle, and whether it is a fresh estimate.
+    fn disturbance(&mut self, fresh: Option<DisturbanceTorques>) -> (Option<DisturbanceTorques>, bool) {
+        if let Some(d) = fresh {
+            self.last_disturbance = Some(d);
+            self.cycles_without_estimate = 0;
+            return (Some(d), true);
+        }
+        self.cycles_without_estimate += 1;
+        let left = 1.0 - self.cycles_without_estimate as f64 / self.fade_cycles.max(1) as f64;
+        let faded = self.last_disturbance.filter(|_| left > 0.0).map(|d| DisturbanceTorques {
+            d1_nm: d.d1_nm * left,
+            d2_nm: d.d2_nm * left,
+            d2_dot_nm_s: 0.0,
+            d2_ddot_nm_s2: 0.0,
+        });
+        (faded, false)
+    }
+
     /// The command of cycle `state.seq`, stamped `t_ns`; `estimate` only if it is of the same cycle.
     pub fn on_inputs(&mut self, state: &StateMsg, estimate: Option<&EstimateMsg>, t_ns: u64) -> CommandMsg {
         let x = state.state();
@@ -58,8 +117,9 @@ impl ControllerStage {
             self.controller.reset(&x);
             self.seeded = true;
         }
-        let reference = self.scenario.sample(state.seq as f64 * self.period_s);
-        let disturbance = estimate.filter(|e| e.seq == state.seq).and_then(|e| e.torques(&self.model));
+        let reference = self.reference.sample(state.seq);
+        let fresh = estimate.filter(|e| e.seq == state.seq).and_then(|e| e.torques(&self.model));
+        let (disturbance, is_fresh) = self.disturbance(fresh);
         let out = self.controller.step(&ControlInput { x, reference, disturbance });
         let (u_nm, y_rad, x_ref, saturated, fault) = match out {
             Ok(o) => (o.u_nm, o.y_rad, o.x_ref, o.saturated, false),
@@ -74,6 +134,8 @@ impl ControllerStage {
             x_ref,
             saturated: u32::from(saturated),
             fault: u32::from(fault),
+            flags: if is_fresh { 0 } else { COMMAND_FLAG_NO_ESTIMATE },
+            reserved: 0,
         }
     }
 }

@@ -5,12 +5,16 @@
 //! `drive.deadline_fraction` of the period has passed (spinning briefly, then
 //! sleeping in short absolute steps). The plant integrates the previous torque
 //! up to the instant the command arrived and the new one after it.
-//! lockstep: the plant advances only once cycle k's command has arrived.
+//! lockstep: the plant advances only once cycle k's command and the
+//! supervisor's heartbeat of cycle k have arrived.
+//!
+//! Torque is applied only while the newest heartbeat is fresh and enables
+//! it (see `DriveStage::decide`); a silent supervisor means the safe state.
 
-use sea_core::msg::{CommandMsg, Role, StateMsg};
+use sea_core::msg::{CommandMsg, Role, SafetyMsg, StateMsg};
 use sea_ipc::clock::{now_ns, sleep_until};
 use sea_ipc::process::{ClockMode, Setup};
-use sea_ipc::services::{Stack, Topic, STAGE_BUFFER};
+use sea_ipc::services::{Receiver, Stack, Topic, STAGE_BUFFER};
 use sea_ipc::status::StatusReporter;
 
 use crate::stage::{DriveStage, Finish};
@@ -25,6 +29,7 @@ pub fn run(setup: &Setup, prefix: &str, clock: ClockMode, cycles: u64) -> anyhow
     let stack = Stack::join(prefix, Role::DriveIo.name())?;
     let state_tx = stack.sender::<StateMsg>(Topic::State)?;
     let command_rx = stack.receiver::<CommandMsg>(Topic::Command, STAGE_BUFFER)?;
+    let mut safety = Heartbeats { rx: stack.receiver::<SafetyMsg>(Topic::Safety, STAGE_BUFFER)?, newest: None };
     let mut status = StatusReporter::new(&stack, Role::DriveIo)?;
     let mut drive = DriveStage::new(&setup.config);
     let period_ns = (setup.config.timing.sample_period_s * 1e9).round() as u64;
@@ -43,16 +48,18 @@ pub fn run(setup: &Setup, prefix: &str, clock: ClockMode, cycles: u64) -> anyhow
         };
         let state = drive.sample(start);
         state_tx.send(state)?;
+        let window = Window { k, start, deadline_ns, spin_ns, period_ns };
         let finish = match clock {
-            ClockMode::Realtime => wait_realtime(&command_rx, k, start, deadline_ns, spin_ns, period_ns)?,
-            ClockMode::Lockstep => match wait_lockstep(&command_rx, k, setup)? {
-                Some(c) => Finish::Command { u_nm: c.u_nm, fraction: 0.0 },
+            ClockMode::Realtime => wait_realtime(&command_rx, &mut safety, &drive, &window)?,
+            ClockMode::Lockstep => match wait_lockstep(&command_rx, &mut safety, k, setup)? {
+                Some(c) => drive.decide(Some((c.u_nm, 0.0)), safety.newest.as_ref()),
                 None => break,
             },
         };
         match finish {
             Finish::Command { fraction, .. } => status.cycle((fraction * period_ns as f64) as u64),
-            _ => status.miss(),
+            Finish::Missed => status.miss(),
+            Finish::Disabled => {}
         }
         drive.finish(finish);
         status.maybe_publish(now_ns(), false)?;
@@ -63,7 +70,32 @@ pub fn run(setup: &Setup, prefix: &str, clock: ClockMode, cycles: u64) -> anyhow
     Ok(())
 }
 
-fn matching(command_rx: &sea_ipc::services::Receiver<CommandMsg>, k: u64) -> anyhow::Result<Option<CommandMsg>> {
+/// The supervisor's heartbeats: the newest one received.
+struct Heartbeats {
+    rx: Receiver<SafetyMsg>,
+    newest: Option<SafetyMsg>,
+}
+
+impl Heartbeats {
+    /// Take in everything received; the newest heartbeat wins.
+    fn poll(&mut self) -> anyhow::Result<Option<&SafetyMsg>> {
+        while let Some(h) = self.rx.try_next()? {
+            self.newest = Some(h);
+        }
+        Ok(self.newest.as_ref())
+    }
+}
+
+/// Cycle k's command window.
+struct Window {
+    k: u64,
+    start: u64,
+    deadline_ns: u64,
+    spin_ns: u64,
+    period_ns: u64,
+}
+
+fn matching(command_rx: &Receiver<CommandMsg>, k: u64) -> anyhow::Result<Option<CommandMsg>> {
     while let Some(c) = command_rx.try_next()? {
         if c.seq == k {
             return Ok(Some(c));
@@ -72,25 +104,27 @@ fn matching(command_rx: &sea_ipc::services::Receiver<CommandMsg>, k: u64) -> any
     Ok(None)
 }
 
+/// Poll for the command of cycle k (and a fresh heartbeat) until the deadline.
 fn wait_realtime(
-    command_rx: &sea_ipc::services::Receiver<CommandMsg>,
-    k: u64,
-    start: u64,
-    deadline_ns: u64,
-    spin_ns: u64,
-    period_ns: u64,
+    command_rx: &Receiver<CommandMsg>,
+    safety: &mut Heartbeats,
+    drive: &DriveStage,
+    w: &Window,
 ) -> anyhow::Result<Finish> {
-    let deadline = start + deadline_ns;
-    let spin_until = start + spin_ns;
+    let deadline = w.start + w.deadline_ns;
+    let spin_until = w.start + w.spin_ns;
+    let mut command: Option<(f64, f64)> = None;
     loop {
-        if let Some(c) = matching(command_rx, k)? {
-            let arrived = now_ns();
-            let fraction = (arrived.saturating_sub(start)) as f64 / period_ns as f64;
-            return Ok(Finish::Command { u_nm: c.u_nm, fraction: fraction.min(1.0) });
+        if command.is_none() {
+            if let Some(c) = matching(command_rx, w.k)? {
+                let fraction = now_ns().saturating_sub(w.start) as f64 / w.period_ns as f64;
+                command = Some((c.u_nm, fraction.min(1.0)));
+            }
         }
+        let enabled = drive.enabled_by(safety.poll()?);
         let now = now_ns();
-        if now >= deadline {
-            return Ok(Finish::Missed);
+        if (command.is_some() && enabled) || now >= deadline {
+            return Ok(drive.decide(command, safety.newest.as_ref()));
         }
         if now < spin_until {
             std::hint::spin_loop();
@@ -100,18 +134,30 @@ fn wait_realtime(
     }
 }
 
+/// Block until cycle k's command and heartbeat are both in (None if stopped).
 fn wait_lockstep(
-    command_rx: &sea_ipc::services::Receiver<CommandMsg>,
+    command_rx: &Receiver<CommandMsg>,
+    safety: &mut Heartbeats,
     k: u64,
     setup: &Setup,
 ) -> anyhow::Result<Option<CommandMsg>> {
+    let mut command = None;
     loop {
-        if let Some(c) = matching(command_rx, k)? {
-            return Ok(Some(c));
+        if command.is_none() {
+            command = matching(command_rx, k)?;
+        }
+        let heartbeat_in = safety.poll()?.is_some_and(|h| h.seq >= k);
+        if command.is_some() && heartbeat_in {
+            return Ok(command);
         }
         if setup.stop.requested() {
             return Ok(None);
         }
-        command_rx.wait(std::time::Duration::from_millis(LOCKSTEP_WAIT_MS))?;
+        let rx_wait = std::time::Duration::from_millis(LOCKSTEP_WAIT_MS);
+        if command.is_none() {
+            command_rx.wait(rx_wait)?;
+        } else {
+            safety.rx.wait(rx_wait)?;
+        }
     }
 }

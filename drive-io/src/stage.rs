@@ -2,7 +2,11 @@
 //! and in the in-process harness: sample x(k) and publish it, then finish
 //! the period with the command of cycle k (or the fallback).
 
-use sea_core::msg::{StateMsg, STATE_FLAG_FALLBACK, STATE_FLAG_SAFE, STATE_FLAG_TRUTH};
+use sea_core::config::SafeState;
+use sea_core::msg::{
+    SafetyMsg, StateMsg, STATE_FLAG_CLAMPED, STATE_FLAG_DISABLED, STATE_FLAG_FALLBACK, STATE_FLAG_SAFE,
+    STATE_FLAG_TRUTH,
+};
 use sea_core::Config;
 
 use crate::{Applied, SimPlant};
@@ -17,10 +21,10 @@ pub enum Finish {
         /// Elapsed fraction of the period at arrival.
         fraction: f64,
     },
-    /// No command in time: hold the last one for `hold_cycles`, then zero torque.
+    /// No command in time: hold the last one for `hold_cycles`, then the safe state.
     Missed,
-    /// Safe state: zero torque.
-    Safe,
+    /// No fresh enable from the supervisor: the safe state.
+    Disabled,
 }
 
 /// drive-io's cycle logic around the simulated plant.
@@ -28,6 +32,11 @@ pub enum Finish {
 pub struct DriveStage {
     plant: SimPlant,
     hold_cycles: u32,
+    torque_limit_nm: f64,
+    enable_fresh_cycles: u64,
+    safe_state: SafeState,
+    damping_nms_per_rad: f64,
+    measured_dq1_rad_s: f64,
     seq: u64,
     u_applied_nm: f64,
     last_command_nm: f64,
@@ -42,6 +51,11 @@ impl DriveStage {
         Self {
             plant: SimPlant::new(&config.plant, config.timing.sample_period_s),
             hold_cycles: config.drive.hold_cycles,
+            torque_limit_nm: config.drive.torque_limit_nm,
+            enable_fresh_cycles: u64::from(config.drive.enable_fresh_cycles),
+            safe_state: config.drive.safe_state,
+            damping_nms_per_rad: config.drive.damping_nms_per_rad,
+            measured_dq1_rad_s: 0.0,
             seq: 0,
             u_applied_nm: 0.0,
             last_command_nm: 0.0,
@@ -67,6 +81,7 @@ impl DriveStage {
         let f_spring = self.plant.spring_torque_nm();
         let f_ext = self.plant.contact_torque_nm();
         let x = self.plant.measure();
+        self.measured_dq1_rad_s = x.dq1_rad_s;
         StateMsg {
             seq: self.seq,
             t_ns,
@@ -78,31 +93,71 @@ impl DriveStage {
         }
     }
 
+    /// Whether `safety` (the newest heartbeat received) enables torque in the current cycle.
+    pub fn enabled_by(&self, safety: Option<&SafetyMsg>) -> bool {
+        safety.is_some_and(|s| s.enable == 1 && s.seq <= self.seq && self.seq - s.seq <= self.enable_fresh_cycles)
+    }
+
+    /// How the current cycle ends given its command (torque, arrival
+    /// fraction), if it came in time, and the newest safety heartbeat.
+    pub fn decide(&self, command: Option<(f64, f64)>, safety: Option<&SafetyMsg>) -> Finish {
+        match (self.enabled_by(safety), command) {
+            (false, _) => Finish::Disabled,
+            (true, Some((u_nm, fraction))) => Finish::Command { u_nm, fraction },
+            (true, None) => Finish::Missed,
+        }
+    }
+
+    /// The torque of the safe state now, N m.
+    fn safe_torque_nm(&self) -> f64 {
+        match self.safe_state {
+            SafeState::ZeroTorque => 0.0,
+            SafeState::Damped => self.clamp(-self.damping_nms_per_rad * self.measured_dq1_rad_s),
+        }
+    }
+
+    /// drive-io's own clamp (a non-finite value passes on; the plant applies zero for it).
+    fn clamp(&self, u_nm: f64) -> f64 {
+        if u_nm.is_finite() {
+            u_nm.clamp(-self.torque_limit_nm, self.torque_limit_nm)
+        } else {
+            u_nm
+        }
+    }
+
     /// End cycle k: integrate the plant over the period and move to k+1.
     pub fn finish(&mut self, how: Finish) -> Applied {
         self.flags = 0;
         let applied = match how {
             Finish::Command { u_nm, fraction } => {
                 self.held = 0;
+                let u = self.clamp(u_nm);
+                if u != u_nm && u_nm.is_finite() {
+                    self.flags |= STATE_FLAG_CLAMPED;
+                }
                 // The previous command stays on until the new one arrives.
-                let applied = self.plant.step_split(self.last_command_nm, u_nm, fraction);
-                self.last_command_nm = u_nm;
+                let applied = self.plant.step_split(self.last_command_nm, u, fraction);
+                self.last_command_nm = u;
                 applied
             }
             Finish::Missed => {
                 self.misses = self.misses.saturating_add(1);
                 self.held = self.held.saturating_add(1);
                 self.flags |= STATE_FLAG_FALLBACK;
-                let u = if self.held <= self.hold_cycles { self.last_command_nm } else { 0.0 };
-                if self.held > self.hold_cycles {
+                let u = if self.held <= self.hold_cycles {
+                    self.last_command_nm
+                } else {
                     self.flags |= STATE_FLAG_SAFE;
-                }
+                    self.last_command_nm = 0.0;
+                    self.safe_torque_nm()
+                };
                 self.plant.step(u)
             }
-            Finish::Safe => {
-                self.flags |= STATE_FLAG_SAFE;
+            Finish::Disabled => {
+                self.flags |= STATE_FLAG_SAFE | STATE_FLAG_DISABLED;
                 self.last_command_nm = 0.0;
-                self.plant.step(0.0)
+                let u = self.safe_torque_nm();
+                self.plant.step(u)
             }
         };
         self.u_applied_nm = applied.u_nm;
@@ -114,6 +169,67 @@ impl DriveStage {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn enable(seq: u64) -> SafetyMsg {
+        SafetyMsg { seq, enable: 1, ..Default::default() }
+    }
+
+    #[test]
+    fn torque_needs_a_fresh_enable() {
+        let c = Config::default();
+        let mut d = DriveStage::new(&c);
+        let cmd = Some((0.004, 0.0));
+        assert_eq!(d.decide(cmd, None), Finish::Disabled);
+        assert_eq!(d.decide(cmd, Some(&SafetyMsg { enable: 0, ..enable(0) })), Finish::Disabled);
+        assert_eq!(d.decide(cmd, Some(&enable(0))), Finish::Command { u_nm: 0.004, fraction: 0.0 });
+        assert_eq!(d.decide(None, Some(&enable(0))), Finish::Missed);
+        // A heartbeat from the future (another stack's, a restarted drive-io) does not count.
+        assert_eq!(d.decide(cmd, Some(&enable(1))), Finish::Disabled);
+        for _ in 0..c.drive.enable_fresh_cycles {
+            d.sample(0);
+            d.finish(Finish::Command { u_nm: 0.0, fraction: 0.0 });
+            assert!(d.enabled_by(Some(&enable(0))));
+        }
+        d.sample(0);
+        d.finish(Finish::Command { u_nm: 0.0, fraction: 0.0 });
+        assert!(!d.enabled_by(Some(&enable(0))), "stale after enable_fresh_cycles");
+        d.finish(Finish::Disabled);
+        let s = d.sample(0);
+        assert_eq!(s.u_applied_nm, 0.0);
+        assert_eq!(s.flags & (STATE_FLAG_SAFE | STATE_FLAG_DISABLED), STATE_FLAG_SAFE | STATE_FLAG_DISABLED);
+    }
+
+    #[test]
+    fn drive_io_clamps_whatever_the_controller_sends() {
+        let c = Config::load(None, &["drive.torque_limit_nm=0.01".into()]).unwrap();
+        let mut d = DriveStage::new(&c);
+        d.sample(0);
+        d.finish(Finish::Command { u_nm: 0.5, fraction: 0.0 });
+        let s = d.sample(0);
+        assert_eq!(s.u_applied_nm, 0.01);
+        assert!(s.flags & STATE_FLAG_CLAMPED != 0);
+        d.finish(Finish::Command { u_nm: -0.5, fraction: 0.0 });
+        assert_eq!(d.sample(0).u_applied_nm, -0.01);
+        d.finish(Finish::Command { u_nm: f64::NAN, fraction: 0.0 });
+        assert_eq!(d.sample(0).u_applied_nm, 0.0);
+    }
+
+    #[test]
+    fn the_damped_stop_opposes_the_motor_velocity() {
+        let c = Config::load(None, &["drive.safe_state=\"damped\"".into(), "drive.damping_nms_per_rad=1e-4".into()])
+            .unwrap();
+        let mut d = DriveStage::new(&c);
+        // Spin the motor up, then lose the enable.
+        for _ in 0..40 {
+            d.sample(0);
+            d.finish(Finish::Command { u_nm: 0.01, fraction: 0.0 });
+        }
+        let s = d.sample(0);
+        assert!(s.x[1].abs() > 1.0, "motor moving: {}", s.x[1]);
+        d.finish(Finish::Disabled);
+        let s2 = d.sample(0);
+        assert!((s2.u_applied_nm + 1e-4 * s.x[1]).abs() < 1e-12, "{} vs {}", s2.u_applied_nm, s.x[1]);
+    }
 
     #[test]
     fn missed_commands_hold_then_drop_to_zero() {

@@ -5,7 +5,7 @@
 //! then polls briefly; if nothing comes it falls back to blocking on the
 //! state event. Parameter requests are picked up between cycles.
 
-use sea_core::msg::{EstimateMsg, ParamsMsg, Role, StateMsg};
+use sea_core::msg::{AckMsg, EstimateMsg, ParamsMsg, Role, StateMsg};
 use sea_ipc::clock::now_ns;
 use sea_ipc::process::{ClockMode, Setup};
 use sea_ipc::services::{Stack, Topic, STAGE_BUFFER};
@@ -20,6 +20,7 @@ pub fn run(setup: &Setup, prefix: &str, clock: ClockMode) -> anyhow::Result<()> 
     let state_rx = stack.receiver::<StateMsg>(Topic::State, STAGE_BUFFER)?;
     let params_rx = stack.receiver::<ParamsMsg>(Topic::Params, 4)?;
     let estimate_tx = stack.sender::<EstimateMsg>(Topic::Estimate)?;
+    let ack_tx = stack.sender::<AckMsg>(Topic::Ack)?;
     let mut status = StatusReporter::new(&stack, Role::Observer)?;
     let mut stage = ObserverStage::new(&setup.config)?;
     let period_ns = (setup.config.timing.sample_period_s * 1e9).round() as u64;
@@ -37,10 +38,14 @@ pub fn run(setup: &Setup, prefix: &str, clock: ClockMode) -> anyhow::Result<()> 
                 stage.reseed();
             }
         }
-        if let Some(p) = params_rx.latest()? {
-            if let Err(e) = stage.apply(&p) {
+        while let Some(p) = params_rx.try_next()? {
+            let result = stage.apply(&p).map_err(|e| e.to_string());
+            if let Err(e) = &result {
                 tracing::warn!("parameter request {} refused: {e}", p.request_id);
             }
+            let mut ack = AckMsg::answer(Role::Observer, p.request_id, state.seq, now_ns(), result);
+            ack.dob_bandwidth_rad_s = stage.observer().bandwidth_rad_s();
+            ack_tx.send(ack)?;
         }
         let estimate = stage.on_state(&state, now_ns());
         estimate_tx.send(estimate)?;

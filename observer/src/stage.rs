@@ -3,6 +3,7 @@
 //! the torque applied over the last period.
 
 use sea_core::msg::{EstimateMsg, ParamsMsg, StateMsg};
+use sea_core::request::{validate_params, RequestError};
 use sea_core::Config;
 
 use crate::{DisturbanceObserver, ObserverError};
@@ -12,6 +13,7 @@ use crate::{DisturbanceObserver, ObserverError};
 pub struct ObserverStage {
     dob: DisturbanceObserver,
     seeded: bool,
+    config: Config,
 }
 
 impl ObserverStage {
@@ -20,6 +22,7 @@ impl ObserverStage {
         Ok(Self {
             dob: DisturbanceObserver::new(&config.nominal, config.timing.sample_period_s, &config.observer)?,
             seeded: false,
+            config: config.clone(),
         })
     }
 
@@ -33,10 +36,18 @@ impl ObserverStage {
         &self.dob
     }
 
-    /// Apply a parameter request between cycles (bumpless).
-    pub fn apply(&mut self, params: &ParamsMsg) -> Result<(), ObserverError> {
-        if params.dob_bandwidth_rad_s != self.dob.bandwidth_rad_s() {
-            self.dob.set_bandwidth(params.dob_bandwidth_rad_s)?;
+    /// Apply a parameter request between cycles (bumpless), checked whole
+    /// first (the poles too, so a request is refused everywhere or nowhere).
+    /// On error nothing changes.
+    pub fn apply(&mut self, params: &ParamsMsg) -> Result<(), RequestError> {
+        validate_params(&self.config, params)?;
+        let g = params.dob_bandwidth_rad_s;
+        if g != self.dob.bandwidth_rad_s() {
+            self.dob.set_bandwidth(g).map_err(|e| RequestError {
+                field: "dob_bandwidth_rad_s".into(),
+                value: g.to_string(),
+                allowed: e.to_string(),
+            })?;
         }
         Ok(())
     }

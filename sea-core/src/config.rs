@@ -73,6 +73,34 @@ pub struct DriveConfig {
     pub hold_cycles: u32,
     /// Deadline for the command of a cycle, as a fraction of the period.
     pub deadline_fraction: f64,
+    /// drive-io's own torque clamp, whatever the controller sends, N m.
+    pub torque_limit_nm: f64,
+    /// A safety heartbeat is fresh while its seq is at most this many cycles old.
+    pub enable_fresh_cycles: u32,
+    /// What the safe state does.
+    pub safe_state: SafeState,
+    /// Motor-velocity damping of the damped stop, N m s/rad.
+    pub damping_nms_per_rad: f64,
+}
+
+/// drive-io's safe state.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SafeState {
+    /// Torque off.
+    ZeroTorque,
+    /// u = -damping q1' (clamped), bringing the motor to rest.
+    Damped,
+}
+
+/// What the supervisor does when the observer is lost.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ObserverLoss {
+    /// Trip (safe state until an operator reset).
+    Trip,
+    /// Let the controller continue without disturbance compensation (flagged).
+    Continue,
 }
 
 /// Safety limits the supervisor rules check every cycle.
@@ -93,6 +121,12 @@ pub struct SupervisorConfig {
     pub link_position_max_rad: f64,
     /// Largest plausible |d1^| or |d2^|, N m.
     pub disturbance_max_nm: f64,
+    /// A process whose messages are this many cycles old is lost (trip).
+    pub stale_cycles: u32,
+    /// This many drive-io deadline misses in a row trip.
+    pub miss_streak_max: u32,
+    /// Reaction to a lost observer.
+    pub observer_loss: ObserverLoss,
 }
 
 /// Sampling.
@@ -190,6 +224,8 @@ pub struct ControllerConfig {
     pub zoh_compensation: bool,
     /// Output limit of every controller, N m.
     pub u_max_nm: f64,
+    /// Without an estimate (observer late or lost) the last one fades to zero over this time, s.
+    pub observer_loss_fade_s: f64,
     /// PID baseline gains.
     pub pid: PidGains,
     /// Cascade baseline gains.
@@ -449,6 +485,8 @@ impl Config {
             check(&key, p, p < 0.0 && p >= -pmax, &format!("< 0 and >= -{pmax} rad/s (|p| T <= 1)"))?;
         }
         positive("controller.u_max_nm", c.u_max_nm)?;
+        let fade = c.observer_loss_fade_s;
+        check("controller.observer_loss_fade_s", fade, (0.0..=10.0).contains(&fade), ">= 0 and <= 10 s")?;
         non_negative("controller.pid.kp", c.pid.kp)?;
         non_negative("controller.pid.ki_per_s", c.pid.ki_per_s)?;
         non_negative("controller.pid.kd_s", c.pid.kd_s)?;
@@ -524,12 +562,20 @@ impl Config {
             sv.link_position_max_rad,
         )?;
         positive("supervisor.disturbance_max_nm", sv.disturbance_max_nm)?;
+        let stale = sv.stale_cycles as f64;
+        check("supervisor.stale_cycles", stale, (1.0..=10_000.0).contains(&stale), "an integer in 1..=10000")?;
+        let streak = sv.miss_streak_max as f64;
+        check("supervisor.miss_streak_max", streak, (1.0..=10_000.0).contains(&streak), "an integer in 1..=10000")?;
 
         let dr = &self.drive;
         let hc = dr.hold_cycles as f64;
         check("drive.hold_cycles", hc, hc <= 1000.0, "an integer in 0..=1000")?;
         let df = dr.deadline_fraction;
         check("drive.deadline_fraction", df, df > 0.0 && df < 1.0, "> 0 and < 1")?;
+        positive("drive.torque_limit_nm", dr.torque_limit_nm)?;
+        let fresh = dr.enable_fresh_cycles as f64;
+        check("drive.enable_fresh_cycles", fresh, (0.0..=100.0).contains(&fresh), "an integer in 0..=100")?;
+        non_negative("drive.damping_nms_per_rad", dr.damping_nms_per_rad)?;
 
         // The processes clamp these to the period; here only their range is checked.
         let st = &self.stack;

@@ -24,6 +24,7 @@ pub mod filter;
 pub mod model;
 pub mod msg;
 pub mod poles;
+pub mod request;
 pub mod scenario;
 
 pub use config::Config;

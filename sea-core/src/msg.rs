@@ -14,18 +14,22 @@ use crate::model::DisturbanceTorques;
 use crate::{Estimate, ForceRef, NominalModel, State};
 
 /// Version of the message layouts; part of every iceoryx2 type name.
-pub const CONTRACT_VERSION: u32 = 1;
+pub const CONTRACT_VERSION: u32 = 2;
 
 /// `truth` is valid (simulated plant).
 pub const STATE_FLAG_TRUTH: u32 = 1;
 /// The last period ran on the fallback (the command was late or missing).
 pub const STATE_FLAG_FALLBACK: u32 = 2;
-/// The drive is in its safe state (zero torque).
+/// The drive is in its safe state (zero torque or the damped stop).
 pub const STATE_FLAG_SAFE: u32 = 4;
+/// The last period had no fresh enable from the supervisor.
+pub const STATE_FLAG_DISABLED: u32 = 8;
+/// The last command was beyond drive-io's torque clamp.
+pub const STATE_FLAG_CLAMPED: u32 = 16;
 
 /// drive-io → everyone: the sampled state of cycle `seq`.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
-#[type_name("sea::State.v1")]
+#[type_name("sea::State.v2")]
 #[repr(C)]
 pub struct StateMsg {
     /// Cycle number k.
@@ -46,7 +50,7 @@ pub struct StateMsg {
 
 /// observer → controller: the disturbance estimate of cycle `seq`.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
-#[type_name("sea::Estimate.v1")]
+#[type_name("sea::Estimate.v2")]
 #[repr(C)]
 pub struct EstimateMsg {
     /// Cycle number k (of the state it was computed from).
@@ -69,7 +73,7 @@ pub struct EstimateMsg {
 
 /// controller → drive-io: the torque command of cycle `seq`.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
-#[type_name("sea::Command.v1")]
+#[type_name("sea::Command.v2")]
 #[repr(C)]
 pub struct CommandMsg {
     /// Cycle number k it answers.
@@ -88,11 +92,19 @@ pub struct CommandMsg {
     pub saturated: u32,
     /// 1 when the controller refused its input (u is then 0).
     pub fault: u32,
+    /// `COMMAND_FLAG_*` bits.
+    pub flags: u32,
+    /// Padding.
+    pub reserved: u32,
 }
+
+/// The controller ran without a fresh estimate (observer lost): the
+/// disturbance compensation is fading out or off.
+pub const COMMAND_FLAG_NO_ESTIMATE: u32 = 1;
 
 /// Parameter request (tui → observer, controller); applied between cycles.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
-#[type_name("sea::Params.v1")]
+#[type_name("sea::Params.v2")]
 #[repr(C)]
 pub struct ParamsMsg {
     /// Request number (increasing); 0 = none.
@@ -105,9 +117,151 @@ pub struct ParamsMsg {
     pub poles_rad_s: [f64; 4],
 }
 
+/// A reason or message text, UTF-8, NUL-padded (96 bytes, fixed size).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend, Serialize, Deserialize)]
+#[repr(C)]
+pub struct Text([[u8; 32]; 3]);
+
+impl Text {
+    /// Capacity, bytes.
+    pub const CAPACITY: usize = 96;
+
+    /// `s`, cut at a character boundary to fit.
+    pub fn new(s: &str) -> Self {
+        let mut end = s.len().min(Self::CAPACITY);
+        while !s.is_char_boundary(end) {
+            end -= 1;
+        }
+        let mut t = Self::default();
+        for (i, b) in s.as_bytes()[..end].iter().enumerate() {
+            t.0[i / 32][i % 32] = *b;
+        }
+        t
+    }
+
+    /// The text (empty if none).
+    pub fn as_string(&self) -> String {
+        let bytes: Vec<u8> = self.0.iter().flatten().copied().take_while(|&b| b != 0).collect();
+        String::from_utf8_lossy(&bytes).into_owned()
+    }
+}
+
+/// supervisor → drive-io, everyone: the safety heartbeat, one per cycle.
+/// drive-io applies torque only while a fresh one says `enable`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
+#[type_name("sea::Safety.v2")]
+#[repr(C)]
+pub struct SafetyMsg {
+    /// The cycle (state seq) it was decided on; with drive-io silent, the
+    /// last state seq plus the cycles counted since.
+    pub seq: u64,
+    /// Publish instant, monotonic ns.
+    pub t_ns: u64,
+    /// 1: torque allowed; 0: safe state.
+    pub enable: u32,
+    /// Code of the latched trip (0: none), see `supervisor::Trip::code`.
+    pub trip_code: u32,
+    /// Cycle the trip latched at.
+    pub trip_seq: u64,
+    /// Roles whose messages are stale now, bit `1 << role`.
+    pub stale_roles: u32,
+    /// `SAFETY_FLAG_*` bits.
+    pub flags: u32,
+    /// The last operator request handled (0: none).
+    pub operator_request_id: u64,
+    /// Its outcome: 0 none, 1 done, 2 refused (the reason is in `text`).
+    pub operator_result: u32,
+    /// Padding.
+    pub reserved: u32,
+    /// The trip reason, or why a reset was refused.
+    pub text: Text,
+}
+
+/// The observer is lost and the policy lets the controller continue without it.
+pub const SAFETY_FLAG_DEGRADED: u32 = 1;
+/// The operator e-stop is latched.
+pub const SAFETY_FLAG_ESTOP: u32 = 2;
+
+/// Operator request outcome: handled.
+pub const OPERATOR_DONE: u32 = 1;
+/// Operator request outcome: refused (reason in the text).
+pub const OPERATOR_REFUSED: u32 = 2;
+
+/// What an operator asks the supervisor.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[repr(u32)]
+pub enum OperatorAction {
+    /// Trip now (latched like every other trip).
+    EStop = 1,
+    /// Clear the latched trip if every condition is clear.
+    Reset = 2,
+}
+
+/// tui, `sea estop|reset` → supervisor: an operator request.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
+#[type_name("sea::Operator.v2")]
+#[repr(C)]
+pub struct OperatorMsg {
+    /// Request number (increasing, unique per sender); 0 = none.
+    pub request_id: u64,
+    /// Request instant, monotonic ns.
+    pub t_ns: u64,
+    /// [`OperatorAction`] as u32.
+    pub action: u32,
+    /// Padding.
+    pub reserved: u32,
+}
+
+/// tui → controller: a new force reference: one of the configured scenarios
+/// restarted now, or a constant force; the controller blends from the old
+/// reference over `blend_s` so the reference stays smooth.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
+#[type_name("sea::Setpoint.v2")]
+#[repr(C)]
+pub struct SetpointMsg {
+    /// Request number (increasing); 0 = none.
+    pub request_id: u64,
+    /// Request instant, monotonic ns.
+    pub t_ns: u64,
+    /// Index into `ScenarioName::ALL`, or [`SETPOINT_CONSTANT`].
+    pub scenario: u32,
+    /// Padding.
+    pub reserved: u32,
+    /// The constant force, N m (with [`SETPOINT_CONSTANT`]).
+    pub f_nm: f64,
+    /// Blend time from the old reference, s.
+    pub blend_s: f64,
+}
+
+/// [`SetpointMsg::scenario`]: hold a constant force.
+pub const SETPOINT_CONSTANT: u32 = u32::MAX;
+
+/// observer, controller → everyone: the answer to a parameter or setpoint request.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
+#[type_name("sea::Ack.v2")]
+#[repr(C)]
+pub struct AckMsg {
+    /// The request answered.
+    pub request_id: u64,
+    /// Publish instant, monotonic ns.
+    pub t_ns: u64,
+    /// The cycle the change took effect in (accepted requests).
+    pub seq: u64,
+    /// Which process answers ([`Role`] as u32).
+    pub role: u32,
+    /// 1 accepted and applied, 0 refused (the previous values stay).
+    pub accepted: u32,
+    /// DOb bandwidth in effect afterwards, rad/s (observer).
+    pub dob_bandwidth_rad_s: f64,
+    /// Poles in effect afterwards, rad/s (controller).
+    pub poles_rad_s: [f64; 4],
+    /// Why it was refused.
+    pub text: Text,
+}
+
 /// Status of one process, published about ten times per second.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
-#[type_name("sea::Status.v1")]
+#[type_name("sea::Status.v2")]
 #[repr(C)]
 pub struct StatusMsg {
     /// Which process ([`Role`] as u32).
@@ -157,9 +311,28 @@ impl Role {
 
 const _: () = assert!(std::mem::size_of::<StateMsg>() == 8 * 2 + 8 * 4 + 8 + 8 * 6 + 4 * 2);
 const _: () = assert!(std::mem::size_of::<EstimateMsg>() == 8 * 2 + 8 * 12 + 8 + 4 * 2);
-const _: () = assert!(std::mem::size_of::<CommandMsg>() == 8 * 4 + 8 * 3 + 8 * 4 + 4 * 2);
+const _: () = assert!(std::mem::size_of::<CommandMsg>() == 8 * 4 + 8 * 3 + 8 * 4 + 4 * 4);
+const _: () = assert!(std::mem::size_of::<SafetyMsg>() == 8 * 2 + 4 * 2 + 8 + 4 * 2 + 8 + 4 * 2 + Text::CAPACITY);
+const _: () = assert!(std::mem::size_of::<OperatorMsg>() == 8 * 2 + 4 * 2);
+const _: () = assert!(std::mem::size_of::<SetpointMsg>() == 8 * 2 + 4 * 2 + 8 * 2);
+const _: () = assert!(std::mem::size_of::<AckMsg>() == 8 * 3 + 4 * 2 + 8 * 5 + Text::CAPACITY);
 const _: () = assert!(std::mem::size_of::<ParamsMsg>() == 8 * 3 + 8 * 4);
 const _: () = assert!(std::mem::size_of::<StatusMsg>() == 4 * 2 + 8 * 3 + 8 * 4 + 8);
+
+impl Role {
+    /// Every role, in `Role as u32` order.
+    pub const ALL: [Role; 5] = [Role::DriveIo, Role::Observer, Role::Controller, Role::Supervisor, Role::Tui];
+
+    /// The role with this number, if any.
+    pub fn from_u32(v: u32) -> Option<Role> {
+        Self::ALL.into_iter().find(|r| *r as u32 == v)
+    }
+
+    /// Its bit in [`SafetyMsg::stale_roles`].
+    pub fn bit(self) -> u32 {
+        1 << self as u32
+    }
+}
 
 impl StateMsg {
     /// The measured state.
@@ -188,5 +361,29 @@ impl CommandMsg {
     /// The force reference the command was computed for.
     pub fn reference(&self) -> ForceRef {
         ForceRef { f_nm: self.f_des[0], df_nm_s: self.f_des[1], ddf_nm_s2: self.f_des[2] }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn text_round_trips_and_cuts_at_a_char_boundary() {
+        assert_eq!(Text::new("torque 3 mN m").as_string(), "torque 3 mN m");
+        assert_eq!(Text::new("").as_string(), "");
+        let long = "é".repeat(60); // 120 bytes
+        let t = Text::new(&long).as_string();
+        assert_eq!(t.len(), 96);
+        assert!(t.chars().all(|c| c == 'é'));
+    }
+
+    #[test]
+    fn roles_map_to_numbers_and_bits() {
+        for r in Role::ALL {
+            assert_eq!(Role::from_u32(r as u32), Some(r));
+        }
+        assert_eq!(Role::from_u32(9), None);
+        assert_eq!(Role::Controller.bit(), 8);
     }
 }

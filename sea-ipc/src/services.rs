@@ -58,6 +58,14 @@ pub enum Topic {
     Params,
     /// every process → tui, launcher: status.
     Status,
+    /// supervisor → drive-io, all: the safety heartbeat.
+    Safety,
+    /// tui, `sea estop|reset` → supervisor: operator requests.
+    Operator,
+    /// tui → controller: force reference changes.
+    Setpoint,
+    /// observer, controller → all: answers to parameter and setpoint requests.
+    Ack,
 }
 
 impl Topic {
@@ -69,6 +77,10 @@ impl Topic {
             Topic::Command => "sea/command",
             Topic::Params => "sea/params",
             Topic::Status => "sea/status",
+            Topic::Safety => "sea/safety",
+            Topic::Operator => "sea/operator",
+            Topic::Setpoint => "sea/setpoint",
+            Topic::Ack => "sea/ack",
         }
     }
 }

@@ -6,6 +6,10 @@ use crate::clock::{now_ns, sleep_until};
 use crate::process::{ClockMode, Setup};
 use crate::services::Receiver;
 
+/// The blocking wait after polling found nothing, ms (the shortest iceoryx2
+/// can do; the caller learns about silence of its producer this often).
+pub const FALLBACK_WAIT_MS: u64 = 1;
+
 /// The next message on `rx` after one stamped `last_t_ns`, waiting as the
 /// clock mode and `[stack]` say; None if nothing arrived in this round (the
 /// caller re-checks the stop flag). Shared by observer and controller.
@@ -36,6 +40,6 @@ pub fn next_message<T: std::fmt::Debug + iceoryx2::prelude::ZeroCopySend + Copy 
             }
         }
     }
-    rx.wait(std::time::Duration::from_millis(50))?;
+    rx.wait(std::time::Duration::from_millis(FALLBACK_WAIT_MS))?;
     Ok(rx.try_next()?)
 }

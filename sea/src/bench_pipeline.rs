@@ -78,6 +78,7 @@ pub fn pipeline(
         sets: Vec::new(),
         realtime_setup,
         bin_dir: None,
+        restart: Vec::new(),
     };
     let outcome = up(&opts, &config, &StopFlag::manual())?;
     if !outcome.clean() {
@@ -85,7 +86,7 @@ pub fn pipeline(
     }
     let rec = read(&record)?;
     let _ = std::fs::remove_dir_all(&dir);
-    let crate::export::Cycles { states, estimates, commands } = crate::export::cycles(&rec);
+    let crate::export::Cycles { states, estimates, commands, .. } = crate::export::cycles(&rec);
     let (mut e2e, mut obs, mut ctl, mut jitter) =
         (Histogram::default(), Histogram::default(), Histogram::default(), Histogram::default());
     let period_ns = 1e9 / rate_hz;

@@ -6,6 +6,7 @@ use std::process::ExitCode;
 
 use anyhow::Context;
 use clap::{Args, Parser, Subcommand};
+use sea_core::msg::Role;
 use sea_core::{Config, ConfigError};
 
 /// Robust force control of series elastic actuators.
@@ -57,9 +58,40 @@ pub struct UpArgs {
     /// Do not ask for SCHED_FIFO priorities and locked memory.
     #[arg(long)]
     pub no_rt: bool,
+    /// Restart this process when it dies (repeatable; `all` for every one).
+    #[arg(long, value_enum, value_name = "PROCESS")]
+    pub restart: Vec<RestartPolicy>,
     /// Config file and overrides (passed to every process).
     #[command(flatten)]
     pub config: ConfigArgs,
+}
+
+/// A process `sea up --restart` may name.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum RestartPolicy {
+    /// The cycle owner.
+    DriveIo,
+    /// The disturbance observer.
+    Observer,
+    /// The force controller.
+    Controller,
+    /// The safety supervisor.
+    Supervisor,
+    /// Every process.
+    All,
+}
+
+impl RestartPolicy {
+    /// The roles it names.
+    pub fn roles(self) -> Vec<Role> {
+        match self {
+            Self::DriveIo => vec![Role::DriveIo],
+            Self::Observer => vec![Role::Observer],
+            Self::Controller => vec![Role::Controller],
+            Self::Supervisor => vec![Role::Supervisor],
+            Self::All => crate::up::ROLES.to_vec(),
+        }
+    }
 }
 
 /// `sea export`.
@@ -334,6 +366,7 @@ fn up(args: &UpArgs) -> anyhow::Result<()> {
         sets: args.config.sets.clone(),
         realtime_setup: !args.no_rt,
         bin_dir: None,
+        restart: args.restart.iter().flat_map(|r| r.roles()).collect(),
     };
     let outcome = crate::up::up(&opts, &config, &stop)?;
     for (role, code) in &outcome.exits {

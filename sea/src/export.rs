@@ -3,7 +3,7 @@
 
 use std::collections::BTreeMap;
 
-use sea_core::msg::{CommandMsg, EstimateMsg, StateMsg};
+use sea_core::msg::{CommandMsg, EstimateMsg, SafetyMsg, StateMsg};
 use sea_core::Config;
 
 use crate::harness::{sample_of, Sample};
@@ -31,9 +31,11 @@ pub struct Cycles {
     pub estimates: BTreeMap<u64, EstimateMsg>,
     /// Commands by cycle.
     pub commands: BTreeMap<u64, CommandMsg>,
+    /// Safety heartbeats by cycle.
+    pub safeties: BTreeMap<u64, SafetyMsg>,
 }
 
-/// Index a record's state, estimate and command frames by cycle.
+/// Index a record's state, estimate, command and heartbeat frames by cycle.
 pub fn cycles(record: &Record) -> Cycles {
     let mut c = Cycles::default();
     for f in &record.frames {
@@ -47,7 +49,10 @@ pub fn cycles(record: &Record) -> Cycles {
             Frame::Command(m) => {
                 c.commands.insert(m.seq, *m);
             }
-            Frame::Params(_) | Frame::Status(_) => {}
+            Frame::Safety(h) => {
+                c.safeties.insert(h.seq, *h);
+            }
+            Frame::Params(_) | Frame::Status(_) | Frame::Operator(_) | Frame::Setpoint(_) | Frame::Ack(_) => {}
         }
     }
     c
@@ -57,7 +62,7 @@ pub fn cycles(record: &Record) -> Cycles {
 /// `u_applied_nm` reported with state k+1.
 pub fn export(record: &Record) -> anyhow::Result<Exported> {
     let config = Config::load(Some(&record.header.config_toml), &[])?;
-    let Cycles { states, estimates, commands } = cycles(record);
+    let Cycles { states, estimates, commands, safeties } = cycles(record);
     let last = states.keys().next_back().copied().unwrap_or(0);
     let period = config.timing.sample_period_s;
     let mut samples = Vec::new();
@@ -69,7 +74,8 @@ pub fn export(record: &Record) -> anyhow::Result<Exported> {
         missing_by_kind[2] += u64::from(!commands.contains_key(&k));
         match (states.get(&k), estimates.get(&k), commands.get(&k), states.get(&(k + 1))) {
             (Some(s), Some(e), Some(c), Some(next)) => {
-                samples.push(sample_of(s, e, c, next.u_applied_nm, &config.nominal, false, period));
+                let tripped = safeties.get(&k).is_some_and(|h| h.enable == 0);
+                samples.push(sample_of(s, e, c, next.u_applied_nm, &config.nominal, tripped, period));
             }
             _ => missing.push(k),
         }
@@ -90,10 +96,5 @@ pub fn last_statuses(record: &Record) -> Vec<sea_core::msg::StatusMsg> {
 
 /// Process name of a status message's role number.
 pub fn role_name(role: u32) -> &'static str {
-    use sea_core::msg::Role;
-    [Role::DriveIo, Role::Observer, Role::Controller, Role::Supervisor, Role::Tui]
-        .into_iter()
-        .find(|r| *r as u32 == role)
-        .map(Role::name)
-        .unwrap_or("unknown")
+    sea_core::msg::Role::from_u32(role).map_or("unknown", sea_core::msg::Role::name)
 }

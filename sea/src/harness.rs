@@ -1,14 +1,16 @@
 //! The in-process closed loop: the same plant, observer and controller code
 //! the processes run, called in the cycle order of SYSTEM.md with no IPC.
 //!
-//! Cycle k: the plant's sensors give x(k); the observer updates with x(k) and
-//! u(k-1); the controller computes u(k) from x(k), the estimate and F_des(t_k);
-//! the plant integrates u(k) over [t_k, t_k+1).
+//! Cycle k: the plant's sensors give x(k); the supervisor answers it with the
+//! heartbeat of cycle k (having checked the estimate and command of k-1); the
+//! observer updates with x(k) and u(k-1); the controller computes u(k) from
+//! x(k), the estimate and F_des(t_k); the plant integrates u(k) over
+//! [t_k, t_k+1) if the heartbeat enables torque, else the safe state.
 
 use controller::stage::ControllerStage;
-use drive_io::stage::{DriveStage, Finish};
+use drive_io::stage::DriveStage;
 use observer::stage::ObserverStage;
-use sea_core::msg::{CommandMsg, EstimateMsg, ParamsMsg, StateMsg};
+use sea_core::msg::{CommandMsg, EstimateMsg, ParamsMsg, SafetyMsg, StateMsg};
 use sea_core::scenario::Scenario;
 use sea_core::Config;
 
@@ -49,9 +51,8 @@ pub struct Sample {
     pub tripped: bool,
 }
 
-/// The closed loop assembled from a validated config: the three process
-/// stages (drive-io, observer, controller) called in cycle order, plus the
-/// supervisor rules.
+/// The closed loop assembled from a validated config: the four process
+/// stages (drive-io, supervisor, observer, controller) called in cycle order.
 #[derive(Debug, Clone)]
 pub struct Harness {
     config: Config,
@@ -59,8 +60,7 @@ pub struct Harness {
     drive: DriveStage,
     observer: ObserverStage,
     controller: ControllerStage,
-    supervisor: supervisor::Latch,
-    trip_time_s: Option<f64>,
+    supervisor: supervisor::stage::SupervisorStage,
 }
 
 /// A model or design error while assembling the loop.
@@ -72,6 +72,9 @@ pub enum HarnessError {
     /// The observer could not be built.
     #[error("observer: {0}")]
     Observer(#[from] observer::ObserverError),
+    /// A parameter request was refused (nothing changed).
+    #[error("request refused: {0}")]
+    Refused(String),
 }
 
 /// The trace row of one cycle from the messages the stages exchanged.
@@ -114,8 +117,7 @@ impl Harness {
             drive: DriveStage::new(config),
             observer: ObserverStage::new(config)?,
             controller: ControllerStage::new(config)?,
-            supervisor: supervisor::Latch::default(),
-            trip_time_s: None,
+            supervisor: supervisor::stage::SupervisorStage::new(config),
         })
     }
 
@@ -139,41 +141,37 @@ impl Harness {
 
     /// Apply a parameter request between cycles, as the processes do.
     pub fn apply_params(&mut self, params: &ParamsMsg) -> Result<(), HarnessError> {
-        self.observer.apply(params)?;
-        self.controller.apply(params)?;
+        self.observer.apply(params).map_err(|e| HarnessError::Refused(e.to_string()))?;
+        self.controller.apply(params).map_err(|e| HarnessError::Refused(e.to_string()))?;
         Ok(())
     }
 
     /// Run one cycle and return its sample.
     pub fn cycle(&mut self) -> Sample {
-        let (state, estimate, command) = self.exchange();
-        let period = self.config.timing.sample_period_s;
-        let check = supervisor::Inputs {
-            x: state.state(),
-            u_nm: command.u_nm,
-            disturbance: estimate.torques(&self.config.nominal),
-        };
-        let tripped = self.supervisor.update(&self.config.supervisor, &check).is_some();
-        if tripped && self.trip_time_s.is_none() {
-            self.trip_time_s = Some(state.seq as f64 * period);
-        }
-        let finish = if tripped { Finish::Safe } else { Finish::Command { u_nm: command.u_nm, fraction: 0.0 } };
+        let (state, safety, estimate, command) = self.exchange();
+        let finish = self.drive.decide(Some((command.u_nm, 0.0)), Some(&safety));
         let applied = self.drive.finish(finish);
+        let tripped = safety.enable == 0;
+        let period = self.config.timing.sample_period_s;
         sample_of(&state, &estimate, &command, applied.u_nm, &self.config.nominal, tripped, period)
     }
 
-    /// The three messages of the current cycle (drive-io sample, estimate, command).
-    fn exchange(&mut self) -> (StateMsg, EstimateMsg, CommandMsg) {
+    /// The four messages of the current cycle (drive-io sample, heartbeat, estimate, command).
+    fn exchange(&mut self) -> (StateMsg, SafetyMsg, EstimateMsg, CommandMsg) {
         let t_ns = self.drive.seq() * (self.config.timing.sample_period_s * 1e9).round() as u64;
         let state = self.drive.sample(t_ns);
+        let safety = self.supervisor.on_state(&state, t_ns);
         let estimate = self.observer.on_state(&state, t_ns);
+        self.supervisor.on_estimate(&estimate);
         let command = self.controller.on_inputs(&state, Some(&estimate), t_ns);
-        (state, estimate, command)
+        self.supervisor.on_command(&command);
+        (state, safety, estimate, command)
     }
 
-    /// The supervisor's latched trip and when it happened, if any.
+    /// The supervisor's latched trip and when it happened (s), if any.
     pub fn trip(&self) -> Option<(f64, supervisor::Trip)> {
-        self.supervisor.trip().zip(self.trip_time_s).map(|(t, at)| (at, t))
+        let period = self.config.timing.sample_period_s;
+        self.supervisor.trip().map(|(seq, t)| (seq as f64 * period, t))
     }
 
     /// Run the whole configured duration and collect every sample.

@@ -10,7 +10,9 @@ use std::fs::File;
 use std::io::{self, BufReader, BufWriter, Read, Write};
 use std::path::Path;
 
-use sea_core::msg::{CommandMsg, EstimateMsg, ParamsMsg, StateMsg, StatusMsg};
+use sea_core::msg::{
+    AckMsg, CommandMsg, EstimateMsg, OperatorMsg, ParamsMsg, SafetyMsg, SetpointMsg, StateMsg, StatusMsg,
+};
 use serde::{Deserialize, Serialize};
 
 /// File magic and format version.
@@ -42,6 +44,14 @@ pub enum Frame {
     Params(ParamsMsg),
     /// process status.
     Status(StatusMsg),
+    /// supervisor heartbeat.
+    Safety(SafetyMsg),
+    /// operator request.
+    Operator(OperatorMsg),
+    /// setpoint request.
+    Setpoint(SetpointMsg),
+    /// answer to a request.
+    Ack(AckMsg),
 }
 
 fn config() -> impl bincode::config::Config {

@@ -1,14 +1,21 @@
-//! `sea up`: start the stack (observer, controller, drive-io) with one
-//! command, record every message, stop everything cleanly on Ctrl-C,
+//! `sea up`: start the stack (supervisor, observer, controller, drive-io)
+//! with one command, record every message, restart the processes the
+//! restart policy names when they die, stop everything cleanly on Ctrl-C,
 //! SIGTERM or when the run's duration is over, and remove the stack's
 //! shared-memory files.
+//!
+//! A process that dies without a restart policy is left dead: the safety
+//! layer (heartbeat, staleness, drive-io's fallback) handles it, and the
+//! record shows what happened.
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command};
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context};
-use sea_core::msg::{CommandMsg, EstimateMsg, ParamsMsg, Role, StateMsg, StatusMsg};
+use sea_core::msg::{
+    AckMsg, CommandMsg, EstimateMsg, OperatorMsg, ParamsMsg, Role, SafetyMsg, SetpointMsg, StateMsg, StatusMsg,
+};
 use sea_core::Config;
 use sea_ipc::process::ClockMode;
 use sea_ipc::services::{file_prefix, Receiver, Stack, Topic, MAX_BUFFER};
@@ -17,7 +24,7 @@ use sea_ipc::stop::StopFlag;
 use crate::record::{Frame, Header, RecordWriter};
 
 /// The processes `sea up` starts, in start order (drive-io last: it owns the clock).
-pub const ROLES: [Role; 3] = [Role::Observer, Role::Controller, Role::DriveIo];
+pub const ROLES: [Role; 4] = [Role::Supervisor, Role::Observer, Role::Controller, Role::DriveIo];
 
 /// Options of one `sea up`.
 #[derive(Debug, Clone)]
@@ -40,13 +47,17 @@ pub struct UpOptions {
     pub realtime_setup: bool,
     /// Where the process binaries are (default: next to `sea`).
     pub bin_dir: Option<PathBuf>,
+    /// Restart these processes when they die.
+    pub restart: Vec<Role>,
 }
 
 /// How a `sea up` ended.
 #[derive(Debug, Clone)]
 pub struct UpOutcome {
-    /// Exit status per process.
+    /// Exit status per process (the last instance of each).
     pub exits: Vec<(Role, Option<i32>)>,
+    /// Processes that died and were restarted, with their exit status (-9: killed).
+    pub restarts: Vec<(Role, Option<i32>)>,
     /// Frames written to the record.
     pub frames: u64,
 }
@@ -71,7 +82,17 @@ pub fn binaries(explicit: Option<&Path>) -> anyhow::Result<PathBuf> {
         if workspace.join("Cargo.toml").exists() {
             let release = dir.file_name().is_some_and(|n| n == "release");
             let mut cmd = Command::new(std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into()));
-            cmd.current_dir(&workspace).args(["build", "-p", "drive-io", "-p", "observer", "-p", "controller"]);
+            cmd.current_dir(&workspace).args([
+                "build",
+                "-p",
+                "drive-io",
+                "-p",
+                "observer",
+                "-p",
+                "controller",
+                "-p",
+                "supervisor",
+            ]);
             if release {
                 cmd.arg("--release");
             }
@@ -84,7 +105,7 @@ pub fn binaries(explicit: Option<&Path>) -> anyhow::Result<PathBuf> {
     }
     if missing(&dir) {
         bail!(
-            "the process binaries (drive-io, observer, controller) are not in {}; build the workspace first",
+            "the process binaries (drive-io, observer, controller, supervisor) are not in {}; build the workspace first",
             dir.display()
         );
     }
@@ -98,6 +119,10 @@ struct Recorder {
     command: Receiver<CommandMsg>,
     params: Receiver<ParamsMsg>,
     status: Receiver<StatusMsg>,
+    safety: Receiver<SafetyMsg>,
+    operator: Receiver<OperatorMsg>,
+    setpoint: Receiver<SetpointMsg>,
+    ack: Receiver<AckMsg>,
     frames: u64,
 }
 
@@ -122,7 +147,11 @@ impl Recorder {
             + drain_into(&self.estimate, w, Frame::Estimate)?
             + drain_into(&self.command, w, Frame::Command)?
             + drain_into(&self.params, w, Frame::Params)?
-            + drain_into(&self.status, w, Frame::Status)?;
+            + drain_into(&self.status, w, Frame::Status)?
+            + drain_into(&self.safety, w, Frame::Safety)?
+            + drain_into(&self.operator, w, Frame::Operator)?
+            + drain_into(&self.setpoint, w, Frame::Setpoint)?
+            + drain_into(&self.ack, w, Frame::Ack)?;
         Ok(())
     }
 }
@@ -143,10 +172,13 @@ fn spawn(dir: &Path, role: Role, opts: &UpOptions, extra: &[String]) -> anyhow::
     if opts.realtime_setup {
         // drive-io highest (the clock; it never spins), the two stages that
         // poll below it and equal, so a poller never starves its producer.
+        // The supervisor is off the state-to-command path (drive-io accepts
+        // a heartbeat a few cycles old), so it runs below the loop.
         let prio = match role {
             Role::DriveIo => 80,
             Role::Observer | Role::Controller => 79,
-            _ => 50,
+            Role::Supervisor => 70,
+            Role::Tui => 50,
         };
         cmd.arg("--rt-priority").arg(prio.to_string()).arg("--lock-memory");
     }
@@ -230,28 +262,35 @@ pub fn up(opts: &UpOptions, config: &Config, stop: &StopFlag) -> anyhow::Result<
                 command: stack.receiver(Topic::Command, MAX_BUFFER)?,
                 params: stack.receiver(Topic::Params, MAX_BUFFER)?,
                 status: stack.receiver(Topic::Status, MAX_BUFFER)?,
+                safety: stack.receiver(Topic::Safety, MAX_BUFFER)?,
+                operator: stack.receiver(Topic::Operator, MAX_BUFFER)?,
+                setpoint: stack.receiver(Topic::Setpoint, MAX_BUFFER)?,
+                ack: stack.receiver(Topic::Ack, MAX_BUFFER)?,
                 frames: 0,
             })
         }
         None => None,
     };
     let status_rx: Receiver<StatusMsg> = stack.receiver(Topic::Status, 64)?;
-    let cycles = opts.duration_s.map(|d| (d / config.timing.sample_period_s).round() as u64).unwrap_or(0);
+    let period_s = config.timing.sample_period_s;
+    let cycles = opts.duration_s.map(|d| (d / period_s).round() as u64).unwrap_or(0);
     let mut children: Vec<(Role, Child, Option<i32>)> = Vec::new();
+    let mut restarts = Vec::new();
+    let mut clock_started: Option<Instant> = None;
     for role in ROLES {
         if role == Role::DriveIo {
             // Start the clock only once the others are connected (bounded wait).
             let until = Instant::now() + Duration::from_secs(10);
             while Instant::now() < until {
                 let live = stack.live_nodes();
-                if live.iter().any(|n| n == "observer") && live.iter().any(|n| n == "controller") {
+                if ROLES.iter().filter(|r| **r != Role::DriveIo).all(|r| live.iter().any(|n| n == r.name())) {
                     break;
                 }
                 std::thread::sleep(Duration::from_millis(10));
             }
+            clock_started = Some(Instant::now());
         }
-        let extra = if role == Role::DriveIo { vec!["--cycles".to_string(), cycles.to_string()] } else { vec![] };
-        match spawn(&dir, role, opts, &extra) {
+        match spawn(&dir, role, opts, &role_args(role, cycles)) {
             Ok(c) => children.push((role, c, None)),
             Err(e) => {
                 terminate(&mut children, Duration::from_secs(2));
@@ -259,6 +298,8 @@ pub fn up(opts: &UpOptions, config: &Config, stop: &StopFlag) -> anyhow::Result<
             }
         }
     }
+    // A safety net for a dead clock: stop a while after the duration is over.
+    let wall_limit = opts.duration_s.map(|d| Duration::from_secs_f64(d + 2.0));
     let mut last_print = Instant::now();
     let mut statuses: Vec<StatusMsg> = Vec::new();
     loop {
@@ -273,16 +314,38 @@ pub fn up(opts: &UpOptions, config: &Config, stop: &StopFlag) -> anyhow::Result<
             last_print = Instant::now();
             print_status(&statuses);
         }
-        for (_, child, exit) in children.iter_mut() {
-            if exit.is_none() {
-                if let Ok(Some(s)) = child.try_wait() {
-                    *exit = s.code().or(Some(-1));
+        let mut drive_done = false;
+        for (role, child, exit) in children.iter_mut() {
+            if exit.is_some() {
+                continue;
+            }
+            let Ok(Some(s)) = child.try_wait() else { continue };
+            let code = s.code().or_else(|| std::os::unix::process::ExitStatusExt::signal(&s).map(|sig| -sig));
+            let finished = *role == Role::DriveIo && code == Some(0);
+            if finished || stop.requested() || !opts.restart.contains(role) {
+                eprintln!("sea up: {} exited ({})", role.name(), describe(code));
+                *exit = Some(code.unwrap_or(-1));
+                drive_done |= finished;
+                continue;
+            }
+            // Restart policy: start it again; a restarted drive-io runs the rest of the duration.
+            let left = match (clock_started, cycles) {
+                (Some(t), c) if c > 0 => c.saturating_sub((t.elapsed().as_secs_f64() / period_s) as u64).max(1),
+                _ => 0,
+            };
+            eprintln!("sea up: {} died ({}), restarting", role.name(), describe(code));
+            restarts.push((*role, code));
+            match spawn(&dir, *role, opts, &role_args(*role, left)) {
+                Ok(c) => *child = c,
+                Err(e) => {
+                    eprintln!("sea up: restarting {} failed: {e:#}", role.name());
+                    *exit = Some(code.unwrap_or(-1));
                 }
             }
         }
-        let drive_done = children.iter().any(|(r, _, e)| *r == Role::DriveIo && e.is_some());
-        let someone_died = children.iter().any(|(_, _, e)| e.is_some());
-        if stop.requested() || drive_done || someone_died {
+        let over = wall_limit.zip(clock_started).is_some_and(|(l, t)| t.elapsed() > l);
+        let all_dead = children.iter().all(|(_, _, e)| e.is_some());
+        if stop.requested() || drive_done || over || all_dead {
             break;
         }
         std::thread::sleep(Duration::from_millis(if recorder.is_some() { 1 } else { 20 }));
@@ -305,7 +368,25 @@ pub fn up(opts: &UpOptions, config: &Config, stop: &StopFlag) -> anyhow::Result<
     drop(status_rx);
     drop(stack);
     remove_stack_files(&opts.prefix);
-    Ok(UpOutcome { exits: children.iter().map(|(r, _, e)| (*r, *e)).collect(), frames })
+    Ok(UpOutcome { exits: children.iter().map(|(r, _, e)| (*r, *e)).collect(), restarts, frames })
+}
+
+/// Extra arguments of a role: drive-io gets the number of cycles to run.
+fn role_args(role: Role, cycles: u64) -> Vec<String> {
+    if role == Role::DriveIo {
+        vec!["--cycles".to_string(), cycles.to_string()]
+    } else {
+        vec![]
+    }
+}
+
+/// An exit code for humans: `-N` is death by signal N.
+fn describe(code: Option<i32>) -> String {
+    match code {
+        Some(c) if c < 0 => format!("signal {}", -c),
+        Some(c) => format!("status {c}"),
+        None => "unknown status".into(),
+    }
 }
 
 fn print_status(statuses: &[StatusMsg]) {

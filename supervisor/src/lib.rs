@@ -1,11 +1,17 @@
 //! Safety rules of the SEA stack as pure code: no clock, no I/O. Every cycle
 //! the measured state, the torque command and the disturbance estimate are
-//! checked against the limits of `[supervisor]`; the first violation trips a
-//! latch that only an operator reset clears, and only once every condition
-//! is clear again. The safe state is zero torque.
+//! checked against the limits of `[supervisor]`, and every process's
+//! messages for staleness (in cycles); the first violation trips a latch
+//! that only an operator reset clears, and only once every condition is
+//! clear again. [`stage::SupervisorStage`] is the per-cycle logic the
+//! supervisor process and the in-process harness share.
+
+pub mod process;
+pub mod stage;
 
 use sea_core::config::SupervisorConfig;
 use sea_core::model::DisturbanceTorques;
+use sea_core::msg::Role;
 use sea_core::State;
 
 /// Why the supervisor tripped (values in SI units).
@@ -50,6 +56,22 @@ pub enum Trip {
         /// Bound, N m.
         limit: f64,
     },
+    /// A process published nothing new for `cycles` cycles (dead or stuck).
+    Stale {
+        /// The silent process.
+        role: Role,
+        /// Cycles since its last message.
+        cycles: u64,
+    },
+    /// drive-io missed this many deadlines in a row.
+    MissStreak {
+        /// Consecutive misses.
+        count: u32,
+    },
+    /// The operator pressed e-stop.
+    EStop,
+    /// The controller refused its input (it commanded zero torque).
+    ControllerFault,
 }
 
 impl Trip {
@@ -62,6 +84,10 @@ impl Trip {
             Trip::LinkSpeed { .. } => 4,
             Trip::LinkPosition { .. } => 5,
             Trip::Disturbance { .. } => 6,
+            Trip::Stale { .. } => 7,
+            Trip::MissStreak { .. } => 8,
+            Trip::EStop => 9,
+            Trip::ControllerFault => 10,
         }
     }
 }
@@ -77,6 +103,10 @@ impl std::fmt::Display for Trip {
                 write!(f, "link angle {value:.4e} rad outside [{min}, {max}] rad")
             }
             Trip::Disturbance { value, limit } => write!(f, "disturbance estimate {value:.4e} N m beyond ±{limit} N m"),
+            Trip::Stale { role, cycles } => write!(f, "{} silent for {cycles} cycles", role.name()),
+            Trip::MissStreak { count } => write!(f, "drive-io missed {count} deadlines in a row"),
+            Trip::EStop => write!(f, "operator e-stop"),
+            Trip::ControllerFault => write!(f, "controller refused its input"),
         }
     }
 }
@@ -139,13 +169,11 @@ pub struct Latch {
 }
 
 impl Latch {
-    /// Check one cycle; returns the latched trip (the first one), if any.
-    pub fn update(&mut self, limits: &SupervisorConfig, inputs: &Inputs) -> Option<Trip> {
-        if !limits.enabled {
-            return self.trip;
-        }
+    /// Latch `condition` (the violation found this cycle) unless a trip is
+    /// latched already; returns the latched trip (the first one), if any.
+    pub fn update(&mut self, condition: Option<Trip>) -> Option<Trip> {
         if self.trip.is_none() {
-            self.trip = check(limits, inputs);
+            self.trip = condition;
         }
         self.trip
     }
@@ -160,10 +188,10 @@ impl Latch {
         self.trip.is_none()
     }
 
-    /// Operator reset: clears the latch only if `inputs` are clear now.
-    /// Returns the condition that is still violated otherwise.
-    pub fn reset(&mut self, limits: &SupervisorConfig, inputs: &Inputs) -> Result<(), Trip> {
-        match check(limits, inputs) {
+    /// Operator reset: clears the latch only if nothing is violated now
+    /// (`condition` is this cycle's violation); otherwise returns it.
+    pub fn reset(&mut self, condition: Option<Trip>) -> Result<(), Trip> {
+        match condition {
             Some(t) => Err(t),
             None => {
                 self.trip = None;
@@ -222,14 +250,15 @@ mod tests {
         let l = limits();
         let mut latch = Latch::default();
         let bad = Inputs { u_nm: 0.05, ..ok_inputs() };
-        assert_eq!(latch.update(&l, &bad).map(|t| t.code()), Some(2));
-        // Clear again, but still latched.
-        assert!(latch.update(&l, &ok_inputs()).is_some());
+        assert_eq!(latch.update(check(&l, &bad)).map(|t| t.code()), Some(2));
+        // Clear again, but still latched; a second violation does not replace the first.
+        assert!(latch.update(check(&l, &ok_inputs())).is_some());
+        assert_eq!(latch.update(Some(Trip::EStop)).map(|t| t.code()), Some(2));
         assert!(!latch.enabled());
         // A reset while something is violated is refused.
-        assert!(latch.reset(&l, &bad).is_err());
+        assert!(latch.reset(check(&l, &bad)).is_err());
         assert!(!latch.enabled());
-        assert!(latch.reset(&l, &ok_inputs()).is_ok());
+        assert!(latch.reset(check(&l, &ok_inputs())).is_ok());
         assert!(latch.enabled());
     }
 

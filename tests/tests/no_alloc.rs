@@ -1,7 +1,8 @@
 //! Steady-state allocations per cycle of drive-io, observer and controller:
 //! their real process loops run in threads of this test (lockstep, one
-//! stack), under a global allocator that counts the allocations those threads
-//! make.
+//! stack, with the supervisor's loop in an uncounted thread: drive-io needs
+//! its heartbeat), under a global allocator that counts the allocations
+//! those three threads make.
 //!
 //! Our loop code allocates nothing per cycle. iceoryx2 0.10's publish path
 //! (`send_copy` and `loan_uninit` + `send` alike) allocates exactly once per
@@ -76,12 +77,15 @@ fn steady_state_allocates_only_what_iceoryx2_publishing_does() {
     let prefix = format!("alloc{}", std::process::id());
     let stop = StopFlag::manual();
     let setup = || Setup { config: Config::default(), stop: stop.clone() };
-    let spawn = |f: fn(&Setup, &str) -> anyhow::Result<()>, s: Setup, p: String| {
+    let spawn_with = |counted: bool, f: fn(&Setup, &str) -> anyhow::Result<()>, s: Setup, p: String| {
         std::thread::spawn(move || {
-            COUNTED.with(|c| c.set(true));
+            COUNTED.with(|c| c.set(counted));
             f(&s, &p)
         })
     };
+    let spawn = |f, s, p| spawn_with(true, f, s, p);
+    let supervisor =
+        spawn_with(false, |s, p| supervisor::process::run(s, p, ClockMode::Lockstep), setup(), prefix.clone());
     let observer = spawn(|s, p| observer::process::run(s, p, ClockMode::Lockstep), setup(), prefix.clone());
     let controller = spawn(|s, p| controller::process::run(s, p, ClockMode::Lockstep), setup(), prefix.clone());
     std::thread::sleep(Duration::from_millis(200));
@@ -94,7 +98,7 @@ fn steady_state_allocates_only_what_iceoryx2_publishing_does() {
     assert!(wait_for_seq(&rx, 5000), "the stack did not reach cycle 5000");
     let after = ALLOCATIONS.load(Ordering::Relaxed);
     stop.request();
-    for t in [drive, observer, controller] {
+    for t in [drive, observer, controller, supervisor] {
         t.join().expect("loop thread").expect("loop result");
     }
     drop(rx);

@@ -1,0 +1,144 @@
+//! The controller's force reference: the configured scenario, or what a
+//! setpoint request selected (a scenario restarted at the request's cycle,
+//! or a constant force), blended from the previous reference with a quintic
+//! smooth step so F_des, F_des' and F_des'' stay continuous.
+
+use sea_core::config::{ScenarioConfig, ScenarioName};
+use sea_core::filter::smoothstep5;
+use sea_core::msg::{SetpointMsg, SETPOINT_CONSTANT};
+use sea_core::scenario::Scenario;
+use sea_core::ForceRef;
+
+/// One reference signal.
+#[derive(Debug, Clone, PartialEq)]
+enum Source {
+    /// A scenario whose time 0 is cycle `start_seq`.
+    Scenario { scenario: Scenario, start_seq: u64 },
+    /// A constant force, N m.
+    Constant(f64),
+}
+
+impl Source {
+    fn sample(&self, seq: u64, period_s: f64) -> ForceRef {
+        match self {
+            Source::Scenario { scenario, start_seq } => {
+                scenario.sample(seq.saturating_sub(*start_seq) as f64 * period_s)
+            }
+            Source::Constant(f) => ForceRef { f_nm: *f, df_nm_s: 0.0, ddf_nm_s2: 0.0 },
+        }
+    }
+}
+
+/// The force reference of every cycle.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Reference {
+    scenario_config: ScenarioConfig,
+    current: Source,
+    /// The previous source, the first cycle of the blend and its length in cycles.
+    blend: Option<(Source, u64, u64)>,
+    period_s: f64,
+}
+
+impl Reference {
+    /// The configured scenario from cycle 0.
+    pub fn new(config: &ScenarioConfig, period_s: f64) -> Self {
+        Self {
+            scenario_config: config.clone(),
+            current: Source::Scenario { scenario: Scenario::from_config(config), start_seq: 0 },
+            blend: None,
+            period_s,
+        }
+    }
+
+    /// Switch to what `s` asks for (validated by `sea_core::request`) from cycle `seq` on.
+    pub fn set(&mut self, s: &SetpointMsg, seq: u64) {
+        let next = if s.scenario == SETPOINT_CONSTANT {
+            Source::Constant(s.f_nm)
+        } else {
+            let name = ScenarioName::ALL[s.scenario as usize];
+            let config = ScenarioConfig { name, ..self.scenario_config.clone() };
+            Source::Scenario { scenario: Scenario::from_config(&config), start_seq: seq }
+        };
+        let cycles = (s.blend_s / self.period_s).round() as u64;
+        let previous = std::mem::replace(&mut self.current, next);
+        self.blend = (cycles > 0).then_some((previous, seq, cycles));
+    }
+
+    /// F_des, F_des', F_des'' of cycle `seq`.
+    pub fn sample(&mut self, seq: u64) -> ForceRef {
+        let new = self.current.sample(seq, self.period_s);
+        let Some((old_source, start, cycles)) = &self.blend else {
+            return new;
+        };
+        let tau = seq.saturating_sub(*start) as f64 / *cycles as f64;
+        if tau >= 1.0 {
+            self.blend = None;
+            return new;
+        }
+        let old = old_source.sample(seq, self.period_s);
+        let span_s = *cycles as f64 * self.period_s;
+        let (s, ds_dtau, dds_dtau) = smoothstep5(tau);
+        let (ds, dds) = (ds_dtau / span_s, dds_dtau / (span_s * span_s));
+        let d = new.f_nm - old.f_nm;
+        let dd = new.df_nm_s - old.df_nm_s;
+        let ddd = new.ddf_nm_s2 - old.ddf_nm_s2;
+        ForceRef {
+            f_nm: old.f_nm + s * d,
+            df_nm_s: old.df_nm_s + ds * d + s * dd,
+            ddf_nm_s2: old.ddf_nm_s2 + dds * d + 2.0 * ds * dd + s * ddd,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use sea_core::Config;
+
+    #[test]
+    fn without_a_setpoint_it_is_the_configured_scenario() {
+        let c = Config::default();
+        let mut r = Reference::new(&c.scenario, c.timing.sample_period_s);
+        let s = Scenario::from_config(&c.scenario);
+        for k in [0, 1, 1000, 5000] {
+            assert_eq!(r.sample(k), s.sample(k as f64 * c.timing.sample_period_s));
+        }
+    }
+
+    #[test]
+    fn a_setpoint_blends_smoothly_and_derivatives_match_differences() {
+        let c = Config::load(None, &["scenario.name=\"sine-5hz\"".into()]).unwrap();
+        let t = c.timing.sample_period_s;
+        let mut r = Reference::new(&c.scenario, t);
+        let switch = 2000;
+        let mut samples = Vec::new();
+        for k in 0..4000 {
+            if k == switch {
+                r.set(
+                    &SetpointMsg {
+                        request_id: 1,
+                        scenario: SETPOINT_CONSTANT,
+                        f_nm: 0.004,
+                        blend_s: 0.25,
+                        ..Default::default()
+                    },
+                    k,
+                );
+            }
+            samples.push(r.sample(k));
+        }
+        // Ends on the constant; continuous value and first two derivatives throughout.
+        assert_eq!(samples[3999].f_nm, 0.004);
+        for k in 1..3999 {
+            let (a, b, n) = (samples[k - 1], samples[k], samples[k + 1]);
+            let slope = (n.f_nm - a.f_nm) / (2.0 * t);
+            let curvature = (n.df_nm_s - a.df_nm_s) / (2.0 * t);
+            assert!((slope - b.df_nm_s).abs() < 1e-3 * (1.0 + b.df_nm_s.abs()), "k {k}: {slope} vs {}", b.df_nm_s);
+            assert!(
+                (curvature - b.ddf_nm_s2).abs() < 2e-2 * (1.0 + b.ddf_nm_s2.abs()),
+                "k {k}: {curvature} vs {}",
+                b.ddf_nm_s2
+            );
+        }
+    }
+}

@@ -1,0 +1,115 @@
+//! Validation of run-time requests (parameters, setpoints) and the
+//! acknowledgement the receiving process publishes. A request is checked
+//! whole, by every process that receives it, before any part of it is
+//! applied: a refused request changes nothing anywhere.
+
+use thiserror::Error;
+
+use crate::config::{Config, ScenarioName};
+use crate::msg::{AckMsg, ParamsMsg, Role, SetpointMsg, Text, SETPOINT_CONSTANT};
+
+/// Why a request was refused (the previous values stay).
+#[derive(Debug, Clone, PartialEq, Error)]
+#[error("{field} = {value} refused: must be {allowed}")]
+pub struct RequestError {
+    /// The request field.
+    pub field: String,
+    /// The value asked for.
+    pub value: String,
+    /// The allowed range.
+    pub allowed: String,
+}
+
+fn refuse(field: &str, value: f64, ok: bool, allowed: String) -> Result<(), RequestError> {
+    if ok && value.is_finite() {
+        Ok(())
+    } else {
+        Err(RequestError { field: field.into(), value: value.to_string(), allowed })
+    }
+}
+
+/// Check a parameter request against what the discrete observer and the
+/// controller tolerate at the configured sample period.
+pub fn validate_params(config: &Config, p: &ParamsMsg) -> Result<(), RequestError> {
+    let t = config.timing.sample_period_s;
+    let gmax = config.observer.max_bandwidth_rad_s(t);
+    let g = p.dob_bandwidth_rad_s;
+    refuse("dob_bandwidth_rad_s", g, g > 0.0 && g <= gmax, format!("> 0 and <= {gmax} rad/s (observer.max_gt / T)"))?;
+    let pmax = 1.0 / t;
+    for (i, &pole) in p.poles_rad_s.iter().enumerate() {
+        refuse(
+            &format!("poles_rad_s[{i}]"),
+            pole,
+            pole < 0.0 && pole >= -pmax,
+            format!("< 0 (stable) and >= -{pmax} rad/s (|p| T <= 1)"),
+        )?;
+    }
+    Ok(())
+}
+
+/// Check a setpoint request.
+pub fn validate_setpoint(config: &Config, s: &SetpointMsg) -> Result<(), RequestError> {
+    let n = ScenarioName::ALL.len();
+    if s.scenario != SETPOINT_CONSTANT && s.scenario as usize >= n {
+        return Err(RequestError {
+            field: "scenario".into(),
+            value: s.scenario.to_string(),
+            allowed: format!("0..{n} (a scenario) or {SETPOINT_CONSTANT} (a constant force)"),
+        });
+    }
+    let fmax = config.supervisor.torque_max_nm;
+    refuse("f_nm", s.f_nm, s.f_nm.abs() <= fmax, format!("within ±{fmax} N m (supervisor.torque_max_nm)"))?;
+    refuse("blend_s", s.blend_s, (0.0..=10.0).contains(&s.blend_s), ">= 0 and <= 10 s".into())
+}
+
+impl AckMsg {
+    /// The answer of `role` to request `request_id`, taking effect in cycle `seq`.
+    pub fn answer(role: Role, request_id: u64, seq: u64, t_ns: u64, result: Result<(), String>) -> Self {
+        let (accepted, text) = match result {
+            Ok(()) => (1, Text::default()),
+            Err(e) => (0, Text::new(&e)),
+        };
+        Self { request_id, t_ns, seq, role: role as u32, accepted, text, ..Default::default() }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn params(g: f64, poles: [f64; 4]) -> ParamsMsg {
+        ParamsMsg { request_id: 1, dob_bandwidth_rad_s: g, poles_rad_s: poles, ..Default::default() }
+    }
+
+    #[test]
+    fn parameter_requests_are_checked_whole() {
+        let c = Config::default();
+        let ok = [-75.0, -75.0, -100.0, -100.0];
+        assert!(validate_params(&c, &params(800.0, ok)).is_ok());
+        for (g, poles, field) in [
+            (0.0, ok, "dob_bandwidth_rad_s"),
+            (-5.0, ok, "dob_bandwidth_rad_s"),
+            (f64::NAN, ok, "dob_bandwidth_rad_s"),
+            (2000.1, ok, "dob_bandwidth_rad_s"),
+            (1e9, ok, "dob_bandwidth_rad_s"),
+            (500.0, [-75.0, 3.0, -100.0, -100.0], "poles_rad_s[1]"),
+            (500.0, [-75.0, -75.0, 0.0, -100.0], "poles_rad_s[2]"),
+            (500.0, [-75.0, -75.0, -100.0, -2001.0], "poles_rad_s[3]"),
+        ] {
+            let e = validate_params(&c, &params(g, poles)).expect_err(field);
+            assert_eq!(e.field, field);
+            assert!(e.to_string().contains("refused: must be"), "{e}");
+        }
+    }
+
+    #[test]
+    fn setpoint_requests_are_checked() {
+        let c = Config::default();
+        let s = SetpointMsg { request_id: 1, scenario: 1, blend_s: 0.5, ..Default::default() };
+        assert!(validate_setpoint(&c, &s).is_ok());
+        assert!(validate_setpoint(&c, &SetpointMsg { scenario: SETPOINT_CONSTANT, f_nm: 0.005, ..s }).is_ok());
+        assert_eq!(validate_setpoint(&c, &SetpointMsg { scenario: 7, ..s }).unwrap_err().field, "scenario");
+        assert_eq!(validate_setpoint(&c, &SetpointMsg { f_nm: 0.5, ..s }).unwrap_err().field, "f_nm");
+        assert_eq!(validate_setpoint(&c, &SetpointMsg { blend_s: -1.0, ..s }).unwrap_err().field, "blend_s");
+    }
+}

@@ -1,0 +1,106 @@
+//! The supervisor process loop: check every message as it arrives, answer
+//! each state with the heartbeat of its cycle, keep the heartbeat going
+//! (disabled) when drive-io falls silent, and clean up the resources of dead
+//! nodes. It waits on the state event (it is not on the state-to-command
+//! path: drive-io accepts a heartbeat up to `drive.enable_fresh_cycles` old).
+//! Silence is measured on the wall clock, so only in realtime mode.
+
+use sea_core::msg::{CommandMsg, EstimateMsg, OperatorMsg, Role, SafetyMsg, StateMsg};
+use sea_ipc::clock::now_ns;
+use sea_ipc::process::{ClockMode, Setup};
+use sea_ipc::services::{Receiver, Sender, Stack, Topic, STAGE_BUFFER};
+use sea_ipc::status::StatusReporter;
+
+use crate::stage::SupervisorStage;
+
+/// How often dead nodes of the stack are looked for and cleaned up, ns.
+const LIVENESS_INTERVAL_NS: u64 = 100_000_000;
+
+struct Ports {
+    state: Receiver<StateMsg>,
+    estimate: Receiver<EstimateMsg>,
+    command: Receiver<CommandMsg>,
+    operator: Receiver<OperatorMsg>,
+    safety: Sender<SafetyMsg>,
+}
+
+impl Ports {
+    fn drain_side_inputs(&self, stage: &mut SupervisorStage) -> anyhow::Result<()> {
+        while let Some(e) = self.estimate.try_next()? {
+            stage.on_estimate(&e);
+        }
+        while let Some(c) = self.command.try_next()? {
+            stage.on_command(&c);
+        }
+        while let Some(o) = self.operator.try_next()? {
+            stage.on_operator(&o);
+        }
+        Ok(())
+    }
+}
+
+/// Run until stopped.
+pub fn run(setup: &Setup, prefix: &str, clock: ClockMode) -> anyhow::Result<()> {
+    let stack = Stack::join(prefix, Role::Supervisor.name())?;
+    let ports = Ports {
+        state: stack.receiver(Topic::State, STAGE_BUFFER)?,
+        estimate: stack.receiver(Topic::Estimate, STAGE_BUFFER)?,
+        command: stack.receiver(Topic::Command, STAGE_BUFFER)?,
+        operator: stack.receiver(Topic::Operator, 16)?,
+        safety: stack.sender(Topic::Safety)?,
+    };
+    let mut status = StatusReporter::new(&stack, Role::Supervisor)?;
+    let mut stage = SupervisorStage::new(&setup.config);
+    let period_ns = (setup.config.timing.sample_period_s * 1e9).round() as u64;
+    let mut last_state_at: Option<u64> = None;
+    let mut silent_published = 0;
+    let mut next_liveness = 0;
+    let mut latched = None;
+    while !setup.stop.requested() {
+        ports.drain_side_inputs(&mut stage)?;
+        let heartbeat = if let Some(state) = ports.state.try_next()? {
+            let now = now_ns();
+            last_state_at = Some(now);
+            silent_published = 0;
+            status.cycle(now.saturating_sub(state.t_ns));
+            Some(stage.on_state(&state, now))
+        } else {
+            let now = now_ns();
+            // Lockstep has no wall clock: drive-io waits as long as the others take.
+            let silent = match (clock, last_state_at) {
+                (ClockMode::Realtime, Some(t)) => now.saturating_sub(t) / period_ns,
+                _ => 0,
+            };
+            (silent > silent_published).then(|| {
+                silent_published = silent;
+                stage.on_silence(silent, now)
+            })
+        };
+        if let Some(h) = heartbeat {
+            ports.safety.send(h)?;
+            log_transition(&mut latched, &h);
+            continue;
+        }
+        let now = now_ns();
+        if now >= next_liveness {
+            // Lists the stack's nodes; dead ones have their stale resources removed.
+            next_liveness = now + LIVENESS_INTERVAL_NS;
+            let _ = stack.live_nodes();
+        }
+        status.maybe_publish(now, false)?;
+        ports.state.wait(std::time::Duration::from_millis(1))?;
+    }
+    status.maybe_publish(now_ns(), true)?;
+    Ok(())
+}
+
+fn log_transition(latched: &mut Option<u32>, h: &SafetyMsg) {
+    let now = (h.enable == 0).then_some(h.trip_code);
+    if now != *latched {
+        match now {
+            Some(code) => tracing::warn!(seq = h.seq, code, "trip: {}", h.text.as_string()),
+            None => tracing::warn!(seq = h.seq, "trip cleared: {}", h.text.as_string()),
+        }
+        *latched = now;
+    }
+}
