@@ -365,7 +365,8 @@ mod tests {
     #[test]
     fn nan_in_any_message_trips() {
         let c = Config::default();
-        let poison: [Box<dyn Fn(&mut SupervisorStage)>; 4] = [
+        type Poison = Box<dyn Fn(&mut SupervisorStage)>;
+        let poison: [Poison; 4] = [
             Box::new(|s| s.on_estimate(&EstimateMsg { dis: [0.0, f64::NAN, 0.0, 0.0], ..estimate(5) })),
             Box::new(|s| s.on_command(&CommandMsg { u_nm: f64::NAN, ..command(5) })),
             Box::new(|s| s.on_command(&CommandMsg { x_ref: [0.0, f64::INFINITY, 0.0, 0.0], ..command(5) })),
