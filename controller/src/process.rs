@@ -1,18 +1,21 @@
-//! The controller process loop: wake on each estimate, compute the command
-//! of the same cycle from the matching state, publish it.
+//! The controller process loop: wake on each state, take the estimate of
+//! the same cycle, compute the command, publish it.
 //!
-//! Realtime: it waits for the estimate as `[stack] controller_wait` says. If
-//! none comes while a state is more than a period old, the observer is lost:
-//! the controller then runs on the states alone (the estimate fades out, the
-//! commands are flagged) until estimates come again. Lockstep: it always
-//! waits for the estimate.
+//! Realtime: it waits for the state as `[stack] controller_wait` says, then
+//! looks for the estimate of the same cycle (sleeping in short absolute
+//! steps, never spinning: two CPUs are shared by four processes) until
+//! `stack.estimate_wait_us` after the state's sample instant; without one it
+//! computes anyway (the last estimate fades out, the command is flagged).
+//! Every state gets its command, late ones included, so the record is complete.
+//! After three cycles in a row without, the observer counts as lost and the
+//! controller stops waiting for it until estimates come again. Lockstep: it
+//! always waits for the estimate.
 //!
 //! Parameter and setpoint requests are applied between cycles and answered
 //! on the ack topic (refused requests change nothing).
 
-use sea_core::config::WaitMode;
 use sea_core::msg::{AckMsg, CommandMsg, EstimateMsg, ParamsMsg, Role, SetpointMsg, StateMsg};
-use sea_ipc::clock::now_ns;
+use sea_ipc::clock::{now_ns, sleep_until};
 use sea_ipc::process::{ClockMode, Setup};
 use sea_ipc::services::{Receiver, Sender, Stack, Topic, STAGE_BUFFER};
 use sea_ipc::status::StatusReporter;
@@ -20,8 +23,12 @@ use sea_ipc::wait::next_message;
 
 use crate::stage::ControllerStage;
 
-/// How long to wait for the state of an estimate's cycle to arrive, ns.
-const STATE_GRACE_NS: u64 = 2_000_000;
+/// Cycles in a row without an estimate after which the observer counts as lost.
+const LOST_AFTER: u32 = 3;
+/// Lockstep: how often to look at the stop flag while waiting for the estimate, ms.
+const LOCKSTEP_WAIT_MS: u64 = 50;
+/// Realtime: look for the estimate this often, ns.
+const POLL_STEP_NS: u64 = 10_000;
 
 struct Ports {
     state: Receiver<StateMsg>,
@@ -33,31 +40,42 @@ struct Ports {
 }
 
 impl Ports {
-    /// The state of `seq`, waiting a bounded moment: it was published before
-    /// the estimate, but drive-io fills its subscribers' queues one after the
-    /// other and may be preempted in between.
-    fn state_of(&self, seq: u64, newest: &mut Option<StateMsg>) -> anyhow::Result<Option<StateMsg>> {
-        let give_up = now_ns() + STATE_GRACE_NS;
-        loop {
-            while let Some(s) = self.state.try_next()? {
-                *newest = Some(s);
-                if s.seq >= seq {
-                    break;
-                }
+    /// The estimate of cycle `seq` if it is in (older ones are dropped);
+    /// `alive` is set when one of the cycle before shows up.
+    fn estimate_of(&self, seq: u64, alive: &mut bool) -> anyhow::Result<Option<EstimateMsg>> {
+        while let Some(e) = self.estimate.try_next()? {
+            *alive |= e.seq + 1 >= seq;
+            if e.seq == seq {
+                return Ok(Some(e));
             }
-            if newest.is_some_and(|s| s.seq >= seq) || now_ns() >= give_up {
-                return Ok(newest.filter(|s| s.seq == seq));
-            }
-            std::hint::spin_loop();
         }
+        Ok(None)
     }
 
-    /// The newest state received (draining the queue).
-    fn newest_state(&self, newest: &mut Option<StateMsg>) -> anyhow::Result<Option<StateMsg>> {
-        if let Some(s) = self.state.latest()? {
-            *newest = Some(s);
+    /// Wait for the estimate of `seq`: realtime, until `give_up_ns` (not at
+    /// all while the observer is `lost`, unless a recent estimate shows it is
+    /// back); lockstep, until it comes or a stop is requested.
+    fn wait_estimate(
+        &self,
+        seq: u64,
+        clock: ClockMode,
+        give_up_ns: u64,
+        lost: bool,
+        setup: &Setup,
+    ) -> anyhow::Result<Option<EstimateMsg>> {
+        let mut alive = !lost;
+        loop {
+            if let Some(e) = self.estimate_of(seq, &mut alive)? {
+                return Ok(Some(e));
+            }
+            let now = now_ns();
+            match clock {
+                ClockMode::Realtime if !alive || now >= give_up_ns => return Ok(None),
+                ClockMode::Realtime => sleep_until((now + POLL_STEP_NS).min(give_up_ns)),
+                ClockMode::Lockstep if setup.stop.requested() => return Ok(None),
+                ClockMode::Lockstep => self.estimate.wait(std::time::Duration::from_millis(LOCKSTEP_WAIT_MS))?,
+            }
         }
-        Ok(*newest)
     }
 
     /// Apply and answer the pending requests; they take effect in cycle `seq`.
@@ -96,55 +114,31 @@ pub fn run(setup: &Setup, prefix: &str, clock: ClockMode) -> anyhow::Result<()> 
         ack: stack.sender(Topic::Ack)?,
     };
     let mut status = StatusReporter::new(&stack, Role::Controller)?;
+    status.ready()?;
     let mut stage = ControllerStage::new(&setup.config)?;
     let period_ns = (setup.config.timing.sample_period_s * 1e9).round() as u64;
+    let estimate_wait_ns = ((setup.config.stack.estimate_wait_us * 1e3) as u64).min(period_ns);
     let wait = setup.config.stack.controller_wait;
-    let mut newest: Option<StateMsg> = None;
     let mut last: Option<StateMsg> = None;
-    let mut observer_lost = false;
+    let mut without_estimate = 0u32;
     while !setup.stop.requested() {
-        let last_t_ns = last.map(|s| s.t_ns);
-        let (state, estimate) = if !observer_lost {
-            match next_message(&ports.estimate, last_t_ns, clock, wait, period_ns, setup)? {
-                Some(e) => match ports.state_of(e.seq, &mut newest)? {
-                    Some(s) => (s, Some(e)),
-                    None => {
-                        status.miss();
-                        continue;
-                    }
-                },
-                None => {
-                    // Nothing came: a state without its estimate for over a period means the observer is lost.
-                    let unanswered = ports
-                        .newest_state(&mut newest)?
-                        .filter(|s| last.is_none_or(|l| s.seq > l.seq))
-                        .filter(|s| now_ns().saturating_sub(s.t_ns) > period_ns);
-                    match unanswered {
-                        Some(s) if clock == ClockMode::Realtime => {
-                            tracing::warn!(seq = s.seq, "observer lost: continuing without disturbance estimates");
-                            observer_lost = true;
-                            (s, None)
-                        }
-                        _ => continue,
-                    }
-                }
-            }
-        } else {
-            let Some(mut s) = next_message(&ports.state, last_t_ns, clock, WaitMode::Event, period_ns, setup)? else {
-                continue;
-            };
-            // Skip a backlog: only the newest state is worth a command.
-            while let Some(n) = ports.state.try_next()? {
-                s = n;
-            }
-            newest = Some(s);
-            let e = ports.estimate.latest()?;
-            if e.is_some_and(|e| e.seq + 1 >= s.seq) {
-                tracing::warn!(seq = s.seq, "observer back: disturbance estimates again");
-                observer_lost = false;
-            }
-            (s, e.filter(|e| e.seq == s.seq))
+        let Some(state) = next_message(&ports.state, last.map(|s| s.t_ns), clock, wait, period_ns, setup)? else {
+            continue;
         };
+        let lost = without_estimate >= LOST_AFTER;
+        let give_up = state.t_ns + estimate_wait_ns;
+        let estimate = ports.wait_estimate(state.seq, clock, give_up, lost, setup)?;
+        match (&estimate, without_estimate >= LOST_AFTER) {
+            (Some(_), true) => tracing::warn!(seq = state.seq, "observer back: disturbance estimates again"),
+            (None, false) if without_estimate + 1 == LOST_AFTER => {
+                tracing::warn!(seq = state.seq, "observer lost: continuing without disturbance estimates")
+            }
+            _ => {}
+        }
+        without_estimate = if estimate.is_some() { 0 } else { without_estimate.saturating_add(1) };
+        if estimate.is_none() {
+            status.miss();
+        }
         if let Some(prev) = &last {
             if state.seq != prev.seq + 1 {
                 // A gap (or drive-io restarted): start again from the measured state.

@@ -64,6 +64,13 @@ impl Reference {
         self.blend = (cycles > 0).then_some((previous, seq, cycles));
     }
 
+    /// Resume from force `f_nm` (the measured one): blend from it to the
+    /// current reference over `blend_s` from cycle `seq` on.
+    pub fn resume_from(&mut self, f_nm: f64, seq: u64, blend_s: f64) {
+        let cycles = (blend_s / self.period_s).round() as u64;
+        self.blend = (cycles > 0 && f_nm.is_finite()).then_some((Source::Constant(f_nm), seq, cycles));
+    }
+
     /// F_des, F_des', F_des'' of cycle `seq`.
     pub fn sample(&mut self, seq: u64) -> ForceRef {
         let new = self.current.sample(seq, self.period_s);

@@ -2,16 +2,28 @@
 //! in-process harness: seed on the first state, compute u(k) from x(k), the
 //! estimate and F_des(k T).
 //!
-//! Without an estimate of its cycle (the observer is late or lost) the last
-//! estimate's d1^, d2^ fade linearly to zero over
-//! `controller.observer_loss_fade_s` (their derivatives are dropped) and the
-//! command is flagged [`COMMAND_FLAG_NO_ESTIMATE`]; a fresh estimate takes
-//! over again at once.
+//! Without an estimate of its cycle (the observer is late or lost) the
+//! controller degrades to a collocated deflection controller: the flat output
+//! is re-anchored on the measured link every such cycle (the flatness model
+//! of a free link would otherwise wind y up against any contact), d2 is taken
+//! as the quasi-static link balance `F_meas - b2 q2'` (the measured spring
+//! torque: what the link pushes against when it does not accelerate), the
+//! last d1^ fades linearly to zero over `controller.observer_loss_fade_s`,
+//! derivatives are dropped, and the command is flagged
+//! [`COMMAND_FLAG_NO_ESTIMATE`]. When estimates come back, the compensation
+//! blends from that quasi-static value to them over the same fade time.
+//!
+//! While drive-io reports its safe state the controller re-seeds every
+//! cycle, and whenever it seeds after cycle 0 (torque back, a restart, a gap)
+//! its reference blends from the measured spring torque to the scenario over
+//! `controller.resume_blend_s`: torque comes back without a kick.
 
 use sea_core::model::DisturbanceTorques;
-use sea_core::msg::{CommandMsg, EstimateMsg, ParamsMsg, SetpointMsg, StateMsg, COMMAND_FLAG_NO_ESTIMATE};
+use sea_core::msg::{
+    CommandMsg, EstimateMsg, ParamsMsg, SetpointMsg, StateMsg, COMMAND_FLAG_NO_ESTIMATE, STATE_FLAG_SAFE,
+};
 use sea_core::request::{validate_params, validate_setpoint, RequestError};
-use sea_core::{Config, ModelError, NominalModel};
+use sea_core::{Config, ModelError, NominalModel, State};
 
 use crate::reference::Reference;
 use crate::{AnyController, ControlInput, ForceController};
@@ -40,6 +52,8 @@ pub struct ControllerStage {
     last_disturbance: Option<DisturbanceTorques>,
     cycles_without_estimate: u64,
     fade_cycles: u64,
+    /// Cycles left of the blend back to the estimates.
+    blend_back: u64,
 }
 
 impl ControllerStage {
@@ -57,6 +71,7 @@ impl ControllerStage {
             last_disturbance: None,
             cycles_without_estimate: 0,
             fade_cycles: (config.controller.observer_loss_fade_s / period).round() as u64,
+            blend_back: 0,
         })
     }
 
@@ -64,6 +79,11 @@ impl ControllerStage {
     pub fn reseed(&mut self) {
         self.seeded = false;
         self.last_disturbance = None;
+    }
+
+    /// Cycles without a fresh estimate so far (0: the last one had one).
+    pub fn cycles_without_estimate(&self) -> u64 {
+        self.cycles_without_estimate
     }
 
     /// The closed-loop poles in effect, rad/s.
@@ -92,35 +112,57 @@ impl ControllerStage {
         Ok(())
     }
 
-    /// The disturbance to compensate this cycle, and whether it is a fresh estimate.
-    fn disturbance(&mut self, fresh: Option<DisturbanceTorques>) -> (Option<DisturbanceTorques>, bool) {
+    /// The disturbance to compensate this cycle at measured state `x`, and whether it is a fresh estimate.
+    fn disturbance(&mut self, fresh: Option<DisturbanceTorques>, x: &State) -> (DisturbanceTorques, bool) {
+        let d2_static = self.model.spring_torque_nm(x) - self.model.b2_nms_per_rad * x.dq2_rad_s;
+        let fade = self.fade_cycles.max(1);
         if let Some(d) = fresh {
+            if self.cycles_without_estimate > 0 {
+                self.blend_back = self.fade_cycles;
+            }
             self.last_disturbance = Some(d);
             self.cycles_without_estimate = 0;
-            return (Some(d), true);
+            if self.blend_back == 0 {
+                return (d, true);
+            }
+            self.blend_back -= 1;
+            let w = 1.0 - self.blend_back as f64 / fade as f64;
+            let blended = DisturbanceTorques {
+                d1_nm: w * d.d1_nm,
+                d2_nm: w * d.d2_nm + (1.0 - w) * d2_static,
+                d2_dot_nm_s: w * d.d2_dot_nm_s,
+                d2_ddot_nm_s2: w * d.d2_ddot_nm_s2,
+            };
+            return (blended, true);
         }
         self.cycles_without_estimate += 1;
-        let left = 1.0 - self.cycles_without_estimate as f64 / self.fade_cycles.max(1) as f64;
-        let faded = self.last_disturbance.filter(|_| left > 0.0).map(|d| DisturbanceTorques {
-            d1_nm: d.d1_nm * left,
-            d2_nm: d.d2_nm * left,
-            d2_dot_nm_s: 0.0,
-            d2_ddot_nm_s2: 0.0,
-        });
-        (faded, false)
+        self.blend_back = 0;
+        let left = (1.0 - self.cycles_without_estimate as f64 / fade as f64).max(0.0);
+        let d1 = self.last_disturbance.map_or(0.0, |d| d.d1_nm * left);
+        (DisturbanceTorques { d1_nm: d1, d2_nm: d2_static, d2_dot_nm_s: 0.0, d2_ddot_nm_s2: 0.0 }, false)
     }
 
     /// The command of cycle `state.seq`, stamped `t_ns`; `estimate` only if it is of the same cycle.
     pub fn on_inputs(&mut self, state: &StateMsg, estimate: Option<&EstimateMsg>, t_ns: u64) -> CommandMsg {
         let x = state.state();
+        if state.flags & STATE_FLAG_SAFE != 0 {
+            self.reseed();
+        }
         if !self.seeded && x.is_finite() {
             self.controller.reset(&x);
             self.seeded = true;
+            if state.seq > 0 {
+                let f = self.model.spring_torque_nm(&x);
+                self.reference.resume_from(f, state.seq, self.config.controller.resume_blend_s);
+            }
         }
         let reference = self.reference.sample(state.seq);
         let fresh = estimate.filter(|e| e.seq == state.seq).and_then(|e| e.torques(&self.model));
-        let (disturbance, is_fresh) = self.disturbance(fresh);
-        let out = self.controller.step(&ControlInput { x, reference, disturbance });
+        let (d, is_fresh) = self.disturbance(fresh, &x);
+        if !is_fresh && x.is_finite() {
+            self.controller.reset(&x);
+        }
+        let out = self.controller.step(&ControlInput { x, reference, disturbance: Some(d) });
         let (u_nm, y_rad, x_ref, saturated, fault) = match out {
             Ok(o) => (o.u_nm, o.y_rad, o.x_ref, o.saturated, false),
             Err(_) => (0.0, f64::NAN, [f64::NAN; 4], false, true),

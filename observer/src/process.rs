@@ -22,6 +22,7 @@ pub fn run(setup: &Setup, prefix: &str, clock: ClockMode) -> anyhow::Result<()> 
     let estimate_tx = stack.sender::<EstimateMsg>(Topic::Estimate)?;
     let ack_tx = stack.sender::<AckMsg>(Topic::Ack)?;
     let mut status = StatusReporter::new(&stack, Role::Observer)?;
+    status.ready()?;
     let mut stage = ObserverStage::new(&setup.config)?;
     let period_ns = (setup.config.timing.sample_period_s * 1e9).round() as u64;
     let mut last: Option<StateMsg> = None;

@@ -1,6 +1,8 @@
 //! One cycle of the observer process, the same in the process and in the
 //! in-process harness: seed on the first state, then update with x(k) and
-//! the torque applied over the last period.
+//! the torque applied over the last period. Seeded mid-run, its estimates are
+//! marked invalid for about 8/g while they settle (the controller runs
+//! degraded meanwhile and blends back).
 
 use sea_core::msg::{EstimateMsg, ParamsMsg, StateMsg};
 use sea_core::request::{validate_params, RequestError};
@@ -14,6 +16,8 @@ pub struct ObserverStage {
     dob: DisturbanceObserver,
     seeded: bool,
     config: Config,
+    /// Estimates are marked invalid before this cycle (settling after a re-seed).
+    settled_from: u64,
 }
 
 impl ObserverStage {
@@ -23,6 +27,7 @@ impl ObserverStage {
             dob: DisturbanceObserver::new(&config.nominal, config.timing.sample_period_s, &config.observer)?,
             seeded: false,
             config: config.clone(),
+            settled_from: 0,
         })
     }
 
@@ -58,8 +63,14 @@ impl ObserverStage {
         if !self.seeded && x.is_finite() {
             self.dob.reset(&x);
             self.seeded = true;
+            if state.seq > 0 {
+                // Mid-run (a restart, a gap): the estimate starts from zero and
+                // needs ~8 time constants 1/g to settle; until then it is not offered.
+                let settle = (8.0 / (self.dob.bandwidth_rad_s() * self.config.timing.sample_period_s)).ceil() as u64;
+                self.settled_from = state.seq + settle;
+            }
         }
-        let valid = self.dob.update(&x, state.u_applied_nm).is_ok() && self.seeded;
+        let valid = self.dob.update(&x, state.u_applied_nm).is_ok() && self.seeded && state.seq >= self.settled_from;
         let e = self.dob.estimate();
         EstimateMsg {
             seq: state.seq,

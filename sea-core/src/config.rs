@@ -55,7 +55,7 @@ pub enum WaitMode {
 pub struct StackConfig {
     /// How the observer waits for the state.
     pub observer_wait: WaitMode,
-    /// How the controller waits for the estimate.
+    /// How the controller waits for the state (then it polls for the estimate).
     pub controller_wait: WaitMode,
     /// Wake this long before the input is due, µs.
     pub wake_lead_us: f64,
@@ -63,6 +63,9 @@ pub struct StackConfig {
     pub spin_us: f64,
     /// drive-io polls for the command this long before sleeping between looks, µs.
     pub drive_spin_us: f64,
+    /// The controller waits for the estimate of a cycle until this long after
+    /// the state's sample instant, then computes without it (realtime), µs.
+    pub estimate_wait_us: f64,
 }
 
 /// drive-io settings.
@@ -226,6 +229,8 @@ pub struct ControllerConfig {
     pub u_max_nm: f64,
     /// Without an estimate (observer late or lost) the last one fades to zero over this time, s.
     pub observer_loss_fade_s: f64,
+    /// After a re-seed (torque back, restart) the reference blends from the measured force over this time, s.
+    pub resume_blend_s: f64,
     /// PID baseline gains.
     pub pid: PidGains,
     /// Cascade baseline gains.
@@ -487,6 +492,8 @@ impl Config {
         positive("controller.u_max_nm", c.u_max_nm)?;
         let fade = c.observer_loss_fade_s;
         check("controller.observer_loss_fade_s", fade, (0.0..=10.0).contains(&fade), ">= 0 and <= 10 s")?;
+        let blend = c.resume_blend_s;
+        check("controller.resume_blend_s", blend, (0.0..=10.0).contains(&blend), ">= 0 and <= 10 s")?;
         non_negative("controller.pid.kp", c.pid.kp)?;
         non_negative("controller.pid.ki_per_s", c.pid.ki_per_s)?;
         non_negative("controller.pid.kd_s", c.pid.kd_s)?;
@@ -583,6 +590,7 @@ impl Config {
             ("stack.wake_lead_us", st.wake_lead_us),
             ("stack.spin_us", st.spin_us),
             ("stack.drive_spin_us", st.drive_spin_us),
+            ("stack.estimate_wait_us", st.estimate_wait_us),
         ] {
             check(key, v, (0.0..=1e6).contains(&v), ">= 0 and <= 1e6 us")?;
         }

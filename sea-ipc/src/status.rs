@@ -57,6 +57,12 @@ impl StatusReporter {
         }
     }
 
+    /// Publish now: call once every port is open, so the launcher knows the
+    /// process is ready for the clock to start.
+    pub fn ready(&mut self) -> Result<(), IpcError> {
+        self.maybe_publish(now_ns(), true)
+    }
+
     /// Publish if the interval has passed (or `force`).
     pub fn maybe_publish(&mut self, now: u64, force: bool) -> Result<(), IpcError> {
         if force || now >= self.next_ns {

@@ -277,16 +277,22 @@ pub fn up(opts: &UpOptions, config: &Config, stop: &StopFlag) -> anyhow::Result<
     let mut children: Vec<(Role, Child, Option<i32>)> = Vec::new();
     let mut restarts = Vec::new();
     let mut clock_started: Option<Instant> = None;
+    let mut statuses: Vec<StatusMsg> = Vec::new();
     for role in ROLES {
         if role == Role::DriveIo {
-            // Start the clock only once the others are connected (bounded wait).
+            // Start the clock only once the others report ready (every port open; bounded wait).
             let until = Instant::now() + Duration::from_secs(10);
+            let mut ready: Vec<u32> = Vec::new();
             while Instant::now() < until {
-                let live = stack.live_nodes();
-                if ROLES.iter().filter(|r| **r != Role::DriveIo).all(|r| live.iter().any(|n| n == r.name())) {
+                while let Some(s) = status_rx.try_next()? {
+                    ready.push(s.role);
+                    statuses.retain(|o| o.role != s.role);
+                    statuses.push(s);
+                }
+                if ROLES.iter().filter(|r| **r != Role::DriveIo).all(|r| ready.contains(&(*r as u32))) {
                     break;
                 }
-                std::thread::sleep(Duration::from_millis(10));
+                std::thread::sleep(Duration::from_millis(5));
             }
             clock_started = Some(Instant::now());
         }
@@ -301,7 +307,6 @@ pub fn up(opts: &UpOptions, config: &Config, stop: &StopFlag) -> anyhow::Result<
     // A safety net for a dead clock: stop a while after the duration is over.
     let wall_limit = opts.duration_s.map(|d| Duration::from_secs_f64(d + 2.0));
     let mut last_print = Instant::now();
-    let mut statuses: Vec<StatusMsg> = Vec::new();
     loop {
         if let Some(r) = recorder.as_mut() {
             r.drain()?;

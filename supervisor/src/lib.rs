@@ -72,6 +72,12 @@ pub enum Trip {
     EStop,
     /// The controller refused its input (it commanded zero torque).
     ControllerFault,
+    /// The supervisor (re)started while the loop was already running: the
+    /// cycles before it were unsupervised, so torque waits for an operator reset.
+    StartedMidRun {
+        /// The first cycle it saw.
+        seq: u64,
+    },
 }
 
 impl Trip {
@@ -88,6 +94,7 @@ impl Trip {
             Trip::MissStreak { .. } => 8,
             Trip::EStop => 9,
             Trip::ControllerFault => 10,
+            Trip::StartedMidRun { .. } => 11,
         }
     }
 }
@@ -107,6 +114,7 @@ impl std::fmt::Display for Trip {
             Trip::MissStreak { count } => write!(f, "drive-io missed {count} deadlines in a row"),
             Trip::EStop => write!(f, "operator e-stop"),
             Trip::ControllerFault => write!(f, "controller refused its input"),
+            Trip::StartedMidRun { seq } => write!(f, "supervisor started mid-run (cycle {seq}): reset to enable"),
         }
     }
 }

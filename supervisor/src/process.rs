@@ -1,12 +1,17 @@
 //! The supervisor process loop: check every message as it arrives, answer
 //! each state with the heartbeat of its cycle, keep the heartbeat going
 //! (disabled) when drive-io falls silent, and clean up the resources of dead
-//! nodes. It waits on the state event (it is not on the state-to-command
-//! path: drive-io accepts a heartbeat up to `drive.enable_fresh_cycles` old).
-//! Silence is measured on the wall clock, so only in realtime mode.
+//! nodes.
+//!
+//! Realtime: time-triggered. It is not on the state-to-command path
+//! (drive-io accepts a heartbeat up to `drive.enable_fresh_cycles` old), so
+//! it sleeps on absolute deadlines to a quarter period after each state is
+//! due and looks then; while drive-io is silent it looks every half period
+//! (an iceoryx2 event wait cannot time out in under a few ms here).
+//! Lockstep: it blocks on the state event; silence is not judged (no wall clock).
 
 use sea_core::msg::{CommandMsg, EstimateMsg, OperatorMsg, Role, SafetyMsg, StateMsg};
-use sea_ipc::clock::now_ns;
+use sea_ipc::clock::{now_ns, sleep_until};
 use sea_ipc::process::{ClockMode, Setup};
 use sea_ipc::services::{Receiver, Sender, Stack, Topic, STAGE_BUFFER};
 use sea_ipc::status::StatusReporter;
@@ -50,6 +55,7 @@ pub fn run(setup: &Setup, prefix: &str, clock: ClockMode) -> anyhow::Result<()> 
         safety: stack.sender(Topic::Safety)?,
     };
     let mut status = StatusReporter::new(&stack, Role::Supervisor)?;
+    status.ready()?;
     let mut stage = SupervisorStage::new(&setup.config);
     let period_ns = (setup.config.timing.sample_period_s * 1e9).round() as u64;
     let mut last_state_at: Option<u64> = None;
@@ -60,7 +66,7 @@ pub fn run(setup: &Setup, prefix: &str, clock: ClockMode) -> anyhow::Result<()> 
         ports.drain_side_inputs(&mut stage)?;
         let heartbeat = if let Some(state) = ports.state.try_next()? {
             let now = now_ns();
-            last_state_at = Some(now);
+            last_state_at = Some(state.t_ns);
             silent_published = 0;
             status.cycle(now.saturating_sub(state.t_ns));
             Some(stage.on_state(&state, now))
@@ -88,7 +94,13 @@ pub fn run(setup: &Setup, prefix: &str, clock: ClockMode) -> anyhow::Result<()> 
             let _ = stack.live_nodes();
         }
         status.maybe_publish(now, false)?;
-        ports.state.wait(std::time::Duration::from_millis(1))?;
+        match (clock, last_state_at) {
+            (ClockMode::Realtime, Some(t)) => {
+                let due = t + period_ns + period_ns / 4;
+                sleep_until(if due > now { due } else { now + period_ns / 2 });
+            }
+            _ => ports.state.wait(std::time::Duration::from_millis(1))?,
+        }
     }
     status.maybe_publish(now_ns(), true)?;
     Ok(())

@@ -190,6 +190,9 @@ impl SupervisorStage {
             self.command_seq = None;
         } else if self.last_state.is_none() {
             self.run_start = k;
+            if k > u64::from(self.limits.stale_cycles) {
+                self.note(Some(Trip::StartedMidRun { seq: k }));
+            }
         }
         self.last_state = Some(*state);
         self.silent_cycles = 0;
@@ -258,6 +261,11 @@ impl SupervisorStage {
 mod tests {
     use super::*;
 
+    /// The defaults with a short staleness limit (3 cycles), so the cycle numbers below are fixed.
+    fn config() -> Config {
+        Config::load(None, &["supervisor.stale_cycles=3".into()]).unwrap()
+    }
+
     fn state(seq: u64) -> StateMsg {
         StateMsg { seq, x: [0.01, 0.0, 0.0, 0.0], ..Default::default() }
     }
@@ -287,7 +295,7 @@ mod tests {
 
     #[test]
     fn a_healthy_loop_is_enabled_every_cycle() {
-        let mut s = SupervisorStage::new(&Config::default());
+        let mut s = SupervisorStage::new(&config());
         for k in 0..100 {
             let h = s.on_state(&state(k), k);
             assert_eq!((h.seq, h.enable, h.trip_code, h.stale_roles), (k, 1, 0, 0), "cycle {k}");
@@ -298,19 +306,20 @@ mod tests {
 
     #[test]
     fn a_silent_controller_trips_after_stale_cycles() {
-        let c = Config::default();
+        let c = config();
         let n = u64::from(c.supervisor.stale_cycles);
         let mut s = SupervisorStage::new(&c);
         run(&mut s, 0, 10, true, true);
-        // The controller's last command is of cycle 9; at cycle 10 + n its age is n + 1.
-        let h = run(&mut s, 10, 10 + n, true, false);
+        // The controller's last command is of cycle 9, the one expected at cycle k is
+        // of k - 1: its age at cycle k is k - 10, n + 1 at cycle 11 + n.
+        let h = run(&mut s, 10, 11 + n, true, false);
         assert_eq!(h.enable, 1, "age n is still fresh");
-        let h = run(&mut s, 10 + n, 11 + n, true, false);
-        assert_eq!((h.enable, h.trip_code, h.trip_seq), (0, 7, 10 + n));
+        let h = run(&mut s, 11 + n, 12 + n, true, false);
+        assert_eq!((h.enable, h.trip_code, h.trip_seq), (0, 7, 11 + n));
         assert_eq!(h.text.as_string(), format!("controller silent for {} cycles", n + 1));
         assert!(h.stale_roles & Role::Controller.bit() != 0);
         // It comes back: still latched until a reset, which is then accepted.
-        let h = run(&mut s, 11 + n, 20, true, true);
+        let h = run(&mut s, 12 + n, 20, true, true);
         assert_eq!(h.enable, 0);
         s.on_operator(&OperatorMsg { request_id: 1, action: OperatorAction::Reset as u32, ..Default::default() });
         let h = run(&mut s, 20, 21, true, true);
@@ -319,7 +328,7 @@ mod tests {
 
     #[test]
     fn a_reset_is_refused_while_a_condition_holds() {
-        let mut s = SupervisorStage::new(&Config::default());
+        let mut s = SupervisorStage::new(&config());
         run(&mut s, 0, 10, true, false);
         let h = run(&mut s, 10, 11, true, false);
         assert_eq!(h.trip_code, 7);
@@ -336,7 +345,8 @@ mod tests {
     #[test]
     fn observer_loss_follows_the_policy() {
         for (policy, enable, degraded) in [("trip", 0, 0), ("continue", 1, SAFETY_FLAG_DEGRADED)] {
-            let c = Config::load(None, &[format!("supervisor.observer_loss=\"{policy}\"")]).unwrap();
+            let sets = [format!("supervisor.observer_loss=\"{policy}\""), "supervisor.stale_cycles=3".into()];
+            let c = Config::load(None, &sets).unwrap();
             let mut s = SupervisorStage::new(&c);
             run(&mut s, 0, 10, true, true);
             let h = run(&mut s, 10, 20, false, true);
@@ -347,7 +357,7 @@ mod tests {
 
     #[test]
     fn a_silent_drive_io_disables_and_a_restarted_one_gets_a_grace() {
-        let c = Config::default();
+        let c = config();
         let n = u64::from(c.supervisor.stale_cycles);
         let mut s = SupervisorStage::new(&c);
         run(&mut s, 0, 50, true, true);
@@ -364,7 +374,7 @@ mod tests {
 
     #[test]
     fn nan_in_any_message_trips() {
-        let c = Config::default();
+        let c = config();
         type Poison = Box<dyn Fn(&mut SupervisorStage)>;
         let poison: [Poison; 4] = [
             Box::new(|s| s.on_estimate(&EstimateMsg { dis: [0.0, f64::NAN, 0.0, 0.0], ..estimate(5) })),
@@ -384,8 +394,17 @@ mod tests {
     }
 
     #[test]
+    fn a_supervisor_started_mid_run_waits_for_a_reset() {
+        let mut s = SupervisorStage::new(&config());
+        let h = run(&mut s, 1000, 1001, true, true);
+        assert_eq!((h.enable, h.trip_code), (0, 11));
+        s.on_operator(&OperatorMsg { request_id: 1, action: OperatorAction::Reset as u32, ..Default::default() });
+        assert_eq!(run(&mut s, 1001, 1002, true, true).enable, 1);
+    }
+
+    #[test]
     fn estop_latches_and_reset_clears_it() {
-        let mut s = SupervisorStage::new(&Config::default());
+        let mut s = SupervisorStage::new(&config());
         run(&mut s, 0, 5, true, true);
         s.on_operator(&OperatorMsg { request_id: 1, action: OperatorAction::EStop as u32, ..Default::default() });
         let h = run(&mut s, 5, 6, true, true);
@@ -396,7 +415,7 @@ mod tests {
 
     #[test]
     fn a_streak_of_misses_trips() {
-        let c = Config::default();
+        let c = config();
         let mut s = SupervisorStage::new(&c);
         run(&mut s, 0, 5, true, true);
         let mut h = SafetyMsg::default();

@@ -1,0 +1,419 @@
+//! Fault injection against a running stack, and what the record says
+//! about it: SIGKILL a process at an instant, let `sea up`'s restart policy
+//! start it again, send the operator reset, and measure from the record how
+//! many cycles detection and the safe state took, the largest torque after
+//! the kill, the recovery time and the force kick. Used by the fault tests
+//! and `sea bench faults`.
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context};
+use sea_core::msg::{
+    CommandMsg, EstimateMsg, OperatorAction, Role, SafetyMsg, StateMsg, SAFETY_FLAG_DEGRADED, STATE_FLAG_DISABLED,
+    STATE_FLAG_FALLBACK, STATE_FLAG_SAFE,
+};
+use sea_core::Config;
+use sea_ipc::process::ClockMode;
+use sea_ipc::stop::StopFlag;
+use serde::Serialize;
+
+use crate::operator::{Answer, Operator};
+use crate::record::{Frame, Record};
+use crate::up::{up, UpOptions, UpOutcome};
+
+/// How a fault session is set up.
+#[derive(Debug, Clone)]
+pub struct SessionOptions {
+    /// Stack prefix (unique per test).
+    pub prefix: String,
+    /// Config overrides.
+    pub sets: Vec<String>,
+    /// Run length, s.
+    pub duration_s: f64,
+    /// Processes `sea up` restarts.
+    pub restart: Vec<Role>,
+    /// Where the binaries are.
+    pub bin_dir: Option<PathBuf>,
+    /// SCHED_FIFO and locked memory for the processes.
+    pub realtime_setup: bool,
+}
+
+/// A kill that was made.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Kill {
+    /// The killed process.
+    pub role: Role,
+    /// Its pid.
+    pub pid: u32,
+    /// The newest state seq seen just before the kill.
+    pub seq_at_kill: u64,
+    /// drive-io runs (restarts) before this kill: which run of the record it is in.
+    pub run: usize,
+}
+
+/// A running stack under fault injection.
+pub struct Session {
+    stop: StopFlag,
+    up: Option<JoinHandle<anyhow::Result<UpOutcome>>>,
+    op: Operator,
+    dir: PathBuf,
+    record: PathBuf,
+    drive_runs: usize,
+    /// The config every process runs.
+    pub config: Config,
+}
+
+/// Wait until `f` gives Some, polling every ms, at most `timeout`.
+fn until<T>(timeout: Duration, what: &str, mut f: impl FnMut() -> anyhow::Result<Option<T>>) -> anyhow::Result<T> {
+    let end = Instant::now() + timeout;
+    loop {
+        if let Some(v) = f()? {
+            return Ok(v);
+        }
+        if Instant::now() >= end {
+            bail!("timed out after {timeout:?} waiting for {what}");
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+}
+
+impl Session {
+    /// Start the stack (recording) and wait until it runs with torque enabled.
+    pub fn start(o: &SessionOptions) -> anyhow::Result<Self> {
+        let config = Config::load(None, &o.sets)?;
+        let dir = std::env::temp_dir().join(format!("sea-faults-{}-{}", std::process::id(), o.prefix));
+        std::fs::create_dir_all(&dir)?;
+        let record = dir.join("faults.rec");
+        let config_file = dir.join("config.toml");
+        std::fs::write(&config_file, config.to_toml())?;
+        let opts = UpOptions {
+            prefix: o.prefix.clone(),
+            clock: ClockMode::Realtime,
+            headless: true,
+            duration_s: Some(o.duration_s),
+            record: Some(record.clone()),
+            config_file: Some(config_file),
+            sets: Vec::new(),
+            realtime_setup: o.realtime_setup,
+            bin_dir: o.bin_dir.clone(),
+            restart: o.restart.clone(),
+        };
+        let stop = StopFlag::manual();
+        let (c, s) = (config.clone(), stop.clone());
+        let handle = std::thread::spawn(move || up(&opts, &c, &s));
+        let op = Operator::connect(&o.prefix, "faults")?;
+        let mut session = Self { stop, up: Some(handle), op, dir, record, drive_runs: 0, config };
+        session.wait_enabled(Duration::from_secs(60))?;
+        Ok(session)
+    }
+
+    /// Wait until the loop runs with torque enabled (a heartbeat enables and states flow).
+    pub fn wait_enabled(&mut self, timeout: Duration) -> anyhow::Result<()> {
+        let op = &self.op;
+        until(timeout, "an enabled, running stack", || {
+            let enabled = op.safety(Duration::ZERO)?.is_some_and(|h| h.enable == 1);
+            Ok((enabled && op.state(Duration::ZERO)?.is_some_and(|s| s.seq > 100)).then_some(()))
+        })
+    }
+
+    /// The operator connection.
+    pub fn operator(&mut self) -> &mut Operator {
+        &mut self.op
+    }
+
+    /// SIGKILL `role` now.
+    pub fn kill(&mut self, role: Role) -> anyhow::Result<Kill> {
+        let op = &mut self.op;
+        let pid = until(Duration::from_secs(5), "the process's status", || Ok(op.status_of(role)?.map(|s| s.pid)))?;
+        let seq_at_kill = self.op.state(Duration::from_secs(1))?.context("no state")?.seq;
+        kill9(pid);
+        let k = Kill { role, pid, seq_at_kill, run: self.drive_runs };
+        if role == Role::DriveIo {
+            self.drive_runs += 1;
+        }
+        Ok(k)
+    }
+
+    /// Wait for the restarted instance of the killed process, then reset the
+    /// supervisor (repeating until accepted) if it has tripped.
+    pub fn recover(&mut self, kill: &Kill, timeout: Duration) -> anyhow::Result<()> {
+        let op = &mut self.op;
+        until(timeout, "the restarted process", || {
+            Ok(op.status_of(kill.role)?.filter(|s| s.pid != kill.pid && s.pid != 0).map(|_| ()))
+        })?;
+        let end = Instant::now() + timeout;
+        loop {
+            if self.op.safety(Duration::from_millis(100))?.is_some_and(|h| h.enable == 1) {
+                return Ok(());
+            }
+            if let Answer::Done(h) = self.op.request(OperatorAction::Reset, Duration::from_millis(100))? {
+                if h.enable == 1 {
+                    return Ok(());
+                }
+            }
+            if Instant::now() >= end {
+                bail!("the stack did not come back within {timeout:?} after restarting {}", kill.role.name());
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+    }
+
+    /// Stop the stack and read the record.
+    pub fn finish(mut self) -> anyhow::Result<(UpOutcome, Record)> {
+        self.stop.request();
+        let outcome =
+            self.up.take().context("already finished")?.join().map_err(|_| anyhow::anyhow!("sea up panicked"))??;
+        let record = crate::record::read(&self.record)?;
+        let _ = std::fs::remove_dir_all(&self.dir);
+        Ok((outcome, record))
+    }
+}
+
+impl Drop for Session {
+    fn drop(&mut self) {
+        self.stop.request();
+        if let Some(h) = self.up.take() {
+            let _ = h.join();
+        }
+        let _ = std::fs::remove_dir_all(&self.dir);
+    }
+}
+
+#[allow(unsafe_code)]
+fn kill9(pid: u32) {
+    // SAFETY: kill() sends a signal; pid is a child of our `sea up` thread.
+    unsafe {
+        libc::kill(pid as libc::pid_t, libc::SIGKILL);
+    }
+}
+
+/// The messages of one drive-io run (drive-io restarts begin a new one), by seq.
+#[derive(Debug, Clone, Default)]
+pub struct Run {
+    /// States.
+    pub states: BTreeMap<u64, StateMsg>,
+    /// Estimates.
+    pub estimates: BTreeMap<u64, EstimateMsg>,
+    /// Commands.
+    pub commands: BTreeMap<u64, CommandMsg>,
+    /// Heartbeats, in arrival order.
+    pub safeties: Vec<SafetyMsg>,
+}
+
+/// Split a record into drive-io runs: a state whose seq does not grow starts a new run.
+pub fn runs(record: &Record) -> Vec<Run> {
+    let mut runs = vec![Run::default()];
+    let mut last_state: Option<u64> = None;
+    for f in &record.frames {
+        if let Frame::State(s) = f {
+            if last_state.is_some_and(|l| s.seq <= l) {
+                runs.push(Run::default());
+            }
+            last_state = Some(s.seq);
+        }
+        let r = runs.last_mut().expect("one run");
+        match f {
+            Frame::State(s) => {
+                r.states.insert(s.seq, *s);
+            }
+            Frame::Estimate(e) => {
+                r.estimates.insert(e.seq, *e);
+            }
+            Frame::Command(c) => {
+                r.commands.insert(c.seq, *c);
+            }
+            Frame::Safety(h) => r.safeties.push(*h),
+            _ => {}
+        }
+    }
+    runs
+}
+
+/// What one kill did, from the record.
+#[derive(Debug, Clone, Serialize)]
+pub struct KillReport {
+    /// The killed process.
+    pub role: &'static str,
+    /// The last cycle the killed instance published.
+    pub last_seq: u64,
+    /// Cycles from its last message to the supervisor flagging it (stale bit or trip).
+    pub detect_cycles: Option<u64>,
+    /// Cycles from its last message to the first period drive-io spent in the
+    /// safe state (None: it never went there, e.g. observer loss with `continue`).
+    pub safe_cycles: Option<u64>,
+    /// Largest |applied torque| from the kill to the recovery, N m.
+    pub max_torque_after_kill_nm: f64,
+    /// Commands published for a cycle whose state did not exist (drive-io dead), count.
+    pub commands_without_state: u64,
+    /// From the restarted instance's first message to the first normal period, ms.
+    pub recovery_ms: Option<f64>,
+    /// From the last message of the killed instance to the first normal period, ms.
+    pub outage_ms: Option<f64>,
+    /// The force error's largest growth over the 25 ms (about two closed-loop
+    /// time constants) after torque came back, beyond the error at that instant, N m.
+    pub error_growth_nm: Option<f64>,
+    /// The kick: that growth less the amplitude of the force oscillation the
+    /// plant was already in over the 10 ms before (the spring rings while
+    /// the torque is off; the controller damps it but cannot undo it), N m.
+    pub kick_nm: Option<f64>,
+    /// Cycles of the survivors' messages missing from the record outside the
+    /// outage (within 0.5 s of it).
+    pub lost_messages: u64,
+}
+
+fn normal(s: &StateMsg) -> bool {
+    s.flags & (STATE_FLAG_SAFE | STATE_FLAG_FALLBACK | STATE_FLAG_DISABLED) == 0
+}
+
+/// The last seq of a contiguous run of keys starting at or after `from`.
+fn last_contiguous<V>(m: &BTreeMap<u64, V>, from: u64) -> Option<u64> {
+    let mut s = m.range(from..).next().map(|(k, _)| *k)?;
+    while m.contains_key(&(s + 1)) {
+        s += 1;
+    }
+    Some(s)
+}
+
+/// |F_spring - F_des| of cycle k (true spring torque, the command's reference).
+fn force_error(run: &Run, k: u64) -> Option<f64> {
+    Some((run.states.get(&k)?.truth[4] - run.commands.get(&k)?.f_des[0]).abs())
+}
+
+/// Largest error growth over `window` cycles from `p` on, beyond the error at `p`.
+fn error_growth(run: &Run, p: u64, window: u64) -> Option<f64> {
+    let e0 = force_error(run, p)?;
+    Some((p..p + window).filter_map(|k| force_error(run, k)).fold(0.0_f64, |m, e| m.max(e - e0)))
+}
+
+/// Half the peak-to-peak true spring torque over the `window` cycles before `p`, N m.
+fn oscillation(run: &Run, p: u64, window: u64) -> f64 {
+    let f = run.states.range(p.saturating_sub(window)..=p).map(|(_, s)| s.truth[4]);
+    let (lo, hi) = f.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| (lo.min(v), hi.max(v)));
+    if hi >= lo {
+        (hi - lo) / 2.0
+    } else {
+        0.0
+    }
+}
+
+/// Count the seqs in `lo..hi` missing from `m`, outside the window `[a, b]`.
+fn missing_outside<V>(m: &BTreeMap<u64, V>, lo: u64, hi: u64, a: u64, b: u64) -> u64 {
+    (lo..hi).filter(|k| (*k < a || *k > b) && !m.contains_key(k)).count() as u64
+}
+
+/// Analyse one kill.
+pub fn analyse(runs: &[Run], kill: &Kill, config: &Config) -> anyhow::Result<KillReport> {
+    let period_ms = config.timing.sample_period_s * 1e3;
+    let run = runs.get(kill.run).context("the kill's run is not in the record")?;
+    let from = kill.seq_at_kill.saturating_sub(2);
+    let last_seq = match kill.role {
+        Role::DriveIo => run.states.keys().next_back().copied(),
+        Role::Observer => last_contiguous(&run.estimates, from),
+        Role::Controller => last_contiguous(&run.commands, from),
+        Role::Supervisor => {
+            let seqs: BTreeMap<u64, ()> = run.safeties.iter().map(|h| (h.seq, ())).collect();
+            last_contiguous(&seqs, from)
+        }
+        Role::Tui => None,
+    }
+    .context("the killed process's last message is not in the record")?;
+    let bit = kill.role.bit();
+    let detect_cycles = match kill.role {
+        // Nobody watches the watchdog; drive-io's own reaction is the safe state.
+        Role::Supervisor => None,
+        _ => run
+            .safeties
+            .iter()
+            .find(|h| h.seq > last_seq && (h.stale_roles & bit != 0 || h.enable == 0))
+            .map(|h| h.seq - last_seq),
+    };
+    // The run torque comes back in (drive-io restarts: the next run).
+    let (back_run, restart_seq) = match kill.role {
+        Role::DriveIo => {
+            let r = runs.get(kill.run + 1);
+            (r, r.and_then(|r| r.states.keys().next().copied()))
+        }
+        Role::Observer => (Some(run), run.estimates.range(last_seq + 2..).next().map(|(k, _)| *k)),
+        Role::Controller => (Some(run), run.commands.range(last_seq + 2..).next().map(|(k, _)| *k)),
+        _ => (Some(run), run.safeties.iter().map(|h| h.seq).find(|s| *s > last_seq + 1)),
+    };
+    // Period p ran normally if state p+1 says so.
+    let first_abnormal = run.states.range(last_seq + 1..).find(|(_, s)| !normal(s)).map(|(k, _)| k - 1);
+    let safe_cycles =
+        run.states.range(last_seq + 1..).find(|(_, s)| s.flags & STATE_FLAG_SAFE != 0).map(|(k, _)| k - 1 - last_seq);
+    let recovered = match (back_run, restart_seq) {
+        (Some(r), Some(start)) => r
+            .states
+            .range(start.max(first_abnormal.unwrap_or(0)) + 1..)
+            .find(|(_, s)| normal(s))
+            .map(|(k, _)| (r, k - 1)),
+        _ => None,
+    };
+    let end_same_run = match recovered {
+        Some((r, p)) if std::ptr::eq(r, run) => p,
+        _ => run.states.keys().next_back().copied().unwrap_or(last_seq),
+    };
+    let max_torque = run
+        .states
+        .range(last_seq + 1..=end_same_run + 1)
+        .map(|(_, s)| s.u_applied_nm.abs())
+        .chain(recovered.iter().flat_map(|(r, p)| r.states.range(..=*p).map(|(_, s)| s.u_applied_nm.abs())))
+        .fold(0.0_f64, f64::max);
+    let last_state = run.states.keys().next_back().copied().unwrap_or(0);
+    let commands_without_state = run.commands.keys().filter(|k| **k > last_state).count() as u64;
+    let window = (0.025 / (period_ms / 1e3)) as u64;
+    let before = (0.01 / (period_ms / 1e3)) as u64;
+    let (recovery_ms, outage_ms, back) = match (recovered, restart_seq) {
+        (Some((r, p)), Some(start)) => {
+            let outage = if std::ptr::eq(r, run) {
+                Some((p - last_seq) as f64 * period_ms)
+            } else {
+                // A new drive-io run: its cycles count from its own start.
+                None
+            };
+            (Some(p.saturating_sub(start) as f64 * period_ms), outage, Some((r, p)))
+        }
+        _ => (None, None, None),
+    };
+    // With `continue` the observer loss never stops the torque: the kick is the
+    // error growth from the loss on.
+    let back = match (kill.role, safe_cycles) {
+        (Role::Observer, None) => Some((run, last_seq)),
+        _ => back,
+    };
+    let error_growth_nm = back.and_then(|(r, p)| error_growth(r, p, window));
+    let kick_nm = back.zip(error_growth_nm).map(|((r, p), g)| (g - oscillation(r, p, before)).max(0.0));
+    // Around this kill only (0.5 s either side), so other kills' outages do not count.
+    let margin = (0.5 / (period_ms / 1e3)) as u64;
+    let outage_end = recovered.filter(|(r, _)| std::ptr::eq(*r, run)).map_or(last_state, |(_, p)| p + 1);
+    let first_state = run.states.keys().next().copied().unwrap_or(0);
+    let (lo, hi) = (last_seq.saturating_sub(margin).max(first_state), (outage_end + margin).min(last_state));
+    let mut lost = missing_outside(&run.states, lo, hi, u64::MAX, u64::MAX);
+    if kill.role != Role::Observer {
+        lost += missing_outside(&run.estimates, lo + 1, hi, last_seq, outage_end);
+    }
+    if kill.role != Role::Controller {
+        lost += missing_outside(&run.commands, lo + 1, hi, last_seq, outage_end);
+    }
+    Ok(KillReport {
+        role: kill.role.name(),
+        last_seq,
+        detect_cycles,
+        safe_cycles,
+        max_torque_after_kill_nm: max_torque,
+        commands_without_state,
+        recovery_ms,
+        outage_ms,
+        error_growth_nm,
+        kick_nm,
+        lost_messages: lost,
+    })
+}
+
+/// Whether the supervisor reported the observer loss as degraded operation.
+pub fn degraded_after(run: &Run, seq: u64) -> bool {
+    run.safeties.iter().any(|h| h.seq > seq && h.flags & SAFETY_FLAG_DEGRADED != 0)
+}
