@@ -11,8 +11,11 @@ struct Cli {
     common: sea_ipc::process::ProcessArgs,
 }
 
-fn main() -> anyhow::Result<()> {
+fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
-    let setup = cli.common.setup(Role::Controller)?;
-    controller::process::run(&setup, &cli.common.prefix, cli.common.clock)
+    let result = cli
+        .common
+        .setup(Role::Controller)
+        .and_then(|setup| controller::process::run(&setup, &cli.common.prefix, cli.common.clock));
+    sea_ipc::process::exit(Role::Controller, result)
 }

@@ -2,7 +2,9 @@
 //! in-process harness: seed on the first state, compute u(k) from x(k), the
 //! estimate and F_des(k T).
 //!
-//! Without an estimate of its cycle (the observer is late or lost) the
+//! Without an estimate of its cycle (the observer is late or lost) the last
+//! estimate is held for `controller.estimate_hold_cycles` cycles (a late
+//! estimate on a busy machine changes nothing else); after that the
 //! controller degrades to a collocated deflection controller: the flat output
 //! is re-anchored on the measured link every such cycle (the flatness model
 //! of a free link would otherwise wind y up against any contact), d2 is taken
@@ -13,8 +15,10 @@
 //! [`COMMAND_FLAG_NO_ESTIMATE`]. When estimates come back, the compensation
 //! blends from that quasi-static value to them over the same fade time.
 //!
-//! While drive-io reports its safe state the controller re-seeds every
-//! cycle, and whenever it seeds after cycle 0 (torque back, a restart, a gap)
+//! While drive-io reports its safe state for more than
+//! [`RESEED_AFTER_SAFE_CYCLES`] cycles in a row the controller re-seeds every
+//! cycle (a shorter drop, e.g. one late heartbeat, is ridden through), and
+//! whenever it seeds after cycle 0 (torque back, a restart, a gap)
 //! its reference blends from the measured spring torque to the scenario over
 //! `controller.resume_blend_s`: torque comes back without a kick.
 
@@ -27,6 +31,9 @@ use sea_core::{Config, ModelError, NominalModel, State};
 
 use crate::reference::Reference;
 use crate::{AnyController, ControlInput, ForceController};
+
+/// Consecutive safe-state cycles after which the controller re-seeds.
+pub const RESEED_AFTER_SAFE_CYCLES: u32 = 3;
 
 /// Why a request was not applied.
 #[derive(Debug, thiserror::Error)]
@@ -54,6 +61,12 @@ pub struct ControllerStage {
     fade_cycles: u64,
     /// Cycles left of the blend back to the estimates.
     blend_back: u64,
+    /// Cycles the last estimate is held before degrading.
+    hold_cycles: u64,
+    /// Running as a deflection controller (no estimate beyond the hold).
+    degraded: bool,
+    /// Consecutive cycles drive-io reported its safe state.
+    safe_streak: u32,
 }
 
 impl ControllerStage {
@@ -72,6 +85,9 @@ impl ControllerStage {
             cycles_without_estimate: 0,
             fade_cycles: (config.controller.observer_loss_fade_s / period).round() as u64,
             blend_back: 0,
+            hold_cycles: u64::from(config.controller.estimate_hold_cycles),
+            degraded: false,
+            safe_streak: 0,
         })
     }
 
@@ -117,9 +133,10 @@ impl ControllerStage {
         let d2_static = self.model.spring_torque_nm(x) - self.model.b2_nms_per_rad * x.dq2_rad_s;
         let fade = self.fade_cycles.max(1);
         if let Some(d) = fresh {
-            if self.cycles_without_estimate > 0 {
+            if self.degraded {
                 self.blend_back = self.fade_cycles;
             }
+            self.degraded = false;
             self.last_disturbance = Some(d);
             self.cycles_without_estimate = 0;
             if self.blend_back == 0 {
@@ -136,8 +153,15 @@ impl ControllerStage {
             return (blended, true);
         }
         self.cycles_without_estimate += 1;
+        if self.cycles_without_estimate <= self.hold_cycles {
+            if let Some(d) = self.last_disturbance {
+                return (d, false);
+            }
+        }
         self.blend_back = 0;
-        let left = (1.0 - self.cycles_without_estimate as f64 / fade as f64).max(0.0);
+        self.degraded = true;
+        let degraded = self.cycles_without_estimate.saturating_sub(self.hold_cycles);
+        let left = (1.0 - degraded as f64 / fade as f64).max(0.0);
         let d1 = self.last_disturbance.map_or(0.0, |d| d.d1_nm * left);
         (DisturbanceTorques { d1_nm: d1, d2_nm: d2_static, d2_dot_nm_s: 0.0, d2_ddot_nm_s2: 0.0 }, false)
     }
@@ -145,7 +169,8 @@ impl ControllerStage {
     /// The command of cycle `state.seq`, stamped `t_ns`; `estimate` only if it is of the same cycle.
     pub fn on_inputs(&mut self, state: &StateMsg, estimate: Option<&EstimateMsg>, t_ns: u64) -> CommandMsg {
         let x = state.state();
-        if state.flags & STATE_FLAG_SAFE != 0 {
+        self.safe_streak = if state.flags & STATE_FLAG_SAFE != 0 { self.safe_streak + 1 } else { 0 };
+        if self.safe_streak > RESEED_AFTER_SAFE_CYCLES {
             self.reseed();
         }
         if !self.seeded && x.is_finite() {
@@ -159,7 +184,7 @@ impl ControllerStage {
         let reference = self.reference.sample(state.seq);
         let fresh = estimate.filter(|e| e.seq == state.seq).and_then(|e| e.torques(&self.model));
         let (d, is_fresh) = self.disturbance(fresh, &x);
-        if !is_fresh && x.is_finite() {
+        if self.degraded && x.is_finite() {
             self.controller.reset(&x);
         }
         let out = self.controller.step(&ControlInput { x, reference, disturbance: Some(d) });

@@ -14,8 +14,11 @@ struct Cli {
     cycles: u64,
 }
 
-fn main() -> anyhow::Result<()> {
+fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
-    let setup = cli.common.setup(Role::DriveIo)?;
-    drive_io::process::run(&setup, &cli.common.prefix, cli.common.clock, cli.cycles)
+    let result = cli
+        .common
+        .setup(Role::DriveIo)
+        .and_then(|setup| drive_io::process::run(&setup, &cli.common.prefix, cli.common.clock, cli.cycles));
+    sea_ipc::process::exit(Role::DriveIo, result)
 }

@@ -227,7 +227,9 @@ pub struct ControllerConfig {
     pub zoh_compensation: bool,
     /// Output limit of every controller, N m.
     pub u_max_nm: f64,
-    /// Without an estimate (observer late or lost) the last one fades to zero over this time, s.
+    /// Without an estimate (observer late or lost) the last one is held this many cycles.
+    pub estimate_hold_cycles: u32,
+    /// After the hold, its d1^ fades to zero over this time (and back in when estimates return), s.
     pub observer_loss_fade_s: f64,
     /// After a re-seed (torque back, restart) the reference blends from the measured force over this time, s.
     pub resume_blend_s: f64,
@@ -490,6 +492,8 @@ impl Config {
             check(&key, p, p < 0.0 && p >= -pmax, &format!("< 0 and >= -{pmax} rad/s (|p| T <= 1)"))?;
         }
         positive("controller.u_max_nm", c.u_max_nm)?;
+        let hold = c.estimate_hold_cycles as f64;
+        check("controller.estimate_hold_cycles", hold, hold <= 1000.0, "an integer in 0..=1000")?;
         let fade = c.observer_loss_fade_s;
         check("controller.observer_loss_fade_s", fade, (0.0..=10.0).contains(&fade), ">= 0 and <= 10 s")?;
         let blend = c.resume_blend_s;

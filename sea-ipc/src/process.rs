@@ -87,6 +87,20 @@ impl ProcessArgs {
     }
 }
 
+/// A process's exit: 0, or one line `ROLE: error: ...` on stderr (the whole
+/// error chain, joined) and exit code 2 for an invalid configuration, 1 otherwise.
+pub fn exit(role: Role, result: anyhow::Result<()>) -> std::process::ExitCode {
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            let line = e.chain().map(|c| c.to_string()).collect::<Vec<_>>().join(": ").replace('\n', " ");
+            eprintln!("{}: error: {line}", role.name());
+            let config = e.chain().any(|c| c.is::<sea_core::ConfigError>());
+            std::process::ExitCode::from(if config { 2 } else { 1 })
+        }
+    }
+}
+
 fn init_tracing(log: Option<&PathBuf>) -> anyhow::Result<()> {
     let filter = tracing_subscriber::EnvFilter::try_from_env("SEA_LOG").unwrap_or_else(|_| "warn".into());
     let builder = tracing_subscriber::fmt().with_env_filter(filter);

@@ -176,6 +176,21 @@ pub enum BenchKind {
         #[command(flatten)]
         config: ConfigArgs,
     },
+    /// SIGKILL every process many times during a realtime run (restart, reset): detection, safe state, recovery, kick.
+    Faults {
+        /// Kills per process.
+        #[arg(long, default_value_t = 20)]
+        kills: usize,
+        /// Seed of the random kill instants.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Do not ask for SCHED_FIFO and locked memory.
+        #[arg(long)]
+        no_rt: bool,
+        /// Config overrides (e.g. `--set supervisor.observer_loss="continue"`).
+        #[command(flatten)]
+        config: ConfigArgs,
+    },
     /// The whole in-process closed loop with plant substeps: real-time factor.
     Sim {
         /// Loop settings (scenario, substeps, ...).
@@ -565,6 +580,43 @@ fn bench(args: &BenchArgs) -> anyhow::Result<()> {
                     println!(
                         "{:32} n={:6} p50 {:7.1} p99 {:7.1} p99.9 {:7.1} max {:8.1}",
                         r.transport, r.samples, r.p50_us, r.p99_us, r.p999_us, r.max_us
+                    );
+                }
+            }
+        }
+        BenchKind::Faults { kills, seed, no_rt, config } => {
+            if config.config.is_some() {
+                return Err(UsageError("bench faults takes --set overrides only".into()).into());
+            }
+            config.load(&[])?;
+            let mut rows = Vec::new();
+            for role in [Role::Controller, Role::Supervisor, Role::Observer, Role::DriveIo] {
+                rows.push(crate::bench_faults::role(role, *kills, &config.sets, *seed, !no_rt)?);
+            }
+            if args.json {
+                println!("{}", serde_json::to_string(&rows)?);
+            } else {
+                println!("machine: {cpu}; {kills} kills per process (cycles of 0.5 ms; min / median / max)");
+                let f = |s: &Option<crate::bench_faults::Spread>, scale: f64| {
+                    s.map_or("-".to_string(), |s| {
+                        format!("{:.1} / {:.1} / {:.1}", s.min * scale, s.median * scale, s.max * scale)
+                    })
+                };
+                for r in rows {
+                    println!(
+                        "{:10} analysed {}/{} | detect {} | safe {} | max |u| after kill {:.2} mN m | recovery ms {} | outage ms {} | kick mN m {} | error growth mN m {} | lost {} | commands without state {}",
+                        r.role,
+                        r.analysed,
+                        r.kills,
+                        f(&r.detect_cycles, 1.0),
+                        f(&r.safe_cycles, 1.0),
+                        r.max_torque_after_kill_nm * 1e3,
+                        f(&r.recovery_ms, 1.0),
+                        f(&r.outage_ms, 1.0),
+                        f(&r.kick_nm, 1e3),
+                        f(&r.error_growth_nm, 1e3),
+                        r.lost_messages,
+                        r.commands_without_state
                     );
                 }
             }

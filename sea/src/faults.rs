@@ -229,6 +229,19 @@ pub fn runs(record: &Record) -> Vec<Run> {
             _ => {}
         }
     }
+    // The recorder drains the state topic before the heartbeats, so the
+    // supervisor's heartbeats of a silent (dead) drive-io can land after the
+    // first states of the next run: they belong to the previous one (their
+    // seq counts on from its last state, beyond the new run's states).
+    for i in 1..runs.len() {
+        let (before, after) = runs.split_at_mut(i);
+        let prev = &mut before[i - 1];
+        let prev_last = prev.states.keys().next_back().copied().unwrap_or(0);
+        let cur = &mut after[0];
+        let first_state = cur.states.keys().next().copied().unwrap_or(0);
+        let early = cur.safeties.iter().take_while(|h| h.seq > prev_last && h.seq > first_state + 1).count();
+        prev.safeties.extend(cur.safeties.drain(..early));
+    }
     runs
 }
 

@@ -3,6 +3,7 @@
 //! command line and dispatches here.
 
 pub mod bench;
+pub mod bench_faults;
 pub mod bench_ipc;
 pub mod bench_pipeline;
 pub mod cli;

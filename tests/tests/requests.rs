@@ -1,0 +1,176 @@
+//! Bad input against the real binaries: refused parameter requests (with the
+//! reason published, the previous value kept), a NaN injected into a message
+//! (the supervisor trips), e-stop and reset from the `sea` command, an invalid
+//! config (one line, no start), and a message layout mismatch (refused at
+//! connect). One iceoryx2 prefix per test, bounded waits, processes reaped.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::Duration;
+
+use sea::faults::{runs, Session, SessionOptions};
+use sea::operator::Answer;
+use sea_core::msg::{EstimateMsg, OperatorAction, ParamsMsg, Role, StateMsg, STATE_FLAG_DISABLED};
+use sea_ipc::services::{IpcError, Stack, Topic};
+
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+fn bin_dir() -> PathBuf {
+    let exe = std::env::current_exe().expect("test exe");
+    exe.parent().and_then(Path::parent).expect("target dir").to_path_buf()
+}
+
+fn session(name: &str) -> Session {
+    let opts = SessionOptions {
+        prefix: format!("r{}{name}", std::process::id()),
+        sets: vec!["scenario.name=\"sine-1hz\"".into()],
+        duration_s: 3.0,
+        restart: Vec::new(),
+        bin_dir: Some(bin_dir()),
+        realtime_setup: false,
+    };
+    Session::start(&opts).expect("stack starts")
+}
+
+const ANSWER: Duration = Duration::from_secs(3);
+
+#[test]
+fn out_of_range_parameter_requests_are_refused_everywhere_with_the_reason() {
+    let _g = serial();
+    let mut s = session("params");
+    let c = s.config.clone();
+    let ok = ParamsMsg { dob_bandwidth_rad_s: 800.0, poles_rad_s: c.controller.poles_rad_s, ..Default::default() };
+    let bad = [
+        (ParamsMsg { dob_bandwidth_rad_s: 0.0, ..ok }, "dob_bandwidth_rad_s"),
+        (ParamsMsg { dob_bandwidth_rad_s: -5.0, ..ok }, "dob_bandwidth_rad_s"),
+        (ParamsMsg { dob_bandwidth_rad_s: f64::NAN, ..ok }, "dob_bandwidth_rad_s"),
+        // Beyond what the discrete observer tolerates at 2 kHz (observer.max_gt / T = 2000 rad/s).
+        (ParamsMsg { dob_bandwidth_rad_s: 2500.0, ..ok }, "dob_bandwidth_rad_s"),
+        (ParamsMsg { poles_rad_s: [-75.0, -75.0, 10.0, -100.0], ..ok }, "poles_rad_s[2]"),
+        (ParamsMsg { poles_rad_s: [-75.0, -75.0, -100.0, 0.0], ..ok }, "poles_rad_s[3]"),
+    ];
+    let op = s.operator();
+    for (request, field) in bad {
+        let acks = op.params(request, ANSWER).expect("answers");
+        assert_eq!(acks.len(), 2, "observer and controller both answer");
+        for a in &acks {
+            assert_eq!(a.accepted, 0, "{field}: {}", a.text.as_string());
+            let why = a.text.as_string();
+            assert!(why.starts_with(field) && why.contains("refused: must be"), "{why}");
+        }
+        let observer = acks.iter().find(|a| a.role == Role::Observer as u32).unwrap();
+        assert_eq!(observer.dob_bandwidth_rad_s, c.observer.bandwidth_rad_s, "the previous bandwidth stays");
+        let controller = acks.iter().find(|a| a.role == Role::Controller as u32).unwrap();
+        assert_eq!(controller.poles_rad_s, c.controller.poles_rad_s, "the previous poles stay");
+    }
+    // A valid one is applied by both, with the cycle it took effect in.
+    let acks = op.params(ok, ANSWER).expect("answers");
+    assert!(acks.iter().all(|a| a.accepted == 1), "{acks:?}");
+    let observer = acks.iter().find(|a| a.role == Role::Observer as u32).unwrap();
+    assert_eq!(observer.dob_bandwidth_rad_s, 800.0);
+    let from = observer.seq;
+    let (_, record) = s.finish().expect("finish");
+    let run = &runs(&record)[0];
+    let estimates: Vec<&EstimateMsg> = run.estimates.values().collect();
+    assert!(estimates.iter().all(|e| e.bandwidth_rad_s == if e.seq < from { 500.0 } else { 800.0 }));
+}
+
+#[test]
+fn a_nan_injected_into_an_estimate_trips_the_supervisor_until_reset() {
+    let _g = serial();
+    let mut s = session("nan");
+    let prefix = format!("r{}nan", std::process::id());
+    let injector = Stack::join(&prefix, "injector").unwrap();
+    let tx = injector.sender::<EstimateMsg>(Topic::Estimate).unwrap();
+    let seq = s.operator().state(ANSWER).unwrap().expect("a state").seq;
+    let poison =
+        EstimateMsg { seq, valid: 1, dis: [0.0, f64::NAN, 0.0, 0.0], bandwidth_rad_s: 500.0, ..Default::default() };
+    tx.send(poison).unwrap();
+    let op = s.operator();
+    let tripped = (0..2000).find_map(|_| {
+        std::thread::sleep(Duration::from_millis(1));
+        op.safety(Duration::ZERO).unwrap().filter(|h| h.enable == 0)
+    });
+    let h = tripped.expect("the supervisor trips");
+    assert_eq!(h.trip_code, 1, "{}", h.text.as_string());
+    assert_eq!(h.text.as_string(), "non-finite disturbance estimate");
+    match op.request(OperatorAction::Reset, ANSWER).unwrap() {
+        Answer::Done(h) => assert_eq!(h.enable, 1, "the NaN is gone: reset accepted"),
+        Answer::Refused(why) => panic!("reset refused: {why}"),
+    }
+    drop(tx);
+    drop(injector);
+    let (_, record) = s.finish().expect("finish");
+    let run = &runs(&record)[0];
+    // The record shows the trip, the safe state and the recovery.
+    let trip_at = run.safeties.iter().find(|h| h.trip_code == 1).expect("trip recorded").seq;
+    let disabled: Vec<&StateMsg> =
+        run.states.range(trip_at..).map(|(_, s)| s).filter(|s| s.flags & STATE_FLAG_DISABLED != 0).collect();
+    assert!(!disabled.is_empty() && disabled.iter().all(|s| s.u_applied_nm == 0.0 || s.seq == trip_at + 1));
+    let back = run.safeties.iter().rev().take(100).all(|h| h.enable == 1);
+    assert!(back, "enabled again at the end");
+}
+
+fn sea(args: &[&str]) -> std::process::Output {
+    Command::new(bin_dir().join("sea")).args(args).output().expect("run sea")
+}
+
+#[test]
+fn estop_and_reset_from_the_sea_command() {
+    let _g = serial();
+    let mut s = session("estop");
+    let prefix = format!("r{}estop", std::process::id());
+    let out = sea(&["estop", "--prefix", &prefix]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("tripped: operator e-stop"));
+    assert!(s.operator().safety(ANSWER).unwrap().is_some_and(|h| h.enable == 0 && h.trip_code == 9));
+    let out = sea(&["reset", "--prefix", &prefix]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("torque enabled"));
+    // `sea param` refuses an out-of-range bandwidth with the reason and exit code 1.
+    let out = sea(&["param", "--prefix", &prefix, "--dob-bandwidth", "1e9"]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("observer: refused: dob_bandwidth_rad_s = 1000000000"));
+    drop(s);
+}
+
+#[test]
+fn an_invalid_config_refuses_to_start_with_one_line() {
+    for role in ["drive-io", "observer", "controller", "supervisor"] {
+        let out = Command::new(bin_dir().join(role))
+            .args(["--prefix", "badcfg", "--set", "supervisor.torque_max_nm=-1"])
+            .output()
+            .expect("run");
+        assert_eq!(out.status.code(), Some(2), "{role}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        let lines: Vec<&str> = err.lines().filter(|l| !l.trim().is_empty()).collect();
+        assert_eq!(lines.len(), 1, "{role}: {err}");
+        assert!(lines[0].contains("`supervisor.torque_max_nm` = -1 is out of range"), "{}", lines[0]);
+    }
+}
+
+#[test]
+fn a_binary_with_another_message_layout_is_refused_at_connect() {
+    let prefix = format!("r{}layout", std::process::id());
+    // A service `sea/state` created with another type stands for an older binary.
+    let other = Stack::join(&prefix, "older").unwrap();
+    let _wrong = other.sender::<EstimateMsg>(Topic::State).unwrap();
+    let me = Stack::join(&prefix, "newer").unwrap();
+    match me.receiver::<StateMsg>(Topic::State, 4) {
+        Err(IpcError::Incompatible { topic, .. }) => assert_eq!(topic, "sea/state"),
+        other => panic!("expected a layout refusal, got {:?}", other.map(|_| ())),
+    }
+    // The real observer refuses to start with one clear line.
+    let out = Command::new(bin_dir().join("observer")).args(["--prefix", &prefix]).output().expect("run observer");
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("another message layout") && err.lines().count() == 1, "{err}");
+    drop(_wrong);
+    drop(other);
+    drop(me);
+    sea::up::remove_stack_files(&prefix);
+}
