@@ -49,6 +49,8 @@ pub struct RoleFaults {
     pub safe_cycles: Option<Spread>,
     /// Largest |torque| between a kill and its recovery, N m.
     pub max_torque_after_kill_nm: f64,
+    /// Largest |torque| over the 25 ms after torque came back, N m.
+    pub max_torque_resume_nm: Option<Spread>,
     /// From the restarted process's first message to torque back, ms.
     pub recovery_ms: Option<Spread>,
     /// From the killed process's last message to torque back, ms.
@@ -61,6 +63,31 @@ pub struct RoleFaults {
     pub lost_messages: u64,
     /// Commands published for cycles that were never sampled, in total.
     pub commands_without_state: u64,
+    /// Trips found between kills (not caused by one), with their reasons; reset before the next kill.
+    pub trips_between_kills: Vec<String>,
+}
+
+/// Messages of the processes that were not killed missing from the record:
+/// every drive-io run's states, and within each run the survivors' estimates,
+/// commands and heartbeats (each of them answers every state).
+fn lost_in_session(all: &[crate::faults::Run], killed: Role) -> u64 {
+    let mut lost = 0;
+    for run in all {
+        let (Some(&lo), Some(&hi)) = (run.states.keys().next(), run.states.keys().next_back()) else { continue };
+        let missing = |present: &dyn Fn(u64) -> bool| (lo + 1..hi).filter(|k| !present(*k)).count() as u64;
+        lost += missing(&|k| run.states.contains_key(&k));
+        if killed != Role::Observer && killed != Role::DriveIo {
+            lost += missing(&|k| run.estimates.contains_key(&k));
+        }
+        if killed != Role::Controller && killed != Role::DriveIo {
+            lost += missing(&|k| run.commands.contains_key(&k));
+        }
+        if killed != Role::Supervisor && killed != Role::DriveIo {
+            let beats: std::collections::BTreeSet<u64> = run.safeties.iter().map(|h| h.seq).collect();
+            lost += missing(&|k| beats.contains(&k));
+        }
+    }
+    lost
 }
 
 /// A small deterministic generator for the kill instants.
@@ -88,8 +115,13 @@ pub fn role(role: Role, kills: usize, sets: &[String], seed: u64, realtime_setup
     };
     let mut session = Session::start(&opts)?;
     let mut made = Vec::new();
+    let mut trips_between_kills = Vec::new();
     for _ in 0..kills {
         std::thread::sleep(Duration::from_secs_f64(0.2 + 0.3 * rng.next_unit()));
+        if let Some(reason) = session.clear_trip(Duration::from_secs(5))? {
+            trips_between_kills.push(reason);
+            std::thread::sleep(Duration::from_millis(200));
+        }
         let kill = session.kill(role)?;
         session.recover(&kill, Duration::from_secs(10))?;
         made.push(kill);
@@ -107,11 +139,13 @@ pub fn role(role: Role, kills: usize, sets: &[String], seed: u64, realtime_setup
         detect_cycles: spread(&|r| r.detect_cycles.map(|c| c as f64)),
         safe_cycles: spread(&|r| r.safe_cycles.map(|c| c as f64)),
         max_torque_after_kill_nm: reports.iter().map(|r| r.max_torque_after_kill_nm).fold(0.0, f64::max),
+        max_torque_resume_nm: spread(&|r| r.max_torque_resume_nm),
         recovery_ms: spread(&|r| r.recovery_ms),
         outage_ms: spread(&|r| r.outage_ms),
         kick_nm: spread(&|r| r.kick_nm),
         error_growth_nm: spread(&|r| r.error_growth_nm),
-        lost_messages: reports.iter().map(|r| r.lost_messages).sum(),
+        lost_messages: lost_in_session(&all, role),
         commands_without_state: reports.iter().map(|r| r.commands_without_state).sum(),
+        trips_between_kills,
     })
 }

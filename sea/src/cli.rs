@@ -604,13 +604,14 @@ fn bench(args: &BenchArgs) -> anyhow::Result<()> {
                 };
                 for r in rows {
                     println!(
-                        "{:10} analysed {}/{} | detect {} | safe {} | max |u| after kill {:.2} mN m | recovery ms {} | outage ms {} | kick mN m {} | error growth mN m {} | lost {} | commands without state {}",
+                        "{:10} analysed {}/{} | detect {} | safe {} | max |u| after kill {:.2} mN m | |u| at resume mN m {} | recovery ms {} | outage ms {} | kick mN m {} | error growth mN m {} | lost {} | commands without state {}",
                         r.role,
                         r.analysed,
                         r.kills,
                         f(&r.detect_cycles, 1.0),
                         f(&r.safe_cycles, 1.0),
                         r.max_torque_after_kill_nm * 1e3,
+                        f(&r.max_torque_resume_nm, 1e3),
                         f(&r.recovery_ms, 1.0),
                         f(&r.outage_ms, 1.0),
                         f(&r.kick_nm, 1e3),
@@ -618,6 +619,9 @@ fn bench(args: &BenchArgs) -> anyhow::Result<()> {
                         r.lost_messages,
                         r.commands_without_state
                     );
+                    if !r.trips_between_kills.is_empty() {
+                        println!("{:10} trips between kills (reset before the next): {:?}", "", r.trips_between_kills);
+                    }
                 }
             }
         }

@@ -161,6 +161,25 @@ impl Session {
         }
     }
 
+    /// If the supervisor is tripped now, its reason, after resetting it
+    /// (repeating until accepted, at most `timeout`).
+    pub fn clear_trip(&mut self, timeout: Duration) -> anyhow::Result<Option<String>> {
+        let Some(h) = self.op.safety(Duration::from_millis(100))?.filter(|h| h.enable == 0) else {
+            return Ok(None);
+        };
+        let reason = h.text.as_string();
+        let end = Instant::now() + timeout;
+        while Instant::now() < end {
+            if let Answer::Done(h) = self.op.request(OperatorAction::Reset, Duration::from_millis(100))? {
+                if h.enable == 1 {
+                    return Ok(Some(reason));
+                }
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        bail!("the trip `{reason}` could not be reset within {timeout:?}")
+    }
+
     /// Stop the stack and read the record.
     pub fn finish(mut self) -> anyhow::Result<(UpOutcome, Record)> {
         self.stop.request();
@@ -259,6 +278,9 @@ pub struct KillReport {
     pub safe_cycles: Option<u64>,
     /// Largest |applied torque| from the kill to the recovery, N m.
     pub max_torque_after_kill_nm: f64,
+    /// Largest |applied torque| over the 25 ms after torque came back (the
+    /// controller damping the ringing the outage left), N m.
+    pub max_torque_resume_nm: Option<f64>,
     /// Commands published for a cycle whose state did not exist (drive-io dead), count.
     pub commands_without_state: u64,
     /// From the restarted instance's first message to the first normal period, ms.
@@ -369,12 +391,21 @@ pub fn analyse(runs: &[Run], kill: &Kill, config: &Config) -> anyhow::Result<Kil
         Some((r, p)) if std::ptr::eq(r, run) => p,
         _ => run.states.keys().next_back().copied().unwrap_or(last_seq),
     };
+    // State k+1 reports the torque of period k: periods last+1 .. p-1 lie
+    // between the kill and the recovery.
     let max_torque = run
         .states
-        .range(last_seq + 1..=end_same_run + 1)
+        .range(last_seq + 2..(end_same_run + 1).max(last_seq + 2))
         .map(|(_, s)| s.u_applied_nm.abs())
-        .chain(recovered.iter().flat_map(|(r, p)| r.states.range(..=*p).map(|(_, s)| s.u_applied_nm.abs())))
+        .chain(
+            recovered
+                .iter()
+                .filter(|(r, _)| !std::ptr::eq(*r, run))
+                .flat_map(|(r, p)| r.states.range(..=*p).map(|(_, s)| s.u_applied_nm.abs())),
+        )
         .fold(0.0_f64, f64::max);
+    let resume_torque = recovered
+        .map(|(r, p)| r.states.range(p + 1..=p + 51).map(|(_, s)| s.u_applied_nm.abs()).fold(0.0_f64, f64::max));
     let last_state = run.states.keys().next_back().copied().unwrap_or(0);
     let commands_without_state = run.commands.keys().filter(|k| **k > last_state).count() as u64;
     let window = (0.025 / (period_ms / 1e3)) as u64;
@@ -417,6 +448,7 @@ pub fn analyse(runs: &[Run], kill: &Kill, config: &Config) -> anyhow::Result<Kil
         detect_cycles,
         safe_cycles,
         max_torque_after_kill_nm: max_torque,
+        max_torque_resume_nm: resume_torque,
         commands_without_state,
         recovery_ms,
         outage_ms,

@@ -237,7 +237,7 @@ mod tests {
             (Inputs { x: State { q1_rad: 0.2, ..ok_inputs().x }, ..ok_inputs() }, 3),
             (Inputs { x: State { dq2_rad_s: -250.0, ..ok_inputs().x }, ..ok_inputs() }, 4),
             (Inputs { x: State { q1_rad: 10.5, q2_rad: 10.5, ..ok_inputs().x }, ..ok_inputs() }, 5),
-            (Inputs { disturbance: Some(DisturbanceTorques { d2_nm: 0.06, ..Default::default() }), ..ok_inputs() }, 6),
+            (Inputs { disturbance: Some(DisturbanceTorques { d2_nm: 0.25, ..Default::default() }), ..ok_inputs() }, 6),
             (
                 Inputs {
                     disturbance: Some(DisturbanceTorques { d2_dot_nm_s: f64::NAN, ..Default::default() }),
