@@ -97,6 +97,7 @@ impl Ports {
         }
         let mut ack = AckMsg::answer(Role::Controller, id, seq, now_ns(), result);
         ack.poles_rad_s = stage.poles_rad_s();
+        ack.controller = stage.controller_index();
         self.ack.send(ack)?;
         Ok(())
     }

@@ -22,6 +22,7 @@
 //! its reference blends from the measured spring torque to the scenario over
 //! `controller.resume_blend_s`: torque comes back without a kick.
 
+use sea_core::config::ControllerKind;
 use sea_core::model::DisturbanceTorques;
 use sea_core::msg::{
     CommandMsg, EstimateMsg, ParamsMsg, SetpointMsg, StateMsg, COMMAND_FLAG_NO_ESTIMATE, STATE_FLAG_SAFE,
@@ -107,11 +108,27 @@ impl ControllerStage {
         self.poles_rad_s
     }
 
-    /// Apply a parameter request between cycles, checked whole first: new
-    /// closed-loop poles for the DF controller (the gain changes; the
-    /// references stay continuous). On error nothing changes.
+    /// The controller in effect (index into `ControllerKind::ALL`).
+    pub fn controller_index(&self) -> u32 {
+        ControllerKind::ALL.iter().position(|k| *k == self.config.controller.kind).unwrap_or(0) as u32
+    }
+
+    /// Apply a parameter request between cycles, checked whole first: another
+    /// controller (built from the config, seeded from the next state, its
+    /// reference blended from the measured force), new closed-loop poles for
+    /// the DF controller (the gain changes; the references stay continuous).
+    /// On error nothing changes.
     pub fn apply(&mut self, params: &ParamsMsg) -> Result<(), ApplyError> {
         validate_params(&self.config, params)?;
+        let kind = ControllerKind::ALL[params.controller as usize];
+        if kind != self.config.controller.kind {
+            let mut config = self.config.clone();
+            config.controller.kind = kind;
+            config.controller.poles_rad_s = self.poles_rad_s;
+            self.controller = AnyController::from_config(&config)?;
+            self.config = config;
+            self.reseed();
+        }
         if let AnyController::DfDob(c) = &mut self.controller {
             if params.poles_rad_s != self.poles_rad_s {
                 c.set_poles(&params.poles_rad_s, self.design)?;

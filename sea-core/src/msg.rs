@@ -115,6 +115,10 @@ pub struct ParamsMsg {
     pub dob_bandwidth_rad_s: f64,
     /// Closed-loop poles, rad/s.
     pub poles_rad_s: [f64; 4],
+    /// Controller: index into `ControllerKind::ALL` (0 = dfdob).
+    pub controller: u32,
+    /// Padding.
+    pub reserved: u32,
 }
 
 /// A reason or message text, UTF-8, NUL-padded (96 bytes, fixed size).
@@ -255,6 +259,10 @@ pub struct AckMsg {
     pub dob_bandwidth_rad_s: f64,
     /// Poles in effect afterwards, rad/s (controller).
     pub poles_rad_s: [f64; 4],
+    /// Controller in effect afterwards (index into `ControllerKind::ALL`; controller).
+    pub controller: u32,
+    /// Padding.
+    pub reserved: u32,
     /// Why it was refused.
     pub text: Text,
 }
@@ -315,8 +323,8 @@ const _: () = assert!(std::mem::size_of::<CommandMsg>() == 8 * 4 + 8 * 3 + 8 * 4
 const _: () = assert!(std::mem::size_of::<SafetyMsg>() == 8 * 2 + 4 * 2 + 8 + 4 * 2 + 8 + 4 * 2 + Text::CAPACITY);
 const _: () = assert!(std::mem::size_of::<OperatorMsg>() == 8 * 2 + 4 * 2);
 const _: () = assert!(std::mem::size_of::<SetpointMsg>() == 8 * 2 + 4 * 2 + 8 * 2);
-const _: () = assert!(std::mem::size_of::<AckMsg>() == 8 * 3 + 4 * 2 + 8 * 5 + Text::CAPACITY);
-const _: () = assert!(std::mem::size_of::<ParamsMsg>() == 8 * 3 + 8 * 4);
+const _: () = assert!(std::mem::size_of::<AckMsg>() == 8 * 3 + 4 * 2 + 8 * 5 + 4 * 2 + Text::CAPACITY);
+const _: () = assert!(std::mem::size_of::<ParamsMsg>() == 8 * 3 + 8 * 4 + 4 * 2);
 const _: () = assert!(std::mem::size_of::<StatusMsg>() == 4 * 2 + 8 * 3 + 8 * 4 + 8);
 
 impl Role {

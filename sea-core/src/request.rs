@@ -5,7 +5,7 @@
 
 use thiserror::Error;
 
-use crate::config::{Config, ScenarioName};
+use crate::config::{Config, ControllerKind, ScenarioName};
 use crate::msg::{AckMsg, ParamsMsg, Role, SetpointMsg, Text, SETPOINT_CONSTANT};
 
 /// Why a request was refused (the previous values stay).
@@ -44,7 +44,28 @@ pub fn validate_params(config: &Config, p: &ParamsMsg) -> Result<(), RequestErro
             format!("< 0 (stable) and >= -{pmax} rad/s (|p| T <= 1)"),
         )?;
     }
+    let n = ControllerKind::ALL.len();
+    if p.controller as usize >= n {
+        return Err(RequestError {
+            field: "controller".into(),
+            value: p.controller.to_string(),
+            allowed: format!("0..{n} (dfdob, pid, cascade, vdob)"),
+        });
+    }
     Ok(())
+}
+
+impl ParamsMsg {
+    /// The request that changes nothing: the values of `config`.
+    pub fn from_config(config: &Config) -> Self {
+        let kind = ControllerKind::ALL.iter().position(|k| *k == config.controller.kind).unwrap_or(0);
+        Self {
+            dob_bandwidth_rad_s: config.observer.bandwidth_rad_s,
+            poles_rad_s: config.controller.poles_rad_s,
+            controller: kind as u32,
+            ..Default::default()
+        }
+    }
 }
 
 /// Check a setpoint request.
@@ -100,6 +121,14 @@ mod tests {
             assert_eq!(e.field, field);
             assert!(e.to_string().contains("refused: must be"), "{e}");
         }
+    }
+
+    #[test]
+    fn an_unknown_controller_is_refused() {
+        let c = Config::default();
+        let p = ParamsMsg { controller: 4, ..ParamsMsg::from_config(&c) };
+        assert_eq!(validate_params(&c, &p).unwrap_err().field, "controller");
+        assert!(validate_params(&c, &ParamsMsg { controller: 3, ..p }).is_ok());
     }
 
     #[test]

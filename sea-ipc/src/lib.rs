@@ -5,6 +5,7 @@
 
 pub mod clock;
 pub mod histogram;
+pub mod operator;
 pub mod process;
 pub mod rt;
 pub mod services;

@@ -72,6 +72,7 @@ pub fn pipeline(
         prefix: format!("bench{}", std::process::id()),
         clock: ClockMode::Realtime,
         headless: true,
+        no_tui: true,
         duration_s: Some(duration_s),
         record: Some(record.clone()),
         config_file: Some(config_file),

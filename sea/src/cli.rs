@@ -41,6 +41,19 @@ pub enum Command {
     Reset(OperatorArgs),
     /// Send a parameter request to a running stack (DOb bandwidth, poles) and print the answers.
     Param(ParamArgs),
+    /// Open the dashboard on a running stack (close and reopen it at will).
+    Tui(TuiArgs),
+}
+
+/// `sea tui`.
+#[derive(Debug, Args)]
+pub struct TuiArgs {
+    /// Stack prefix.
+    #[arg(long, default_value = "default")]
+    pub prefix: String,
+    /// The config the stack runs (for the limits the dashboard checks typed values against).
+    #[command(flatten)]
+    pub config: ConfigArgs,
 }
 
 /// `sea estop`, `sea reset`.
@@ -77,9 +90,12 @@ pub struct UpArgs {
     /// Cycle clock: realtime (wall clock) or lockstep (deterministic).
     #[arg(long, value_enum, default_value = "realtime")]
     pub clock: sea_ipc::process::ClockMode,
-    /// No live display (scripted runs).
+    /// No dashboard and no status line (scripted runs).
     #[arg(long)]
     pub headless: bool,
+    /// A status line per second instead of the dashboard.
+    #[arg(long)]
+    pub no_tui: bool,
     /// Stop after this many seconds of cycles (default: until Ctrl-C).
     #[arg(long, value_name = "S", allow_hyphen_values = true)]
     pub duration: Option<f64>,
@@ -406,6 +422,7 @@ fn up(args: &UpArgs) -> anyhow::Result<()> {
         prefix: args.prefix.clone(),
         clock: args.clock,
         headless: args.headless,
+        no_tui: args.no_tui,
         duration_s: args.duration,
         record: args.record.clone(),
         config_file: args.config.config.clone(),
@@ -446,6 +463,26 @@ fn operator(args: &OperatorArgs, action: sea_core::msg::OperatorAction) -> anyho
     }
 }
 
+fn dashboard(args: &TuiArgs) -> anyhow::Result<()> {
+    // Refuse a bad config here, with one line, before the terminal is taken over.
+    args.config.load(&[])?;
+    let dir = crate::up::binaries(None)?;
+    let mut cmd = std::process::Command::new(dir.join(Role::Tui.name()));
+    cmd.arg("--prefix").arg(&args.prefix);
+    if let Some(f) = &args.config.config {
+        cmd.arg("--config").arg(f);
+    }
+    for s in &args.config.sets {
+        cmd.arg("--set").arg(s);
+    }
+    let status = cmd.status().context("starting the dashboard")?;
+    if status.success() {
+        Ok(())
+    } else {
+        anyhow::bail!("the dashboard exited with {status}")
+    }
+}
+
 fn param(args: &ParamArgs) -> anyhow::Result<()> {
     let config = args.config.load(&[])?;
     let poles = match &args.poles {
@@ -456,7 +493,7 @@ fn param(args: &ParamArgs) -> anyhow::Result<()> {
     let request = sea_core::msg::ParamsMsg {
         dob_bandwidth_rad_s: args.dob_bandwidth.unwrap_or(config.observer.bandwidth_rad_s),
         poles_rad_s: poles,
-        ..Default::default()
+        ..sea_core::msg::ParamsMsg::from_config(&config)
     };
     let mut op = crate::operator::Operator::connect(&args.prefix, &format!("operator{}", std::process::id()))?;
     let acks = op.params(request, ANSWER_TIMEOUT)?;
@@ -720,6 +757,7 @@ pub fn main() -> ExitCode {
         Command::Estop(a) => operator(a, sea_core::msg::OperatorAction::EStop),
         Command::Reset(a) => operator(a, sea_core::msg::OperatorAction::Reset),
         Command::Param(a) => param(a),
+        Command::Tui(a) => dashboard(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -93,6 +93,7 @@ impl Session {
             prefix: o.prefix.clone(),
             clock: ClockMode::Realtime,
             headless: true,
+            no_tui: true,
             duration_s: Some(o.duration_s),
             record: Some(record.clone()),
             config_file: Some(config_file),

@@ -12,7 +12,7 @@ pub mod export;
 pub mod faults;
 pub mod harness;
 pub mod metrics;
-pub mod operator;
+pub use sea_ipc::operator;
 pub mod plots;
 pub mod record;
 pub mod run;

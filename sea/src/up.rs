@@ -33,8 +33,10 @@ pub struct UpOptions {
     pub prefix: String,
     /// Clock mode.
     pub clock: ClockMode,
-    /// No live status on the terminal.
+    /// No dashboard and no live status on the terminal.
     pub headless: bool,
+    /// A status line per second instead of the dashboard.
+    pub no_tui: bool,
     /// Stop after this simulated/real duration, s.
     pub duration_s: Option<f64>,
     /// Write every message here.
@@ -49,6 +51,13 @@ pub struct UpOptions {
     pub bin_dir: Option<PathBuf>,
     /// Restart these processes when they die.
     pub restart: Vec<Role>,
+}
+
+impl UpOptions {
+    /// Whether the dashboard runs on this terminal.
+    pub fn dashboard(&self) -> bool {
+        !(self.headless || self.no_tui)
+    }
 }
 
 /// How a `sea up` ended.
@@ -76,7 +85,7 @@ pub fn binaries(explicit: Option<&Path>) -> anyhow::Result<PathBuf> {
         Some(d) => d,
         None => std::env::current_exe()?.parent().context("sea has no parent directory")?.to_path_buf(),
     };
-    let missing = |d: &Path| ROLES.iter().any(|r| !d.join(r.name()).exists());
+    let missing = |d: &Path| ROLES.iter().chain(&[Role::Tui]).any(|r| !d.join(r.name()).exists());
     if missing(&dir) {
         let workspace = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
         if workspace.join("Cargo.toml").exists() {
@@ -105,7 +114,7 @@ pub fn binaries(explicit: Option<&Path>) -> anyhow::Result<PathBuf> {
     }
     if missing(&dir) {
         bail!(
-            "the process binaries (drive-io, observer, controller, supervisor) are not in {}; build the workspace first",
+            "the process binaries (drive-io, observer, controller, supervisor, tui) are not in {}; build the workspace first",
             dir.display()
         );
     }
@@ -156,9 +165,18 @@ impl Recorder {
     }
 }
 
+/// Where a process logs while the dashboard owns the terminal.
+pub fn log_file(prefix: &str, role: Role) -> PathBuf {
+    std::env::temp_dir().join(format!("sea-{prefix}-{}.log", role.name()))
+}
+
 fn spawn(dir: &Path, role: Role, opts: &UpOptions, extra: &[String]) -> anyhow::Result<Child> {
     let mut cmd = Command::new(dir.join(role.name()));
     cmd.arg("--prefix").arg(&opts.prefix);
+    if opts.dashboard() {
+        // The dashboard owns the terminal: every process logs to a file.
+        cmd.arg("--log").arg(log_file(&opts.prefix, role));
+    }
     cmd.arg("--clock").arg(match opts.clock {
         ClockMode::Realtime => "realtime",
         ClockMode::Lockstep => "lockstep",
@@ -304,6 +322,20 @@ pub fn up(opts: &UpOptions, config: &Config, stop: &StopFlag) -> anyhow::Result<
             }
         }
     }
+    // The dashboard: its own process on this terminal; closing it leaves the stack running.
+    let mut dashboard = if !opts.dashboard() {
+        None
+    } else {
+        let mut cmd = Command::new(dir.join(Role::Tui.name()));
+        cmd.arg("--prefix").arg(&opts.prefix).arg("--log").arg(log_file(&opts.prefix, Role::Tui));
+        if let Some(f) = &opts.config_file {
+            cmd.arg("--config").arg(f);
+        }
+        for s in &opts.sets {
+            cmd.arg("--set").arg(s);
+        }
+        Some(cmd.spawn().context("starting the dashboard")?)
+    };
     // A safety net for a dead clock: stop a while after the duration is over.
     let wall_limit = opts.duration_s.map(|d| Duration::from_secs_f64(d + 2.0));
     let mut last_print = Instant::now();
@@ -315,7 +347,19 @@ pub fn up(opts: &UpOptions, config: &Config, stop: &StopFlag) -> anyhow::Result<
             statuses.retain(|o| o.role != s.role);
             statuses.push(s);
         }
-        if !opts.headless && last_print.elapsed() >= Duration::from_secs(1) {
+        if let Some(d) = dashboard.as_mut() {
+            if let Ok(Some(_)) = d.try_wait() {
+                dashboard = None;
+                println!(
+                    "dashboard closed; the stack keeps running (reopen: sea tui --prefix {}; Ctrl-C stops; logs: {})",
+                    opts.prefix,
+                    log_file(&opts.prefix, Role::Supervisor)
+                        .with_file_name(format!("sea-{}-*.log", opts.prefix))
+                        .display()
+                );
+            }
+        }
+        if !opts.headless && dashboard.is_none() && last_print.elapsed() >= Duration::from_secs(1) {
             last_print = Instant::now();
             print_status(&statuses);
         }
@@ -327,8 +371,11 @@ pub fn up(opts: &UpOptions, config: &Config, stop: &StopFlag) -> anyhow::Result<
             let Ok(Some(s)) = child.try_wait() else { continue };
             let code = s.code().or_else(|| std::os::unix::process::ExitStatusExt::signal(&s).map(|sig| -sig));
             let finished = *role == Role::DriveIo && code == Some(0);
+            let quiet = dashboard.is_some();
             if finished || stop.requested() || !opts.restart.contains(role) {
-                eprintln!("sea up: {} exited ({})", role.name(), describe(code));
+                if !quiet {
+                    eprintln!("sea up: {} exited ({})", role.name(), describe(code));
+                }
                 *exit = Some(code.unwrap_or(-1));
                 drive_done |= finished;
                 continue;
@@ -338,7 +385,9 @@ pub fn up(opts: &UpOptions, config: &Config, stop: &StopFlag) -> anyhow::Result<
                 (Some(t), c) if c > 0 => c.saturating_sub((t.elapsed().as_secs_f64() / period_s) as u64).max(1),
                 _ => 0,
             };
-            eprintln!("sea up: {} died ({}), restarting", role.name(), describe(code));
+            if !quiet {
+                eprintln!("sea up: {} died ({}), restarting", role.name(), describe(code));
+            }
             restarts.push((*role, code));
             match spawn(&dir, *role, opts, &role_args(*role, left)) {
                 Ok(c) => *child = c,
@@ -359,6 +408,15 @@ pub fn up(opts: &UpOptions, config: &Config, stop: &StopFlag) -> anyhow::Result<
     std::thread::sleep(Duration::from_millis(50));
     if let Some(r) = recorder.as_mut() {
         r.drain()?;
+    }
+    if let Some(mut d) = dashboard.take() {
+        signal(d.id(), libc::SIGTERM);
+        let until = Instant::now() + Duration::from_secs(2);
+        while Instant::now() < until && matches!(d.try_wait(), Ok(None)) {
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        let _ = d.kill();
+        let _ = d.wait();
     }
     terminate(&mut children, Duration::from_secs(3));
     let frames = match recorder.as_mut() {

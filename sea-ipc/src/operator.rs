@@ -1,16 +1,18 @@
 //! An operator's connection to a running stack: e-stop and reset requests
 //! to the supervisor, parameter and setpoint requests to observer and
-//! controller, each answered within a bounded wait. Used by `sea estop`,
-//! `sea reset`, `sea param`, the fault tests and benchmarks.
+//! controller, each answered within a bounded wait (or, for the dashboard,
+//! sent without waiting and matched to the answers as they come). Used by
+//! `sea estop`, `sea reset`, `sea param`, the dashboard, the fault tests and
+//! benchmarks.
 
 use std::time::{Duration, Instant};
 
+use crate::clock::now_ns;
+use crate::services::{Receiver, Sender, Stack, Topic};
 use anyhow::bail;
 use sea_core::msg::{
     AckMsg, OperatorAction, OperatorMsg, ParamsMsg, Role, SafetyMsg, SetpointMsg, StateMsg, StatusMsg, OPERATOR_REFUSED,
 };
-use sea_ipc::clock::now_ns;
-use sea_ipc::services::{Receiver, Sender, Stack, Topic};
 
 /// How an answered request ended.
 #[derive(Debug, Clone, PartialEq)]
@@ -97,10 +99,32 @@ impl Operator {
         Ok(self.statuses.iter().find(|s| s.role == role as u32).copied())
     }
 
-    /// Send e-stop or reset and wait for the supervisor's answer.
-    pub fn request(&mut self, action: OperatorAction, timeout: Duration) -> anyhow::Result<Answer<SafetyMsg>> {
+    /// Send e-stop or reset without waiting; returns the request id.
+    pub fn send_operator(&mut self, action: OperatorAction) -> anyhow::Result<u64> {
         let id = self.next_id();
         self.operator.send(OperatorMsg { request_id: id, t_ns: now_ns(), action: action as u32, reserved: 0 })?;
+        Ok(id)
+    }
+
+    /// Send a parameter request (id and time filled in) without waiting; returns the id.
+    pub fn send_params(&mut self, mut p: ParamsMsg) -> anyhow::Result<u64> {
+        p.request_id = self.next_id();
+        p.t_ns = now_ns();
+        self.params.send(p)?;
+        Ok(p.request_id)
+    }
+
+    /// Send a setpoint request (id and time filled in) without waiting; returns the id.
+    pub fn send_setpoint(&mut self, mut s: SetpointMsg) -> anyhow::Result<u64> {
+        s.request_id = self.next_id();
+        s.t_ns = now_ns();
+        self.setpoint.send(s)?;
+        Ok(s.request_id)
+    }
+
+    /// Send e-stop or reset and wait for the supervisor's answer.
+    pub fn request(&mut self, action: OperatorAction, timeout: Duration) -> anyhow::Result<Answer<SafetyMsg>> {
+        let id = self.send_operator(action)?;
         let until = Instant::now() + timeout;
         while Instant::now() < until {
             while let Some(h) = self.safety.try_next()? {
@@ -118,19 +142,15 @@ impl Operator {
     }
 
     /// Send a parameter request (request id filled in) and wait for the answers of observer and controller.
-    pub fn params(&mut self, mut p: ParamsMsg, timeout: Duration) -> anyhow::Result<Vec<AckMsg>> {
-        p.request_id = self.next_id();
-        p.t_ns = now_ns();
-        self.params.send(p)?;
-        self.acks(p.request_id, &[Role::Observer, Role::Controller], timeout)
+    pub fn params(&mut self, p: ParamsMsg, timeout: Duration) -> anyhow::Result<Vec<AckMsg>> {
+        let id = self.send_params(p)?;
+        self.acks(id, &[Role::Observer, Role::Controller], timeout)
     }
 
     /// Send a setpoint request (request id filled in) and wait for the controller's answer.
-    pub fn setpoint(&mut self, mut s: SetpointMsg, timeout: Duration) -> anyhow::Result<AckMsg> {
-        s.request_id = self.next_id();
-        s.t_ns = now_ns();
-        self.setpoint.send(s)?;
-        let mut acks = self.acks(s.request_id, &[Role::Controller], timeout)?;
+    pub fn setpoint(&mut self, s: SetpointMsg, timeout: Duration) -> anyhow::Result<AckMsg> {
+        let id = self.send_setpoint(s)?;
+        let mut acks = self.acks(id, &[Role::Controller], timeout)?;
         Ok(acks.remove(0))
     }
 

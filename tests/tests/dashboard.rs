@@ -1,0 +1,125 @@
+//! The real dashboard in a pseudo-terminal: `sea up` opens it on the stack;
+//! keys raise the DOb bandwidth (the record shows the observer applied it,
+//! with the force continuous across each change), then e-stop and reset.
+//! One iceoryx2 prefix, bounded waits, every process reaped by `sea up`.
+
+use std::io::{Read, Write};
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use portable_pty::{native_pty_system, CommandBuilder, PtySize};
+use sea::faults::runs;
+
+fn bin_dir() -> PathBuf {
+    let exe = std::env::current_exe().expect("test exe");
+    exe.parent().and_then(Path::parent).expect("target dir").to_path_buf()
+}
+
+/// Wait until the screen (as a terminal emulator shows it) contains `text` (bounded).
+fn wait_for(screen: &Arc<Mutex<vt100::Parser>>, text: &str, timeout: Duration) -> bool {
+    let end = Instant::now() + timeout;
+    while Instant::now() < end {
+        if screen.lock().unwrap().screen().contents().contains(text) {
+            return true;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    false
+}
+
+#[test]
+fn the_dashboard_raises_the_bandwidth_without_a_kick_then_estops_and_resets() {
+    let prefix = format!("d{}", std::process::id());
+    let dir = tempfile::tempdir().unwrap();
+    let record = dir.path().join("dash.rec");
+    let pty = native_pty_system().openpty(PtySize { rows: 30, cols: 100, pixel_width: 0, pixel_height: 0 }).unwrap();
+    let mut cmd = CommandBuilder::new(bin_dir().join("sea"));
+    for a in ["up", "--prefix", &prefix, "--duration", "7", "--no-rt", "--record"] {
+        cmd.arg(a);
+    }
+    cmd.arg(&record);
+    cmd.args(["--set", "scenario.name=\"sine-1hz\""]);
+    cmd.env("SEA_BIN_DIR", bin_dir());
+    let mut child = pty.slave.spawn_command(cmd).unwrap();
+    drop(pty.slave);
+    let screen = Arc::new(Mutex::new(vt100::Parser::new(30, 100, 0)));
+    let mut reader = pty.master.try_clone_reader().unwrap();
+    let sink = screen.clone();
+    // Drain the terminal continuously: a full pty would block the dashboard.
+    let drain = std::thread::spawn(move || {
+        let mut buf = [0u8; 8192];
+        while let Ok(n) = reader.read(&mut buf) {
+            if n == 0 {
+                break;
+            }
+            sink.lock().unwrap().process(&buf[..n]);
+        }
+    });
+    let mut keys = pty.master.take_writer().unwrap();
+    let mut press = |k: &str| {
+        keys.write_all(k.as_bytes()).unwrap();
+        keys.flush().unwrap();
+    };
+    assert!(wait_for(&screen, "ENABLED", Duration::from_secs(60)), "the dashboard shows the running stack");
+    std::thread::sleep(Duration::from_millis(700));
+    for _ in 0..3 {
+        press("k");
+        std::thread::sleep(Duration::from_millis(400));
+    }
+    let applied = wait_for(&screen, "applied at cycle", Duration::from_secs(5));
+    assert!(applied, "the panel shows the change applied:\n{}", screen.lock().unwrap().screen().contents());
+    press("e");
+    assert!(wait_for(&screen, "TRIPPED", Duration::from_secs(5)), "e-stop shown");
+    std::thread::sleep(Duration::from_millis(300));
+    press("r");
+    let answered = wait_for(&screen, "Reset: done", Duration::from_secs(5));
+    assert!(answered, "reset answered:\n{}", screen.lock().unwrap().screen().contents());
+    std::thread::sleep(Duration::from_millis(500));
+    press("q");
+    // `sea up` runs on to the end of its duration, then stops everything.
+    let end = Instant::now() + Duration::from_secs(60);
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        assert!(Instant::now() < end, "sea up did not end");
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    drop(keys);
+    drop(pty.master);
+    let _ = drain.join();
+    assert!(status.success(), "sea up: {status:?}");
+
+    let rec = sea::record::read(&record).unwrap();
+    let run = &runs(&rec)[0];
+    // The observer applied 500 -> three log steps up.
+    let expected = tui::input::step_bandwidth(
+        tui::input::step_bandwidth(tui::input::step_bandwidth(500.0, 1, 2000.0), 1, 2000.0),
+        1,
+        2000.0,
+    );
+    let mut changes = Vec::new();
+    let mut last = None;
+    for e in run.estimates.values() {
+        if last.is_some_and(|g| g != e.bandwidth_rad_s) {
+            changes.push(e.seq);
+        }
+        last = Some(e.bandwidth_rad_s);
+    }
+    assert_eq!(changes.len(), 3, "three bandwidth changes: {changes:?}");
+    assert!((last.unwrap() - expected).abs() < 1e-9, "final g {last:?} vs {expected}");
+    // The force is continuous across each change: the largest cycle-to-cycle
+    // step of the spring torque within 25 ms of it is no larger than twice the
+    // largest in the 0.5 s before.
+    let f = |k: u64| run.states.get(&k).map(|s| s.truth[4]);
+    let step = |k: u64| Some((f(k + 1)? - f(k)?).abs());
+    for &k in &changes {
+        let around = (k - 50..k + 50).filter_map(step).fold(0.0_f64, f64::max);
+        let before = (k - 1000..k - 50).filter_map(step).fold(0.0_f64, f64::max);
+        assert!(around <= 2.0 * before + 1e-6, "force step {around} N m at the change at {k} (before: {before})");
+    }
+    // E-stop tripped (code 9) and the reset enabled torque again.
+    let trip = run.safeties.iter().position(|h| h.trip_code == 9).expect("e-stop recorded");
+    assert!(run.safeties[trip..].iter().any(|h| h.enable == 1), "enabled again after the reset");
+}

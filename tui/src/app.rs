@@ -1,0 +1,580 @@
+//! The dashboard's state and key handling, pure: messages go in, key
+//! presses become [`Action`]s (what to send), nothing here touches the
+//! terminal or the IPC.
+
+use std::collections::VecDeque;
+
+use crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
+use sea_core::config::{ControllerKind, ScenarioName};
+use sea_core::msg::{
+    AckMsg, CommandMsg, EstimateMsg, OperatorAction, ParamsMsg, Role, SafetyMsg, SetpointMsg, StateMsg, StatusMsg,
+    OPERATOR_REFUSED, SAFETY_FLAG_DEGRADED,
+};
+use sea_core::Config;
+
+use crate::input::{parse_bandwidth, step_bandwidth};
+
+/// Seconds of history the charts show.
+pub const HISTORY_S: f64 = 4.0;
+/// Keep every n-th cycle for the charts.
+pub const DECIMATE: u64 = 4;
+/// A process whose last status is older than this is shown dead, ns.
+pub const ALIVE_NS: u64 = 1_000_000_000;
+/// Lines kept in the event log.
+pub const LOG_LINES: usize = 200;
+
+/// What a key press asks for.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Action {
+    /// Nothing to send.
+    None,
+    /// Leave the dashboard.
+    Quit,
+    /// Send this parameter request (the full set).
+    Params(ParamsMsg),
+    /// Send this setpoint request.
+    Setpoint(SetpointMsg),
+    /// Send this operator request.
+    Operator(OperatorAction),
+}
+
+/// What is being typed.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Typing {
+    /// A DOb bandwidth, rad/s.
+    Bandwidth(String),
+    /// Four poles, rad/s, comma-separated.
+    Poles(String),
+}
+
+/// A request waiting for its answers.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Pending {
+    /// Request id.
+    pub id: u64,
+    /// What it asks, for humans.
+    pub what: String,
+    /// Who must answer.
+    pub from: Vec<Role>,
+    /// Answers so far.
+    pub answers: Vec<AckMsg>,
+}
+
+/// One chart series: (t s, value) points.
+pub type Series = VecDeque<(f64, f64)>;
+
+/// The recent history the charts draw.
+#[derive(Debug, Clone, Default)]
+pub struct History {
+    /// F_des, N m.
+    pub f_des: Series,
+    /// Measured spring torque (nominal k times measured deflection), N m.
+    pub f_meas: Series,
+    /// d1^, N m.
+    pub d1: Series,
+    /// d2^, N m.
+    pub d2: Series,
+    /// Torque command u, N m.
+    pub u: Series,
+    /// Flat output y, rad.
+    pub y: Series,
+}
+
+impl History {
+    fn push(series: &mut Series, t: f64, v: f64) {
+        if v.is_finite() {
+            series.push_back((t, v));
+        }
+        while series.front().is_some_and(|(t0, _)| *t0 < t - HISTORY_S) {
+            series.pop_front();
+        }
+    }
+
+    fn clear(&mut self) {
+        *self = Self::default();
+    }
+}
+
+/// Per-process row of the table.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct ProcessRow {
+    /// The newest status.
+    pub status: Option<StatusMsg>,
+    /// The one before (for the cycle rate).
+    pub previous: Option<StatusMsg>,
+}
+
+impl ProcessRow {
+    /// Alive: a status within [`ALIVE_NS`] of `now_ns`.
+    pub fn alive(&self, now_ns: u64) -> bool {
+        self.status.is_some_and(|s| now_ns.saturating_sub(s.t_ns) < ALIVE_NS)
+    }
+
+    /// Cycles per second between the last two statuses.
+    pub fn rate_hz(&self) -> Option<f64> {
+        let (a, b) = (self.previous?, self.status?);
+        let dt = b.t_ns.checked_sub(a.t_ns)? as f64 * 1e-9;
+        (dt > 0.0 && b.pid == a.pid).then(|| b.cycles.saturating_sub(a.cycles) as f64 / dt)
+    }
+}
+
+/// The whole dashboard state.
+#[derive(Debug, Clone)]
+pub struct App {
+    /// Stack prefix.
+    pub prefix: String,
+    /// Sample period, s.
+    pub period_s: f64,
+    /// Largest bandwidth the observer accepts, rad/s.
+    pub max_bandwidth_rad_s: f64,
+    /// The parameter set in effect (as acknowledged; from the config at start).
+    pub params: ParamsMsg,
+    /// DOb bandwidth the estimates report, rad/s.
+    pub bandwidth_in_effect_rad_s: Option<f64>,
+    /// The selected scenario (index into `ScenarioName::ALL`).
+    pub scenario: usize,
+    /// Rows in `Role` order: drive-io, observer, controller, supervisor.
+    pub processes: [ProcessRow; 4],
+    /// The newest heartbeat.
+    pub safety: Option<SafetyMsg>,
+    /// Chart data.
+    pub history: History,
+    /// The newest state's cycle.
+    pub seq: u64,
+    /// Text being typed, if any.
+    pub typing: Option<Typing>,
+    /// The help overlay is shown.
+    pub help: bool,
+    /// The request waiting for answers.
+    pub pending: Option<Pending>,
+    /// The last request's outcome (or a refused typed value), for the panel.
+    pub outcome: Option<Result<String, String>>,
+    /// Event log, newest last.
+    pub log: VecDeque<String>,
+    /// Monotonic now, ns (set by the caller each frame).
+    pub now_ns: u64,
+    model: sea_core::NominalModel,
+    last_trip: Option<u32>,
+    last_alive: [bool; 4],
+}
+
+fn role_index(role: u32) -> Option<usize> {
+    (1..=4).contains(&role).then(|| role as usize - 1)
+}
+
+impl App {
+    /// A dashboard for stack `prefix` running `config`.
+    pub fn new(prefix: &str, config: &Config) -> Self {
+        let t = config.timing.sample_period_s;
+        Self {
+            prefix: prefix.into(),
+            period_s: t,
+            max_bandwidth_rad_s: config.observer.max_bandwidth_rad_s(t),
+            params: ParamsMsg::from_config(config),
+            bandwidth_in_effect_rad_s: None,
+            scenario: ScenarioName::ALL.iter().position(|s| *s == config.scenario.name).unwrap_or(0),
+            processes: [ProcessRow::default(); 4],
+            safety: None,
+            history: History::default(),
+            seq: 0,
+            typing: None,
+            help: false,
+            pending: None,
+            outcome: None,
+            log: VecDeque::new(),
+            now_ns: 0,
+            model: config.nominal,
+            last_trip: None,
+            last_alive: [false; 4],
+        }
+    }
+
+    /// Add a line to the event log.
+    pub fn event(&mut self, line: impl Into<String>) {
+        self.log.push_back(line.into());
+        while self.log.len() > LOG_LINES {
+            self.log.pop_front();
+        }
+    }
+
+    fn t(&self, seq: u64) -> f64 {
+        seq as f64 * self.period_s
+    }
+
+    /// A state arrived.
+    pub fn on_state(&mut self, s: &StateMsg) {
+        if s.seq < self.seq && self.seq - s.seq > 10 {
+            self.history.clear();
+            self.event(format!("drive-io restarted (cycle {})", s.seq));
+        }
+        self.seq = s.seq;
+        if s.seq.is_multiple_of(DECIMATE) {
+            let t = self.t(s.seq);
+            History::push(&mut self.history.f_meas, t, self.model.spring_torque_nm(&s.state()));
+        }
+    }
+
+    /// An estimate arrived.
+    pub fn on_estimate(&mut self, e: &EstimateMsg) {
+        self.bandwidth_in_effect_rad_s = Some(e.bandwidth_rad_s);
+        if e.seq.is_multiple_of(DECIMATE) {
+            if let Some(d) = e.torques(&self.model) {
+                let t = self.t(e.seq);
+                History::push(&mut self.history.d1, t, d.d1_nm);
+                History::push(&mut self.history.d2, t, d.d2_nm);
+            }
+        }
+    }
+
+    /// A command arrived.
+    pub fn on_command(&mut self, c: &CommandMsg) {
+        if c.seq.is_multiple_of(DECIMATE) {
+            let t = self.t(c.seq);
+            History::push(&mut self.history.f_des, t, c.f_des[0]);
+            History::push(&mut self.history.u, t, c.u_nm);
+            History::push(&mut self.history.y, t, c.y_rad);
+        }
+    }
+
+    /// A status arrived.
+    pub fn on_status(&mut self, s: &StatusMsg) {
+        if let Some(i) = role_index(s.role) {
+            let row = &mut self.processes[i];
+            row.previous = row.status;
+            row.status = Some(*s);
+        }
+    }
+
+    /// Log processes that appeared or vanished (call once per frame).
+    pub fn check_liveness(&mut self) {
+        for i in 0..4 {
+            let alive = self.processes[i].alive(self.now_ns);
+            if alive != self.last_alive[i] {
+                let name = Role::ALL[i].name();
+                self.event(if alive { format!("{name} up") } else { format!("{name} lost (no status for 1 s)") });
+                self.last_alive[i] = alive;
+            }
+        }
+    }
+
+    /// A heartbeat arrived.
+    pub fn on_safety(&mut self, h: &SafetyMsg) {
+        let trip = (h.enable == 0).then_some(h.trip_code);
+        if trip != self.last_trip {
+            match trip {
+                Some(_) => self.event(format!("TRIP at cycle {}: {}", h.trip_seq, h.text.as_string())),
+                None => self.event("torque enabled"),
+            }
+            self.last_trip = trip;
+        }
+        if let Some(p) = &self.pending {
+            if p.from.is_empty() && h.operator_request_id == p.id {
+                let what = p.what.clone();
+                self.outcome = Some(if h.operator_result == OPERATOR_REFUSED {
+                    Err(format!("{what}: {}", h.text.as_string()))
+                } else {
+                    Ok(format!("{what}: done"))
+                });
+                self.event(match &self.outcome {
+                    Some(Ok(m)) | Some(Err(m)) => m.clone(),
+                    None => String::new(),
+                });
+                self.pending = None;
+            }
+        }
+        self.safety = Some(*h);
+    }
+
+    /// An acknowledgement arrived.
+    pub fn on_ack(&mut self, a: &AckMsg) {
+        if a.accepted == 1 {
+            match Role::from_u32(a.role) {
+                Some(Role::Observer) => self.params.dob_bandwidth_rad_s = a.dob_bandwidth_rad_s,
+                Some(Role::Controller) => {
+                    self.params.poles_rad_s = a.poles_rad_s;
+                    self.params.controller = a.controller;
+                }
+                _ => {}
+            }
+        }
+        let Some(p) = self.pending.as_mut() else { return };
+        if a.request_id != p.id || p.answers.iter().any(|o| o.role == a.role) {
+            return;
+        }
+        p.answers.push(*a);
+        if !p.from.iter().all(|r| p.answers.iter().any(|o| o.role == *r as u32)) {
+            return;
+        }
+        let what = p.what.clone();
+        let refused: Vec<String> = p
+            .answers
+            .iter()
+            .filter(|o| o.accepted == 0)
+            .map(|o| format!("{}: {}", Role::from_u32(o.role).map_or("?", Role::name), o.text.as_string()))
+            .collect();
+        let seq = p.answers.iter().map(|o| o.seq).max().unwrap_or(0);
+        self.outcome = Some(if refused.is_empty() {
+            Ok(format!("{what}: applied at cycle {seq}"))
+        } else {
+            Err(format!("{what} refused: {}", refused.join("; ")))
+        });
+        let line = match &self.outcome {
+            Some(Ok(m)) | Some(Err(m)) => m.clone(),
+            None => String::new(),
+        };
+        self.event(line);
+        self.pending = None;
+    }
+
+    /// The request `action` went out with id `id`.
+    pub fn sent(&mut self, id: u64, action: &Action) {
+        let (what, from) = match action {
+            Action::Params(p) => (self.describe_params(p), vec![Role::Observer, Role::Controller]),
+            Action::Setpoint(s) => (describe_setpoint(s), vec![Role::Controller]),
+            Action::Operator(a) => (format!("{a:?}"), Vec::new()),
+            Action::None | Action::Quit => return,
+        };
+        self.event(format!("sent: {what}"));
+        self.outcome = None;
+        self.pending = Some(Pending { id, what, from, answers: Vec::new() });
+    }
+
+    fn describe_params(&self, p: &ParamsMsg) -> String {
+        let mut parts = Vec::new();
+        if p.dob_bandwidth_rad_s != self.params.dob_bandwidth_rad_s {
+            parts.push(format!("g = {:.0} rad/s", p.dob_bandwidth_rad_s));
+        }
+        if p.poles_rad_s != self.params.poles_rad_s {
+            parts.push(format!("poles {:?}", p.poles_rad_s));
+        }
+        if p.controller != self.params.controller {
+            parts.push(format!("controller {}", controller_name(p.controller)));
+        }
+        if parts.is_empty() {
+            "parameters (unchanged)".into()
+        } else {
+            parts.join(", ")
+        }
+    }
+
+    /// Whether the force loop runs with torque enabled.
+    pub fn enabled(&self) -> bool {
+        self.safety.is_some_and(|h| h.enable == 1)
+    }
+
+    /// Degraded operation (observer lost, policy continue).
+    pub fn degraded(&self) -> bool {
+        self.safety.is_some_and(|h| h.flags & SAFETY_FLAG_DEGRADED != 0)
+    }
+
+    /// Handle one key press.
+    pub fn on_key(&mut self, key: KeyEvent) -> Action {
+        if key.modifiers.contains(KeyModifiers::CONTROL) && key.code == KeyCode::Char('c') {
+            return Action::Quit;
+        }
+        if let Some(typing) = self.typing.take() {
+            return self.on_typing_key(typing, key);
+        }
+        if self.help {
+            self.help = false;
+            return Action::None;
+        }
+        let with = |p: ParamsMsg| Action::Params(ParamsMsg { request_id: 0, t_ns: 0, ..p });
+        match key.code {
+            KeyCode::Char('q') | KeyCode::Esc => Action::Quit,
+            KeyCode::Char('?') | KeyCode::F(1) => {
+                self.help = true;
+                Action::None
+            }
+            KeyCode::Up | KeyCode::Char('+') | KeyCode::Char('k') => self.step(1),
+            KeyCode::Down | KeyCode::Char('-') | KeyCode::Char('j') => self.step(-1),
+            KeyCode::Char('g') => {
+                self.typing = Some(Typing::Bandwidth(String::new()));
+                Action::None
+            }
+            KeyCode::Char('p') => {
+                self.typing = Some(Typing::Poles(String::new()));
+                Action::None
+            }
+            KeyCode::Char('c') => {
+                let next = (self.params.controller + 1) % ControllerKind::ALL.len() as u32;
+                with(ParamsMsg { controller: next, ..self.params })
+            }
+            KeyCode::Char('s') => {
+                self.scenario = (self.scenario + 1) % ScenarioName::ALL.len();
+                Action::Setpoint(SetpointMsg { scenario: self.scenario as u32, blend_s: 0.5, ..Default::default() })
+            }
+            KeyCode::Char('e') | KeyCode::Char(' ') => Action::Operator(OperatorAction::EStop),
+            KeyCode::Char('r') => Action::Operator(OperatorAction::Reset),
+            _ => Action::None,
+        }
+    }
+
+    fn step(&mut self, steps: i32) -> Action {
+        let g = step_bandwidth(self.params.dob_bandwidth_rad_s, steps, self.max_bandwidth_rad_s);
+        Action::Params(ParamsMsg { request_id: 0, t_ns: 0, dob_bandwidth_rad_s: g, ..self.params })
+    }
+
+    fn on_typing_key(&mut self, typing: Typing, key: KeyEvent) -> Action {
+        let (mut text, is_bandwidth) = match typing {
+            Typing::Bandwidth(t) => (t, true),
+            Typing::Poles(t) => (t, false),
+        };
+        let keep = |text: String| if is_bandwidth { Typing::Bandwidth(text) } else { Typing::Poles(text) };
+        match key.code {
+            KeyCode::Esc => Action::None,
+            KeyCode::Enter => match self.parse_typed(&text, is_bandwidth) {
+                Ok(p) => Action::Params(p),
+                Err(why) => {
+                    self.event(format!("refused (nothing sent): {why}"));
+                    self.outcome = Some(Err(format!("refused: {why}")));
+                    Action::None
+                }
+            },
+            KeyCode::Backspace => {
+                text.pop();
+                self.typing = Some(keep(text));
+                Action::None
+            }
+            KeyCode::Char(ch) if text.len() < 64 => {
+                text.push(ch);
+                self.typing = Some(keep(text));
+                Action::None
+            }
+            _ => {
+                self.typing = Some(keep(text));
+                Action::None
+            }
+        }
+    }
+
+    /// A typed value as a request, or why it is refused (then nothing is sent).
+    fn parse_typed(&self, text: &str, is_bandwidth: bool) -> Result<ParamsMsg, String> {
+        if is_bandwidth {
+            let g = parse_bandwidth(text, self.max_bandwidth_rad_s).map_err(|e| e.to_string())?;
+            return Ok(ParamsMsg { request_id: 0, t_ns: 0, dob_bandwidth_rad_s: g, ..self.params });
+        }
+        let values: Result<Vec<f64>, _> = text.split(',').map(|v| v.trim().parse::<f64>()).collect();
+        let values = values.map_err(|_| format!("`{text}` is not four numbers separated by commas"))?;
+        let poles: [f64; 4] =
+            values.try_into().map_err(|_| format!("`{text}`: four poles are needed, e.g. -75,-75,-100,-100"))?;
+        let pmax = 1.0 / self.period_s;
+        if let Some(p) = poles.iter().find(|p| !(p.is_finite() && **p < 0.0 && **p >= -pmax)) {
+            return Err(format!("pole {p} rad/s is out of range: must be < 0 and >= -{pmax} rad/s"));
+        }
+        Ok(ParamsMsg { request_id: 0, t_ns: 0, poles_rad_s: poles, ..self.params })
+    }
+}
+
+/// The name of controller index `i`.
+pub fn controller_name(i: u32) -> &'static str {
+    ControllerKind::ALL.get(i as usize).map_or("?", |k| k.name())
+}
+
+fn describe_setpoint(s: &SetpointMsg) -> String {
+    match ScenarioName::ALL.get(s.scenario as usize) {
+        Some(n) => format!("scenario {}", n.name()),
+        None => format!("constant {:.2} mN m", s.f_nm * 1e3),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn key(c: KeyCode) -> KeyEvent {
+        KeyEvent::new(c, KeyModifiers::NONE)
+    }
+
+    fn app() -> App {
+        App::new("t", &Config::default())
+    }
+
+    fn type_text(a: &mut App, start: char, text: &str) -> Action {
+        assert_eq!(a.on_key(key(KeyCode::Char(start))), Action::None);
+        for ch in text.chars() {
+            assert_eq!(a.on_key(key(KeyCode::Char(ch))), Action::None);
+        }
+        a.on_key(key(KeyCode::Enter))
+    }
+
+    #[test]
+    fn keys_map_to_actions() {
+        let mut a = app();
+        assert_eq!(a.on_key(key(KeyCode::Char('q'))), Action::Quit);
+        assert_eq!(a.on_key(KeyEvent::new(KeyCode::Char('c'), KeyModifiers::CONTROL)), Action::Quit);
+        assert_eq!(a.on_key(key(KeyCode::Char('e'))), Action::Operator(OperatorAction::EStop));
+        assert_eq!(a.on_key(key(KeyCode::Char('r'))), Action::Operator(OperatorAction::Reset));
+        let Action::Params(up) = a.on_key(key(KeyCode::Up)) else { panic!("params") };
+        assert!((up.dob_bandwidth_rad_s - step_bandwidth(500.0, 1, 2000.0)).abs() < 1e-9);
+        assert_eq!(up.poles_rad_s, Config::default().controller.poles_rad_s, "the rest of the set unchanged");
+        let Action::Params(down) = a.on_key(key(KeyCode::Char('-'))) else { panic!("params") };
+        assert!(down.dob_bandwidth_rad_s < 500.0);
+        let Action::Params(c) = a.on_key(key(KeyCode::Char('c'))) else { panic!("params") };
+        assert_eq!(controller_name(c.controller), "pid");
+        let Action::Setpoint(s) = a.on_key(key(KeyCode::Char('s'))) else { panic!("setpoint") };
+        assert_eq!(ScenarioName::ALL[s.scenario as usize], ScenarioName::Sine1Hz);
+        assert_eq!(a.on_key(key(KeyCode::Char('?'))), Action::None);
+        assert!(a.help);
+        assert_eq!(a.on_key(key(KeyCode::Char('x'))), Action::None, "any key closes the help");
+        assert!(!a.help);
+    }
+
+    #[test]
+    fn a_typed_bandwidth_is_sent_and_out_of_range_ones_are_refused_on_screen() {
+        let mut a = app();
+        let Action::Params(p) = type_text(&mut a, 'g', "800") else { panic!("sent") };
+        assert_eq!(p.dob_bandwidth_rad_s, 800.0);
+        for bad in ["0", "-5", "1e9", "fast", ""] {
+            assert_eq!(type_text(&mut a, 'g', bad), Action::None, "{bad}: nothing sent");
+            assert!(matches!(&a.outcome, Some(Err(m)) if m.starts_with("refused")), "{bad}: {:?}", a.outcome);
+        }
+        // Esc leaves typing without sending.
+        a.on_key(key(KeyCode::Char('g')));
+        a.on_key(key(KeyCode::Char('9')));
+        assert_eq!(a.on_key(key(KeyCode::Esc)), Action::None);
+        assert!(a.typing.is_none());
+    }
+
+    #[test]
+    fn typed_poles_are_checked() {
+        let mut a = app();
+        let Action::Params(p) = type_text(&mut a, 'p', "-80, -80, -120, -120") else { panic!("sent") };
+        assert_eq!(p.poles_rad_s, [-80.0, -80.0, -120.0, -120.0]);
+        for bad in ["-80,-80,-120", "-80,-80,-120,5", "a,b,c,d", "-80,-80,-120,-3000"] {
+            assert_eq!(type_text(&mut a, 'p', bad), Action::None, "{bad}");
+        }
+    }
+
+    #[test]
+    fn a_request_is_pending_until_both_answer_then_applied_or_refused() {
+        let mut a = app();
+        let action = a.on_key(key(KeyCode::Up));
+        a.sent(7, &action);
+        assert!(a.pending.is_some());
+        let Action::Params(p) = action else { panic!() };
+        let obs = AckMsg {
+            request_id: 7,
+            seq: 1200,
+            role: Role::Observer as u32,
+            accepted: 1,
+            dob_bandwidth_rad_s: p.dob_bandwidth_rad_s,
+            ..Default::default()
+        };
+        a.on_ack(&obs);
+        assert!(a.pending.is_some(), "still waiting for the controller");
+        a.on_ack(&AckMsg { role: Role::Controller as u32, poles_rad_s: p.poles_rad_s, ..obs });
+        assert!(a.pending.is_none());
+        assert!(matches!(&a.outcome, Some(Ok(m)) if m.ends_with("applied at cycle 1200")), "{:?}", a.outcome);
+        assert_eq!(a.params.dob_bandwidth_rad_s, p.dob_bandwidth_rad_s);
+        // A refused one keeps the values and shows the reason.
+        let action = a.on_key(key(KeyCode::Up));
+        a.sent(8, &action);
+        let why = sea_core::msg::Text::new("dob_bandwidth_rad_s = 9 refused: must be ...");
+        for role in [Role::Observer, Role::Controller] {
+            a.on_ack(&AckMsg { request_id: 8, role: role as u32, accepted: 0, text: why, ..Default::default() });
+        }
+        assert!(matches!(&a.outcome, Some(Err(m)) if m.contains("refused")));
+        assert_eq!(a.params.dob_bandwidth_rad_s, p.dob_bandwidth_rad_s);
+    }
+}

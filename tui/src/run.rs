@@ -1,0 +1,117 @@
+//! The dashboard's terminal loop: at 30 frames per second, drain every
+//! topic into the [`App`], draw, and handle the keys that came in; requests
+//! go out without waiting (their answers arrive as messages). The terminal is
+//! restored on exit and on panic (ratatui's init installs the hook).
+
+use std::time::{Duration, Instant};
+
+use crossterm::event::{self, Event, KeyEventKind};
+use sea_core::msg::{AckMsg, CommandMsg, EstimateMsg, SafetyMsg, StateMsg, StatusMsg};
+use sea_core::Config;
+use sea_ipc::clock::now_ns;
+use sea_ipc::operator::Operator;
+use sea_ipc::services::{Receiver, Stack, Topic, MAX_BUFFER};
+use sea_ipc::stop::StopFlag;
+
+use crate::app::{Action, App};
+
+/// Frames per second.
+pub const FPS: u64 = 30;
+
+/// The topics the dashboard reads.
+struct Feed {
+    _stack: Stack,
+    state: Receiver<StateMsg>,
+    estimate: Receiver<EstimateMsg>,
+    command: Receiver<CommandMsg>,
+    status: Receiver<StatusMsg>,
+    safety: Receiver<SafetyMsg>,
+    ack: Receiver<AckMsg>,
+}
+
+impl Feed {
+    fn connect(prefix: &str, name: &str) -> anyhow::Result<Self> {
+        let stack = Stack::join(prefix, name)?;
+        Ok(Self {
+            state: stack.receiver(Topic::State, MAX_BUFFER)?,
+            estimate: stack.receiver(Topic::Estimate, MAX_BUFFER)?,
+            command: stack.receiver(Topic::Command, MAX_BUFFER)?,
+            status: stack.receiver(Topic::Status, 64)?,
+            safety: stack.receiver(Topic::Safety, 64)?,
+            ack: stack.receiver(Topic::Ack, 64)?,
+            _stack: stack,
+        })
+    }
+
+    /// Everything that arrived since the last frame, into `app`.
+    fn drain(&self, app: &mut App) -> anyhow::Result<()> {
+        while let Some(m) = self.state.try_next()? {
+            app.on_state(&m);
+        }
+        while let Some(m) = self.estimate.try_next()? {
+            app.on_estimate(&m);
+        }
+        while let Some(m) = self.command.try_next()? {
+            app.on_command(&m);
+        }
+        while let Some(m) = self.status.try_next()? {
+            app.on_status(&m);
+        }
+        while let Some(m) = self.ack.try_next()? {
+            app.on_ack(&m);
+        }
+        while let Some(m) = self.safety.try_next()? {
+            app.on_safety(&m);
+        }
+        Ok(())
+    }
+}
+
+fn send(op: &mut Operator, app: &mut App, action: Action) -> anyhow::Result<()> {
+    let id = match action {
+        Action::Params(p) => op.send_params(p)?,
+        Action::Setpoint(s) => op.send_setpoint(s)?,
+        Action::Operator(a) => op.send_operator(a)?,
+        Action::None | Action::Quit => return Ok(()),
+    };
+    app.sent(id, &action);
+    Ok(())
+}
+
+/// Run the dashboard on stack `prefix` until `q` or a stop request.
+pub fn run(prefix: &str, config: &Config, stop: &StopFlag) -> anyhow::Result<()> {
+    let name = format!("tui{}", std::process::id());
+    let feed = Feed::connect(prefix, &name)?;
+    let mut op = Operator::connect(prefix, &format!("{name}op"))?;
+    let mut app = App::new(prefix, config);
+    app.event(format!("dashboard on stack `{prefix}`; ? for keys"));
+    let mut terminal = ratatui::init();
+    let frame = Duration::from_micros(1_000_000 / FPS);
+    let result = (|| -> anyhow::Result<()> {
+        while !stop.requested() {
+            let start = Instant::now();
+            app.now_ns = now_ns();
+            feed.drain(&mut app)?;
+            app.check_liveness();
+            terminal.draw(|f| crate::ui::draw(f, &app))?;
+            // Keys until the next frame is due.
+            while let Some(left) = frame.checked_sub(start.elapsed()) {
+                if !event::poll(left)? {
+                    break;
+                }
+                if let Event::Key(key) = event::read()? {
+                    if key.kind != KeyEventKind::Press {
+                        continue;
+                    }
+                    match app.on_key(key) {
+                        Action::Quit => return Ok(()),
+                        a => send(&mut op, &mut app, a)?,
+                    }
+                }
+            }
+        }
+        Ok(())
+    })();
+    ratatui::restore();
+    result
+}

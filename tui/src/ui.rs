@@ -1,0 +1,328 @@
+//! Drawing the dashboard with ratatui: process table, safety state, four
+//! live charts, the parameter panel, the event log, and the key help. Works
+//! from 80x24 up.
+
+use ratatui::layout::{Constraint, Layout, Rect};
+use ratatui::style::{Color, Modifier, Style};
+use ratatui::symbols::Marker;
+use ratatui::text::{Line, Span};
+use ratatui::widgets::{Axis, Block, Chart, Clear, Dataset, GraphType, Paragraph, Row, Table, Wrap};
+use ratatui::Frame;
+use sea_core::config::ScenarioName;
+use sea_core::msg::Role;
+
+use crate::app::{controller_name, App, Series, Typing, HISTORY_S};
+
+/// The key help, one line per binding.
+pub const HELP: &[(&str, &str)] = &[
+    ("Up / + / k", "DOb bandwidth one log step up (8 per decade)"),
+    ("Down / - / j", "DOb bandwidth one log step down"),
+    ("g", "type a DOb bandwidth (rad/s), Enter sends, Esc cancels"),
+    ("p", "type four poles (rad/s), e.g. -75,-75,-100,-100"),
+    ("c", "next controller (dfdob, pid, cascade, vdob)"),
+    ("s", "next scenario (blended in over 0.5 s)"),
+    ("e / Space", "E-STOP: trip the supervisor (latched)"),
+    ("r", "reset: clear the trip if every condition is clear"),
+    ("?", "this help (any key closes it)"),
+    ("q / Esc", "quit the dashboard (the stack keeps running)"),
+];
+
+/// Draw the whole dashboard.
+pub fn draw(f: &mut Frame, app: &App) {
+    let [top, charts, bottom] =
+        Layout::vertical([Constraint::Length(7), Constraint::Min(8), Constraint::Length(7)]).areas(f.area());
+    let [procs, safety] = Layout::horizontal([Constraint::Percentage(56), Constraint::Percentage(44)]).areas(top);
+    let [params, log] = Layout::horizontal([Constraint::Percentage(56), Constraint::Percentage(44)]).areas(bottom);
+    draw_processes(f, app, procs);
+    draw_safety(f, app, safety);
+    draw_charts(f, app, charts);
+    draw_params(f, app, params);
+    draw_log(f, app, log);
+    if app.help {
+        draw_help(f);
+    }
+}
+
+fn draw_processes(f: &mut Frame, app: &App, area: Rect) {
+    let rows = app.processes.iter().enumerate().map(|(i, p)| {
+        let name = Role::ALL[i].name();
+        let alive = p.alive(app.now_ns);
+        let state = if alive {
+            Span::styled("alive", Style::new().fg(Color::Green))
+        } else {
+            Span::styled("DEAD", Style::new().fg(Color::Red))
+        };
+        let (rate, misses, p99) = match p.status {
+            Some(s) => (
+                p.rate_hz().map_or("-".into(), |r| format!("{r:.0}")),
+                s.misses.to_string(),
+                format!("{:.0}", s.latency_ns[1] as f64 / 1e3),
+            ),
+            None => ("-".into(), "-".into(), "-".into()),
+        };
+        Row::new(vec![Line::from(name), Line::from(state), Line::from(rate), Line::from(misses), Line::from(p99)])
+    });
+    let widths = [
+        Constraint::Length(10),
+        Constraint::Length(6),
+        Constraint::Length(6),
+        Constraint::Length(7),
+        Constraint::Length(7),
+    ];
+    let header =
+        Row::new(["process", "state", "Hz", "misses", "p99 us"]).style(Style::new().add_modifier(Modifier::BOLD));
+    let table =
+        Table::new(rows, widths).header(header).block(Block::bordered().title(format!(" stack {} ", app.prefix)));
+    f.render_widget(table, area);
+}
+
+fn draw_safety(f: &mut Frame, app: &App, area: Rect) {
+    let mut lines = Vec::new();
+    match app.safety {
+        None => lines.push(Line::styled("no heartbeat (supervisor?)", Style::new().fg(Color::Yellow))),
+        Some(h) if h.enable == 1 => {
+            lines.push(Line::styled("ENABLED", Style::new().fg(Color::Green).add_modifier(Modifier::BOLD)));
+            if app.degraded() {
+                lines.push(Line::styled("degraded: observer lost", Style::new().fg(Color::Yellow)));
+            }
+        }
+        Some(h) => {
+            lines.push(Line::styled(
+                format!("TRIPPED (code {}) at cycle {}", h.trip_code, h.trip_seq),
+                Style::new().fg(Color::Red).add_modifier(Modifier::BOLD),
+            ));
+            lines.push(Line::from(h.text.as_string()));
+        }
+    }
+    if let Some(h) = app.safety {
+        let stale: Vec<&str> = Role::ALL.iter().filter(|r| h.stale_roles & r.bit() != 0).map(|r| r.name()).collect();
+        if !stale.is_empty() {
+            lines.push(Line::styled(format!("stale: {}", stale.join(", ")), Style::new().fg(Color::Yellow)));
+        }
+    }
+    lines.push(Line::from(format!("cycle {}  t = {:.2} s", app.seq, app.seq as f64 * app.period_s)));
+    let p = Paragraph::new(lines).wrap(Wrap { trim: true }).block(Block::bordered().title(" safety "));
+    f.render_widget(p, area);
+}
+
+fn bounds(series: &[&[(f64, f64)]]) -> [f64; 2] {
+    let (lo, hi) = series
+        .iter()
+        .flat_map(|s| s.iter().map(|(_, v)| *v))
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| (lo.min(v), hi.max(v)));
+    if !(lo.is_finite() && hi.is_finite()) {
+        return [-1.0, 1.0];
+    }
+    let pad = ((hi - lo) * 0.1).max(hi.abs().max(lo.abs()) * 1e-3).max(1e-9);
+    [lo - pad, hi + pad]
+}
+
+fn points(s: &Series, scale: f64) -> Vec<(f64, f64)> {
+    s.iter().map(|(t, v)| (*t, v * scale)).collect()
+}
+
+/// One line of a chart: name, colour, points.
+type Line2 = (&'static str, Color, Vec<(f64, f64)>);
+
+fn chart(f: &mut Frame, area: Rect, title: &str, unit: &str, series: &[Line2], t_end: f64) {
+    let data: Vec<&[(f64, f64)]> = series.iter().map(|(_, _, d)| d.as_slice()).collect();
+    let [lo, hi] = bounds(&data);
+    let datasets = series
+        .iter()
+        .map(|(name, color, d)| {
+            Dataset::default()
+                .name(*name)
+                .marker(Marker::Braille)
+                .graph_type(GraphType::Line)
+                .style(Style::new().fg(*color))
+                .data(d)
+        })
+        .collect();
+    let c = Chart::new(datasets)
+        .block(Block::bordered().title(format!(" {title} ")))
+        .x_axis(Axis::default().bounds([t_end - HISTORY_S, t_end]))
+        .y_axis(
+            Axis::default()
+                .bounds([lo, hi])
+                .labels([Span::raw(format!("{lo:.2}")), Span::raw(format!("{hi:.2} {unit}"))]),
+        );
+    f.render_widget(c, area);
+}
+
+fn draw_charts(f: &mut Frame, app: &App, area: Rect) {
+    let [row1, row2] = Layout::vertical([Constraint::Percentage(50), Constraint::Percentage(50)]).areas(area);
+    let [a, b] = Layout::horizontal([Constraint::Percentage(50), Constraint::Percentage(50)]).areas(row1);
+    let [c, d] = Layout::horizontal([Constraint::Percentage(50), Constraint::Percentage(50)]).areas(row2);
+    let t_end = (app.seq as f64 * app.period_s).max(HISTORY_S);
+    let h = &app.history;
+    chart(
+        f,
+        a,
+        "force: F_des (cyan), F (yellow)",
+        "mNm",
+        &[("F_des", Color::Cyan, points(&h.f_des, 1e3)), ("F", Color::Yellow, points(&h.f_meas, 1e3))],
+        t_end,
+    );
+    chart(
+        f,
+        b,
+        "d1^ (magenta), d2^ (green)",
+        "mNm",
+        &[("d1", Color::Magenta, points(&h.d1, 1e3)), ("d2", Color::Green, points(&h.d2, 1e3))],
+        t_end,
+    );
+    chart(f, c, "control torque u", "mNm", &[("u", Color::LightRed, points(&h.u, 1e3))], t_end);
+    chart(f, d, "flat output y", "mrad", &[("y", Color::LightBlue, points(&h.y, 1e3))], t_end);
+}
+
+fn draw_params(f: &mut Frame, app: &App, area: Rect) {
+    let p = &app.params;
+    let g_effect = app.bandwidth_in_effect_rad_s.map_or("-".into(), |g| format!("{g:.0}"));
+    let mut lines = vec![
+        Line::from(format!("DOb g {:.0} rad/s (in effect {g_effect}) [Up/Down g]", p.dob_bandwidth_rad_s)),
+        Line::from(format!("poles {:?} [p]", p.poles_rad_s.map(|v| v.round() as i64))),
+        Line::from(format!(
+            "controller {} [c]  scenario {} [s]",
+            controller_name(p.controller),
+            ScenarioName::ALL.get(app.scenario).map_or("?", |s| s.name())
+        )),
+    ];
+    match &app.typing {
+        Some(Typing::Bandwidth(t)) => {
+            lines.push(Line::styled(format!("g = {t}_  (Enter/Esc)"), Style::new().fg(Color::Cyan)))
+        }
+        Some(Typing::Poles(t)) => {
+            lines.push(Line::styled(format!("poles = {t}_  (Enter/Esc)"), Style::new().fg(Color::Cyan)))
+        }
+        None => match (&app.pending, &app.outcome) {
+            (Some(pe), _) => lines.push(Line::styled(format!("pending: {}", pe.what), Style::new().fg(Color::Yellow))),
+            (None, Some(Ok(m))) => lines.push(Line::styled(m.clone(), Style::new().fg(Color::Green))),
+            (None, Some(Err(m))) => lines.push(Line::styled(m.clone(), Style::new().fg(Color::Red))),
+            (None, None) => lines.push(Line::from("? for keys")),
+        },
+    }
+    let w = Paragraph::new(lines).wrap(Wrap { trim: true }).block(Block::bordered().title(" parameters "));
+    f.render_widget(w, area);
+}
+
+fn draw_log(f: &mut Frame, app: &App, area: Rect) {
+    let room = area.height.saturating_sub(2) as usize;
+    let lines: Vec<Line> = app.log.iter().rev().take(room).rev().map(|l| Line::from(l.as_str())).collect();
+    let w = Paragraph::new(lines).block(Block::bordered().title(" events "));
+    f.render_widget(w, area);
+}
+
+fn draw_help(f: &mut Frame) {
+    let area = f.area();
+    let h = (HELP.len() as u16 + 2).min(area.height);
+    let w = 76.min(area.width);
+    let r = Rect { x: area.x + (area.width - w) / 2, y: area.y + (area.height - h) / 2, width: w, height: h };
+    let lines: Vec<Line> = HELP
+        .iter()
+        .map(|(k, what)| {
+            Line::from(vec![
+                Span::styled(format!("{k:14}"), Style::new().add_modifier(Modifier::BOLD)),
+                Span::raw(*what),
+            ])
+        })
+        .collect();
+    f.render_widget(Clear, r);
+    f.render_widget(Paragraph::new(lines).block(Block::bordered().title(" keys ")), r);
+}
+
+#[cfg(test)]
+mod tests {
+    use ratatui::backend::TestBackend;
+    use ratatui::Terminal;
+    use sea_core::msg::{CommandMsg, EstimateMsg, SafetyMsg, StateMsg, StatusMsg, Text};
+    use sea_core::Config;
+
+    use super::*;
+
+    /// A dashboard fed with fixed, synthetic data.
+    fn fixed_app() -> App {
+        let c = Config::default();
+        let mut app = App::new("demo", &c);
+        app.now_ns = 10_000_000_000;
+        for (i, role) in [Role::DriveIo, Role::Observer, Role::Controller, Role::Supervisor].into_iter().enumerate() {
+            for k in 0..2u64 {
+                app.on_status(&StatusMsg {
+                    role: role as u32,
+                    pid: 100 + i as u32,
+                    t_ns: app.now_ns - 200_000_000 + k * 100_000_000,
+                    cycles: 19_600 + k * 200,
+                    misses: i as u64,
+                    latency_ns: [20_000, 40_000 + 10_000 * i as u64, 90_000, 120_000],
+                    cpu_ns: 0,
+                });
+            }
+        }
+        for k in 0..8000u64 {
+            let t = k as f64 * c.timing.sample_period_s;
+            let f = 0.007 + 0.003 * (2.0 * std::f64::consts::PI * t).sin();
+            let q2 = 0.01;
+            app.on_state(&StateMsg {
+                seq: k,
+                x: [q2 + f / c.nominal.k_nm_per_rad, 0.0, q2, 0.0],
+                ..Default::default()
+            });
+            let mut dis = [0.0; 4];
+            dis[3] = f / c.nominal.m2_kgm2;
+            app.on_estimate(&EstimateMsg { seq: k, valid: 1, dis, bandwidth_rad_s: 500.0, ..Default::default() });
+            app.on_command(&CommandMsg {
+                seq: k,
+                u_nm: f * 1.1,
+                y_rad: q2,
+                f_des: [f, 0.0, 0.0],
+                ..Default::default()
+            });
+        }
+        app.on_safety(&SafetyMsg { seq: 7999, enable: 1, text: Text::new(""), ..Default::default() });
+        app.event("torque enabled");
+        app.event("sent: g = 594 rad/s");
+        app.event("g = 594 rad/s: applied at cycle 7001");
+        app
+    }
+
+    fn render(app: &App, w: u16, h: u16) -> Terminal<TestBackend> {
+        let mut t = Terminal::new(TestBackend::new(w, h)).unwrap();
+        t.draw(|f| draw(f, app)).unwrap();
+        t
+    }
+
+    #[test]
+    fn main_screen_matches_the_reviewed_snapshot() {
+        let t = render(&fixed_app(), 80, 24);
+        insta::assert_snapshot!(t.backend());
+    }
+
+    #[test]
+    fn a_refused_typed_value_is_on_screen() {
+        let mut app = fixed_app();
+        for k in ['g', '0'] {
+            app.on_key(crossterm::event::KeyEvent::from(crossterm::event::KeyCode::Char(k)));
+        }
+        app.on_key(crossterm::event::KeyEvent::from(crossterm::event::KeyCode::Enter));
+        let screen = format!("{}", render(&app, 80, 24).backend());
+        assert!(screen.contains("refused: 0 rad/s is out of range"), "{screen}");
+    }
+
+    #[test]
+    fn a_trip_and_the_help_show_and_bigger_terminals_work() {
+        let mut app = fixed_app();
+        app.on_safety(&SafetyMsg {
+            seq: 8000,
+            enable: 0,
+            trip_code: 9,
+            trip_seq: 8000,
+            text: Text::new("operator e-stop"),
+            ..Default::default()
+        });
+        app.help = true;
+        let screen = format!("{}", render(&app, 120, 40).backend());
+        assert!(screen.contains("E-STOP"), "help shown");
+        app.help = false;
+        let screen = format!("{}", render(&app, 120, 40).backend());
+        assert!(screen.contains("TRIPPED (code 9)") && screen.contains("operator e-stop"), "{screen}");
+    }
+}
