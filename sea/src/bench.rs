@@ -26,6 +26,46 @@ pub struct CoreBench {
     pub batches: usize,
 }
 
+/// Result of `sea bench dashboard`.
+#[derive(Debug, Serialize)]
+pub struct DashboardBench {
+    /// Terminal size, columns x rows.
+    pub size: (u16, u16),
+    /// Median time to fold one frame's messages in and draw it (4 s of history), ms.
+    pub frame_ms: f64,
+    /// Slowest frame, ms.
+    pub max_frame_ms: f64,
+    /// Frames per second one core could draw at the median.
+    pub fps_possible: f64,
+}
+
+/// Time the dashboard's frame: one frame's worth of messages (2 kHz / 30 fps)
+/// folded into the demo state, then a full draw into an off-screen terminal.
+pub fn dashboard(cols: u16, rows: u16, frames: usize) -> anyhow::Result<DashboardBench> {
+    use ratatui::backend::TestBackend;
+    use sea_core::msg::{CommandMsg, EstimateMsg, StateMsg};
+    let mut app = tui::demo::app();
+    let mut terminal = ratatui::Terminal::new(TestBackend::new(cols, rows))?;
+    let per_frame = 2000 / tui::run::FPS;
+    let mut seq = app.seq + 1;
+    let mut times = Vec::with_capacity(frames);
+    for _ in 0..frames {
+        let start = Instant::now();
+        for _ in 0..per_frame {
+            let f = 0.007 + 0.003 * (seq as f64 * 0.0005 * std::f64::consts::TAU).sin();
+            app.on_state(&StateMsg { seq, x: [0.01 + f / 0.14, 0.0, 0.01, 0.0], ..Default::default() });
+            app.on_estimate(&EstimateMsg { seq, valid: 1, bandwidth_rad_s: 500.0, ..Default::default() });
+            app.on_command(&CommandMsg { seq, u_nm: f, f_des: [f, 0.0, 0.0], ..Default::default() });
+            seq += 1;
+        }
+        terminal.draw(|f| tui::ui::draw(f, &app))?;
+        times.push(start.elapsed().as_secs_f64() * 1e3);
+    }
+    let max = times.iter().copied().fold(0.0, f64::max);
+    let median = median(times);
+    Ok(DashboardBench { size: (cols, rows), frame_ms: median, max_frame_ms: max, fps_possible: 1e3 / median })
+}
+
 /// Result of `sea bench sim`.
 #[derive(Debug, Serialize)]
 pub struct SimBench {

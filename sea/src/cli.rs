@@ -207,6 +207,15 @@ pub enum BenchKind {
         #[command(flatten)]
         config: ConfigArgs,
     },
+    /// The dashboard's frame time (messages folded in + full draw, off screen).
+    Dashboard {
+        /// Terminal columns.
+        #[arg(long, default_value_t = 120)]
+        cols: u16,
+        /// Terminal rows.
+        #[arg(long, default_value_t = 40)]
+        rows: u16,
+    },
     /// The whole in-process closed loop with plant substeps: real-time factor.
     Sim {
         /// Loop settings (scenario, substeps, ...).
@@ -660,6 +669,17 @@ fn bench(args: &BenchArgs) -> anyhow::Result<()> {
                         println!("{:10} trips between kills (reset before the next): {:?}", "", r.trips_between_kills);
                     }
                 }
+            }
+        }
+        BenchKind::Dashboard { cols, rows } => {
+            let b = crate::bench::dashboard(*cols, *rows, 300)?;
+            if args.json {
+                println!("{}", serde_json::to_string(&b)?);
+            } else {
+                println!(
+                    "machine: {cpu}; dashboard {}x{}: {:.2} ms per frame (median of 300, max {:.2}): {:.0} fps possible on one core (it runs at {})",
+                    b.size.0, b.size.1, b.frame_ms, b.max_frame_ms, b.fps_possible, tui::run::FPS
+                );
             }
         }
         BenchKind::Sim { run } => {

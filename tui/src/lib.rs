@@ -6,6 +6,7 @@
 //! the oldest for a slow reader; no publisher ever waits for it).
 
 pub mod app;
+pub mod demo;
 pub mod input;
 pub mod run;
 pub mod ui;
