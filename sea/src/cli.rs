@@ -540,6 +540,10 @@ fn export(args: &ExportArgs) -> anyhow::Result<()> {
             s.latency_ns[3] as f64 / 1e3
         );
     }
+    let [normal, held, safe, disabled] = ex.periods;
+    eprintln!(
+        "drive-io periods: {normal} normal, {held} on the held command, {safe} in the safe state ({disabled} without a fresh enable)"
+    );
     let file = std::fs::File::create(&args.csv).with_context(|| format!("creating {}", args.csv.display()))?;
     crate::trace::write_csv(std::io::BufWriter::new(file), &ex.samples)?;
     println!(

@@ -20,6 +20,8 @@ pub struct Exported {
     pub missing_by_kind: [u64; 3],
     /// The config from the header.
     pub config: Config,
+    /// How drive-io ended its periods: [normal, on the held command, safe state, of those without a fresh enable].
+    pub periods: [u64; 4],
 }
 
 /// A record's cycle messages by `seq` (the newest wins for a repeated seq).
@@ -80,7 +82,20 @@ pub fn export(record: &Record) -> anyhow::Result<Exported> {
             _ => missing.push(k),
         }
     }
-    Ok(Exported { samples, missing, missing_by_kind, config })
+    let mut periods = [0u64; 4];
+    for st in states.values().skip(1) {
+        use sea_core::msg::{STATE_FLAG_DISABLED, STATE_FLAG_FALLBACK, STATE_FLAG_SAFE};
+        let i = if st.flags & STATE_FLAG_SAFE != 0 {
+            2
+        } else if st.flags & STATE_FLAG_FALLBACK != 0 {
+            1
+        } else {
+            0
+        };
+        periods[i] += 1;
+        periods[3] += u64::from(st.flags & STATE_FLAG_DISABLED != 0);
+    }
+    Ok(Exported { samples, missing, missing_by_kind, config, periods })
 }
 
 /// The last status each process published in the record, in role order.
