@@ -19,9 +19,17 @@ fn serial() -> std::sync::MutexGuard<'static, ()> {
     SERIAL.lock().unwrap_or_else(|e| e.into_inner())
 }
 
+/// The process binaries next to the test's deps dir, built first if missing
+/// (a clean `cargo test --workspace` builds only the binaries of packages
+/// with integration tests), so no test's bounded wait includes a build.
 fn bin_dir() -> PathBuf {
-    let exe = std::env::current_exe().expect("test exe");
-    exe.parent().and_then(Path::parent).expect("target dir").to_path_buf()
+    static DIR: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
+    DIR.get_or_init(|| {
+        let exe = std::env::current_exe().expect("test exe");
+        let dir = exe.parent().and_then(Path::parent).expect("target dir").to_path_buf();
+        sea::up::binaries(Some(&dir)).expect("process binaries")
+    })
+    .clone()
 }
 
 fn session(name: &str) -> Session {
