@@ -101,6 +101,8 @@ pub fn binaries(explicit: Option<&Path>) -> anyhow::Result<PathBuf> {
                 "controller",
                 "-p",
                 "supervisor",
+                "-p",
+                "tui",
             ]);
             if release {
                 cmd.arg("--release");
