@@ -93,7 +93,7 @@ fn lockstep_stack_reproduces_the_in_process_trace_bit_for_bit() {
 }
 
 #[test]
-#[ignore = "open in issue 3: on the shared 2-vCPU VM a few cycles per minute still lose their command in the record; run with --ignored"]
+#[ignore = "open in issue 3: on the shared 2-vCPU VM late supervisor heartbeats drop torque for a few periods per 15 s (8x the in-process error); run with --ignored"]
 fn a_60_s_realtime_run_exits_cleanly_with_a_complete_record_and_tracks_like_the_harness() {
     let _one_at_a_time = serial();
     let dir = tempfile::tempdir().unwrap();
