@@ -3,6 +3,7 @@
 //! comes with the multi-process stack.
 
 pub mod cia402;
+pub mod esc;
 pub mod plant;
 pub mod process;
 pub mod sensing;
