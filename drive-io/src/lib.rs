@@ -4,6 +4,7 @@
 
 pub mod cia402;
 pub mod esc;
+pub mod esc_device;
 pub mod plant;
 pub mod process;
 pub mod sensing;

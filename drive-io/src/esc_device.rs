@@ -1,0 +1,371 @@
+//! The register behaviour of the software EtherCAT device on top of the
+//! datagram engine ([`crate::esc`]): the SII EEPROM (its content built from
+//! a [`DeviceIdentity`], read through registers 0x0502-0x050F) and the AL
+//! state machine (control 0x0120, status 0x0130, status code 0x0134), with the
+//! sync-manager checks a transition needs. Pure. Layouts as in
+//! `docs/ethercrab-init-notes.md` (section 2.4 and 4).
+
+use crate::esc::Registers;
+
+/// AL control register.
+pub const REG_AL_CONTROL: u16 = 0x0120;
+/// AL status register.
+pub const REG_AL_STATUS: u16 = 0x0130;
+/// AL status code register.
+pub const REG_AL_STATUS_CODE: u16 = 0x0134;
+/// SII control/status register.
+pub const REG_SII_CONTROL: u16 = 0x0502;
+/// SII address register (word address, 32 bit).
+pub const REG_SII_ADDRESS: u16 = 0x0504;
+/// SII data register (4 bytes read per command).
+pub const REG_SII_DATA: u16 = 0x0508;
+/// First sync-manager register block (8 bytes each).
+pub const REG_SM0: u16 = 0x0800;
+
+/// AL states (low nibble of 0x0120/0x0130).
+pub mod al {
+    /// Init.
+    pub const INIT: u8 = 1;
+    /// Pre-operational (mailbox).
+    pub const PRE_OP: u8 = 2;
+    /// Safe-operational (inputs).
+    pub const SAFE_OP: u8 = 4;
+    /// Operational (inputs and outputs).
+    pub const OP: u8 = 8;
+    /// Error indicator / acknowledge bit.
+    pub const ERROR: u8 = 0x10;
+    /// Status code: invalid requested state change.
+    pub const CODE_INVALID_CHANGE: u16 = 0x0011;
+    /// Status code: invalid mailbox configuration.
+    pub const CODE_INVALID_MAILBOX: u16 = 0x0016;
+    /// Status code: invalid output/input sync-manager configuration.
+    pub const CODE_INVALID_PD_SM: u16 = 0x001D;
+}
+
+/// Who the device says it is, and its mailbox and process-data layout.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct DeviceIdentity {
+    /// Vendor ID.
+    pub vendor_id: u32,
+    /// Product code.
+    pub product_code: u32,
+    /// Revision.
+    pub revision: u32,
+    /// Serial number.
+    pub serial: u32,
+    /// Device name (at most 64 bytes).
+    pub name: String,
+    /// Receive (master → device) mailbox: start address and size, bytes.
+    pub mailbox_out: (u16, u16),
+    /// Send (device → master) mailbox: start address and size, bytes.
+    pub mailbox_in: (u16, u16),
+    /// Output process data (RxPDO, SM2) start address.
+    pub outputs_at: u16,
+    /// Input process data (TxPDO, SM3) start address.
+    pub inputs_at: u16,
+}
+
+impl Default for DeviceIdentity {
+    fn default() -> Self {
+        Self {
+            vendor_id: 0x0000_0ACE,
+            product_code: 0x5EA0_0402,
+            revision: 1,
+            serial: 1,
+            name: "sea software CiA 402 drive".into(),
+            mailbox_out: (0x1000, 128),
+            mailbox_in: (0x1080, 128),
+            outputs_at: 0x1100,
+            inputs_at: 0x1180,
+        }
+    }
+}
+
+/// SII category types.
+mod category {
+    pub const STRINGS: u16 = 10;
+    pub const GENERAL: u16 = 30;
+    pub const FMMU: u16 = 40;
+    pub const SYNC_MANAGER: u16 = 41;
+    pub const END: u16 = 0xFFFF;
+}
+
+/// The SII EEPROM image (words) of `id`: identity words, mailbox
+/// configuration, and the Strings, General, FMMU and SyncManager categories.
+pub fn sii_image(id: &DeviceIdentity) -> Vec<u16> {
+    let mut w = vec![0u16; 0x40];
+    let put32 = |w: &mut Vec<u16>, at: usize, v: u32| {
+        w[at] = v as u16;
+        w[at + 1] = (v >> 16) as u16;
+    };
+    put32(&mut w, 0x08, id.vendor_id);
+    put32(&mut w, 0x0A, id.product_code);
+    put32(&mut w, 0x0C, id.revision);
+    put32(&mut w, 0x0E, id.serial);
+    w[0x18] = id.mailbox_out.0;
+    w[0x19] = id.mailbox_out.1;
+    w[0x1A] = id.mailbox_in.0;
+    w[0x1B] = id.mailbox_in.1;
+    w[0x1C] = 0x0004; // mailbox protocols: CoE
+    w[0x3E] = 0x0007; // EEPROM size: (7 + 1) kbit
+    w[0x3F] = 0x0001; // version
+    let push_category = |w: &mut Vec<u16>, kind: u16, bytes: &[u8]| {
+        let mut b = bytes.to_vec();
+        if b.len() % 2 == 1 {
+            b.push(0);
+        }
+        w.push(kind);
+        w.push((b.len() / 2) as u16);
+        w.extend(b.chunks(2).map(|c| u16::from_le_bytes([c[0], c[1]])));
+    };
+    // Strings: count, then length-prefixed strings; string 1 is the name.
+    let name = &id.name.as_bytes()[..id.name.len().min(64)];
+    let mut strings = vec![1u8, name.len() as u8];
+    strings.extend_from_slice(name);
+    push_category(&mut w, category::STRINGS, &strings);
+    // General: 9+ words; byte 2 = name string index, byte 5 = CoE details (SDO + SDO info + PDO assign + config).
+    let mut general = [0u8; 32];
+    general[2] = 1;
+    general[3] = 1;
+    general[5] = 0x0F;
+    push_category(&mut w, category::GENERAL, &general);
+    // FMMU: 0 outputs, 1 inputs, 2 SM status (mailbox), 3 unused.
+    push_category(&mut w, category::FMMU, &[1, 2, 3, 0xFF]);
+    // SyncManagers: start, length, control, status, enable, usage.
+    let sm = |start: u16, len: u16, control: u8, usage: u8| {
+        let mut e = [0u8; 8];
+        e[0..2].copy_from_slice(&start.to_le_bytes());
+        e[2..4].copy_from_slice(&len.to_le_bytes());
+        e[4] = control;
+        e[6] = 0x01;
+        e[7] = usage;
+        e
+    };
+    let mut sms = Vec::new();
+    sms.extend_from_slice(&sm(id.mailbox_out.0, id.mailbox_out.1, 0x26, 1));
+    sms.extend_from_slice(&sm(id.mailbox_in.0, id.mailbox_in.1, 0x22, 2));
+    sms.extend_from_slice(&sm(id.outputs_at, 0, 0x64, 3));
+    sms.extend_from_slice(&sm(id.inputs_at, 0, 0x20, 4));
+    push_category(&mut w, category::SYNC_MANAGER, &sms);
+    w.push(category::END);
+    w.push(0);
+    w
+}
+
+/// One sync manager as the master configured it (register block 0x0800 + 8 n).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct SyncManager {
+    start: u16,
+    len: u16,
+    enabled: bool,
+}
+
+fn sync_manager(mem: &[u8], n: usize) -> SyncManager {
+    let b = REG_SM0 as usize + 8 * n;
+    SyncManager {
+        start: u16::from_le_bytes([mem[b], mem[b + 1]]),
+        len: u16::from_le_bytes([mem[b + 2], mem[b + 3]]),
+        enabled: mem[b + 6] & 0x01 != 0,
+    }
+}
+
+/// The device behaviour behind the registers: SII and AL state machine.
+#[derive(Debug, Clone)]
+pub struct DeviceRegisters {
+    sii: Vec<u16>,
+    identity: DeviceIdentity,
+    /// Process-data sizes the device expects (outputs, inputs), bytes.
+    pd_sizes: (u16, u16),
+}
+
+impl DeviceRegisters {
+    /// A device with identity `id` exchanging `outputs` and `inputs` bytes of process data.
+    pub fn new(id: DeviceIdentity, outputs: u16, inputs: u16) -> Self {
+        Self { sii: sii_image(&id), identity: id, pd_sizes: (outputs, inputs) }
+    }
+
+    /// Set the power-up register values into `mem` (ESC type, counts, AL state Init, link on port 0).
+    pub fn power_up(&self, mem: &mut [u8]) {
+        mem[0x0000] = 0x11; // ESC type
+        mem[0x0004] = 8; // FMMUs
+        mem[0x0005] = 8; // sync managers
+        mem[0x0006] = 60; // process RAM, KiB
+        mem[0x0110] = 0x10; // DL status: link on port 0
+        mem[REG_AL_STATUS as usize] = al::INIT;
+    }
+
+    /// The current AL state (low nibble of the status).
+    pub fn al_state(mem: &[u8]) -> u8 {
+        mem[REG_AL_STATUS as usize] & 0x0F
+    }
+
+    fn set_status(mem: &mut [u8], state: u8, error: Option<u16>) {
+        let code = error.unwrap_or(0);
+        mem[REG_AL_STATUS as usize] = state | if error.is_some() { al::ERROR } else { 0 };
+        mem[REG_AL_STATUS_CODE as usize..REG_AL_STATUS_CODE as usize + 2].copy_from_slice(&code.to_le_bytes());
+    }
+
+    /// Why the device refuses to go from `from` to `to`, if it does: one
+    /// step up at a time (down is always allowed), the mailbox sync managers
+    /// for Pre-Op and above, the process-data ones for Safe-Op and above.
+    fn refuse(&self, mem: &[u8], from: u8, to: u8) -> Option<u16> {
+        let order = |s: u8| [al::INIT, al::PRE_OP, al::SAFE_OP, al::OP].iter().position(|x| *x == s);
+        let (Some(f), Some(t)) = (order(from), order(to)) else { return Some(al::CODE_INVALID_CHANGE) };
+        if t <= f {
+            return None;
+        }
+        if t > f + 1 {
+            return Some(al::CODE_INVALID_CHANGE);
+        }
+        let id = &self.identity;
+        let (out, inp) = (sync_manager(mem, 0), sync_manager(mem, 1));
+        if !(out.enabled && inp.enabled && out.start == id.mailbox_out.0 && inp.start == id.mailbox_in.0) {
+            return Some(al::CODE_INVALID_MAILBOX);
+        }
+        if t >= 2 {
+            let (o, i) = (sync_manager(mem, 2), sync_manager(mem, 3));
+            let (no, ni) = self.pd_sizes;
+            let ok = |sm: SyncManager, n: u16, at: u16| n == 0 || (sm.enabled && sm.len == n && sm.start == at);
+            if !(ok(o, no, id.outputs_at) && ok(i, ni, id.inputs_at)) {
+                return Some(al::CODE_INVALID_PD_SM);
+            }
+        }
+        None
+    }
+}
+
+fn touches(addr: u16, len: u16, reg: u16) -> bool {
+    (addr..addr.saturating_add(len)).contains(&reg)
+}
+
+impl Registers for DeviceRegisters {
+    fn before_read(&mut self, _mem: &mut [u8], _addr: u16, _len: u16) {}
+
+    fn after_write(&mut self, mem: &mut [u8], addr: u16, len: u16) {
+        if touches(addr, len, REG_AL_CONTROL) {
+            let control = mem[REG_AL_CONTROL as usize];
+            let requested = control & 0x0F;
+            let current = Self::al_state(mem);
+            let in_error = mem[REG_AL_STATUS as usize] & al::ERROR != 0;
+            if in_error && control & al::ERROR == 0 && requested > current {
+                // An error must be acknowledged before going up again.
+                return;
+            }
+            match self.refuse(mem, current, requested) {
+                Some(code) => Self::set_status(mem, current, Some(code)),
+                None => Self::set_status(mem, requested, None),
+            }
+        }
+        if touches(addr, len, REG_SII_CONTROL + 1) {
+            let control = u16::from_le_bytes([mem[REG_SII_CONTROL as usize], mem[REG_SII_CONTROL as usize + 1]]);
+            if control & 0x0100 != 0 {
+                // Read: four bytes from the word address, done at once (never busy).
+                let a = REG_SII_ADDRESS as usize;
+                let word = u32::from_le_bytes([mem[a], mem[a + 1], mem[a + 2], mem[a + 3]]) as usize;
+                for i in 0..2 {
+                    let v = self.sii.get(word + i).copied().unwrap_or(0xFFFF);
+                    let d = REG_SII_DATA as usize + 2 * i;
+                    mem[d..d + 2].copy_from_slice(&v.to_le_bytes());
+                }
+            }
+            // Command done: clear the command, busy and error bits; 4-byte reads.
+            let status = control & 0x00BF & !0x0700;
+            mem[REG_SII_CONTROL as usize..REG_SII_CONTROL as usize + 2].copy_from_slice(&status.to_le_bytes());
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::esc::Esc;
+
+    fn device(outputs: u16, inputs: u16) -> (Esc, DeviceRegisters) {
+        let regs = DeviceRegisters::new(DeviceIdentity::default(), outputs, inputs);
+        let mut esc = Esc::new();
+        regs.power_up(esc.memory_mut());
+        (esc, regs)
+    }
+
+    fn write(d: &mut (Esc, DeviceRegisters), addr: u16, bytes: &[u8]) {
+        let (esc, regs) = d;
+        esc.memory_mut()[addr as usize..addr as usize + bytes.len()].copy_from_slice(bytes);
+        regs.after_write(esc.memory_mut(), addr, bytes.len() as u16);
+    }
+
+    fn sii_read(d: &mut (Esc, DeviceRegisters), word: u32) -> [u16; 2] {
+        let mut req = vec![0x00, 0x01];
+        req.extend_from_slice(&word.to_le_bytes());
+        write(d, REG_SII_CONTROL, &req);
+        let m = d.0.memory();
+        assert_eq!(u16::from_le_bytes([m[0x502], m[0x503]]) & 0x8000, 0, "never busy");
+        [u16::from_le_bytes([m[0x508], m[0x509]]), u16::from_le_bytes([m[0x50A], m[0x50B]])]
+    }
+
+    #[test]
+    fn the_sii_image_holds_the_identity_and_well_formed_categories() {
+        let id = DeviceIdentity::default();
+        let w = sii_image(&id);
+        assert_eq!((w[0x08] as u32) | (w[0x09] as u32) << 16, id.vendor_id);
+        assert_eq!((w[0x0A] as u32) | (w[0x0B] as u32) << 16, id.product_code);
+        assert_eq!(w[0x1C], 4, "CoE");
+        // Walk the categories the way a master does.
+        let mut at = 0x40;
+        let mut seen = Vec::new();
+        while w[at] != 0xFFFF {
+            seen.push((w[at], w[at + 1]));
+            at += 2 + w[at + 1] as usize;
+        }
+        let kinds: Vec<u16> = seen.iter().map(|(k, _)| *k).collect();
+        assert_eq!(kinds, vec![10, 30, 40, 41]);
+        assert!(seen.iter().find(|(k, _)| *k == 30).unwrap().1 >= 9, "General has at least 9 words");
+        assert_eq!(seen.iter().find(|(k, _)| *k == 41).unwrap().1, 16, "four 8-byte SM entries");
+    }
+
+    #[test]
+    fn the_sii_is_read_through_the_registers() {
+        let mut d = device(8, 16);
+        let id = DeviceIdentity::default();
+        assert_eq!(sii_read(&mut d, 0x08), [id.vendor_id as u16, (id.vendor_id >> 16) as u16]);
+        assert_eq!(sii_read(&mut d, 0x18), [0x1000, 128]);
+        assert_eq!(sii_read(&mut d, 0x7FFF), [0xFFFF, 0xFFFF], "beyond the image: erased");
+    }
+
+    fn set_sm(d: &mut (Esc, DeviceRegisters), n: u16, start: u16, len: u16) {
+        let mut b = [0u8; 8];
+        b[0..2].copy_from_slice(&start.to_le_bytes());
+        b[2..4].copy_from_slice(&len.to_le_bytes());
+        b[6] = 1;
+        write(d, REG_SM0 + 8 * n, &b);
+    }
+
+    fn request(d: &mut (Esc, DeviceRegisters), state: u8) -> (u8, u16) {
+        write(d, REG_AL_CONTROL, &[state, 0]);
+        let m = d.0.memory();
+        (m[0x130], u16::from_le_bytes([m[0x134], m[0x135]]))
+    }
+
+    #[test]
+    fn the_al_state_machine_checks_the_sync_managers_on_the_way_up() {
+        let mut d = device(8, 16);
+        assert_eq!(DeviceRegisters::al_state(d.0.memory()), al::INIT);
+        // No mailbox configured: Pre-Op refused with the mailbox code and the error bit.
+        assert_eq!(request(&mut d, al::PRE_OP), (al::INIT | al::ERROR, al::CODE_INVALID_MAILBOX));
+        set_sm(&mut d, 0, 0x1000, 128);
+        set_sm(&mut d, 1, 0x1080, 128);
+        // Still in error until acknowledged.
+        assert_eq!(request(&mut d, al::PRE_OP).0, al::INIT | al::ERROR);
+        assert_eq!(request(&mut d, al::PRE_OP | al::ERROR), (al::PRE_OP, 0));
+        // Skipping Safe-Op is refused.
+        assert_eq!(request(&mut d, al::OP).1, al::CODE_INVALID_CHANGE);
+        request(&mut d, al::PRE_OP | al::ERROR);
+        // Process-data sync managers must match the sizes.
+        assert_eq!(request(&mut d, al::SAFE_OP | al::ERROR).1, al::CODE_INVALID_PD_SM);
+        set_sm(&mut d, 2, 0x1100, 8);
+        set_sm(&mut d, 3, 0x1180, 16);
+        assert_eq!(request(&mut d, al::SAFE_OP | al::ERROR), (al::SAFE_OP, 0));
+        assert_eq!(request(&mut d, al::OP), (al::OP, 0));
+        // Down is always allowed.
+        assert_eq!(request(&mut d, al::INIT), (al::INIT, 0));
+    }
+}
