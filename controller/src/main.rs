@@ -13,9 +13,5 @@ struct Cli {
 
 fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
-    let result = cli
-        .common
-        .setup(Role::Controller)
-        .and_then(|setup| controller::process::run(&setup, &cli.common.prefix, cli.common.clock));
-    sea_ipc::process::exit(Role::Controller, result)
+    cli.common.main(Role::Controller, |setup| controller::process::run(setup, &cli.common.prefix, cli.common.clock))
 }

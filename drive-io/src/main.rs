@@ -16,9 +16,6 @@ struct Cli {
 
 fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
-    let result = cli
-        .common
-        .setup(Role::DriveIo)
-        .and_then(|setup| drive_io::process::run(&setup, &cli.common.prefix, cli.common.clock, cli.cycles));
-    sea_ipc::process::exit(Role::DriveIo, result)
+    cli.common
+        .main(Role::DriveIo, |setup| drive_io::process::run(setup, &cli.common.prefix, cli.common.clock, cli.cycles))
 }

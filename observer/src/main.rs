@@ -13,9 +13,5 @@ struct Cli {
 
 fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
-    let result = cli
-        .common
-        .setup(Role::Observer)
-        .and_then(|setup| observer::process::run(&setup, &cli.common.prefix, cli.common.clock));
-    sea_ipc::process::exit(Role::Observer, result)
+    cli.common.main(Role::Observer, |setup| observer::process::run(setup, &cli.common.prefix, cli.common.clock))
 }

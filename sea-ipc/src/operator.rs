@@ -23,6 +23,21 @@ pub enum Answer<T> {
     Refused(String),
 }
 
+/// Call `f` until it gives Some, every millisecond, for at most `timeout`
+/// (at least once); None if it never did.
+pub fn poll<T>(timeout: Duration, mut f: impl FnMut() -> anyhow::Result<Option<T>>) -> anyhow::Result<Option<T>> {
+    let end = Instant::now() + timeout;
+    loop {
+        if let Some(v) = f()? {
+            return Ok(Some(v));
+        }
+        if Instant::now() >= end {
+            return Ok(None);
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+}
+
 /// A connection to stack `prefix` as an operator.
 pub struct Operator {
     _stack: Stack,
@@ -63,40 +78,38 @@ impl Operator {
 
     /// The newest heartbeat, waiting up to `timeout` for one.
     pub fn safety(&self, timeout: Duration) -> anyhow::Result<Option<SafetyMsg>> {
-        let until = Instant::now() + timeout;
-        let mut newest = None;
-        loop {
-            if let Some(h) = self.safety.latest()? {
-                newest = Some(h);
-            }
-            if newest.is_some() || Instant::now() >= until {
-                return Ok(newest);
-            }
-            std::thread::sleep(Duration::from_millis(1));
-        }
+        poll(timeout, || Ok(self.safety.latest()?))
     }
 
     /// The newest state, waiting up to `timeout` for one.
     pub fn state(&self, timeout: Duration) -> anyhow::Result<Option<StateMsg>> {
-        let until = Instant::now() + timeout;
-        loop {
-            if let Some(s) = self.state.latest()? {
-                return Ok(Some(s));
-            }
-            if Instant::now() >= until {
-                return Ok(None);
-            }
-            std::thread::sleep(Duration::from_millis(1));
-        }
+        poll(timeout, || Ok(self.state.latest()?))
     }
 
     /// The newest status of `role` (its pid, counts), if one arrived.
     pub fn status_of(&mut self, role: Role) -> anyhow::Result<Option<StatusMsg>> {
-        while let Some(s) = self.status.try_next()? {
+        while self.next_status()?.is_some() {}
+        Ok(self.statuses.iter().find(|s| s.role == role as u32).copied())
+    }
+
+    /// The next status received, if any (also kept for [`Operator::status_of`]).
+    pub fn next_status(&mut self) -> anyhow::Result<Option<StatusMsg>> {
+        let next = self.status.try_next()?;
+        if let Some(s) = next {
             self.statuses.retain(|o| o.role != s.role);
             self.statuses.push(s);
         }
-        Ok(self.statuses.iter().find(|s| s.role == role as u32).copied())
+        Ok(next)
+    }
+
+    /// The next answer received, if any (for a caller that matches answers itself, like the dashboard).
+    pub fn next_ack(&self) -> anyhow::Result<Option<AckMsg>> {
+        Ok(self.ack.try_next()?)
+    }
+
+    /// The next heartbeat received, if any.
+    pub fn next_safety(&self) -> anyhow::Result<Option<SafetyMsg>> {
+        Ok(self.safety.try_next()?)
     }
 
     /// Send e-stop or reset without waiting; returns the request id.
@@ -125,20 +138,22 @@ impl Operator {
     /// Send e-stop or reset and wait for the supervisor's answer.
     pub fn request(&mut self, action: OperatorAction, timeout: Duration) -> anyhow::Result<Answer<SafetyMsg>> {
         let id = self.send_operator(action)?;
-        let until = Instant::now() + timeout;
-        while Instant::now() < until {
+        let answer = poll(timeout, || {
             while let Some(h) = self.safety.try_next()? {
                 if h.operator_request_id == id {
-                    return Ok(if h.operator_result == OPERATOR_REFUSED {
+                    return Ok(Some(if h.operator_result == OPERATOR_REFUSED {
                         Answer::Refused(h.text.as_string())
                     } else {
                         Answer::Done(h)
-                    });
+                    }));
                 }
             }
-            std::thread::sleep(Duration::from_millis(1));
+            Ok(None)
+        })?;
+        match answer {
+            Some(a) => Ok(a),
+            None => bail!("no answer from the supervisor within {timeout:?} (is the stack running?)"),
         }
-        bail!("no answer from the supervisor within {timeout:?} (is the stack running?)")
     }
 
     /// Send a parameter request (request id filled in) and wait for the answers of observer and controller.
@@ -155,19 +170,18 @@ impl Operator {
     }
 
     fn acks(&self, id: u64, from: &[Role], timeout: Duration) -> anyhow::Result<Vec<AckMsg>> {
-        let until = Instant::now() + timeout;
         let mut got: Vec<AckMsg> = Vec::new();
-        while Instant::now() < until {
+        let all = poll(timeout, || {
             while let Some(a) = self.ack.try_next()? {
                 if a.request_id == id && !got.iter().any(|g| g.role == a.role) {
                     got.push(a);
                 }
             }
-            if from.iter().all(|r| got.iter().any(|g| g.role == *r as u32)) {
-                got.sort_by_key(|a| a.role);
-                return Ok(got);
-            }
-            std::thread::sleep(Duration::from_millis(1));
+            Ok(from.iter().all(|r| got.iter().any(|g| g.role == *r as u32)).then_some(()))
+        })?;
+        if all.is_some() {
+            got.sort_by_key(|a| a.role);
+            return Ok(got);
         }
         let missing: Vec<&str> =
             from.iter().filter(|r| !got.iter().any(|g| g.role == **r as u32)).map(|r| r.name()).collect();

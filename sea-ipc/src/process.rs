@@ -87,6 +87,13 @@ impl ProcessArgs {
     }
 }
 
+impl ProcessArgs {
+    /// A process's whole `main` after parsing: set up, `run`, and exit as [`exit`] says.
+    pub fn main(&self, role: Role, run: impl FnOnce(&Setup) -> anyhow::Result<()>) -> std::process::ExitCode {
+        exit(role, self.setup(role).and_then(|setup| run(&setup)))
+    }
+}
+
 /// A process's exit: 0, or one line `ROLE: error: ...` on stderr (the whole
 /// error chain, joined) and exit code 2 for an invalid configuration, 1 otherwise.
 pub fn exit(role: Role, result: anyhow::Result<()>) -> std::process::ExitCode {

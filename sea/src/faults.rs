@@ -20,7 +20,7 @@ use sea_ipc::process::ClockMode;
 use sea_ipc::stop::StopFlag;
 use serde::Serialize;
 
-use crate::operator::{Answer, Operator};
+use crate::operator::{poll, Answer, Operator};
 use crate::record::{Frame, Record};
 use crate::up::{up, UpOptions, UpOutcome};
 
@@ -66,18 +66,9 @@ pub struct Session {
     pub config: Config,
 }
 
-/// Wait until `f` gives Some, polling every ms, at most `timeout`.
-fn until<T>(timeout: Duration, what: &str, mut f: impl FnMut() -> anyhow::Result<Option<T>>) -> anyhow::Result<T> {
-    let end = Instant::now() + timeout;
-    loop {
-        if let Some(v) = f()? {
-            return Ok(v);
-        }
-        if Instant::now() >= end {
-            bail!("timed out after {timeout:?} waiting for {what}");
-        }
-        std::thread::sleep(Duration::from_millis(1));
-    }
+/// Wait until `f` gives Some (see [`poll`]), or fail naming `what`.
+fn until<T>(timeout: Duration, what: &str, f: impl FnMut() -> anyhow::Result<Option<T>>) -> anyhow::Result<T> {
+    poll(timeout, f)?.with_context(|| format!("timed out after {timeout:?} waiting for {what}"))
 }
 
 impl Session {

@@ -13,9 +13,5 @@ struct Cli {
 
 fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
-    let result = cli
-        .common
-        .setup(Role::Supervisor)
-        .and_then(|setup| supervisor::process::run(&setup, &cli.common.prefix, cli.common.clock));
-    sea_ipc::process::exit(Role::Supervisor, result)
+    cli.common.main(Role::Supervisor, |setup| supervisor::process::run(setup, &cli.common.prefix, cli.common.clock))
 }

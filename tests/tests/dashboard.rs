@@ -4,25 +4,12 @@
 //! One iceoryx2 prefix, bounded waits, every process reaped by `sea up`.
 
 use std::io::{Read, Write};
-use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use portable_pty::{native_pty_system, CommandBuilder, PtySize};
 use sea::faults::runs;
-
-/// The process binaries next to the test's deps dir, built first if missing
-/// (a clean `cargo test --workspace` builds only the binaries of packages
-/// with integration tests), so no test's bounded wait includes a build.
-fn bin_dir() -> PathBuf {
-    static DIR: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
-    DIR.get_or_init(|| {
-        let exe = std::env::current_exe().expect("test exe");
-        let dir = exe.parent().and_then(Path::parent).expect("target dir").to_path_buf();
-        sea::up::binaries(Some(&dir)).expect("process binaries")
-    })
-    .clone()
-}
+use sea_tests::bin_dir;
 
 /// Wait until the screen (as a terminal emulator shows it) contains `text` (bounded).
 fn wait_for(screen: &Arc<Mutex<vt100::Parser>>, text: &str, timeout: Duration) -> bool {

@@ -22,30 +22,11 @@
 //!   (the error growth over 25 ms beyond the error at that instant and the
 //!   ringing the spring was already in, see `sea::faults::KillReport`).
 
-use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use sea::faults::{analyse, degraded_after, runs, KillReport, Session, SessionOptions};
 use sea_core::msg::{Role, StateMsg, STATE_FLAG_DISABLED};
-
-static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
-fn serial() -> std::sync::MutexGuard<'static, ()> {
-    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
-}
-
-/// The process binaries next to the test's deps dir, built first if missing
-/// (a clean `cargo test --workspace` builds only the binaries of packages
-/// with integration tests), so no test's bounded wait includes a build.
-fn bin_dir() -> PathBuf {
-    static DIR: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
-    DIR.get_or_init(|| {
-        let exe = std::env::current_exe().expect("test exe");
-        let dir = exe.parent().and_then(Path::parent).expect("target dir").to_path_buf();
-        sea::up::binaries(Some(&dir)).expect("process binaries")
-    })
-    .clone()
-}
+use sea_tests::{bin_dir, serial};
 
 const KICK_BOUND_NM: f64 = 0.5e-3;
 

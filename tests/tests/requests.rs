@@ -4,7 +4,6 @@
 //! config (one line, no start), and a message layout mismatch (refused at
 //! connect). One iceoryx2 prefix per test, bounded waits, processes reaped.
 
-use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Duration;
 
@@ -12,25 +11,7 @@ use sea::faults::{runs, Session, SessionOptions};
 use sea::operator::Answer;
 use sea_core::msg::{EstimateMsg, OperatorAction, ParamsMsg, Role, StateMsg, STATE_FLAG_DISABLED};
 use sea_ipc::services::{IpcError, Stack, Topic};
-
-static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
-fn serial() -> std::sync::MutexGuard<'static, ()> {
-    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
-}
-
-/// The process binaries next to the test's deps dir, built first if missing
-/// (a clean `cargo test --workspace` builds only the binaries of packages
-/// with integration tests), so no test's bounded wait includes a build.
-fn bin_dir() -> PathBuf {
-    static DIR: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
-    DIR.get_or_init(|| {
-        let exe = std::env::current_exe().expect("test exe");
-        let dir = exe.parent().and_then(Path::parent).expect("target dir").to_path_buf();
-        sea::up::binaries(Some(&dir)).expect("process binaries")
-    })
-    .clone()
-}
+use sea_tests::{bin_dir, serial};
 
 fn session(name: &str) -> Session {
     let opts = SessionOptions {

@@ -4,13 +4,11 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
+use sea_tests::{bin_dir, serial};
+
 /// The workspace's binaries (built by `cargo test --workspace`) live next to the test's deps dir.
 fn bin(name: &str) -> PathBuf {
-    let exe = std::env::current_exe().expect("test exe");
-    let dir = exe.parent().and_then(Path::parent).expect("target dir");
-    let p = dir.join(name);
-    assert!(p.exists(), "{} not built; run `cargo test --workspace` (it builds every binary)", p.display());
-    p
+    bin_dir().join(name)
 }
 
 fn sea(args: &[&str]) -> Output {
@@ -22,13 +20,6 @@ fn sea(args: &[&str]) -> Output {
         String::from_utf8_lossy(&out.stderr)
     );
     out
-}
-
-/// Stacks in one test binary run one at a time: each one is timing-sensitive.
-static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
-fn serial() -> std::sync::MutexGuard<'static, ()> {
-    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
 }
 
 fn prefix(name: &str) -> String {

@@ -17,7 +17,5 @@ fn main() -> std::process::ExitCode {
     if cli.common.log.is_none() {
         cli.common.log = Some(std::env::temp_dir().join(format!("sea-tui-{}.log", cli.common.prefix)));
     }
-    let result =
-        cli.common.setup(Role::Tui).and_then(|setup| tui::run::run(&cli.common.prefix, &setup.config, &setup.stop));
-    sea_ipc::process::exit(Role::Tui, result)
+    cli.common.main(Role::Tui, |setup| tui::run::run(&cli.common.prefix, &setup.config, &setup.stop))
 }

@@ -6,7 +6,7 @@
 use std::time::{Duration, Instant};
 
 use crossterm::event::{self, Event, KeyEventKind};
-use sea_core::msg::{AckMsg, CommandMsg, EstimateMsg, SafetyMsg, StateMsg, StatusMsg};
+use sea_core::msg::{CommandMsg, EstimateMsg, StateMsg};
 use sea_core::Config;
 use sea_ipc::clock::now_ns;
 use sea_ipc::operator::Operator;
@@ -18,15 +18,13 @@ use crate::app::{Action, App};
 /// Frames per second.
 pub const FPS: u64 = 30;
 
-/// The topics the dashboard reads.
+/// The cycle topics the dashboard charts (statuses, answers and heartbeats
+/// come through the [`Operator`] connection).
 struct Feed {
     _stack: Stack,
     state: Receiver<StateMsg>,
     estimate: Receiver<EstimateMsg>,
     command: Receiver<CommandMsg>,
-    status: Receiver<StatusMsg>,
-    safety: Receiver<SafetyMsg>,
-    ack: Receiver<AckMsg>,
 }
 
 impl Feed {
@@ -36,15 +34,12 @@ impl Feed {
             state: stack.receiver(Topic::State, MAX_BUFFER)?,
             estimate: stack.receiver(Topic::Estimate, MAX_BUFFER)?,
             command: stack.receiver(Topic::Command, MAX_BUFFER)?,
-            status: stack.receiver(Topic::Status, 64)?,
-            safety: stack.receiver(Topic::Safety, 64)?,
-            ack: stack.receiver(Topic::Ack, 64)?,
             _stack: stack,
         })
     }
 
     /// Everything that arrived since the last frame, into `app`.
-    fn drain(&self, app: &mut App) -> anyhow::Result<()> {
+    fn drain(&self, op: &mut Operator, app: &mut App) -> anyhow::Result<()> {
         while let Some(m) = self.state.try_next()? {
             app.on_state(&m);
         }
@@ -54,13 +49,13 @@ impl Feed {
         while let Some(m) = self.command.try_next()? {
             app.on_command(&m);
         }
-        while let Some(m) = self.status.try_next()? {
+        while let Some(m) = op.next_status()? {
             app.on_status(&m);
         }
-        while let Some(m) = self.ack.try_next()? {
+        while let Some(m) = op.next_ack()? {
             app.on_ack(&m);
         }
-        while let Some(m) = self.safety.try_next()? {
+        while let Some(m) = op.next_safety()? {
             app.on_safety(&m);
         }
         Ok(())
@@ -91,7 +86,7 @@ pub fn run(prefix: &str, config: &Config, stop: &StopFlag) -> anyhow::Result<()>
         while !stop.requested() {
             let start = Instant::now();
             app.now_ns = now_ns();
-            feed.drain(&mut app)?;
+            feed.drain(&mut op, &mut app)?;
             app.check_liveness();
             terminal.draw(|f| crate::ui::draw(f, &app))?;
             // Keys until the next frame is due.
