@@ -2,9 +2,7 @@
 //! backend (a pure library: no clock, no I/O); the process loop around it
 //! comes with the multi-process stack.
 
-pub mod cia402;
-pub mod esc;
-pub mod esc_device;
+pub mod ethercat;
 pub mod plant;
 pub mod process;
 pub mod sensing;

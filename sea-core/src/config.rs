@@ -84,6 +84,78 @@ pub struct DriveConfig {
     pub safe_state: SafeState,
     /// Motor-velocity damping of the damped stop, N m s/rad.
     pub damping_nms_per_rad: f64,
+    /// Where torque goes and measurements come from.
+    pub backend: DriveBackend,
+    /// The EtherCAT drive (used with `backend = "ethercat"`).
+    pub ethercat: EthercatConfig,
+}
+
+/// drive-io's backend: the simulated plant or a real drive.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum DriveBackend {
+    /// The simulated two-mass plant in drive-io.
+    Sim,
+    /// A CiA 402 drive on EtherCAT in cyclic synchronous torque mode.
+    Ethercat,
+}
+
+impl DriveBackend {
+    /// The name used in config files and on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Sim => "sim",
+            Self::Ethercat => "ethercat",
+        }
+    }
+}
+
+/// A CiA 402 drive on EtherCAT: interface, identity, scaling, objects, timeouts.
+///
+/// Sign conventions are those of sea-core: positive target torque drives q1
+/// positive, positive counts are positive angles. A drive counting the other
+/// way is handled with negative `*_counts_per_rev` or `rated_torque_nm`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EthercatConfig {
+    /// Network interface of the EtherCAT segment (a raw socket: root or CAP_NET_RAW).
+    pub interface: String,
+    /// Vendor id the drive must report (0 = any).
+    pub vendor_id: u32,
+    /// Product code the drive must report (0 = any).
+    pub product_code: u32,
+    /// Rated torque (0x6076): 1000 per mille of 0x6071 and 0x6077, N m.
+    pub rated_torque_nm: f64,
+    /// Max torque (0x6072) written at bring-up, per mille of the rated torque.
+    pub max_torque_permille: u16,
+    /// Quick-stop option code (0x605A) written at bring-up.
+    pub quick_stop_option: i16,
+    /// Fault reaction option code (0x605E) written at bring-up.
+    pub fault_reaction_option: i16,
+    /// Motor encoder (0x6064) counts per revolution of q1.
+    pub motor_counts_per_rev: f64,
+    /// Motor velocity (0x606C) units per rad/s of q1'.
+    pub velocity_units_per_rad_s: f64,
+    /// Link encoder counts per revolution of q2.
+    pub link_counts_per_rev: f64,
+    /// Object index of the link encoder (i32 counts), e.g. 0x60E4.
+    pub link_encoder_index: u16,
+    /// Object subindex of the link encoder.
+    pub link_encoder_subindex: u8,
+    /// RxPDO mapping object (outputs), 0x1600-0x17FF.
+    pub rx_pdo_index: u16,
+    /// TxPDO mapping object (inputs), 0x1A00-0x1BFF.
+    pub tx_pdo_index: u16,
+    /// Low-pass on the link velocity from link-encoder differences, Hz (0 = none).
+    pub link_velocity_filter_hz: f64,
+    /// Distributed clocks with SYNC0 at the cycle period.
+    pub distributed_clocks: bool,
+    /// Time each bring-up step (AL transition, CiA 402 state) may take, s.
+    pub bring_up_timeout_s: f64,
+    /// Time the cyclic exchange may take before the cycle counts as lost, us.
+    pub exchange_timeout_us: f64,
+    /// Cycles of zero torque before a quick stop when torque is not enabled.
+    pub quick_stop_after_cycles: u32,
 }
 
 /// drive-io's safe state.
@@ -587,6 +659,7 @@ impl Config {
         let fresh = dr.enable_fresh_cycles as f64;
         check("drive.enable_fresh_cycles", fresh, (0.0..=100.0).contains(&fresh), "an integer in 0..=100")?;
         non_negative("drive.damping_nms_per_rad", dr.damping_nms_per_rad)?;
+        validate_ethercat(&dr.ethercat, t)?;
 
         // The processes clamp these to the period; here only their range is checked.
         let st = &self.stack;
@@ -617,6 +690,42 @@ impl Config {
         positive("scenario.chirp_sweep_s", sc.chirp_sweep_s)?;
         Ok(())
     }
+}
+
+fn validate_ethercat(e: &EthercatConfig, period_s: f64) -> Result<(), ConfigError> {
+    let interface_ok = !e.interface.is_empty() && e.interface.len() < 16 && !e.interface.contains(['/', ' ']);
+    if !interface_ok {
+        return Err(ConfigError::OutOfRange {
+            key: "drive.ethercat.interface".into(),
+            value: format!("{:?}", e.interface),
+            allowed: "an interface name of 1 to 15 characters without '/' or spaces".into(),
+        });
+    }
+    let r = e.rated_torque_nm;
+    check("drive.ethercat.rated_torque_nm", r, r != 0.0, "finite and non-zero (negative flips the sign)")?;
+    let mt = f64::from(e.max_torque_permille);
+    check("drive.ethercat.max_torque_permille", mt, (1.0..=32767.0).contains(&mt), "an integer in 1..=32767")?;
+    for (key, v) in [
+        ("drive.ethercat.motor_counts_per_rev", e.motor_counts_per_rev),
+        ("drive.ethercat.velocity_units_per_rad_s", e.velocity_units_per_rad_s),
+        ("drive.ethercat.link_counts_per_rev", e.link_counts_per_rev),
+    ] {
+        check(key, v, v != 0.0, "finite and non-zero (negative flips the sign)")?;
+    }
+    let rx = f64::from(e.rx_pdo_index);
+    check("drive.ethercat.rx_pdo_index", rx, (5632.0..=6143.0).contains(&rx), "0x1600..=0x17FF")?;
+    let tx = f64::from(e.tx_pdo_index);
+    check("drive.ethercat.tx_pdo_index", tx, (6656.0..=7167.0).contains(&tx), "0x1A00..=0x1BFF")?;
+    let li = f64::from(e.link_encoder_index);
+    check("drive.ethercat.link_encoder_index", li, li >= 8192.0, "0x2000..=0xFFFF (a manufacturer or profile object)")?;
+    below_nyquist("drive.ethercat.link_velocity_filter_hz", e.link_velocity_filter_hz, period_s)?;
+    let b = e.bring_up_timeout_s;
+    check("drive.ethercat.bring_up_timeout_s", b, b > 0.0 && b <= 60.0, "> 0 and <= 60 s")?;
+    let x = e.exchange_timeout_us;
+    let period_us = period_s * 1e6;
+    check("drive.ethercat.exchange_timeout_us", x, x > 0.0 && x < period_us, &format!("> 0 and < the period ({period_us} us)"))?;
+    let q = f64::from(e.quick_stop_after_cycles);
+    check("drive.ethercat.quick_stop_after_cycles", q, q <= 100_000.0, "an integer in 0..=100000")
 }
 
 fn validate_model(prefix: &str, m: &NominalModel) -> Result<(), ConfigError> {

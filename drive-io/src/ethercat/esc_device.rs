@@ -1,11 +1,11 @@
 //! The register behaviour of the software EtherCAT device on top of the
-//! datagram engine ([`crate::esc`]): the SII EEPROM (its content built from
+//! datagram engine ([`super::esc`]): the SII EEPROM (its content built from
 //! a [`DeviceIdentity`], read through registers 0x0502-0x050F) and the AL
 //! state machine (control 0x0120, status 0x0130, status code 0x0134), with the
 //! sync-manager checks a transition needs. Pure. Layouts as in
 //! `docs/ethercrab-init-notes.md` (section 2.4 and 4).
 
-use crate::esc::Registers;
+use super::esc::Registers;
 
 /// AL control register.
 pub const REG_AL_CONTROL: u16 = 0x0120;
@@ -278,7 +278,7 @@ impl Registers for DeviceRegisters {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::esc::Esc;
+    use super::esc::Esc;
 
     fn device(outputs: u16, inputs: u16) -> (Esc, DeviceRegisters) {
         let regs = DeviceRegisters::new(DeviceIdentity::default(), outputs, inputs);
