@@ -278,7 +278,7 @@ impl Registers for DeviceRegisters {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use super::esc::Esc;
+    use crate::ethercat::esc::Esc;
 
     fn device(outputs: u16, inputs: u16) -> (Esc, DeviceRegisters) {
         let regs = DeviceRegisters::new(DeviceIdentity::default(), outputs, inputs);
