@@ -1,4 +1,4 @@
-//! The drive-io process loop (simulated plant backend): the only clock.
+//! The drive-io process loop: the only clock, for either backend.
 //!
 //! realtime: cycle k starts at the absolute deadline t0 + k T; the state is
 //! published and notified, then the command of cycle k is polled for until
@@ -10,28 +10,61 @@
 //!
 //! Torque is applied only while the newest heartbeat is fresh and enables
 //! it (see `DriveStage::decide`); a silent supervisor means the safe state.
+//!
+//! With `drive.backend = "ethercat"` the sample of each cycle is the
+//! fieldbus exchange (the fieldbus cycle is this clock); a failed exchange
+//! counts as a missed cycle (hold, then the safe state). Operator resets
+//! reach the drive as one fault-reset edge each.
 
-use sea_core::msg::{CommandMsg, Role, SafetyMsg, StateMsg};
+use anyhow::Context;
+use sea_core::config::DriveBackend;
+use sea_core::msg::{CommandMsg, OperatorAction, OperatorMsg, Role, SafetyMsg, StateMsg, STATE_FLAG_BUS_FAULT};
 use sea_ipc::clock::{now_ns, sleep_until};
 use sea_ipc::process::{ClockMode, Setup};
 use sea_ipc::services::{Receiver, Stack, Topic, STAGE_BUFFER};
 use sea_ipc::status::StatusReporter;
 
-use crate::stage::{DriveStage, Finish};
+use crate::ethercat::actuator::EthercatActuator;
+use crate::ethercat::bus::Bus;
+use crate::ethercat::link::RawLink;
+use crate::stage::{Actuator, DriveStage, Finish};
 
 /// After the polling window, look again every this often (absolute sleeps), ns.
 const POLL_STEP_NS: u64 = 10_000;
 /// Lockstep: how often to look at the stop flag while waiting, ms.
 const LOCKSTEP_WAIT_MS: u64 = 50;
 
-/// Run until `cycles` cycles are done (0 = until stopped).
+/// Run until `cycles` cycles are done (0 = until stopped), on the configured backend.
 pub fn run(setup: &Setup, prefix: &str, clock: ClockMode, cycles: u64) -> anyhow::Result<()> {
+    let config = &setup.config;
+    match config.drive.backend {
+        DriveBackend::Sim => run_on(setup, prefix, clock, cycles, DriveStage::new(config)),
+        DriveBackend::Ethercat => {
+            let e = &config.drive.ethercat;
+            let link = RawLink::open(&e.interface, std::time::Duration::ZERO)?;
+            let bus = Bus::bring_up(e, config.timing.sample_period_s, link)
+                .with_context(|| format!("bringing the EtherCAT drive on {} up to OP", e.interface))?;
+            tracing::info!("EtherCAT drive on {} in OP", e.interface);
+            let actuator = EthercatActuator::new(bus, e, config.timing.sample_period_s);
+            run_on(setup, prefix, clock, cycles, DriveStage::with_actuator(config, actuator))
+        }
+    }
+}
+
+/// The cycle loop around `drive`.
+fn run_on<A: Actuator>(
+    setup: &Setup,
+    prefix: &str,
+    clock: ClockMode,
+    cycles: u64,
+    mut drive: DriveStage<A>,
+) -> anyhow::Result<()> {
     let stack = Stack::join(prefix, Role::DriveIo.name())?;
     let state_tx = stack.sender::<StateMsg>(Topic::State)?;
     let command_rx = stack.receiver::<CommandMsg>(Topic::Command, STAGE_BUFFER)?;
     let mut safety = Heartbeats { rx: stack.receiver::<SafetyMsg>(Topic::Safety, STAGE_BUFFER)?, newest: None };
+    let operator_rx = stack.receiver::<OperatorMsg>(Topic::Operator, STAGE_BUFFER)?;
     let mut status = StatusReporter::new(&stack, Role::DriveIo)?;
-    let mut drive = DriveStage::new(&setup.config);
     let period_ns = (setup.config.timing.sample_period_s * 1e9).round() as u64;
     let deadline_ns = (setup.config.drive.deadline_fraction * period_ns as f64) as u64;
     let spin_ns = ((setup.config.stack.drive_spin_us * 1e3) as u64).min(deadline_ns);
@@ -46,10 +79,17 @@ pub fn run(setup: &Setup, prefix: &str, clock: ClockMode, cycles: u64) -> anyhow
             }
             ClockMode::Lockstep => now_ns(),
         };
+        while let Some(r) = operator_rx.try_next()? {
+            if r.action == OperatorAction::Reset as u32 {
+                drive.actuator_mut().operator_reset();
+            }
+        }
         let state = drive.sample(start);
         state_tx.send(state)?;
         let window = Window { k, start, deadline_ns, spin_ns, period_ns };
         let finish = match clock {
+            // No valid measurement this cycle: whatever comes back is not for it.
+            _ if state.flags & STATE_FLAG_BUS_FAULT != 0 => Finish::Missed,
             ClockMode::Realtime => wait_realtime(&command_rx, &mut safety, &drive, &window)?,
             ClockMode::Lockstep => match wait_lockstep(&command_rx, &mut safety, k, setup)? {
                 Some(c) => drive.decide(Some((c.u_nm, 0.0)), safety.newest.as_ref()),
@@ -105,10 +145,10 @@ fn matching(command_rx: &Receiver<CommandMsg>, k: u64) -> anyhow::Result<Option<
 }
 
 /// Poll for the command of cycle k (and a fresh heartbeat) until the deadline.
-fn wait_realtime(
+fn wait_realtime<A: Actuator>(
     command_rx: &Receiver<CommandMsg>,
     safety: &mut Heartbeats,
-    drive: &DriveStage,
+    drive: &DriveStage<A>,
     w: &Window,
 ) -> anyhow::Result<Finish> {
     let deadline = w.start + w.deadline_ns;

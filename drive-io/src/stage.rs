@@ -1,6 +1,7 @@
-//! One cycle of drive-io on the simulated plant, the same in the process
-//! and in the in-process harness: sample x(k) and publish it, then finish
-//! the period with the command of cycle k (or the fallback).
+//! One cycle of drive-io, the same in the process and in the in-process
+//! harness and for every backend: sample x(k) and publish it, then finish
+//! the period with the command of cycle k (or the fallback). The backend
+//! behind it is an [`Actuator`]: the simulated plant, or the EtherCAT drive.
 
 use sea_core::config::SafeState;
 use sea_core::msg::{
@@ -9,7 +10,56 @@ use sea_core::msg::{
 };
 use sea_core::Config;
 
+use sea_core::State;
+
 use crate::{Applied, SimPlant};
+
+/// One cycle's measurement from an [`Actuator`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sample {
+    /// Measured state.
+    pub x: State,
+    /// Simulated truth `[q1, q1', q2, q2', F_spring, F_ext]` (simulated plant only).
+    pub truth: Option<[f64; 6]>,
+    /// Torque the drive reports it applied over the last period, N m
+    /// (None: the one `apply` returned).
+    pub u_applied_nm: Option<f64>,
+    /// Extra `STATE_FLAG_*` bits (bus and drive faults).
+    pub flags: u32,
+    /// The drive's error code while it is in fault (0: none).
+    pub drive_error: u32,
+}
+
+/// What drive-io's cycle drives: the simulated plant or a real drive.
+pub trait Actuator {
+    /// Measure at the start of a cycle.
+    fn sample(&mut self) -> Sample;
+    /// Finish the period: `before_nm` for the first `fraction` of it, then
+    /// `after_nm`; `enabled` is false in the safe state (the torque is then
+    /// zero or the damped stop, and a drive may be quick-stopped).
+    fn apply(&mut self, before_nm: f64, after_nm: f64, fraction: f64, enabled: bool) -> Applied;
+    /// The operator asked for a reset (a drive may get one fault-reset edge).
+    fn operator_reset(&mut self) {}
+}
+
+impl Actuator for SimPlant {
+    fn sample(&mut self) -> Sample {
+        let truth = self.true_state();
+        let f_spring = self.spring_torque_nm();
+        let f_ext = self.contact_torque_nm();
+        Sample {
+            x: self.measure(),
+            truth: Some([truth.q1_rad, truth.dq1_rad_s, truth.q2_rad, truth.dq2_rad_s, f_spring, f_ext]),
+            u_applied_nm: None,
+            flags: 0,
+            drive_error: 0,
+        }
+    }
+
+    fn apply(&mut self, before_nm: f64, after_nm: f64, fraction: f64, _enabled: bool) -> Applied {
+        self.step_split(before_nm, after_nm, fraction)
+    }
+}
 
 /// How a period ends.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -27,10 +77,10 @@ pub enum Finish {
     Disabled,
 }
 
-/// drive-io's cycle logic around the simulated plant.
+/// drive-io's cycle logic around an actuator (the simulated plant by default).
 #[derive(Debug, Clone)]
-pub struct DriveStage {
-    plant: SimPlant,
+pub struct DriveStage<A = SimPlant> {
+    plant: A,
     hold_cycles: u32,
     torque_limit_nm: f64,
     enable_fresh_cycles: u64,
@@ -46,10 +96,17 @@ pub struct DriveStage {
 }
 
 impl DriveStage {
-    /// A plant at rest at cycle 0.
+    /// The simulated plant, at rest at cycle 0.
     pub fn new(config: &Config) -> Self {
+        Self::with_actuator(config, SimPlant::new(&config.plant, config.timing.sample_period_s))
+    }
+}
+
+impl<A: Actuator> DriveStage<A> {
+    /// The cycle logic of `config` around `plant`, at cycle 0.
+    pub fn with_actuator(config: &Config, plant: A) -> Self {
         Self {
-            plant: SimPlant::new(&config.plant, config.timing.sample_period_s),
+            plant,
             hold_cycles: config.drive.hold_cycles,
             torque_limit_nm: config.drive.torque_limit_nm,
             enable_fresh_cycles: u64::from(config.drive.enable_fresh_cycles),
@@ -75,21 +132,34 @@ impl DriveStage {
         self.misses
     }
 
+    /// The actuator.
+    pub fn actuator(&self) -> &A {
+        &self.plant
+    }
+
+    /// The actuator, mutable (e.g. to inject faults).
+    pub fn actuator_mut(&mut self) -> &mut A {
+        &mut self.plant
+    }
+
     /// Sample x(k) (and the simulated truth) at monotonic time `t_ns`.
     pub fn sample(&mut self, t_ns: u64) -> StateMsg {
-        let truth = self.plant.true_state();
-        let f_spring = self.plant.spring_torque_nm();
-        let f_ext = self.plant.contact_torque_nm();
-        let x = self.plant.measure();
+        let s = self.plant.sample();
+        let x = s.x;
         self.measured_dq1_rad_s = x.dq1_rad_s;
+        if let Some(u) = s.u_applied_nm {
+            self.u_applied_nm = u;
+        }
         StateMsg {
             seq: self.seq,
             t_ns,
             x: [x.q1_rad, x.dq1_rad_s, x.q2_rad, x.dq2_rad_s],
             u_applied_nm: self.u_applied_nm,
-            truth: [truth.q1_rad, truth.dq1_rad_s, truth.q2_rad, truth.dq2_rad_s, f_spring, f_ext],
-            flags: self.flags | STATE_FLAG_TRUTH,
+            truth: s.truth.unwrap_or_default(),
+            flags: self.flags | s.flags | if s.truth.is_some() { STATE_FLAG_TRUTH } else { 0 },
             misses: self.misses,
+            drive_error: s.drive_error,
+            reserved: 0,
         }
     }
 
@@ -136,7 +206,7 @@ impl DriveStage {
                     self.flags |= STATE_FLAG_CLAMPED;
                 }
                 // The previous command stays on until the new one arrives.
-                let applied = self.plant.step_split(self.last_command_nm, u, fraction);
+                let applied = self.plant.apply(self.last_command_nm, u, fraction, true);
                 self.last_command_nm = u;
                 applied
             }
@@ -144,20 +214,20 @@ impl DriveStage {
                 self.misses = self.misses.saturating_add(1);
                 self.held = self.held.saturating_add(1);
                 self.flags |= STATE_FLAG_FALLBACK;
-                let u = if self.held <= self.hold_cycles {
-                    self.last_command_nm
+                let (u, enabled) = if self.held <= self.hold_cycles {
+                    (self.last_command_nm, true)
                 } else {
                     self.flags |= STATE_FLAG_SAFE;
                     self.last_command_nm = 0.0;
-                    self.safe_torque_nm()
+                    (self.safe_torque_nm(), false)
                 };
-                self.plant.step(u)
+                self.plant.apply(u, u, 0.0, enabled)
             }
             Finish::Disabled => {
                 self.flags |= STATE_FLAG_SAFE | STATE_FLAG_DISABLED;
                 self.last_command_nm = 0.0;
                 let u = self.safe_torque_nm();
-                self.plant.step(u)
+                self.plant.apply(u, u, 0.0, false)
             }
         };
         self.u_applied_nm = applied.u_nm;

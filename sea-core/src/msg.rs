@@ -14,7 +14,7 @@ use crate::model::DisturbanceTorques;
 use crate::{Estimate, ForceRef, NominalModel, State};
 
 /// Version of the message layouts; part of every iceoryx2 type name.
-pub const CONTRACT_VERSION: u32 = 2;
+pub const CONTRACT_VERSION: u32 = 3;
 
 /// `truth` is valid (simulated plant).
 pub const STATE_FLAG_TRUTH: u32 = 1;
@@ -26,10 +26,15 @@ pub const STATE_FLAG_SAFE: u32 = 4;
 pub const STATE_FLAG_DISABLED: u32 = 8;
 /// The last command was beyond drive-io's torque clamp.
 pub const STATE_FLAG_CLAMPED: u32 = 16;
+/// The fieldbus exchange of this cycle failed (frame lost, working counter
+/// wrong, drive out of OP): `x` is the last valid measurement.
+pub const STATE_FLAG_BUS_FAULT: u32 = 32;
+/// The drive reports a fault (CiA 402 Fault); its error code is in `drive_error`.
+pub const STATE_FLAG_DRIVE_FAULT: u32 = 64;
 
 /// drive-io → everyone: the sampled state of cycle `seq`.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
-#[type_name("sea::State.v2")]
+#[type_name("sea::State.v3")]
 #[repr(C)]
 pub struct StateMsg {
     /// Cycle number k.
@@ -46,11 +51,15 @@ pub struct StateMsg {
     pub flags: u32,
     /// Deadline misses so far.
     pub misses: u32,
+    /// The drive's error code (0x603F) while it reports a fault (0: none).
+    pub drive_error: u32,
+    /// Padding.
+    pub reserved: u32,
 }
 
 /// observer → controller: the disturbance estimate of cycle `seq`.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
-#[type_name("sea::Estimate.v2")]
+#[type_name("sea::Estimate.v3")]
 #[repr(C)]
 pub struct EstimateMsg {
     /// Cycle number k (of the state it was computed from).
@@ -73,7 +82,7 @@ pub struct EstimateMsg {
 
 /// controller → drive-io: the torque command of cycle `seq`.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
-#[type_name("sea::Command.v2")]
+#[type_name("sea::Command.v3")]
 #[repr(C)]
 pub struct CommandMsg {
     /// Cycle number k it answers.
@@ -104,7 +113,7 @@ pub const COMMAND_FLAG_NO_ESTIMATE: u32 = 1;
 
 /// Parameter request (tui → observer, controller); applied between cycles.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
-#[type_name("sea::Params.v2")]
+#[type_name("sea::Params.v3")]
 #[repr(C)]
 pub struct ParamsMsg {
     /// Request number (increasing); 0 = none.
@@ -153,7 +162,7 @@ impl Text {
 /// supervisor → drive-io, everyone: the safety heartbeat, one per cycle.
 /// drive-io applies torque only while a fresh one says `enable`.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
-#[type_name("sea::Safety.v2")]
+#[type_name("sea::Safety.v3")]
 #[repr(C)]
 pub struct SafetyMsg {
     /// The cycle (state seq) it was decided on; with drive-io silent, the
@@ -203,7 +212,7 @@ pub enum OperatorAction {
 
 /// tui, `sea estop|reset` → supervisor: an operator request.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
-#[type_name("sea::Operator.v2")]
+#[type_name("sea::Operator.v3")]
 #[repr(C)]
 pub struct OperatorMsg {
     /// Request number (increasing, unique per sender); 0 = none.
@@ -220,7 +229,7 @@ pub struct OperatorMsg {
 /// restarted now, or a constant force; the controller blends from the old
 /// reference over `blend_s` so the reference stays smooth.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
-#[type_name("sea::Setpoint.v2")]
+#[type_name("sea::Setpoint.v3")]
 #[repr(C)]
 pub struct SetpointMsg {
     /// Request number (increasing); 0 = none.
@@ -242,7 +251,7 @@ pub const SETPOINT_CONSTANT: u32 = u32::MAX;
 
 /// observer, controller → everyone: the answer to a parameter or setpoint request.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
-#[type_name("sea::Ack.v2")]
+#[type_name("sea::Ack.v3")]
 #[repr(C)]
 pub struct AckMsg {
     /// The request answered.
@@ -269,7 +278,7 @@ pub struct AckMsg {
 
 /// Status of one process, published about ten times per second.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
-#[type_name("sea::Status.v2")]
+#[type_name("sea::Status.v3")]
 #[repr(C)]
 pub struct StatusMsg {
     /// Which process ([`Role`] as u32).
@@ -317,7 +326,7 @@ impl Role {
     }
 }
 
-const _: () = assert!(std::mem::size_of::<StateMsg>() == 8 * 2 + 8 * 4 + 8 + 8 * 6 + 4 * 2);
+const _: () = assert!(std::mem::size_of::<StateMsg>() == 8 * 2 + 8 * 4 + 8 + 8 * 6 + 4 * 4);
 const _: () = assert!(std::mem::size_of::<EstimateMsg>() == 8 * 2 + 8 * 12 + 8 + 4 * 2);
 const _: () = assert!(std::mem::size_of::<CommandMsg>() == 8 * 4 + 8 * 3 + 8 * 4 + 4 * 4);
 const _: () = assert!(std::mem::size_of::<SafetyMsg>() == 8 * 2 + 4 * 2 + 8 + 4 * 2 + 8 + 4 * 2 + Text::CAPACITY);

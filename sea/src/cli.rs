@@ -43,6 +43,42 @@ pub enum Command {
     Param(ParamArgs),
     /// Open the dashboard on a running stack (close and reopen it at will).
     Tui(TuiArgs),
+    /// Run the software EtherCAT drive (CiA 402, simulated plant) on a network interface (root or CAP_NET_RAW).
+    EthercatDevice(EthercatDeviceArgs),
+}
+
+/// `sea ethercat-device`.
+#[derive(Debug, Args)]
+pub struct EthercatDeviceArgs {
+    /// Network interface to answer EtherCAT frames on.
+    #[arg(long, value_name = "IF")]
+    pub interface: String,
+    /// Drop every n-th frame (no reply).
+    #[arg(long, value_name = "N", default_value_t = 0)]
+    pub drop_every: u32,
+    /// Answer every n-th process-data frame with a wrong working counter.
+    #[arg(long, value_name = "N", default_value_t = 0)]
+    pub wkc_error_every: u32,
+    /// Raise a drive fault after this many process-data exchanges.
+    #[arg(long, value_name = "N")]
+    pub drive_fault_after: Option<u64>,
+    /// Error code (0x603F) of that drive fault.
+    #[arg(long, value_name = "CODE", default_value = "0x2310", value_parser = parse_u16)]
+    pub drive_fault_code: u16,
+    /// SCHED_FIFO priority (0 = the default scheduler).
+    #[arg(long, value_name = "P", default_value_t = 0)]
+    pub rt_priority: i32,
+    /// Config file and overrides (the plant, the period and `[drive.ethercat]`).
+    #[command(flatten)]
+    pub config: ConfigArgs,
+}
+
+fn parse_u16(s: &str) -> Result<u16, String> {
+    let r = match s.strip_prefix("0x").or_else(|| s.strip_prefix("0X")) {
+        Some(hex) => u16::from_str_radix(hex, 16),
+        None => s.parse(),
+    };
+    r.map_err(|e| format!("{s:?}: {e} (a number 0..=65535, decimal or 0x hex)"))
 }
 
 /// `sea tui`.
@@ -108,9 +144,42 @@ pub struct UpArgs {
     /// Restart this process when it dies (repeatable; `all` for every one).
     #[arg(long, value_enum, value_name = "PROCESS")]
     pub restart: Vec<RestartPolicy>,
+    /// drive-io's backend (sets `drive.backend`): the simulated plant or an EtherCAT drive.
+    #[arg(long, value_enum, value_name = "BACKEND")]
+    pub backend: Option<Backend>,
+    /// The EtherCAT interface (sets `drive.ethercat.interface`).
+    #[arg(long, value_name = "IF")]
+    pub interface: Option<String>,
     /// Config file and overrides (passed to every process).
     #[command(flatten)]
     pub config: ConfigArgs,
+}
+
+/// drive-io's backend on the command line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Backend {
+    /// The simulated plant.
+    Sim,
+    /// A CiA 402 drive on EtherCAT (`[drive.ethercat]`).
+    Ethercat,
+}
+
+impl UpArgs {
+    /// The config overrides the flags stand for, after `--set`'s own.
+    pub fn sets(&self) -> Vec<String> {
+        let mut sets = self.config.sets.clone();
+        if let Some(b) = self.backend {
+            let name = match b {
+                Backend::Sim => "sim",
+                Backend::Ethercat => "ethercat",
+            };
+            sets.push(format!("drive.backend=\"{name}\""));
+        }
+        if let Some(i) = &self.interface {
+            sets.push(format!("drive.ethercat.interface={}", toml_value(i.as_str())));
+        }
+        sets
+    }
 }
 
 /// A process `sea up --restart` may name.
@@ -420,7 +489,8 @@ fn sim(args: &SimArgs) -> anyhow::Result<()> {
 }
 
 fn up(args: &UpArgs) -> anyhow::Result<()> {
-    let config = args.config.load(&[])?;
+    let sets = args.sets();
+    let config = ConfigArgs { config: args.config.config.clone(), sets: sets.clone() }.load(&[])?;
     if let Some(d) = args.duration {
         if !(d.is_finite() && d > 0.0) {
             return Err(UsageError(format!("--duration {d}: must be a finite number of seconds > 0")).into());
@@ -435,7 +505,7 @@ fn up(args: &UpArgs) -> anyhow::Result<()> {
         duration_s: args.duration,
         record: args.record.clone(),
         config_file: args.config.config.clone(),
-        sets: args.config.sets.clone(),
+        sets,
         realtime_setup: !args.no_rt,
         bin_dir: None,
         restart: args.restart.iter().flat_map(|r| r.roles()).collect(),
@@ -782,6 +852,7 @@ pub fn main() -> ExitCode {
         Command::Reset(a) => operator(a, sea_core::msg::OperatorAction::Reset),
         Command::Param(a) => param(a),
         Command::Tui(a) => dashboard(a),
+        Command::EthercatDevice(a) => ethercat_device(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -791,6 +862,30 @@ pub fn main() -> ExitCode {
             ExitCode::from(if is_usage(&e) { 2 } else { 1 })
         }
     }
+}
+
+fn ethercat_device(args: &EthercatDeviceArgs) -> anyhow::Result<()> {
+    use drive_io::ethercat::device_server::{serve, Schedule};
+    use drive_io::ethercat::soft_drive::Faults;
+    let config = args.config.load(&[])?;
+    if args.rt_priority != 0 {
+        let req = sea_ipc::rt::RtRequest { fifo_priority: Some(args.rt_priority), lock_memory: true, cpu: None };
+        for line in sea_ipc::rt::apply(&req).lines.iter().filter(|l| l.starts_with("not")) {
+            tracing::warn!("{line}");
+        }
+    }
+    let schedule = Schedule {
+        faults: Faults { drop_every: args.drop_every, wkc_error_every: args.wkc_error_every, ..Faults::default() },
+        drive_fault_after: args.drive_fault_after.map(|n| (n, args.drive_fault_code)),
+    };
+    let stop = sea_ipc::stop::StopFlag::install()?;
+    eprintln!("software EtherCAT drive on {} (Ctrl-C stops)", args.interface);
+    let served = serve(&config, &args.interface, &schedule, &stop)?;
+    eprintln!(
+        "{} frames answered, {} not, {} process-data exchanges",
+        served.answered, served.unanswered, served.exchanges
+    );
+    Ok(())
 }
 
 fn init_tracing() {

@@ -72,6 +72,11 @@ pub enum Trip {
     EStop,
     /// The controller refused its input (it commanded zero torque).
     ControllerFault,
+    /// The drive reports a fault (CiA 402 Fault) with this error code (0x603F).
+    DriveFault {
+        /// The drive's error code.
+        code: u16,
+    },
     /// The supervisor (re)started while the loop was already running: the
     /// cycles before it were unsupervised, so torque waits for an operator reset.
     StartedMidRun {
@@ -95,6 +100,7 @@ impl Trip {
             Trip::EStop => 9,
             Trip::ControllerFault => 10,
             Trip::StartedMidRun { .. } => 11,
+            Trip::DriveFault { .. } => 12,
         }
     }
 }
@@ -115,6 +121,9 @@ impl std::fmt::Display for Trip {
             Trip::EStop => write!(f, "operator e-stop"),
             Trip::ControllerFault => write!(f, "controller refused its input"),
             Trip::StartedMidRun { seq } => write!(f, "supervisor started mid-run (cycle {seq}): reset to enable"),
+            Trip::DriveFault { code } => {
+                write!(f, "drive fault, error code {code:#06x} (a reset sends the drive one fault reset)")
+            }
         }
     }
 }

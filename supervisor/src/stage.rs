@@ -9,7 +9,7 @@
 use sea_core::config::{ObserverLoss, SupervisorConfig};
 use sea_core::msg::{
     CommandMsg, EstimateMsg, OperatorAction, OperatorMsg, Role, SafetyMsg, StateMsg, Text, OPERATOR_DONE,
-    OPERATOR_REFUSED, SAFETY_FLAG_DEGRADED, SAFETY_FLAG_ESTOP, STATE_FLAG_FALLBACK,
+    OPERATOR_REFUSED, SAFETY_FLAG_DEGRADED, SAFETY_FLAG_ESTOP, STATE_FLAG_DRIVE_FAULT, STATE_FLAG_FALLBACK,
 };
 use sea_core::{Config, NominalModel};
 
@@ -177,7 +177,9 @@ impl SupervisorStage {
         }
         let state = self.last_state?;
         let inputs = Inputs { x: state.state(), u_nm: self.last_command_u_nm, disturbance: None };
-        check(&self.limits, &inputs).or(self.stale_now(state.seq).0)
+        let drive_fault =
+            (state.flags & STATE_FLAG_DRIVE_FAULT != 0).then_some(Trip::DriveFault { code: state.drive_error as u16 });
+        check(&self.limits, &inputs).or(drive_fault).or(self.stale_now(state.seq).0)
     }
 
     /// The heartbeat of cycle `state.seq`, stamped `t_ns`.
@@ -203,6 +205,9 @@ impl SupervisorStage {
             condition = condition.or(Some(Trip::NonFinite("applied torque")));
         }
         condition = condition.or(check(&self.limits, &inputs));
+        if state.flags & STATE_FLAG_DRIVE_FAULT != 0 {
+            condition = condition.or(Some(Trip::DriveFault { code: state.drive_error as u16 }));
+        }
         let (stale, stale_roles, degraded) = self.stale_now(k);
         condition = condition.or(stale);
         if self.miss_streak >= self.limits.miss_streak_max {
@@ -411,6 +416,28 @@ mod tests {
         assert_eq!((h.enable, h.trip_code, h.flags & SAFETY_FLAG_ESTOP), (0, 9, SAFETY_FLAG_ESTOP));
         s.on_operator(&OperatorMsg { request_id: 2, action: OperatorAction::Reset as u32, ..Default::default() });
         assert_eq!(run(&mut s, 6, 7, true, true).enable, 1);
+    }
+
+    #[test]
+    fn a_drive_fault_trips_with_its_code_and_a_reset_waits_for_the_drive() {
+        let mut s = SupervisorStage::new(&config());
+        run(&mut s, 0, 5, true, true);
+        let faulted = |k| StateMsg { flags: STATE_FLAG_DRIVE_FAULT, drive_error: 0x2310, ..state(k) };
+        let h = s.on_state(&faulted(5), 0);
+        assert_eq!((h.enable, h.trip_code), (0, 12));
+        assert!(h.text.as_string().contains("0x2310"), "{}", h.text.as_string());
+        s.on_estimate(&estimate(5));
+        s.on_command(&command(5));
+        // Still in fault: the reset is refused (drive-io sends the drive its fault-reset edge meanwhile).
+        s.on_operator(&OperatorMsg { request_id: 1, action: OperatorAction::Reset as u32, ..Default::default() });
+        let h = s.on_state(&faulted(6), 0);
+        assert_eq!((h.enable, h.operator_result), (0, OPERATOR_REFUSED));
+        s.on_estimate(&estimate(6));
+        s.on_command(&command(6));
+        // The drive left Fault: the next reset enables.
+        run(&mut s, 7, 8, true, true);
+        s.on_operator(&OperatorMsg { request_id: 2, action: OperatorAction::Reset as u32, ..Default::default() });
+        assert_eq!(run(&mut s, 8, 9, true, true).enable, 1);
     }
 
     #[test]

@@ -111,6 +111,12 @@ pub trait Registers {
     fn before_read(&mut self, mem: &mut [u8], addr: u16, len: u16);
     /// After `len` bytes at `addr` were written from a datagram (act on control registers).
     fn after_write(&mut self, mem: &mut [u8], addr: u16, len: u16);
+    /// After a logical datagram (LRD, LWR, LRW) went through this device's
+    /// FMMUs; `read_hit`/`write_hit` say whether a read/write mapping matched.
+    /// The place for process-data behaviour that must not change what the
+    /// same datagram reads (the inputs read by exchange k are the ones
+    /// computed after exchange k - 1).
+    fn after_logical(&mut self, _mem: &mut [u8], _read_hit: bool, _write_hit: bool) {}
 }
 
 /// No behaviour behind the registers: plain memory.
@@ -239,11 +245,24 @@ impl Esc {
                 write_hit = true;
             }
         }
+        regs.after_logical(&mut self.mem, read_hit, write_hit);
         match cmd {
             Cmd::Lrw => u16::from(read_hit) + 2 * u16::from(write_hit),
             Cmd::Lwr => u16::from(write_hit),
             _ => u16::from(read_hit),
         }
+    }
+
+    /// Read-write in place: `data` gets the old content, the memory the new one (no allocation).
+    fn exchange(&mut self, regs: &mut impl Registers, addr: u16, data: &mut [u8], or_old: bool) {
+        regs.before_read(&mut self.mem, addr, data.len() as u16);
+        for (i, d) in data.iter_mut().enumerate() {
+            let m = &mut self.mem[(addr as usize + i) % MEMORY_SIZE];
+            let old = *m;
+            *m = *d;
+            *d = if or_old { *d | old } else { old };
+        }
+        regs.after_write(&mut self.mem, addr, data.len() as u16);
     }
 }
 
@@ -296,6 +315,31 @@ pub fn process_frame<R: Registers>(devices: &mut [(Esc, R)], frame: &mut [u8]) -
     Ok(count)
 }
 
+/// Call `f(command byte, working counter)` for each datagram of an
+/// EtherCAT frame, in order; stops silently at the first malformed one.
+pub fn for_each_datagram(frame: &mut [u8], mut f: impl FnMut(u8, &mut u16)) {
+    if frame.len() < 16 || u16::from_be_bytes([frame[12], frame[13]]) != ETHERTYPE {
+        return;
+    }
+    let header = u16::from_le_bytes([frame[14], frame[15]]);
+    let end = (16 + (header & 0x07FF) as usize).min(frame.len());
+    let mut at = 16;
+    while at + 12 <= end {
+        let flags = u16::from_le_bytes([frame[at + 6], frame[at + 7]]);
+        let wkc_at = at + 10 + (flags & 0x07FF) as usize;
+        if wkc_at + 2 > end {
+            return;
+        }
+        let mut wkc = u16::from_le_bytes([frame[wkc_at], frame[wkc_at + 1]]);
+        f(frame[at], &mut wkc);
+        frame[wkc_at..wkc_at + 2].copy_from_slice(&wkc.to_le_bytes());
+        if flags & 0x8000 == 0 {
+            return;
+        }
+        at = wkc_at + 2;
+    }
+}
+
 /// One device's part of one datagram; returns its working-counter increment.
 fn datagram(esc: &mut Esc, regs: &mut impl Registers, cmd: Cmd, address: &mut [u8], data: &mut [u8]) -> u16 {
     let adp = u16::from_le_bytes([address[0], address[1]]);
@@ -337,12 +381,7 @@ fn datagram(esc: &mut Esc, regs: &mut impl Registers, cmd: Cmd, address: &mut [u
         }
         Cmd::Brw => {
             bump_adp(address);
-            let mut old = data.to_vec();
-            esc.read(regs, ado, &mut old);
-            esc.write(regs, ado, data);
-            for (d, o) in data.iter_mut().zip(old) {
-                *d |= o;
-            }
+            esc.exchange(regs, ado, data, true);
             3
         }
         Cmd::Lrd | Cmd::Lwr | Cmd::Lrw => {
@@ -365,10 +404,7 @@ fn physical(esc: &mut Esc, regs: &mut impl Registers, cmd: Cmd, ado: u16, data: 
         }
         _ => {
             // Read-write: the old content comes back, the new one is stored.
-            let mut old = data.to_vec();
-            esc.read(regs, ado, &mut old);
-            esc.write(regs, ado, data);
-            data.copy_from_slice(&old);
+            esc.exchange(regs, ado, data, false);
             3
         }
     }

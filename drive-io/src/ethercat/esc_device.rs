@@ -2,8 +2,11 @@
 //! datagram engine ([`super::esc`]): the SII EEPROM (its content built from
 //! a [`DeviceIdentity`], read through registers 0x0502-0x050F) and the AL
 //! state machine (control 0x0120, status 0x0130, status code 0x0134), with the
-//! sync-manager checks a transition needs. Pure. Layouts as in
-//! `docs/ethercrab-init-notes.md` (section 2.4 and 4).
+//! sync-manager checks a transition needs, and the distributed-clocks
+//! registers ([`DcClock`]: system time 0x0910, offset 0x0920, port receive
+//! times 0x0900, the SYNC0 configuration 0x0981/0x0990/0x09A0 checked on
+//! Safe-Op to Op). Pure: the device-local time comes in from outside. Layouts
+//! as in `docs/ethercrab-init-notes.md` (sections 2.4, 2.5 and 4).
 
 use super::esc::Registers;
 
@@ -38,8 +41,36 @@ pub mod al {
     pub const CODE_INVALID_CHANGE: u16 = 0x0011;
     /// Status code: invalid mailbox configuration.
     pub const CODE_INVALID_MAILBOX: u16 = 0x0016;
-    /// Status code: invalid output/input sync-manager configuration.
+    /// Status code: invalid output sync-manager configuration (SM2).
     pub const CODE_INVALID_PD_SM: u16 = 0x001D;
+    /// Status code: invalid input sync-manager configuration (SM3).
+    pub const CODE_INVALID_INPUT_SM: u16 = 0x001E;
+    /// Status code: sync-manager (process data) watchdog.
+    pub const CODE_SM_WATCHDOG: u16 = 0x001B;
+    /// Status code: invalid DC SYNC configuration.
+    pub const CODE_INVALID_DC_SYNC: u16 = 0x0030;
+}
+
+/// Distributed-clocks registers.
+pub mod dc {
+    /// ESC feature flags (bit 2 DC supported, bit 3 64-bit system time).
+    pub const REG_SUPPORT: u16 = 0x0008;
+    /// Receive time of port 0 (u32; ports 1-3 follow), latched by a write here.
+    pub const REG_PORT_TIMES: u16 = 0x0900;
+    /// System time (u64).
+    pub const REG_SYSTEM_TIME: u16 = 0x0910;
+    /// Local time of the latched frame at the processing unit (u64).
+    pub const REG_RECEIVE_TIME_PU: u16 = 0x0918;
+    /// System time offset (u64, two's complement).
+    pub const REG_OFFSET: u16 = 0x0920;
+    /// System time difference (u32, bit 31 = local copy smaller).
+    pub const REG_DIFFERENCE: u16 = 0x092C;
+    /// Cyclic unit control: bit 0 cyclic operation, bit 1 SYNC0, bit 2 SYNC1.
+    pub const REG_ACTIVATION: u16 = 0x0981;
+    /// SYNC0 start time (u64, system time).
+    pub const REG_START_TIME: u16 = 0x0990;
+    /// SYNC0 cycle time (u32, ns).
+    pub const REG_SYNC0_CYCLE: u16 = 0x09A0;
 }
 
 /// Who the device says it is, and its mailbox and process-data layout.
@@ -123,11 +154,11 @@ pub fn sii_image(id: &DeviceIdentity) -> Vec<u16> {
     let mut strings = vec![1u8, name.len() as u8];
     strings.extend_from_slice(name);
     push_category(&mut w, category::STRINGS, &strings);
-    // General: 9+ words; byte 2 = name string index, byte 5 = CoE details (SDO + SDO info + PDO assign + config).
+    // General: 9+ words; byte 2 = name string index, byte 5 = CoE details (SDO + PDO assign + PDO config; no SDO info).
     let mut general = [0u8; 32];
     general[2] = 1;
     general[3] = 1;
-    general[5] = 0x0F;
+    general[5] = 0x0D;
     push_category(&mut w, category::GENERAL, &general);
     // FMMU: 0 outputs, 1 inputs, 2 SM status (mailbox), 3 unused.
     push_category(&mut w, category::FMMU, &[1, 2, 3, 0xFF]);
@@ -154,13 +185,35 @@ pub fn sii_image(id: &DeviceIdentity) -> Vec<u16> {
 
 /// One sync manager as the master configured it (register block 0x0800 + 8 n).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-struct SyncManager {
-    start: u16,
-    len: u16,
-    enabled: bool,
+pub struct SyncManager {
+    /// Physical start address.
+    pub start: u16,
+    /// Length, bytes.
+    pub len: u16,
+    /// Enabled (activate register bit 0).
+    pub enabled: bool,
 }
 
-fn sync_manager(mem: &[u8], n: usize) -> SyncManager {
+impl SyncManager {
+    /// Whether `[addr, addr + len)` covers the last byte of this sync manager's buffer.
+    pub fn covers_last_byte(&self, addr: u16, len: u16) -> bool {
+        self.len > 0 && overlaps(addr, len, self.start.wrapping_add(self.len - 1), 1)
+    }
+
+    /// Whether `[addr, addr + len)` overlaps this sync manager's buffer.
+    pub fn overlaps(&self, addr: u16, len: u16) -> bool {
+        overlaps(addr, len, self.start, self.len)
+    }
+}
+
+/// Whether `[a, a + alen)` and `[b, b + blen)` share a byte (no wrap-around).
+pub fn overlaps(a: u16, alen: u16, b: u16, blen: u16) -> bool {
+    let (a, alen, b, blen) = (u32::from(a), u32::from(alen), u32::from(b), u32::from(blen));
+    a < b + blen && b < a + alen
+}
+
+/// Sync manager `n` (0-15) as configured in `mem` (the ESC address space).
+pub fn sync_manager(mem: &[u8], n: usize) -> SyncManager {
     let b = REG_SM0 as usize + 8 * n;
     SyncManager {
         start: u16::from_le_bytes([mem[b], mem[b + 1]]),
@@ -176,12 +229,39 @@ pub struct DeviceRegisters {
     identity: DeviceIdentity,
     /// Process-data sizes the device expects (outputs, inputs), bytes.
     pd_sizes: (u16, u16),
+    /// SYNC0 cycle time Op requires, ns (None: free run allowed).
+    sync0_ns: Option<u32>,
 }
 
 impl DeviceRegisters {
     /// A device with identity `id` exchanging `outputs` and `inputs` bytes of process data.
     pub fn new(id: DeviceIdentity, outputs: u16, inputs: u16) -> Self {
-        Self { sii: sii_image(&id), identity: id, pd_sizes: (outputs, inputs) }
+        Self { sii: sii_image(&id), identity: id, pd_sizes: (outputs, inputs), sync0_ns: None }
+    }
+
+    /// The identity the SII holds.
+    pub fn identity(&self) -> &DeviceIdentity {
+        &self.identity
+    }
+
+    /// Change the process-data sizes (outputs, inputs) the next Pre-Op to Safe-Op checks, bytes.
+    pub fn set_pd_sizes(&mut self, outputs: u16, inputs: u16) {
+        self.pd_sizes = (outputs, inputs);
+    }
+
+    /// Require SYNC0 with this cycle time for Safe-Op to Op, ns (None: free run allowed).
+    pub fn require_sync0(&mut self, cycle_ns: Option<u32>) {
+        self.sync0_ns = cycle_ns;
+    }
+
+    /// Drop to `state` with the error indicator and AL status code `code` (a local error).
+    pub fn raise(mem: &mut [u8], state: u8, code: u16) {
+        Self::set_status(mem, state, Some(code));
+    }
+
+    /// Whether the AL status error indicator is set.
+    pub fn in_error(mem: &[u8]) -> bool {
+        mem[REG_AL_STATUS as usize] & al::ERROR != 0
     }
 
     /// Set the power-up register values into `mem` (ESC type, counts, AL state Init, link on port 0).
@@ -222,12 +302,25 @@ impl DeviceRegisters {
         if !(out.enabled && inp.enabled && out.start == id.mailbox_out.0 && inp.start == id.mailbox_in.0) {
             return Some(al::CODE_INVALID_MAILBOX);
         }
-        if t >= 2 {
+        if to >= al::SAFE_OP {
             let (o, i) = (sync_manager(mem, 2), sync_manager(mem, 3));
             let (no, ni) = self.pd_sizes;
             let ok = |sm: SyncManager, n: u16, at: u16| n == 0 || (sm.enabled && sm.len == n && sm.start == at);
-            if !(ok(o, no, id.outputs_at) && ok(i, ni, id.inputs_at)) {
+            if !ok(o, no, id.outputs_at) {
                 return Some(al::CODE_INVALID_PD_SM);
+            }
+            if !ok(i, ni, id.inputs_at) {
+                return Some(al::CODE_INVALID_INPUT_SM);
+            }
+        }
+        if to == al::OP {
+            if let Some(cycle) = self.sync0_ns {
+                let active = mem[dc::REG_ACTIVATION as usize] & 0x03 == 0x03;
+                let c = dc::REG_SYNC0_CYCLE as usize;
+                let period = u32::from_le_bytes([mem[c], mem[c + 1], mem[c + 2], mem[c + 3]]);
+                if !active || period != cycle {
+                    return Some(al::CODE_INVALID_DC_SYNC);
+                }
             }
         }
         None
@@ -271,6 +364,74 @@ impl Registers for DeviceRegisters {
             // Command done: clear the command, busy and error bits; 4-byte reads.
             let status = control & 0x00BF & !0x0700;
             mem[REG_SII_CONTROL as usize..REG_SII_CONTROL as usize + 2].copy_from_slice(&status.to_le_bytes());
+        }
+    }
+}
+
+/// The distributed clock of the device: the local time comes in with each
+/// frame, the system time is local time + offset (0x0920).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct DcClock {
+    local_ns: u64,
+}
+
+fn u64_at(mem: &[u8], at: u16) -> u64 {
+    let a = at as usize;
+    let mut b = [0u8; 8];
+    b.copy_from_slice(&mem[a..a + 8]);
+    u64::from_le_bytes(b)
+}
+
+fn put_u64(mem: &mut [u8], at: u16, v: u64) {
+    mem[at as usize..at as usize + 8].copy_from_slice(&v.to_le_bytes());
+}
+
+impl DcClock {
+    /// Set the support flags: DC with a 64-bit system time.
+    pub fn power_up(mem: &mut [u8]) {
+        mem[dc::REG_SUPPORT as usize] |= 0x0C;
+    }
+
+    /// The device-local time of the frame being processed, ns.
+    pub fn set_local_time(&mut self, now_ns: u64) {
+        self.local_ns = now_ns;
+    }
+
+    /// The device-local time, ns.
+    pub fn local_time(&self) -> u64 {
+        self.local_ns
+    }
+
+    /// System time = local time + offset, ns.
+    pub fn system_time(&self, mem: &[u8]) -> u64 {
+        self.local_ns.wrapping_add(u64_at(mem, dc::REG_OFFSET))
+    }
+
+    /// Refresh the system time before it is read (also by FRMW).
+    pub fn before_read(&mut self, mem: &mut [u8], addr: u16, len: u16) {
+        if overlaps(addr, len, dc::REG_SYSTEM_TIME, 8) {
+            put_u64(mem, dc::REG_SYSTEM_TIME, self.system_time(mem));
+        }
+    }
+
+    /// A write to 0x0900 latches the receive times; a write to the system
+    /// time is compared with the own copy (0x092C) and does not set it.
+    pub fn after_write(&mut self, mem: &mut [u8], addr: u16, len: u16) {
+        if overlaps(addr, len, dc::REG_PORT_TIMES, 1) {
+            let p = dc::REG_PORT_TIMES as usize;
+            mem[p..p + 16].fill(0);
+            mem[p..p + 4].copy_from_slice(&(self.local_ns as u32).to_le_bytes());
+            put_u64(mem, dc::REG_RECEIVE_TIME_PU, self.local_ns);
+        }
+        if overlaps(addr, len, dc::REG_SYSTEM_TIME, 8) {
+            let own = self.system_time(mem);
+            let received = u64_at(mem, dc::REG_SYSTEM_TIME);
+            let diff = own.wrapping_sub(received) as i64;
+            let magnitude = diff.unsigned_abs().min(0x7FFF_FFFF) as u32;
+            let v = if diff < 0 { magnitude | 0x8000_0000 } else { magnitude };
+            let d = dc::REG_DIFFERENCE as usize;
+            mem[d..d + 4].copy_from_slice(&v.to_le_bytes());
+            put_u64(mem, dc::REG_SYSTEM_TIME, own);
         }
     }
 }

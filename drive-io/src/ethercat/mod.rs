@@ -5,6 +5,12 @@
 //! behind it).
 
 pub mod cia402;
+pub mod coe;
 pub mod esc;
 pub mod esc_device;
 pub mod objects;
+pub mod soft_drive;
+pub mod actuator;
+pub mod bus;
+pub mod link;
+pub mod device_server;

@@ -1,0 +1,196 @@
+//! The EtherCAT drive as drive-io's [`Actuator`]: each cycle's sample is
+//! the fieldbus exchange (the outputs decided in the previous cycle go out,
+//! the inputs the drive latched come back), scaled to SI with the config;
+//! `apply` steps the CiA 402 master and sets the next outputs.
+//!
+//! Timing: the torque decided from the state of cycle k travels in the
+//! exchange of cycle k+1 and acts from the drive's next SYNC0, one period
+//! later than with the simulated plant (which applies it on arrival).
+
+use sea_core::config::EthercatConfig;
+use sea_core::filter::LowPass;
+use sea_core::msg::{STATE_FLAG_BUS_FAULT, STATE_FLAG_DRIVE_FAULT};
+use sea_core::State;
+
+use super::bus::{Bus, ExchangeFault};
+use super::cia402::{self, Master, Request};
+use super::link::Transport;
+use super::objects::{Inputs, Outputs};
+use crate::stage::{Actuator, Sample};
+use crate::Applied;
+
+const TAU: f64 = 2.0 * std::f64::consts::PI;
+
+/// Counts, velocity units and per mille to SI and back.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Scaling {
+    /// rad per motor count.
+    pub motor_rad_per_count: f64,
+    /// rad/s per velocity unit.
+    pub rad_s_per_velocity_unit: f64,
+    /// rad per link count.
+    pub link_rad_per_count: f64,
+    /// N m per mille of the rated torque.
+    pub nm_per_permille: f64,
+    /// Largest |target torque|, per mille.
+    pub max_permille: f64,
+}
+
+impl Scaling {
+    /// The scaling `config` describes.
+    pub fn new(config: &EthercatConfig) -> Self {
+        Self {
+            motor_rad_per_count: TAU / config.motor_counts_per_rev,
+            rad_s_per_velocity_unit: 1.0 / config.velocity_units_per_rad_s,
+            link_rad_per_count: TAU / config.link_counts_per_rev,
+            nm_per_permille: config.rated_torque_nm / 1000.0,
+            max_permille: f64::from(config.max_torque_permille),
+        }
+    }
+
+    /// Target torque for `u_nm` (rounded, clamped to the max torque; non-finite = 0).
+    pub fn target_permille(&self, u_nm: f64) -> i16 {
+        let p = u_nm / self.nm_per_permille;
+        if p.is_finite() {
+            p.round().clamp(-self.max_permille, self.max_permille) as i16
+        } else {
+            0
+        }
+    }
+}
+
+/// A CiA 402 drive in cyclic synchronous torque mode on EtherCAT.
+pub struct EthercatActuator<T: Transport> {
+    bus: Bus<T>,
+    master: Master,
+    scaling: Scaling,
+    outputs: Outputs,
+    inputs: Inputs,
+    last: Sample,
+    link_velocity: LowPass,
+    previous_link_rad: Option<f64>,
+    period_s: f64,
+    disabled_cycles: u32,
+    quick_stop_after_cycles: u32,
+    reset_requested: bool,
+    last_fault: Option<ExchangeFault>,
+}
+
+impl<T: Transport> std::fmt::Debug for EthercatActuator<T> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("EthercatActuator").field("outputs", &self.outputs).field("inputs", &self.inputs).finish()
+    }
+}
+
+impl<T: Transport> EthercatActuator<T> {
+    /// Around a bus already in OP.
+    pub fn new(bus: Bus<T>, config: &EthercatConfig, period_s: f64) -> Self {
+        let timeout_cycles = (config.bring_up_timeout_s / period_s).ceil() as u32;
+        Self {
+            bus,
+            master: Master::new(timeout_cycles),
+            scaling: Scaling::new(config),
+            outputs: Outputs { controlword: cia402::cw::SHUTDOWN, target_torque: 0 },
+            inputs: Inputs::default(),
+            last: Sample { x: State::default(), truth: None, u_applied_nm: Some(0.0), flags: 0, drive_error: 0 },
+            link_velocity: LowPass::new(config.link_velocity_filter_hz, period_s),
+            previous_link_rad: None,
+            period_s,
+            disabled_cycles: 0,
+            quick_stop_after_cycles: config.quick_stop_after_cycles,
+            reset_requested: false,
+            last_fault: None,
+        }
+    }
+
+    /// The last inputs received.
+    pub fn inputs(&self) -> &Inputs {
+        &self.inputs
+    }
+
+    /// The outputs that go out with the next exchange.
+    pub fn outputs(&self) -> &Outputs {
+        &self.outputs
+    }
+
+    /// Why the last exchange failed (None: it did not).
+    pub fn last_fault(&self) -> Option<ExchangeFault> {
+        self.last_fault
+    }
+
+    /// The bus (e.g. to reach an in-process device).
+    pub fn bus_mut(&mut self) -> &mut Bus<T> {
+        &mut self.bus
+    }
+
+    fn measured(&mut self, i: &Inputs) -> Sample {
+        let s = &self.scaling;
+        let q2 = f64::from(i.link_position) * s.link_rad_per_count;
+        let previous = self.previous_link_rad.replace(q2).unwrap_or(q2);
+        let dq2 = self.link_velocity.step((q2 - previous) / self.period_s);
+        let fault = matches!(
+            cia402::State::from_statusword(i.statusword),
+            cia402::State::Fault | cia402::State::FaultReactionActive
+        );
+        Sample {
+            x: State {
+                q1_rad: f64::from(i.position) * s.motor_rad_per_count,
+                dq1_rad_s: f64::from(i.velocity) * s.rad_s_per_velocity_unit,
+                q2_rad: q2,
+                dq2_rad_s: dq2,
+            },
+            truth: None,
+            u_applied_nm: Some(f64::from(i.torque) * s.nm_per_permille),
+            flags: if fault { STATE_FLAG_DRIVE_FAULT } else { 0 },
+            drive_error: if fault { u32::from(i.error_code) } else { 0 },
+        }
+    }
+}
+
+impl<T: Transport> Actuator for EthercatActuator<T> {
+    fn sample(&mut self) -> Sample {
+        match self.bus.exchange(&self.outputs) {
+            Ok(inputs) => {
+                self.inputs = inputs;
+                self.last_fault = None;
+                self.last = self.measured(&inputs);
+                self.last
+            }
+            Err(fault) => {
+                if self.last_fault != Some(fault) {
+                    tracing::warn!("EtherCAT exchange failed: {fault}");
+                }
+                self.last_fault = Some(fault);
+                Sample { flags: self.last.flags | STATE_FLAG_BUS_FAULT, ..self.last }
+            }
+        }
+    }
+
+    fn apply(&mut self, _before_nm: f64, after_nm: f64, _fraction: f64, enabled: bool) -> Applied {
+        self.disabled_cycles = if enabled { 0 } else { self.disabled_cycles.saturating_add(1) };
+        // Without an enable: zero (or damped) torque first, the quick stop after a grace period.
+        let keep_enabled = enabled || self.disabled_cycles <= self.quick_stop_after_cycles;
+        let state = cia402::State::from_statusword(self.inputs.statusword);
+        let in_fault = matches!(state, cia402::State::Fault);
+        let request = Request { enable: keep_enabled, fault_reset: self.reset_requested && in_fault };
+        if in_fault {
+            self.reset_requested = false;
+        }
+        let (controlword, allowed) = match self.master.step(self.inputs.statusword, request) {
+            Ok(out) => (out.controlword, out.torque_allowed),
+            Err(e) => {
+                tracing::warn!("{e}");
+                (cia402::cw::QUICK_STOP, false)
+            }
+        };
+        let target = if allowed && self.last_fault.is_none() { self.scaling.target_permille(after_nm) } else { 0 };
+        self.outputs = Outputs { controlword, target_torque: target };
+        let u = f64::from(target) * self.scaling.nm_per_permille;
+        Applied { u_nm: u, clipped: (u - after_nm).abs() > self.scaling.nm_per_permille, rejected: !after_nm.is_finite() }
+    }
+
+    /// One fault-reset edge if the drive is in Fault (no automatic reset).
+    fn operator_reset(&mut self) {
+        self.reset_requested = true;
+    }
+}

@@ -1,0 +1,374 @@
+//! The EtherCAT master of drive-io: ethercrab bringing one CiA 402 drive
+//! up to OP (identity, PDO mapping, CST mode checked in 0x6061, drive
+//! limits, rated torque, distributed clocks with SYNC0 at the cycle period)
+//! and exchanging its process data once per cycle.
+//!
+//! ethercrab's futures are driven on the calling thread ([`drive`]): poll,
+//! send whatever frames became ready, read what came back, poll again, until
+//! the future is done or a deadline passes (then it is dropped, which
+//! releases its frame). No tx/rx task, no executor and no cross-thread
+//! wake-up inside the cycle: on this VM each wake-up costs ~50 µs.
+
+use std::future::Future;
+use std::pin::pin;
+use std::task::{Context, Poll, Waker};
+use std::time::Duration;
+
+use ethercrab::subdevice_group::{DcConfiguration, HasDc, NoDc, Op};
+use ethercrab::{
+    DcSync, DefaultLock, MainDevice, MainDeviceConfig, PduRx, PduStorage, PduTx, RetryBehaviour, SubDeviceGroup,
+    Timeouts,
+};
+use sea_core::config::EthercatConfig;
+use sea_ipc::clock::{now_ns, sleep_until};
+use thiserror::Error;
+
+use super::link::{LinkError, Transport};
+use super::objects::{index, Entry, Inputs, Outputs, ProcessImage};
+
+/// Frames in flight at most.
+const MAX_FRAMES: usize = 16;
+/// PDU storage of one master.
+pub type Storage = PduStorage<MAX_FRAMES, { PduStorage::element_size(1100) }>;
+/// SubDevices a bus may hold (ethercrab needs a power of two > 1; one drive is used).
+const MAX_SUBDEVICES: usize = 2;
+/// Process-image bytes of the group.
+const MAX_PDI: usize = 64;
+/// Expected working counter of the cyclic LRW: the drive's inputs read (+1) and outputs written (+2).
+pub const EXPECTED_WKC: u16 = 3;
+/// How often the exchange loop looks again for a reply, ns.
+const POLL_STEP_NS: u64 = 10_000;
+/// How long the exchange loop spins before sleeping in steps, ns.
+const SPIN_NS: u64 = 30_000;
+
+type OpGroup<DC> = SubDeviceGroup<MAX_SUBDEVICES, MAX_PDI, DefaultLock, Op, DC>;
+
+/// The group in OP, with or without distributed clocks.
+enum Group {
+    Dc(OpGroup<HasDc>),
+    Free(OpGroup<NoDc>),
+}
+
+/// Why bring-up failed.
+#[derive(Debug, Error)]
+pub enum BringUpError {
+    /// An ethercrab call failed.
+    #[error("{step}: {error}")]
+    Bus {
+        /// The bring-up step.
+        step: &'static str,
+        /// ethercrab's error.
+        error: ethercrab::error::Error,
+    },
+    /// The link failed.
+    #[error(transparent)]
+    Link(#[from] LinkError),
+    /// A step did not finish in time.
+    #[error("{step} did not finish within {timeout_ms} ms")]
+    Timeout {
+        /// The step.
+        step: &'static str,
+        /// Its time limit, ms.
+        timeout_ms: u64,
+    },
+    /// Not exactly one SubDevice on the segment.
+    #[error("found {0} EtherCAT SubDevices, expected exactly one drive")]
+    Count(usize),
+    /// The drive's identity is not the configured one.
+    #[error(
+        "drive identity vendor {vendor:#010x} product {product:#010x}, drive.ethercat expects {want_vendor:#010x} / {want_product:#010x}"
+    )]
+    Identity {
+        /// Vendor id found.
+        vendor: u32,
+        /// Product code found.
+        product: u32,
+        /// Vendor id configured.
+        want_vendor: u32,
+        /// Product code configured.
+        want_product: u32,
+    },
+    /// The drive did not take cyclic synchronous torque mode.
+    #[error("the drive reports mode {0} in 0x6061 after 0x6060 = 10 (cyclic synchronous torque)")]
+    Mode(i8),
+    /// The drive's rated torque differs from the configured scaling.
+    #[error("the drive's rated torque (0x6076) is {drive_mnm} mN m, drive.ethercat.rated_torque_nm is {config_nm} N m")]
+    RatedTorque {
+        /// 0x6076, mN m.
+        drive_mnm: u32,
+        /// Configured, N m.
+        config_nm: f64,
+    },
+}
+
+/// Why a cycle's exchange brought no valid inputs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Error)]
+pub enum ExchangeFault {
+    /// No reply within the exchange timeout (frame lost, device gone, link down).
+    #[error("no reply within the exchange timeout")]
+    Lost,
+    /// The working counter was wrong (the drive did not read or write its process data).
+    #[error("working counter {got}, expected {want}")]
+    WorkingCounter {
+        /// Received.
+        got: u16,
+        /// Expected.
+        want: u16,
+    },
+    /// The drive left OP.
+    #[error("the drive left OP")]
+    NotOp,
+    /// Sending failed or ethercrab refused the frame.
+    #[error("the frame could not be sent or was refused")]
+    Bus,
+}
+
+/// Drive `fut` on this thread over `link` until it is done or `deadline_ns`
+/// (monotonic) passes; `None` on the deadline (the future is dropped).
+pub fn drive<F: Future, T: Transport>(
+    fut: F,
+    tx: &mut PduTx<'_>,
+    rx: &mut PduRx<'_>,
+    link: &mut T,
+    deadline_ns: u64,
+) -> Result<Option<F::Output>, LinkError> {
+    let mut fut = pin!(fut);
+    let mut cx = Context::from_waker(Waker::noop());
+    let start = now_ns();
+    loop {
+        if let Poll::Ready(v) = fut.as_mut().poll(&mut cx) {
+            return Ok(Some(v));
+        }
+        let mut failed: Option<LinkError> = None;
+        while let Some(frame) = tx.next_sendable_frame() {
+            let sent = frame.send_blocking(|bytes| match link.send(bytes) {
+                Ok(()) => Ok(bytes.len()),
+                Err(e) => {
+                    failed = Some(e);
+                    Err(ethercrab::error::Error::SendFrame)
+                }
+            });
+            if let Some(e) = failed.take() {
+                return Err(e);
+            }
+            // A refused frame is put back by ethercrab and times out in its future.
+            let _ = sent;
+        }
+        let mut received = false;
+        while let Some(bytes) = link.recv()? {
+            // Late replies to dropped futures and our own frames are refused: harmless.
+            let _ = rx.receive_frame(bytes);
+            received = true;
+        }
+        let now = now_ns();
+        if now >= deadline_ns {
+            return Ok(None);
+        }
+        if !received {
+            if now.saturating_sub(start) < SPIN_NS {
+                std::hint::spin_loop();
+            } else {
+                sleep_until((now + POLL_STEP_NS).min(deadline_ns));
+            }
+        }
+    }
+}
+
+/// An ethercrab master with one CiA 402 drive in OP.
+pub struct Bus<T: Transport> {
+    md: &'static MainDevice<'static>,
+    tx: PduTx<'static>,
+    rx: PduRx<'static>,
+    link: T,
+    group: Group,
+    image: ProcessImage,
+    exchange_timeout_ns: u64,
+}
+
+impl<T: Transport> std::fmt::Debug for Bus<T> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Bus").field("image", &self.image).finish()
+    }
+}
+
+/// The process image `config` asks for.
+pub fn image_of(config: &EthercatConfig) -> ProcessImage {
+    let link = Entry::new(config.link_encoder_index, config.link_encoder_subindex, 32);
+    ProcessImage::cst(config.rx_pdo_index, config.tx_pdo_index, link)
+}
+
+fn bus(step: &'static str) -> impl Fn(ethercrab::error::Error) -> BringUpError {
+    move |error| BringUpError::Bus { step, error }
+}
+
+impl<T: Transport> Bus<T> {
+    /// Bring the drive on `link` up to OP with zero outputs (the CiA 402
+    /// state machine is stepped cyclically afterwards). The PDU storage and
+    /// the ethercrab MainDevice live for the rest of the process.
+    pub fn bring_up(config: &EthercatConfig, period_s: f64, mut link: T) -> Result<Self, BringUpError> {
+        let storage: &'static Storage = Box::leak(Box::new(Storage::new()));
+        let (mut tx, mut rx, pdu_loop) = storage.try_split().map_err(|()| BringUpError::Count(0))?;
+        let step_timeout = Duration::from_secs_f64(config.bring_up_timeout_s);
+        let timeouts = Timeouts {
+            state_transition: step_timeout,
+            pdu: Duration::from_millis(50),
+            mailbox_response: step_timeout,
+            wait_loop_delay: Duration::from_micros(200),
+            ..Timeouts::default()
+        };
+        let md_config = MainDeviceConfig {
+            dc_static_sync_iterations: 100,
+            retry_behaviour: RetryBehaviour::Count(3),
+        };
+        let md: &'static MainDevice<'static> = Box::leak(Box::new(MainDevice::new(pdu_loop, timeouts, md_config)));
+        let image = image_of(config);
+        let period = Duration::from_secs_f64(period_s);
+        // Init, mapping and the AL transitions each wait at most their own timeouts.
+        let whole = (step_timeout.as_nanos() as u64).saturating_mul(8);
+        let group = drive(configure(md, config, &image, period), &mut tx, &mut rx, &mut link, now_ns() + whole)?
+            .ok_or(BringUpError::Timeout { step: "bring-up to SAFE-OP", timeout_ms: whole / 1_000_000 })??;
+        let mut bus = Self {
+            md,
+            tx,
+            rx,
+            link,
+            group,
+            image,
+            exchange_timeout_ns: (config.exchange_timeout_us * 1e3) as u64,
+        };
+        // OP is reached while process data flows (as a real drive's SM watchdog wants).
+        let period_ns = (period_s * 1e9) as u64;
+        let until = now_ns() + step_timeout.as_nanos() as u64;
+        let mut due = now_ns();
+        loop {
+            due += period_ns;
+            sleep_until(due);
+            match bus.exchange(&Outputs::default()) {
+                Ok(_) => return Ok(bus),
+                Err(_) if now_ns() < until => {}
+                Err(_) => {
+                    return Err(BringUpError::Timeout {
+                        step: "SAFE-OP -> OP",
+                        timeout_ms: step_timeout.as_millis() as u64,
+                    })
+                }
+            }
+        }
+    }
+
+    /// The process image in use.
+    pub fn image(&self) -> &ProcessImage {
+        &self.image
+    }
+
+    /// One cycle: send `outputs`, bring back the inputs latched by the drive.
+    pub fn exchange(&mut self, outputs: &Outputs) -> Result<Inputs, ExchangeFault> {
+        let Self { md, tx, rx, link, group, image, exchange_timeout_ns } = self;
+        let md: &'static MainDevice<'static> = md;
+        let deadline = now_ns() + *exchange_timeout_ns;
+        let pack = |out: &mut [u8]| image.pack_outputs(outputs, out);
+        let result = match group {
+            Group::Dc(g) => {
+                let sd = g.subdevice(md, 0).map_err(|_| ExchangeFault::Bus)?;
+                pack(&mut sd.outputs_raw_mut());
+                drive(async { g.tx_rx_dc(md).await.map(|r| (r.working_counter, r.all_op())) }, tx, rx, link, deadline)
+            }
+            Group::Free(g) => {
+                let sd = g.subdevice(md, 0).map_err(|_| ExchangeFault::Bus)?;
+                pack(&mut sd.outputs_raw_mut());
+                drive(async { g.tx_rx(md).await.map(|r| (r.working_counter, r.all_op())) }, tx, rx, link, deadline)
+            }
+        };
+        let (wkc, all_op) = match result {
+            Ok(Some(Ok(r))) => r,
+            Ok(None) => return Err(ExchangeFault::Lost),
+            Ok(Some(Err(ethercrab::error::Error::Timeout(_)))) => return Err(ExchangeFault::Lost),
+            Ok(Some(Err(_))) | Err(_) => return Err(ExchangeFault::Bus),
+        };
+        if wkc != EXPECTED_WKC {
+            return Err(ExchangeFault::WorkingCounter { got: wkc, want: EXPECTED_WKC });
+        }
+        if !all_op {
+            return Err(ExchangeFault::NotOp);
+        }
+        let inputs = match group {
+            Group::Dc(g) => g.subdevice(md, 0).map(|sd| image.unpack_inputs(&sd.inputs_raw())),
+            Group::Free(g) => g.subdevice(md, 0).map(|sd| image.unpack_inputs(&sd.inputs_raw())),
+        };
+        inputs.map_err(|_| ExchangeFault::Bus)
+    }
+
+    /// The link (e.g. to inject faults into an in-process device).
+    pub fn link_mut(&mut self) -> &mut T {
+        &mut self.link
+    }
+}
+
+/// PRE-OP configuration and the way to SAFE-OP, then request OP.
+async fn configure(
+    md: &'static MainDevice<'static>,
+    config: &EthercatConfig,
+    image: &ProcessImage,
+    period: Duration,
+) -> Result<Group, BringUpError> {
+    let mut group =
+        md.init_single_group::<MAX_SUBDEVICES, MAX_PDI>(ethercrab::std::ethercat_now).await.map_err(bus("init"))?;
+    if group.len() != 1 {
+        return Err(BringUpError::Count(group.len()));
+    }
+    for mut sd in group.iter_mut(md) {
+        let id = sd.identity();
+        let vendor_ok = config.vendor_id == 0 || config.vendor_id == id.vendor_id;
+        let product_ok = config.product_code == 0 || config.product_code == id.product_id;
+        if !(vendor_ok && product_ok) {
+            return Err(BringUpError::Identity {
+                vendor: id.vendor_id,
+                product: id.product_id,
+                want_vendor: config.vendor_id,
+                want_product: config.product_code,
+            });
+        }
+        let map = bus("PDO mapping");
+        sd.sdo_write(index::SM2_ASSIGN, 0, 0u8).await.map_err(&map)?;
+        sd.sdo_write(index::SM3_ASSIGN, 0, 0u8).await.map_err(&map)?;
+        for (pdo, entries) in [(image.rx_pdo, &image.rx), (image.tx_pdo, &image.tx)] {
+            sd.sdo_write(pdo, 0, 0u8).await.map_err(&map)?;
+            for (i, e) in entries.iter().enumerate() {
+                sd.sdo_write(pdo, i as u8 + 1, e.mapping()).await.map_err(&map)?;
+            }
+            sd.sdo_write(pdo, 0, entries.len() as u8).await.map_err(&map)?;
+        }
+        sd.sdo_write(index::SM2_ASSIGN, 1, image.rx_pdo).await.map_err(&map)?;
+        sd.sdo_write(index::SM2_ASSIGN, 0, 1u8).await.map_err(&map)?;
+        sd.sdo_write(index::SM3_ASSIGN, 1, image.tx_pdo).await.map_err(&map)?;
+        sd.sdo_write(index::SM3_ASSIGN, 0, 1u8).await.map_err(&map)?;
+
+        let limits = bus("drive limits");
+        sd.sdo_write(index::MAX_TORQUE, 0, config.max_torque_permille).await.map_err(&limits)?;
+        sd.sdo_write(index::QUICK_STOP_OPTION, 0, config.quick_stop_option).await.map_err(&limits)?;
+        sd.sdo_write(index::FAULT_REACTION_OPTION, 0, config.fault_reaction_option).await.map_err(&limits)?;
+        let rated: u32 = sd.sdo_read(index::RATED_TORQUE, 0).await.map_err(bus("rated torque (0x6076)"))?;
+        let config_mnm = config.rated_torque_nm.abs() * 1e3;
+        if (f64::from(rated) - config_mnm).abs() > 0.01 * config_mnm.max(1.0) {
+            return Err(BringUpError::RatedTorque { drive_mnm: rated, config_nm: config.rated_torque_nm });
+        }
+        sd.sdo_write(index::MODES_OF_OPERATION, 0, super::cia402::MODE_CST).await.map_err(bus("mode (0x6060)"))?;
+        let mode: i8 = sd.sdo_read(index::MODES_DISPLAY, 0).await.map_err(bus("mode display (0x6061)"))?;
+        if mode != super::cia402::MODE_CST {
+            return Err(BringUpError::Mode(mode));
+        }
+        if config.distributed_clocks {
+            sd.set_dc_sync(DcSync::Sync0);
+        }
+    }
+    let group = group.into_pre_op_pdi(md).await.map_err(bus("PRE-OP with process data"))?;
+    if config.distributed_clocks {
+        let dc = DcConfiguration { start_delay: Duration::from_millis(10), sync0_period: period, sync0_shift: Duration::ZERO };
+        let group = group.configure_dc_sync(md, dc).await.map_err(bus("distributed clocks (SYNC0)"))?;
+        let group = group.into_safe_op(md).await.map_err(bus("PRE-OP -> SAFE-OP"))?;
+        Ok(Group::Dc(group.request_into_op(md).await.map_err(bus("request OP"))?))
+    } else {
+        let group = group.into_safe_op(md).await.map_err(bus("PRE-OP -> SAFE-OP"))?;
+        Ok(Group::Free(group.request_into_op(md).await.map_err(bus("request OP"))?))
+    }
+}

@@ -1,0 +1,642 @@
+//! The CoE side of the software EtherCAT device: the mailbox plumbing
+//! (request in the SM0 area, response in the SM1 area, status bit 3 of
+//! 0x080D while a response waits), an SDO server (expedited download and
+//! upload, normal upload for objects longer than 4 bytes, aborts) and the
+//! object dictionary of a CiA 402 drive in cyclic synchronous torque mode,
+//! including the PDO mapping (0x16xx / 0x1Axx) and assignment (0x1C12 /
+//! 0x1C13) objects. Pure. Byte layouts as in `docs/ethercrab-init-notes.md`
+//! section 3; never sends an Emergency (ethercrab panics on one) and never
+//! needs a segmented upload (every object fits the read mailbox).
+
+use super::esc_device::{al, sync_manager};
+use super::objects::{image_bytes, index, Entry};
+
+/// SDO abort codes (CiA 301 / ETG.1000.6).
+pub mod abort {
+    /// Client/server command specifier not valid or unknown.
+    pub const COMMAND: u32 = 0x0504_0001;
+    /// Unsupported access to an object (e.g. complete access).
+    pub const UNSUPPORTED_ACCESS: u32 = 0x0601_0000;
+    /// Attempt to write a read-only object.
+    pub const READ_ONLY: u32 = 0x0601_0002;
+    /// Subindex cannot be written, subindex 0 must be 0 for write access.
+    pub const SUB0_NOT_ZERO: u32 = 0x0601_0003;
+    /// The object does not exist in the object dictionary.
+    pub const NOT_FOUND: u32 = 0x0602_0000;
+    /// The object cannot be mapped to the PDO.
+    pub const NOT_MAPPABLE: u32 = 0x0604_0041;
+    /// The number and length of the objects to be mapped would exceed the PDO length.
+    pub const PDO_TOO_LONG: u32 = 0x0604_0042;
+    /// Data type does not match, length of service parameter does not match.
+    pub const LENGTH: u32 = 0x0607_0010;
+    /// Subindex does not exist.
+    pub const SUB_NOT_FOUND: u32 = 0x0609_0011;
+    /// Value range of parameter exceeded.
+    pub const VALUE_RANGE: u32 = 0x0609_0030;
+    /// Value of parameter written too high.
+    pub const VALUE_TOO_HIGH: u32 = 0x0609_0031;
+    /// Data cannot be transferred or stored because of the present device state.
+    pub const STATE: u32 = 0x0800_0022;
+}
+
+/// Mailbox header length, bytes.
+pub const MAILBOX_HEADER: usize = 6;
+/// Mailbox type CoE.
+const MAILBOX_COE: u8 = 3;
+/// CoE services (bits 12-15 of the CoE header).
+const SERVICE_SDO_REQUEST: u16 = 2;
+const SERVICE_SDO_RESPONSE: u16 = 3;
+const SERVICE_SDO_INFO: u16 = 8;
+/// Mapping entries a PDO mapping object holds.
+pub const MAX_PDO_ENTRIES: usize = 16;
+/// Process data one direction may carry (the SM2/SM3 buffer space), bytes.
+pub const MAX_PDO_BYTES: usize = 64;
+/// CiA 402 device type (0x1000): servo drive profile 402.
+pub const DEVICE_TYPE: u32 = 0x0002_0192;
+
+/// The values of the drive objects that change at run time (what the
+/// process data and the SDOs read and write).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct DriveObjects {
+    /// Controlword 0x6040.
+    pub controlword: u16,
+    /// Statusword 0x6041.
+    pub statusword: u16,
+    /// Modes of operation 0x6060 (0x6061 displays it).
+    pub mode: i8,
+    /// Target torque 0x6071, per mille of the rated torque.
+    pub target_torque: i16,
+    /// Max torque 0x6072, per mille of the rated torque.
+    pub max_torque: u16,
+    /// Position actual 0x6064, counts.
+    pub position: i32,
+    /// Velocity actual 0x606C, velocity units.
+    pub velocity: i32,
+    /// Torque actual 0x6077, per mille of the rated torque.
+    pub torque_actual: i16,
+    /// The link encoder (configured object), counts.
+    pub link_position: i32,
+    /// Error code 0x603F.
+    pub error_code: u16,
+    /// Quick-stop option code 0x605A.
+    pub quick_stop_option: i16,
+    /// Fault reaction option code 0x605E.
+    pub fault_reaction_option: i16,
+}
+
+/// The identity objects (0x1000, 0x1008, 0x1018) and the constants of the dictionary.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Identity {
+    /// Vendor ID (0x1018:1).
+    pub vendor_id: u32,
+    /// Product code (0x1018:2).
+    pub product_code: u32,
+    /// Revision (0x1018:3).
+    pub revision: u32,
+    /// Serial number (0x1018:4).
+    pub serial: u32,
+    /// Device name (0x1008).
+    pub name: String,
+    /// Motor rated torque (0x6076), mN m.
+    pub rated_torque_mnm: u32,
+    /// The link encoder object `index:sub` (i32).
+    pub link: (u16, u8),
+}
+
+/// Direction a PDO carries.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Direction {
+    /// Master to device (RxPDO, SM2, 0x1C12).
+    Rx,
+    /// Device to master (TxPDO, SM3, 0x1C13).
+    Tx,
+}
+
+/// A PDO mapping object with its sync-manager assignment.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Pdo {
+    /// Mapping object index (0x16xx / 0x1Axx).
+    pub index: u16,
+    direction: Direction,
+    count: u8,
+    raw: [u32; MAX_PDO_ENTRIES],
+    assigned: u8,
+    /// The active entries (empty unless assigned), rebuilt on every change.
+    active: Vec<Entry>,
+}
+
+impl Pdo {
+    /// A PDO `index` mapping `entries` (at most [`MAX_PDO_ENTRIES`]), assigned to its sync manager.
+    pub fn new(index: u16, direction: Direction, entries: &[Entry]) -> Self {
+        let mut raw = [0; MAX_PDO_ENTRIES];
+        let n = entries.len().min(MAX_PDO_ENTRIES);
+        for (r, e) in raw.iter_mut().zip(&entries[..n]) {
+            *r = e.mapping();
+        }
+        let mut pdo = Self {
+            index,
+            direction,
+            count: n as u8,
+            raw,
+            assigned: 1,
+            active: Vec::with_capacity(MAX_PDO_ENTRIES),
+        };
+        pdo.rebuild();
+        pdo
+    }
+
+    fn rebuild(&mut self) {
+        self.active.clear();
+        if self.assigned == 1 {
+            let n = usize::from(self.count);
+            self.active.extend(self.raw[..n].iter().map(|v| Entry::from_mapping(*v)));
+        }
+    }
+
+    /// The entries that travel, in order (empty when unassigned).
+    pub fn entries(&self) -> &[Entry] {
+        &self.active
+    }
+
+    /// Bytes that travel.
+    pub fn bytes(&self) -> usize {
+        image_bytes(&self.active)
+    }
+
+    /// The assignment object (0x1C12 / 0x1C13).
+    fn assign_index(&self) -> u16 {
+        match self.direction {
+            Direction::Rx => index::SM2_ASSIGN,
+            Direction::Tx => index::SM3_ASSIGN,
+        }
+    }
+}
+
+/// Data types of the dictionary.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Ty {
+    U8,
+    I8,
+    U16,
+    I16,
+    U32,
+    I32,
+    Str,
+}
+
+impl Ty {
+    fn bytes(self) -> usize {
+        match self {
+            Ty::U8 | Ty::I8 => 1,
+            Ty::U16 | Ty::I16 => 2,
+            Ty::U32 | Ty::I32 => 4,
+            Ty::Str => 0,
+        }
+    }
+
+    fn signed(self) -> bool {
+        matches!(self, Ty::I8 | Ty::I16 | Ty::I32)
+    }
+}
+
+/// Who may write an object.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Access {
+    ReadOnly,
+    ReadWrite,
+    /// Writable in Pre-Op only.
+    PreOp,
+}
+
+/// What the dictionary knows about one `index:sub`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Object {
+    ty: Ty,
+    access: Access,
+}
+
+const fn obj(ty: Ty, access: Access) -> Object {
+    Object { ty, access }
+}
+
+/// A read value.
+enum Value<'a> {
+    Int(i64),
+    Str(&'a [u8]),
+}
+
+/// The object dictionary.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Dictionary {
+    /// Identity and constants.
+    pub identity: Identity,
+    /// Run-time values.
+    pub values: DriveObjects,
+    /// RxPDO (outputs).
+    pub rx: Pdo,
+    /// TxPDO (inputs).
+    pub tx: Pdo,
+}
+
+impl Dictionary {
+    /// A dictionary with `identity`, initial `values` and the two PDOs.
+    pub fn new(identity: Identity, values: DriveObjects, rx: Pdo, tx: Pdo) -> Self {
+        Self { identity, values, rx, tx }
+    }
+
+    /// The description of `index:sub`, or the abort code.
+    fn describe(&self, idx: u16, sub: u8) -> Result<Object, u32> {
+        use Access::*;
+        let only0 = |o: Object| if sub == 0 { Ok(o) } else { Err(abort::SUB_NOT_FOUND) };
+        let (li, ls) = self.identity.link;
+        if idx == li {
+            return match sub {
+                _ if sub == ls => Ok(obj(Ty::I32, ReadOnly)),
+                0 => Ok(obj(Ty::U8, ReadOnly)),
+                _ => Err(abort::SUB_NOT_FOUND),
+            };
+        }
+        for pdo in [&self.rx, &self.tx] {
+            if idx == pdo.index {
+                return match usize::from(sub) {
+                    0 => Ok(obj(Ty::U8, PreOp)),
+                    s if s <= MAX_PDO_ENTRIES => Ok(obj(Ty::U32, PreOp)),
+                    _ => Err(abort::SUB_NOT_FOUND),
+                };
+            }
+            if idx == pdo.assign_index() {
+                return match sub {
+                    0 => Ok(obj(Ty::U8, PreOp)),
+                    1 => Ok(obj(Ty::U16, PreOp)),
+                    _ => Err(abort::SUB_NOT_FOUND),
+                };
+            }
+        }
+        match idx {
+            index::DEVICE_TYPE => only0(obj(Ty::U32, ReadOnly)),
+            index::DEVICE_NAME => only0(obj(Ty::Str, ReadOnly)),
+            index::IDENTITY => match sub {
+                0 => Ok(obj(Ty::U8, ReadOnly)),
+                1..=4 => Ok(obj(Ty::U32, ReadOnly)),
+                _ => Err(abort::SUB_NOT_FOUND),
+            },
+            index::ERROR_CODE => only0(obj(Ty::U16, ReadOnly)),
+            index::CONTROLWORD => only0(obj(Ty::U16, ReadWrite)),
+            index::STATUSWORD => only0(obj(Ty::U16, ReadOnly)),
+            index::QUICK_STOP_OPTION | index::FAULT_REACTION_OPTION => only0(obj(Ty::I16, ReadWrite)),
+            index::MODES_OF_OPERATION => only0(obj(Ty::I8, ReadWrite)),
+            index::MODES_DISPLAY => only0(obj(Ty::I8, ReadOnly)),
+            index::POSITION_ACTUAL | index::VELOCITY_ACTUAL => only0(obj(Ty::I32, ReadOnly)),
+            index::TARGET_TORQUE => only0(obj(Ty::I16, ReadWrite)),
+            index::MAX_TORQUE => only0(obj(Ty::U16, ReadWrite)),
+            index::RATED_TORQUE => only0(obj(Ty::U32, ReadOnly)),
+            index::TORQUE_ACTUAL => only0(obj(Ty::I16, ReadOnly)),
+            _ => Err(abort::NOT_FOUND),
+        }
+    }
+
+    fn read(&self, idx: u16, sub: u8) -> Result<(Ty, Value<'_>), u32> {
+        let o = self.describe(idx, sub)?;
+        let v = &self.values;
+        let id = &self.identity;
+        let int = |x: i64| Ok((o.ty, Value::Int(x)));
+        for pdo in [&self.rx, &self.tx] {
+            if idx == pdo.index {
+                return match sub {
+                    0 => int(pdo.count.into()),
+                    s => int(pdo.raw[usize::from(s) - 1].into()),
+                };
+            }
+            if idx == pdo.assign_index() {
+                return int(if sub == 0 { pdo.assigned.into() } else { pdo.index.into() });
+            }
+        }
+        if idx == id.link.0 {
+            return int(if sub == id.link.1 { v.link_position.into() } else { id.link.1.into() });
+        }
+        match idx {
+            index::DEVICE_TYPE => int(DEVICE_TYPE.into()),
+            index::DEVICE_NAME => Ok((Ty::Str, Value::Str(id.name.as_bytes()))),
+            index::IDENTITY => int(match sub {
+                0 => 4,
+                1 => id.vendor_id.into(),
+                2 => id.product_code.into(),
+                3 => id.revision.into(),
+                _ => id.serial.into(),
+            }),
+            index::ERROR_CODE => int(v.error_code.into()),
+            index::CONTROLWORD => int(v.controlword.into()),
+            index::STATUSWORD => int(v.statusword.into()),
+            index::QUICK_STOP_OPTION => int(v.quick_stop_option.into()),
+            index::FAULT_REACTION_OPTION => int(v.fault_reaction_option.into()),
+            index::MODES_OF_OPERATION | index::MODES_DISPLAY => int(v.mode.into()),
+            index::POSITION_ACTUAL => int(v.position.into()),
+            index::VELOCITY_ACTUAL => int(v.velocity.into()),
+            index::TARGET_TORQUE => int(v.target_torque.into()),
+            index::MAX_TORQUE => int(v.max_torque.into()),
+            index::RATED_TORQUE => int(id.rated_torque_mnm.into()),
+            _ => int(v.torque_actual.into()),
+        }
+    }
+
+    /// SDO download of `data` to `idx:sub` in AL state `al_state`.
+    fn write(&mut self, idx: u16, sub: u8, data: &[u8], al_state: u8) -> Result<(), u32> {
+        let o = self.describe(idx, sub)?;
+        match o.access {
+            Access::ReadOnly => return Err(abort::READ_ONLY),
+            Access::PreOp if al_state != al::PRE_OP => return Err(abort::STATE),
+            _ => {}
+        }
+        let n = o.ty.bytes();
+        if data.len() != n {
+            return Err(abort::LENGTH);
+        }
+        let mut raw = [0u8; 8];
+        raw[..n].copy_from_slice(data);
+        let mut x = i64::from_le_bytes(raw);
+        if o.ty.signed() {
+            let shift = 64 - 8 * n as u32;
+            x = (x << shift) >> shift;
+        }
+        let link = self.identity.link;
+        for pdo in [&mut self.rx, &mut self.tx] {
+            if idx == pdo.index || idx == pdo.assign_index() {
+                return write_pdo(pdo, idx, sub, x, link);
+            }
+        }
+        self.write_value(idx, x)
+    }
+
+    fn write_value(&mut self, idx: u16, x: i64) -> Result<(), u32> {
+        let v = &mut self.values;
+        match idx {
+            index::CONTROLWORD => v.controlword = x as u16,
+            index::TARGET_TORQUE => v.target_torque = x as i16,
+            index::MAX_TORQUE if x <= i64::from(i16::MAX) => v.max_torque = x as u16,
+            index::MODES_OF_OPERATION if x == i64::from(super::cia402::MODE_CST) => v.mode = x as i8,
+            index::QUICK_STOP_OPTION => v.quick_stop_option = x as i16,
+            index::FAULT_REACTION_OPTION => v.fault_reaction_option = x as i16,
+            _ => return Err(abort::VALUE_RANGE),
+        }
+        Ok(())
+    }
+}
+
+/// The mappable CiA 402 objects other than the link encoder: direction and width, bits.
+fn static_mapping(idx: u16, sub: u8) -> Option<(Direction, u8)> {
+    use Direction::*;
+    if sub != 0 {
+        return None;
+    }
+    Some(match idx {
+        index::CONTROLWORD | index::TARGET_TORQUE | index::MAX_TORQUE => (Rx, 16),
+        index::MODES_OF_OPERATION => (Rx, 8),
+        index::STATUSWORD | index::TORQUE_ACTUAL | index::ERROR_CODE => (Tx, 16),
+        index::MODES_DISPLAY => (Tx, 8),
+        index::POSITION_ACTUAL | index::VELOCITY_ACTUAL => (Tx, 32),
+        _ => return None,
+    })
+}
+
+/// Whether `e` may be mapped in `direction` (exists, right width, mappable
+/// that way), with the link encoder at `link`.
+pub fn mappable(link: (u16, u8), e: Entry, direction: Direction) -> bool {
+    let found = if (e.index, e.sub) == link {
+        Some((Direction::Tx, 32))
+    } else if e.index == link.0 {
+        None
+    } else {
+        static_mapping(e.index, e.sub)
+    };
+    found == Some((direction, e.bits))
+}
+
+/// A download to a PDO mapping or assignment object (the standard
+/// protocol: subindex 0 to 0, the subindices, subindex 0 to the count).
+fn write_pdo(pdo: &mut Pdo, idx: u16, sub: u8, x: i64, link: (u16, u8)) -> Result<(), u32> {
+    if idx == pdo.assign_index() {
+        match sub {
+            0 if x > 1 => return Err(abort::VALUE_TOO_HIGH),
+            0 => pdo.assigned = x as u8,
+            _ if pdo.assigned != 0 => return Err(abort::SUB0_NOT_ZERO),
+            _ if x != i64::from(pdo.index) => return Err(abort::VALUE_RANGE),
+            _ => {}
+        }
+    } else if sub == 0 {
+        let n = x as usize;
+        if n > MAX_PDO_ENTRIES {
+            return Err(abort::VALUE_TOO_HIGH);
+        }
+        let entries = pdo.raw[..n].iter().map(|v| Entry::from_mapping(*v));
+        if entries.clone().any(|e| !mappable(link, e, pdo.direction)) {
+            return Err(abort::NOT_MAPPABLE);
+        }
+        if entries.map(|e| e.bytes()).sum::<usize>() > MAX_PDO_BYTES {
+            return Err(abort::PDO_TOO_LONG);
+        }
+        pdo.count = n as u8;
+    } else if pdo.count != 0 {
+        return Err(abort::SUB0_NOT_ZERO);
+    } else if !mappable(link, Entry::from_mapping(x as u32), pdo.direction) {
+        return Err(abort::NOT_MAPPABLE);
+    } else {
+        pdo.raw[usize::from(sub) - 1] = x as u32;
+    }
+    pdo.rebuild();
+    Ok(())
+}
+
+/// Abort code: out of memory (the response does not fit the read mailbox).
+const ABORT_OUT_OF_MEMORY: u32 = 0x0504_0005;
+
+/// Writes one mailbox response into the read-mailbox buffer.
+struct Reply<'a> {
+    buf: &'a mut [u8],
+    counter: u8,
+}
+
+impl Reply<'_> {
+    /// Mailbox header of type `kind` and `len` bytes after it, then the CoE header of `service`.
+    fn header(&mut self, kind: u8, len: usize, service: u16) -> Option<usize> {
+        let total = MAILBOX_HEADER + len;
+        if total > self.buf.len() || len < 2 {
+            return None;
+        }
+        self.buf[..total].fill(0);
+        self.buf[0..2].copy_from_slice(&(len as u16).to_le_bytes());
+        self.buf[5] = kind | (self.counter & 0x07) << 4;
+        self.buf[6..8].copy_from_slice(&(service << 12).to_le_bytes());
+        Some(total)
+    }
+
+    /// An SDO response: `cmd`, `index:sub` and the payload after the SDO header.
+    fn sdo(&mut self, cmd: u8, idx: u16, sub: u8, payload: &[u8]) -> Option<usize> {
+        let total = self.header(MAILBOX_COE, 6 + payload.len().max(4), SERVICE_SDO_RESPONSE)?;
+        self.buf[8] = cmd;
+        self.buf[9..11].copy_from_slice(&idx.to_le_bytes());
+        self.buf[11] = sub;
+        self.buf[12..12 + payload.len()].copy_from_slice(payload);
+        Some(total)
+    }
+
+    fn abort(&mut self, idx: u16, sub: u8, code: u32) -> Option<usize> {
+        self.sdo(0x80, idx, sub, &code.to_le_bytes())
+    }
+}
+
+impl Dictionary {
+    /// Answer the mailbox request `req` (the write-mailbox buffer) into
+    /// `resp` (the read-mailbox buffer) in AL state `al_state`, with mailbox
+    /// counter `counter` (1-7). Returns the response length, bytes (None: no
+    /// response, e.g. an abort from the master or a malformed request).
+    pub fn serve(&mut self, req: &[u8], resp: &mut [u8], al_state: u8, counter: u8) -> Option<usize> {
+        let mut reply = Reply { buf: resp, counter };
+        let len = usize::from(u16::from_le_bytes([*req.first()?, *req.get(1)?]));
+        let body = req.get(MAILBOX_HEADER..MAILBOX_HEADER + len)?;
+        if req[5] & 0x0F != MAILBOX_COE {
+            // Mailbox error (type 0): service 1, detail 2 = unsupported protocol.
+            let total = reply.header(0, 4, 0)?;
+            reply.buf[6..10].copy_from_slice(&[0x01, 0x00, 0x02, 0x00]);
+            return Some(total);
+        }
+        let service = u16::from_le_bytes([*body.first()?, *body.get(1)?]) >> 12;
+        if service == SERVICE_SDO_INFO {
+            // SDO information error request (opcode 7): not supported.
+            let total = reply.header(MAILBOX_COE, 10, SERVICE_SDO_INFO)?;
+            reply.buf[8] = 0x07;
+            reply.buf[12..16].copy_from_slice(&abort::UNSUPPORTED_ACCESS.to_le_bytes());
+            return Some(total);
+        }
+        if service != SERVICE_SDO_REQUEST || body.len() < 6 {
+            return None;
+        }
+        let (cmd, idx, sub) = (body[2], u16::from_le_bytes([body[3], body[4]]), body[5]);
+        let data = &body[6..];
+        if cmd & 0x10 != 0 {
+            return reply.abort(idx, sub, abort::UNSUPPORTED_ACCESS);
+        }
+        match cmd >> 5 {
+            1 => match self.download(cmd, idx, sub, data, al_state) {
+                Ok(()) => reply.sdo(0x60, idx, sub, &[0; 4]),
+                Err(code) => reply.abort(idx, sub, code),
+            },
+            2 => self.upload(&mut reply, idx, sub),
+            4 => None,
+            _ => reply.abort(idx, sub, abort::COMMAND),
+        }
+    }
+
+    /// The data of an initiate-download request (expedited or normal), stored.
+    fn download(&mut self, cmd: u8, idx: u16, sub: u8, data: &[u8], al_state: u8) -> Result<(), u32> {
+        let value = if cmd & 0x02 != 0 {
+            let n = if cmd & 0x01 != 0 {
+                4 - usize::from((cmd >> 2) & 0x03)
+            } else {
+                self.describe(idx, sub).map_or(4, |o| o.ty.bytes().clamp(1, 4))
+            };
+            data.get(..n)
+        } else {
+            let size = data.get(..4).map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as usize);
+            size.and_then(|n| data.get(4..4 + n))
+        };
+        let value = value.ok_or(abort::LENGTH)?;
+        self.write(idx, sub, value, al_state)
+    }
+
+    /// An upload: expedited up to 4 bytes, normal (not segmented) beyond.
+    fn upload(&self, reply: &mut Reply<'_>, idx: u16, sub: u8) -> Option<usize> {
+        match self.read(idx, sub) {
+            Err(code) => reply.abort(idx, sub, code),
+            Ok((ty, Value::Int(x))) => {
+                let n = ty.bytes();
+                let cmd = 0x43 | ((4 - n as u8) << 2);
+                let mut payload = [0u8; 4];
+                payload[..n].copy_from_slice(&x.to_le_bytes()[..n]);
+                reply.sdo(cmd, idx, sub, &payload)
+            }
+            Ok((_, Value::Str(s))) => {
+                if 16 + s.len() > reply.buf.len() {
+                    return reply.abort(idx, sub, ABORT_OUT_OF_MEMORY);
+                }
+                let total = reply.sdo(0x41, idx, sub, &(s.len() as u32).to_le_bytes())?;
+                let total = total.max(16 + s.len());
+                reply.buf[0..2].copy_from_slice(&((total - MAILBOX_HEADER) as u16).to_le_bytes());
+                reply.buf[16..16 + s.len()].copy_from_slice(s);
+                Some(total)
+            }
+        }
+    }
+}
+
+/// The mailbox plumbing over the ESC memory: a request written up to the
+/// last byte of the SM0 buffer is served at once (so 0x0805 bit 3 always
+/// reads 0), its response goes into the SM1 buffer and 0x080D bit 3 reads 1
+/// until the master has read the SM1 buffer up to its last byte.
+#[derive(Debug, Clone, Default)]
+pub struct Mailbox {
+    pending: bool,
+    counter: u8,
+    request: Vec<u8>,
+}
+
+/// Status byte of sync manager `n`.
+fn status_register(n: u16) -> u16 {
+    super::esc_device::REG_SM0 + 8 * n + 5
+}
+
+impl Mailbox {
+    /// A mailbox with room for requests of `capacity` bytes (no allocation per request below it).
+    pub fn new(capacity: usize) -> Self {
+        Self { pending: false, counter: 0, request: Vec::with_capacity(capacity) }
+    }
+
+    /// Whether a response waits in the read mailbox.
+    pub fn pending(&self) -> bool {
+        self.pending
+    }
+
+    /// Forget any waiting response (Init).
+    pub fn reset(&mut self) {
+        self.pending = false;
+    }
+
+    /// Refresh the mailbox status bytes before a read; a read of the SM1
+    /// buffer's last byte takes the response.
+    pub fn before_read(&mut self, mem: &mut [u8], addr: u16, len: u16) {
+        use super::esc_device::overlaps;
+        let sm1 = sync_manager(mem, 1);
+        if overlaps(addr, len, status_register(0), 1) {
+            mem[status_register(0) as usize] = 0;
+        }
+        if overlaps(addr, len, status_register(1), 1) {
+            mem[status_register(1) as usize] = if self.pending && sm1.enabled { 0x08 } else { 0 };
+        }
+        if sm1.enabled && sm1.covers_last_byte(addr, len) {
+            self.pending = false;
+        }
+    }
+
+    /// Serve a request once the master wrote the SM0 buffer's last byte.
+    pub fn after_write(&mut self, mem: &mut [u8], addr: u16, len: u16, dict: &mut Dictionary) {
+        let (sm0, sm1) = (sync_manager(mem, 0), sync_manager(mem, 1));
+        let state = mem[super::esc_device::REG_AL_STATUS as usize] & 0x0F;
+        if !(sm0.enabled && sm1.enabled && sm0.covers_last_byte(addr, len)) || state == al::INIT {
+            return;
+        }
+        let area = |sm: super::esc_device::SyncManager| {
+            let start = usize::from(sm.start);
+            start..(start + usize::from(sm.len)).min(mem.len())
+        };
+        let (req, resp) = (area(sm0), area(sm1));
+        if req.start < resp.end && resp.start < req.end {
+            return; // overlapping mailboxes: a configuration no master uses
+        }
+        self.request.clear();
+        self.request.extend_from_slice(&mem[req]);
+        self.counter = self.counter % 7 + 1;
+        let buf = &mut mem[resp];
+        if dict.serve(&self.request, buf, state, self.counter).is_some() {
+            self.pending = true;
+        }
+    }
+}

@@ -1,0 +1,74 @@
+//! The software EtherCAT device on a network interface: every EtherCAT
+//! frame arriving on a raw socket is answered by [`SoftDevice`] and sent
+//! back (a real ESC forwards the frame from its port; here the one port
+//! answers). Faults can be scheduled: dropped frames, working-counter
+//! errors, a drive fault after some exchanges.
+
+use std::time::Duration;
+
+use sea_core::Config;
+use sea_ipc::clock::now_ns;
+use sea_ipc::stop::StopFlag;
+
+use super::link::{Answer, LinkError, RawLink, Transport};
+use super::soft_drive::{Faults, SoftDevice};
+
+/// How long one receive waits before the stop flag is looked at again.
+const RECV_WAIT: Duration = Duration::from_millis(20);
+
+/// What the device injects.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct Schedule {
+    /// Faults in effect from the start.
+    pub faults: Faults,
+    /// Raise a drive fault with this error code after this many process-data exchanges.
+    pub drive_fault_after: Option<(u64, u16)>,
+}
+
+/// What a served run did.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Served {
+    /// Frames answered.
+    pub answered: u64,
+    /// Frames not answered (dropped, not for the device).
+    pub unanswered: u64,
+    /// Process-data exchanges.
+    pub exchanges: u64,
+}
+
+/// The device on an in-process link answers at the time of the call.
+impl Answer for SoftDevice {
+    fn answer(&mut self, frame: &mut [u8]) -> bool {
+        SoftDevice::answer(self, frame, now_ns())
+    }
+}
+
+/// Answer frames on `interface` until `stop` is requested.
+pub fn serve(config: &Config, interface: &str, schedule: &Schedule, stop: &StopFlag) -> Result<Served, LinkError> {
+    let mut link = RawLink::open(interface, RECV_WAIT)?;
+    let mut device = SoftDevice::new(config);
+    *device.faults_mut() = schedule.faults.clone();
+    let mut buf = Vec::with_capacity(1536);
+    let mut served = Served::default();
+    let mut fault_raised = false;
+    while !stop.requested() {
+        let Some(frame) = link.recv()? else { continue };
+        buf.clear();
+        buf.extend_from_slice(frame);
+        if device.answer(&mut buf, now_ns()) {
+            link.send(&buf)?;
+            served.answered += 1;
+        } else {
+            served.unanswered += 1;
+        }
+        served.exchanges = device.exchanges();
+        if let Some((after, code)) = schedule.drive_fault_after {
+            if !fault_raised && served.exchanges >= after {
+                tracing::warn!("injecting drive fault {code:#06x} after {after} exchanges");
+                device.faults_mut().drive_fault = Some(code);
+                fault_raised = true;
+            }
+        }
+    }
+    Ok(served)
+}

@@ -1,0 +1,462 @@
+//! The software EtherCAT device: a CiA 402 servo drive in cyclic
+//! synchronous torque mode with the simulated SEA plant behind it, answering
+//! EtherCAT frames in place ([`SoftDevice::answer`]). It puts together the
+//! datagram engine ([`super::esc`]), the SII and AL state machine and the
+//! distributed clock ([`super::esc_device`]), the CoE mailbox and object
+//! dictionary ([`super::coe`]), the drive state machine
+//! ([`super::cia402::Drive`]) and [`SimPlant`], plus fault injection
+//! ([`Faults`]). Pure: no clock, no I/O; the device-local time comes in with
+//! each frame.
+//!
+//! The device is frame-triggered: every process-data exchange (a logical
+//! datagram through its FMMUs in Safe-Op or Op) advances the plant by exactly
+//! one period T (`timing.sample_period_s`), whatever the wall-clock time
+//! between frames. Within exchange k the master reads the inputs computed
+//! after exchange k - 1 (x(t_k)); the outputs it writes in exchange k are
+//! applied over the following period, then the inputs for exchange k + 1 are
+//! measured. In Safe-Op the outputs are ignored and the plant runs with zero
+//! torque. No output write for [`WATCHDOG_NS`] of device time in Op trips
+//! the sync-manager watchdog: Safe-Op with the error indicator and AL status
+//! code 0x001B, and a drive fault with error code [`ERROR_WATCHDOG`].
+
+use std::f64::consts::TAU;
+
+use sea_core::Config;
+
+use super::cia402::{self, Drive, State};
+use super::coe::{self, Dictionary, Direction, DriveObjects, Mailbox, Pdo};
+use super::esc::{self, Cmd, Esc, Registers};
+use super::esc_device::{al, overlaps, sync_manager, DcClock, DeviceIdentity, DeviceRegisters, REG_AL_CONTROL};
+use super::objects::{index, is_signed, pack, unpack, Entry, ProcessImage};
+use crate::plant::SimPlant;
+
+/// Sync-manager (process data) watchdog time, ns of device time.
+pub const WATCHDOG_NS: u64 = 100_000_000;
+/// Error code (0x603F) of the watchdog drive fault.
+pub const ERROR_WATCHDOG: u16 = 0x8130;
+/// Error code (0x603F) of an injected fault given without a code.
+pub const ERROR_GENERIC: u16 = 0x1000;
+
+/// Faults to inject. Counters count down as they act; "every n-th" counts
+/// from the first frame (drops: every EtherCAT frame received; working
+/// counter errors: every frame carrying a logical datagram). 0 = off.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct Faults {
+    /// Drop this many of the next frames (no reply at all; the device never sees them).
+    pub drop_next: u32,
+    /// Drop every n-th frame.
+    pub drop_every: u32,
+    /// Answer this many of the next process-data frames with a working counter one too low on their logical datagrams.
+    pub wkc_error_next: u32,
+    /// Wrong working counter on every n-th process-data frame.
+    pub wkc_error_every: u32,
+    /// A present drive fault with its error code (0x603F): the drive goes to
+    /// Fault at the next exchange and leaves it only on a fault-reset edge
+    /// after this is cleared.
+    pub drive_fault: Option<u16>,
+}
+
+fn every(n: u32, count: u64) -> bool {
+    n > 0 && count % u64::from(n) == 0
+}
+
+/// Drive units per SI unit.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Scaling {
+    rated_nm: f64,
+    motor_counts_per_rev: f64,
+    velocity_units_per_rad_s: f64,
+    link_counts_per_rev: f64,
+}
+
+/// `x` rounded, wrapping to i32 (encoder counts).
+fn wrap_i32(x: f64) -> i32 {
+    x.round().rem_euclid(4_294_967_296.0) as u64 as u32 as i32
+}
+
+/// Everything behind the ESC registers.
+#[derive(Debug, Clone)]
+struct Behaviour {
+    regs: DeviceRegisters,
+    dc: DcClock,
+    mailbox: Mailbox,
+    dict: Dictionary,
+    drive: Drive,
+    drive_quick_stop_option: i16,
+    plant: SimPlant,
+    scaling: Scaling,
+    outputs_at: usize,
+    inputs_at: usize,
+    injected: Option<u16>,
+    outputs_written: bool,
+    last_output_ns: u64,
+    watchdog_tripped: bool,
+    exchanges: u64,
+    applied_nm: f64,
+}
+
+/// The value of an input entry.
+fn input_value(v: &DriveObjects, link: (u16, u8), e: Entry) -> i64 {
+    if (e.index, e.sub) == link {
+        return v.link_position.into();
+    }
+    match e.index {
+        index::STATUSWORD => v.statusword.into(),
+        index::POSITION_ACTUAL => v.position.into(),
+        index::VELOCITY_ACTUAL => v.velocity.into(),
+        index::TORQUE_ACTUAL => v.torque_actual.into(),
+        index::ERROR_CODE => v.error_code.into(),
+        index::MODES_DISPLAY => v.mode.into(),
+        _ => 0,
+    }
+}
+
+/// Store an output entry.
+fn set_output(v: &mut DriveObjects, e: Entry, x: i64) {
+    match e.index {
+        index::CONTROLWORD => v.controlword = x as u16,
+        index::TARGET_TORQUE => v.target_torque = x as i16,
+        index::MODES_OF_OPERATION => v.mode = x as i8,
+        index::MAX_TORQUE => v.max_torque = x as u16,
+        _ => {}
+    }
+}
+
+impl Behaviour {
+    fn al_state(mem: &[u8]) -> u8 {
+        DeviceRegisters::al_state(mem)
+    }
+
+    /// The watchdog fault holds until the AL error is acknowledged.
+    fn watchdog_fault(&mut self, mem: &[u8]) -> bool {
+        if self.watchdog_tripped && !DeviceRegisters::in_error(mem) {
+            self.watchdog_tripped = false;
+        }
+        self.watchdog_tripped
+    }
+
+    /// One drive cycle with `controlword`; latches and clears the error code.
+    fn step_drive(&mut self, mem: &[u8], controlword: u16) {
+        let watchdog = self.watchdog_fault(mem);
+        let fault = self.injected.is_some() || watchdog;
+        let wanted = self.dict.values.quick_stop_option;
+        if wanted != self.drive_quick_stop_option
+            && matches!(self.drive.state(), State::NotReadyToSwitchOn | State::SwitchOnDisabled)
+        {
+            // The option takes effect where no motion depends on it.
+            self.drive = Drive::new(wanted);
+            self.drive_quick_stop_option = wanted;
+        }
+        let before = self.drive.state();
+        let statusword = self.drive.step(controlword, fault);
+        let after = self.drive.state();
+        let v = &mut self.dict.values;
+        if after == State::FaultReactionActive && before != after {
+            v.error_code = self.injected.or(watchdog.then_some(ERROR_WATCHDOG)).unwrap_or(ERROR_GENERIC);
+        }
+        if before == State::Fault && after != State::Fault {
+            v.error_code = 0;
+        }
+        v.statusword = statusword;
+    }
+
+    /// The torque the drive applies now, N m.
+    fn torque_nm(&self, op: bool) -> f64 {
+        let v = &self.dict.values;
+        if !(op && self.drive.torque_enabled() && v.mode == cia402::MODE_CST) {
+            return 0.0;
+        }
+        let max = i32::from(v.max_torque.min(i16::MAX as u16));
+        let permille = i32::from(v.target_torque).clamp(-max, max);
+        f64::from(permille) / 1000.0 * self.scaling.rated_nm
+    }
+
+    /// One process-data exchange: outputs in (Op), drive and plant one period, inputs out.
+    fn exchange(&mut self, mem: &mut [u8], op: bool) {
+        if op {
+            let Dictionary { rx, values, .. } = &mut self.dict;
+            let n = rx.bytes();
+            if let Some(buf) = mem.get(self.outputs_at..self.outputs_at + n) {
+                unpack(rx.entries(), buf, is_signed, |e, x| set_output(values, e, x));
+            }
+        }
+        let controlword = if op { self.dict.values.controlword } else { 0 };
+        self.step_drive(mem, controlword);
+        let u = self.torque_nm(op);
+        self.applied_nm = self.plant.step(u).u_nm;
+        self.exchanges += 1;
+        self.measure();
+        self.pack_inputs(mem);
+    }
+
+    /// Sample the plant into the input objects.
+    fn measure(&mut self) {
+        let s = self.plant.measure();
+        let k = self.scaling;
+        let v = &mut self.dict.values;
+        v.position = wrap_i32(s.q1_rad / TAU * k.motor_counts_per_rev);
+        v.velocity = (s.dq1_rad_s * k.velocity_units_per_rad_s).round() as i32;
+        v.torque_actual = (self.applied_nm / k.rated_nm * 1000.0).round() as i16;
+        v.link_position = wrap_i32(s.q2_rad / TAU * k.link_counts_per_rev);
+    }
+
+    /// Write the input objects into the SM3 buffer.
+    fn pack_inputs(&self, mem: &mut [u8]) {
+        let tx = &self.dict.tx;
+        let (v, link) = (&self.dict.values, self.dict.identity.link);
+        if let Some(buf) = mem.get_mut(self.inputs_at..self.inputs_at + tx.bytes()) {
+            pack(tx.entries(), buf, |e| input_value(v, link, e));
+        }
+    }
+
+    /// Start of a frame: trip the watchdog if the outputs are overdue in Op.
+    fn check_watchdog(&mut self, mem: &mut [u8]) {
+        let overdue = self.dc.local_time().saturating_sub(self.last_output_ns) > WATCHDOG_NS;
+        if Self::al_state(mem) == al::OP && self.dict.rx.bytes() > 0 && overdue {
+            DeviceRegisters::raise(mem, al::SAFE_OP, al::CODE_SM_WATCHDOG);
+            self.watchdog_tripped = true;
+            self.on_al_change(mem, al::OP, al::SAFE_OP);
+        }
+    }
+
+    fn on_al_change(&mut self, mem: &mut [u8], from: u8, to: u8) {
+        if to == al::INIT {
+            self.mailbox.reset();
+        }
+        if from == al::PRE_OP && to == al::SAFE_OP {
+            self.measure();
+            self.pack_inputs(mem);
+        }
+        if to == al::OP {
+            self.last_output_ns = self.dc.local_time();
+        }
+        if from == al::OP {
+            // Out of Op the outputs are gone: disable (or fault) at once.
+            self.step_drive(mem, 0);
+            self.pack_inputs(mem);
+        }
+    }
+}
+
+impl Registers for Behaviour {
+    fn before_read(&mut self, mem: &mut [u8], addr: u16, len: u16) {
+        self.dc.before_read(mem, addr, len);
+        self.mailbox.before_read(mem, addr, len);
+    }
+
+    fn after_write(&mut self, mem: &mut [u8], addr: u16, len: u16) {
+        if overlaps(addr, len, REG_AL_CONTROL, 1) {
+            let before = Self::al_state(mem);
+            self.regs.set_pd_sizes(self.dict.rx.bytes() as u16, self.dict.tx.bytes() as u16);
+            self.regs.after_write(mem, addr, len);
+            let after = Self::al_state(mem);
+            if before != after {
+                self.on_al_change(mem, before, after);
+            }
+        } else {
+            self.regs.after_write(mem, addr, len);
+        }
+        self.dc.after_write(mem, addr, len);
+        self.mailbox.after_write(mem, addr, len, &mut self.dict);
+        let sm2 = sync_manager(mem, 2);
+        if sm2.enabled && sm2.overlaps(addr, len) {
+            self.outputs_written = true;
+            self.last_output_ns = self.dc.local_time();
+        }
+    }
+
+    fn after_logical(&mut self, mem: &mut [u8], read_hit: bool, write_hit: bool) {
+        let state = Self::al_state(mem);
+        if (read_hit || write_hit) && state >= al::SAFE_OP {
+            self.exchange(mem, state == al::OP);
+        }
+        self.outputs_written = false;
+    }
+}
+
+/// The software EtherCAT device (one SubDevice).
+#[derive(Debug, Clone)]
+pub struct SoftDevice {
+    ring: [(Esc, Behaviour); 1],
+    faults: Faults,
+    frames: u64,
+    pd_frames: u64,
+}
+
+impl SoftDevice {
+    /// A device built from `config.drive.ethercat` (identity, scaling, PDO
+    /// objects, DC requirement), `config.plant` and `config.timing`, in Init,
+    /// with the CST mapping of [`ProcessImage::cst`].
+    pub fn new(config: &Config) -> Self {
+        let e = &config.drive.ethercat;
+        let mut identity = DeviceIdentity::default();
+        if e.vendor_id != 0 {
+            identity.vendor_id = e.vendor_id;
+        }
+        if e.product_code != 0 {
+            identity.product_code = e.product_code;
+        }
+        let link = Entry::new(e.link_encoder_index, e.link_encoder_subindex, 32);
+        let image = ProcessImage::cst(e.rx_pdo_index, e.tx_pdo_index, link);
+        let rx = Pdo::new(image.rx_pdo, Direction::Rx, &image.rx);
+        let tx = Pdo::new(image.tx_pdo, Direction::Tx, &image.tx);
+        let values = DriveObjects {
+            max_torque: e.max_torque_permille,
+            quick_stop_option: e.quick_stop_option,
+            fault_reaction_option: e.fault_reaction_option,
+            ..DriveObjects::default()
+        };
+        let dict_identity = coe::Identity {
+            vendor_id: identity.vendor_id,
+            product_code: identity.product_code,
+            revision: identity.revision,
+            serial: identity.serial,
+            name: identity.name.clone(),
+            rated_torque_mnm: (e.rated_torque_nm.abs() * 1000.0).round() as u32,
+            link: (link.index, link.sub),
+        };
+        let dict = Dictionary::new(dict_identity, values, rx, tx);
+        let mut regs = DeviceRegisters::new(identity.clone(), dict.rx.bytes() as u16, dict.tx.bytes() as u16);
+        let period_s = config.timing.sample_period_s;
+        regs.require_sync0(e.distributed_clocks.then_some((period_s * 1e9).round() as u32));
+        let mut esc = Esc::new();
+        regs.power_up(esc.memory_mut());
+        DcClock::power_up(esc.memory_mut());
+        let behaviour = Behaviour {
+            regs,
+            dc: DcClock::default(),
+            mailbox: Mailbox::new(usize::from(identity.mailbox_out.1)),
+            dict,
+            drive: Drive::new(e.quick_stop_option),
+            drive_quick_stop_option: e.quick_stop_option,
+            plant: SimPlant::new(&config.plant, period_s),
+            scaling: Scaling {
+                rated_nm: e.rated_torque_nm,
+                motor_counts_per_rev: e.motor_counts_per_rev,
+                velocity_units_per_rad_s: e.velocity_units_per_rad_s,
+                link_counts_per_rev: e.link_counts_per_rev,
+            },
+            outputs_at: usize::from(identity.outputs_at),
+            inputs_at: usize::from(identity.inputs_at),
+            injected: None,
+            outputs_written: false,
+            last_output_ns: 0,
+            watchdog_tripped: false,
+            exchanges: 0,
+            applied_nm: 0.0,
+        };
+        Self { ring: [(esc, behaviour)], faults: Faults::default(), frames: 0, pd_frames: 0 }
+    }
+
+    /// Answer one Ethernet II frame (as the master sent it, without FCS) in
+    /// place at device-local time `now_ns`; the reply carries the
+    /// locally-administered source MAC (byte 6 |= 0x02). Returns false when
+    /// there is no reply: not EtherCAT, malformed, an already processed frame
+    /// (source MAC bit 0x02 set) or an injected drop.
+    pub fn answer(&mut self, frame: &mut [u8], now_ns: u64) -> bool {
+        if frame.len() < 16 || frame[12..14] != esc::ETHERTYPE.to_be_bytes() || frame[6] & 0x02 != 0 {
+            return false;
+        }
+        self.frames += 1;
+        if self.faults.drop_next > 0 {
+            self.faults.drop_next -= 1;
+            return false;
+        }
+        if every(self.faults.drop_every, self.frames) {
+            return false;
+        }
+        let (esc, b) = &mut self.ring[0];
+        b.dc.set_local_time(now_ns);
+        b.injected = self.faults.drive_fault;
+        b.check_watchdog(esc.memory_mut());
+        if esc::process_frame(&mut self.ring, frame).is_err() {
+            return false;
+        }
+        self.inject_wkc_error(frame);
+        true
+    }
+
+    fn inject_wkc_error(&mut self, frame: &mut [u8]) {
+        let logical = |c: u8| matches!(Cmd::from_u8(c), Some(Cmd::Lrd | Cmd::Lwr | Cmd::Lrw));
+        let mut has_logical = false;
+        esc::for_each_datagram(frame, |c, _| has_logical |= logical(c));
+        if !has_logical {
+            return;
+        }
+        self.pd_frames += 1;
+        let corrupt = if self.faults.wkc_error_next > 0 {
+            self.faults.wkc_error_next -= 1;
+            true
+        } else {
+            every(self.faults.wkc_error_every, self.pd_frames)
+        };
+        if corrupt {
+            esc::for_each_datagram(frame, |c, wkc| {
+                if logical(c) {
+                    *wkc = wkc.wrapping_sub(1);
+                }
+            });
+        }
+    }
+
+    /// The faults to inject.
+    pub fn faults_mut(&mut self) -> &mut Faults {
+        &mut self.faults
+    }
+
+    /// The faults being injected.
+    pub fn faults(&self) -> &Faults {
+        &self.faults
+    }
+
+    /// AL state (1 Init, 2 Pre-Op, 4 Safe-Op, 8 Op).
+    pub fn al_state(&self) -> u8 {
+        DeviceRegisters::al_state(self.ring[0].0.memory())
+    }
+
+    /// AL status register 0x0130 (state and error indicator bit 4).
+    pub fn al_status(&self) -> u16 {
+        self.ring[0].0.u16_at(super::esc_device::REG_AL_STATUS)
+    }
+
+    /// AL status code 0x0134 (0 = no error).
+    pub fn al_status_code(&self) -> u16 {
+        self.ring[0].0.u16_at(super::esc_device::REG_AL_STATUS_CODE)
+    }
+
+    /// The CiA 402 state of the drive.
+    pub fn cia402_state(&self) -> State {
+        self.ring[0].1.drive.state()
+    }
+
+    /// The drive objects (what the last exchange read and reported).
+    pub fn objects(&self) -> &DriveObjects {
+        &self.ring[0].1.dict.values
+    }
+
+    /// The current RxPDO (outputs) and TxPDO (inputs) entries.
+    pub fn mapping(&self) -> (&[Entry], &[Entry]) {
+        let d = &self.ring[0].1.dict;
+        (d.rx.entries(), d.tx.entries())
+    }
+
+    /// The simulated plant (the truth behind the encoders).
+    pub fn plant(&self) -> &SimPlant {
+        &self.ring[0].1.plant
+    }
+
+    /// Torque applied over the last period, N m.
+    pub fn applied_torque_nm(&self) -> f64 {
+        self.ring[0].1.applied_nm
+    }
+
+    /// Process-data exchanges so far (= plant periods simulated).
+    pub fn exchanges(&self) -> u64 {
+        self.ring[0].1.exchanges
+    }
+
+    /// The ESC address space (registers and process RAM).
+    pub fn memory(&self) -> &[u8] {
+        self.ring[0].0.memory()
+    }
+}
