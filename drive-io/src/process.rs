@@ -31,6 +31,8 @@ use crate::stage::{Actuator, DriveStage, Finish};
 
 /// After the polling window, look again every this often (absolute sleeps), ns.
 const POLL_STEP_NS: u64 = 10_000;
+/// Lockstep on EtherCAT: how long an exchange may take, ns (below a drive's usual 100 ms watchdog).
+const LOCKSTEP_EXCHANGE_TIMEOUT_NS: u64 = 50_000_000;
 /// Lockstep: how often to look at the stop flag while waiting, ms.
 const LOCKSTEP_WAIT_MS: u64 = 50;
 
@@ -45,7 +47,11 @@ pub fn run(setup: &Setup, prefix: &str, clock: ClockMode, cycles: u64) -> anyhow
             let bus = Bus::bring_up(e, config.timing.sample_period_s, link)
                 .with_context(|| format!("bringing the EtherCAT drive on {} up to OP", e.interface))?;
             tracing::info!("EtherCAT drive on {} in OP", e.interface);
-            let actuator = EthercatActuator::new(bus, e, config.timing.sample_period_s);
+            let mut actuator = EthercatActuator::new(bus, e, config.timing.sample_period_s);
+            if clock == ClockMode::Lockstep {
+                // No wall-clock cycle to keep: wait for the reply as long as the drive's watchdog allows.
+                actuator.bus_mut().set_exchange_timeout_ns(LOCKSTEP_EXCHANGE_TIMEOUT_NS);
+            }
             run_on(setup, prefix, clock, cycles, DriveStage::with_actuator(config, actuator))
         }
     }

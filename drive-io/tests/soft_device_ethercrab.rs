@@ -107,11 +107,8 @@ fn bench() -> (MainDevice<'static>, Bench) {
     let device = Arc::new(Mutex::new(SoftDevice::new(&config)));
     let stop = Arc::new(AtomicBool::new(false));
     let handle = shuttle(tx, rx, device.clone(), clock, stop.clone());
-    let timeouts = Timeouts {
-        pdu: Duration::from_millis(20),
-        state_transition: Duration::from_secs(2),
-        ..Timeouts::default()
-    };
+    let timeouts =
+        Timeouts { pdu: Duration::from_millis(20), state_transition: Duration::from_secs(2), ..Timeouts::default() };
     let md = MainDevice::new(
         pdu_loop,
         timeouts,
@@ -173,7 +170,12 @@ async fn bring_up(md: &MainDevice<'static>, bench: &Bench) -> Result<Group, Erro
 }
 
 /// One cycle: outputs out, inputs back.
-async fn cycle(md: &MainDevice<'static>, group: &Group, img: &ProcessImage, o: Outputs) -> Result<(Inputs, u16), Error> {
+async fn cycle(
+    md: &MainDevice<'static>,
+    group: &Group,
+    img: &ProcessImage,
+    o: Outputs,
+) -> Result<(Inputs, u16), Error> {
     {
         let sd = group.subdevice(md, 0)?;
         img.pack_outputs(&o, &mut sd.outputs_raw_mut());
@@ -299,10 +301,9 @@ fn missing_outputs_trip_the_sync_manager_watchdog() {
         bench.clock.fetch_add(WATCHDOG_NS + 1_000_000, Ordering::SeqCst);
         let run = Outputs { controlword: cw::ENABLE_OPERATION, target_torque: 100 };
         let (i, _) = cycle(&md, &group, img, run).await.expect("cycle");
-        let d = bench.device();
-        assert_eq!(d.al_status(), u16::from(al::SAFE_OP | al::ERROR));
-        assert_eq!(d.al_status_code(), al::CODE_SM_WATCHDOG);
-        drop(d);
+        let (status, code) = (bench.device().al_status(), bench.device().al_status_code());
+        assert_eq!(status, u16::from(al::SAFE_OP | al::ERROR));
+        assert_eq!(code, al::CODE_SM_WATCHDOG);
         // The inputs of the tripping exchange already show the drive fault.
         assert!(matches!(State::from_statusword(i.statusword), State::FaultReactionActive | State::Fault));
         let (i, _) = cycle(&md, &group, img, run).await.expect("cycle");

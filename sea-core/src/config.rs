@@ -723,7 +723,12 @@ fn validate_ethercat(e: &EthercatConfig, period_s: f64) -> Result<(), ConfigErro
     check("drive.ethercat.bring_up_timeout_s", b, b > 0.0 && b <= 60.0, "> 0 and <= 60 s")?;
     let x = e.exchange_timeout_us;
     let period_us = period_s * 1e6;
-    check("drive.ethercat.exchange_timeout_us", x, x > 0.0 && x < period_us, &format!("> 0 and < the period ({period_us} us)"))?;
+    check(
+        "drive.ethercat.exchange_timeout_us",
+        x,
+        x > 0.0 && x < period_us,
+        &format!("> 0 and < the period ({period_us} us)"),
+    )?;
     let q = f64::from(e.quick_stop_after_cycles);
     check("drive.ethercat.quick_stop_after_cycles", q, q <= 100_000.0, "an integer in 0..=100000")
 }

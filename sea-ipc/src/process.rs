@@ -109,7 +109,10 @@ pub fn exit(role: Role, result: anyhow::Result<()>) -> std::process::ExitCode {
 }
 
 fn init_tracing(log: Option<&PathBuf>) -> anyhow::Result<()> {
-    let filter = tracing_subscriber::EnvFilter::try_from_env("SEA_LOG").unwrap_or_else(|_| "warn".into());
+    // ethercrab logs every late reply to a frame whose exchange already timed
+    // out; drive-io counts those cycles itself, so that target is quiet by default.
+    let filter = tracing_subscriber::EnvFilter::try_from_env("SEA_LOG")
+        .unwrap_or_else(|_| "warn,ethercrab::pdu_loop::frame_element=off".into());
     let builder = tracing_subscriber::fmt().with_env_filter(filter);
     let result = match log {
         Some(path) => {

@@ -879,8 +879,8 @@ fn ethercat_device(args: &EthercatDeviceArgs) -> anyhow::Result<()> {
         drive_fault_after: args.drive_fault_after.map(|n| (n, args.drive_fault_code)),
     };
     let stop = sea_ipc::stop::StopFlag::install()?;
-    eprintln!("software EtherCAT drive on {} (Ctrl-C stops)", args.interface);
-    let served = serve(&config, &args.interface, &schedule, &stop)?;
+    let ready = || eprintln!("software EtherCAT drive listening on {} (Ctrl-C stops)", args.interface);
+    let served = serve(&config, &args.interface, &schedule, &stop, ready)?;
     eprintln!(
         "{} frames answered, {} not, {} process-data exchanges",
         served.answered, served.unanswered, served.exchanges

@@ -9,7 +9,7 @@
 
 use sea_core::config::EthercatConfig;
 use sea_core::filter::LowPass;
-use sea_core::msg::{STATE_FLAG_BUS_FAULT, STATE_FLAG_DRIVE_FAULT};
+use sea_core::msg::{STATE_FLAG_BUS_FAULT, STATE_FLAG_DRIVE_FAULT, STATE_FLAG_SAFE};
 use sea_core::State;
 
 use super::bus::{Bus, ExchangeFault};
@@ -128,10 +128,10 @@ impl<T: Transport> EthercatActuator<T> {
         let q2 = f64::from(i.link_position) * s.link_rad_per_count;
         let previous = self.previous_link_rad.replace(q2).unwrap_or(q2);
         let dq2 = self.link_velocity.step((q2 - previous) / self.period_s);
-        let fault = matches!(
-            cia402::State::from_statusword(i.statusword),
-            cia402::State::Fault | cia402::State::FaultReactionActive
-        );
+        let state = cia402::State::from_statusword(i.statusword);
+        let fault = matches!(state, cia402::State::Fault | cia402::State::FaultReactionActive);
+        // Not Operation enabled: the drive applies no torque, whatever is commanded.
+        let safe = if state == cia402::State::OperationEnabled { 0 } else { STATE_FLAG_SAFE };
         Sample {
             x: State {
                 q1_rad: f64::from(i.position) * s.motor_rad_per_count,
@@ -141,7 +141,7 @@ impl<T: Transport> EthercatActuator<T> {
             },
             truth: None,
             u_applied_nm: Some(f64::from(i.torque) * s.nm_per_permille),
-            flags: if fault { STATE_FLAG_DRIVE_FAULT } else { 0 },
+            flags: safe | if fault { STATE_FLAG_DRIVE_FAULT } else { 0 },
             drive_error: if fault { u32::from(i.error_code) } else { 0 },
         }
     }
@@ -186,7 +186,11 @@ impl<T: Transport> Actuator for EthercatActuator<T> {
         let target = if allowed && self.last_fault.is_none() { self.scaling.target_permille(after_nm) } else { 0 };
         self.outputs = Outputs { controlword, target_torque: target };
         let u = f64::from(target) * self.scaling.nm_per_permille;
-        Applied { u_nm: u, clipped: (u - after_nm).abs() > self.scaling.nm_per_permille, rejected: !after_nm.is_finite() }
+        Applied {
+            u_nm: u,
+            clipped: (u - after_nm).abs() > self.scaling.nm_per_permille,
+            rejected: !after_nm.is_finite(),
+        }
     }
 
     /// One fault-reset edge if the drive is in Fault (no automatic reset).

@@ -92,7 +92,9 @@ pub enum BringUpError {
     #[error("the drive reports mode {0} in 0x6061 after 0x6060 = 10 (cyclic synchronous torque)")]
     Mode(i8),
     /// The drive's rated torque differs from the configured scaling.
-    #[error("the drive's rated torque (0x6076) is {drive_mnm} mN m, drive.ethercat.rated_torque_nm is {config_nm} N m")]
+    #[error(
+        "the drive's rated torque (0x6076) is {drive_mnm} mN m, drive.ethercat.rated_torque_nm is {config_nm} N m"
+    )]
     RatedTorque {
         /// 0x6076, mN m.
         drive_mnm: u32,
@@ -216,10 +218,7 @@ impl<T: Transport> Bus<T> {
             wait_loop_delay: Duration::from_micros(200),
             ..Timeouts::default()
         };
-        let md_config = MainDeviceConfig {
-            dc_static_sync_iterations: 100,
-            retry_behaviour: RetryBehaviour::Count(3),
-        };
+        let md_config = MainDeviceConfig { dc_static_sync_iterations: 100, retry_behaviour: RetryBehaviour::Count(3) };
         let md: &'static MainDevice<'static> = Box::leak(Box::new(MainDevice::new(pdu_loop, timeouts, md_config)));
         let image = image_of(config);
         let period = Duration::from_secs_f64(period_s);
@@ -227,15 +226,8 @@ impl<T: Transport> Bus<T> {
         let whole = (step_timeout.as_nanos() as u64).saturating_mul(8);
         let group = drive(configure(md, config, &image, period), &mut tx, &mut rx, &mut link, now_ns() + whole)?
             .ok_or(BringUpError::Timeout { step: "bring-up to SAFE-OP", timeout_ms: whole / 1_000_000 })??;
-        let mut bus = Self {
-            md,
-            tx,
-            rx,
-            link,
-            group,
-            image,
-            exchange_timeout_ns: (config.exchange_timeout_us * 1e3) as u64,
-        };
+        let mut bus =
+            Self { md, tx, rx, link, group, image, exchange_timeout_ns: (config.exchange_timeout_us * 1e3) as u64 };
         // OP is reached while process data flows (as a real drive's SM watchdog wants).
         let period_ns = (period_s * 1e9) as u64;
         let until = now_ns() + step_timeout.as_nanos() as u64;
@@ -254,6 +246,12 @@ impl<T: Transport> Bus<T> {
                 }
             }
         }
+    }
+
+    /// How long an exchange may take from now on, ns (lockstep runs wait
+    /// longer than a realtime cycle can).
+    pub fn set_exchange_timeout_ns(&mut self, ns: u64) {
+        self.exchange_timeout_ns = ns;
     }
 
     /// The process image in use.
@@ -363,7 +361,11 @@ async fn configure(
     }
     let group = group.into_pre_op_pdi(md).await.map_err(bus("PRE-OP with process data"))?;
     if config.distributed_clocks {
-        let dc = DcConfiguration { start_delay: Duration::from_millis(10), sync0_period: period, sync0_shift: Duration::ZERO };
+        let dc = DcConfiguration {
+            start_delay: Duration::from_millis(10),
+            sync0_period: period,
+            sync0_shift: Duration::ZERO,
+        };
         let group = group.configure_dc_sync(md, dc).await.map_err(bus("distributed clocks (SYNC0)"))?;
         let group = group.into_safe_op(md).await.map_err(bus("PRE-OP -> SAFE-OP"))?;
         Ok(Group::Dc(group.request_into_op(md).await.map_err(bus("request OP"))?))

@@ -43,9 +43,17 @@ impl Answer for SoftDevice {
     }
 }
 
-/// Answer frames on `interface` until `stop` is requested.
-pub fn serve(config: &Config, interface: &str, schedule: &Schedule, stop: &StopFlag) -> Result<Served, LinkError> {
+/// Answer frames on `interface` until `stop` is requested; `ready` runs
+/// once the socket is open.
+pub fn serve(
+    config: &Config,
+    interface: &str,
+    schedule: &Schedule,
+    stop: &StopFlag,
+    ready: impl FnOnce(),
+) -> Result<Served, LinkError> {
     let mut link = RawLink::open(interface, RECV_WAIT)?;
+    ready();
     let mut device = SoftDevice::new(config);
     *device.faults_mut() = schedule.faults.clone();
     let mut buf = Vec::with_capacity(1536);

@@ -529,4 +529,79 @@ mod tests {
         // Down is always allowed.
         assert_eq!(request(&mut d, al::INIT), (al::INIT, 0));
     }
+
+    #[test]
+    fn the_process_data_sizes_and_the_dc_sync_are_checked_with_their_own_codes() {
+        let mut d = device(4, 18);
+        d.1.require_sync0(Some(500_000));
+        set_sm(&mut d, 0, 0x1000, 128);
+        set_sm(&mut d, 1, 0x1080, 128);
+        assert_eq!(request(&mut d, al::PRE_OP), (al::PRE_OP, 0));
+        set_sm(&mut d, 2, 0x1100, 4);
+        set_sm(&mut d, 3, 0x1180, 16);
+        assert_eq!(request(&mut d, al::SAFE_OP).1, al::CODE_INVALID_INPUT_SM);
+        d.1.set_pd_sizes(4, 16);
+        assert_eq!(request(&mut d, al::SAFE_OP | al::ERROR), (al::SAFE_OP, 0));
+        // Op needs SYNC0 active at the configured cycle time.
+        assert_eq!(request(&mut d, al::OP), (al::SAFE_OP | al::ERROR, al::CODE_INVALID_DC_SYNC));
+        write(&mut d, dc::REG_SYNC0_CYCLE, &1_000_000u64.to_le_bytes());
+        write(&mut d, dc::REG_ACTIVATION, &[0x03]);
+        assert_eq!(request(&mut d, al::OP | al::ERROR).1, al::CODE_INVALID_DC_SYNC);
+        write(&mut d, dc::REG_SYNC0_CYCLE, &500_000u64.to_le_bytes());
+        assert_eq!(request(&mut d, al::OP | al::ERROR), (al::OP, 0));
+        // A local error (the watchdog) drops to Safe-Op with the code until acknowledged.
+        DeviceRegisters::raise(d.0.memory_mut(), al::SAFE_OP, al::CODE_SM_WATCHDOG);
+        assert_eq!(request(&mut d, al::OP), (al::SAFE_OP | al::ERROR, al::CODE_SM_WATCHDOG));
+        assert_eq!(request(&mut d, al::SAFE_OP | al::ERROR), (al::SAFE_OP, 0));
+    }
+
+    #[test]
+    fn the_distributed_clock_runs_on_the_local_time_plus_the_offset() {
+        let mut mem = vec![0u8; 0x1_0000];
+        DcClock::power_up(&mut mem);
+        assert_eq!(u16::from_le_bytes([mem[8], mem[9]]) & 0x0C, 0x0C, "DC, 64 bit");
+        let mut clock = DcClock::default();
+        clock.set_local_time(5_000);
+        // Latch: port 0 and the processing unit get the local time.
+        clock.after_write(&mut mem, dc::REG_PORT_TIMES, 4);
+        assert_eq!(&mem[0x900..0x904], &5_000u32.to_le_bytes());
+        assert_eq!(u64_at(&mem, dc::REG_RECEIVE_TIME_PU), 5_000);
+        // Offset written by the master: system time = local + offset.
+        put_u64(&mut mem, dc::REG_OFFSET, 1_000_000_000);
+        clock.set_local_time(7_000);
+        clock.before_read(&mut mem, dc::REG_SYSTEM_TIME, 8);
+        assert_eq!(u64_at(&mem, dc::REG_SYSTEM_TIME), 1_000_007_000);
+        // A write of the system time (another device's, by FRMW) sets the difference only.
+        put_u64(&mut mem, dc::REG_SYSTEM_TIME, 1_000_007_100);
+        clock.after_write(&mut mem, dc::REG_SYSTEM_TIME, 8);
+        assert_eq!(u64_at(&mem, dc::REG_SYSTEM_TIME), 1_000_007_000);
+        assert_eq!(&mem[0x92C..0x930], &(100u32 | 0x8000_0000).to_le_bytes(), "local copy smaller by 100 ns");
+    }
+
+    #[test]
+    fn frmw_reads_the_reference_clock_through_the_engine() {
+        use crate::ethercat::esc::{process_frame, Registers};
+        struct Clocked(DcClock);
+        impl Registers for Clocked {
+            fn before_read(&mut self, mem: &mut [u8], addr: u16, len: u16) {
+                self.0.before_read(mem, addr, len);
+            }
+            fn after_write(&mut self, mem: &mut [u8], addr: u16, len: u16) {
+                self.0.after_write(mem, addr, len);
+            }
+        }
+        let mut clock = DcClock::default();
+        clock.set_local_time(123_456_789);
+        let mut esc = Esc::new();
+        esc.memory_mut()[0x10..0x12].copy_from_slice(&0x1000u16.to_le_bytes());
+        let mut ring = [(esc, Clocked(clock))];
+        // FRMW ADP 0x1000 ADO 0x0910, 8 bytes.
+        let mut f = vec![0xff; 6];
+        f.extend_from_slice(&[0x10; 6]);
+        f.extend_from_slice(&[0x88, 0xA4, 20, 0x10, 0x0E, 0, 0x00, 0x10, 0x10, 0x09, 8, 0, 0, 0]);
+        f.extend_from_slice(&[0; 10]);
+        assert_eq!(process_frame(&mut ring, &mut f), Ok(1));
+        assert_eq!(&f[26..34], &123_456_789u64.to_le_bytes());
+        assert_eq!(u16::from_le_bytes([f[34], f[35]]), 1);
+    }
 }

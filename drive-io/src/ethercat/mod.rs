@@ -4,13 +4,13 @@
 //! distributed clocks and process data of a drive with the simulated plant
 //! behind it).
 
-pub mod cia402;
-pub mod coe;
-pub mod esc;
-pub mod esc_device;
-pub mod objects;
-pub mod soft_drive;
 pub mod actuator;
 pub mod bus;
-pub mod link;
+pub mod cia402;
+pub mod coe;
 pub mod device_server;
+pub mod esc;
+pub mod esc_device;
+pub mod link;
+pub mod objects;
+pub mod soft_drive;

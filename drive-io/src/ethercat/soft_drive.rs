@@ -57,7 +57,7 @@ pub struct Faults {
 }
 
 fn every(n: u32, count: u64) -> bool {
-    n > 0 && count % u64::from(n) == 0
+    n > 0 && count.is_multiple_of(u64::from(n))
 }
 
 /// Drive units per SI unit.
@@ -145,6 +145,7 @@ impl Behaviour {
         {
             // The option takes effect where no motion depends on it.
             self.drive = Drive::new(wanted);
+            self.drive.step(0, false);
             self.drive_quick_stop_option = wanted;
         }
         let before = self.drive.state();
@@ -322,12 +323,17 @@ impl SoftDevice {
         let mut esc = Esc::new();
         regs.power_up(esc.memory_mut());
         DcClock::power_up(esc.memory_mut());
+        // Initialisation is done at power-up: Switch on disabled.
+        let mut drive = Drive::new(e.quick_stop_option);
+        let statusword = drive.step(0, false);
+        let values = DriveObjects { statusword, ..dict.values };
+        let dict = Dictionary { values, ..dict };
         let behaviour = Behaviour {
             regs,
             dc: DcClock::default(),
             mailbox: Mailbox::new(usize::from(identity.mailbox_out.1)),
             dict,
-            drive: Drive::new(e.quick_stop_option),
+            drive,
             drive_quick_stop_option: e.quick_stop_option,
             plant: SimPlant::new(&config.plant, period_s),
             scaling: Scaling {
@@ -458,5 +464,273 @@ impl SoftDevice {
     /// The ESC address space (registers and process RAM).
     pub fn memory(&self) -> &[u8] {
         self.ring[0].0.memory()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ethercat::cia402::cw;
+    use crate::ethercat::objects::{Inputs, Outputs};
+
+    const STATION: u16 = 0x1000;
+    const MS: u64 = 1_000_000;
+
+    /// A one-datagram frame as ethercrab sends it; `addr` is ADP | ADO << 16 (or the logical address).
+    fn frame(cmd: u8, addr: u32, data: &[u8]) -> Vec<u8> {
+        let mut f = vec![0xff; 6];
+        f.extend_from_slice(&[0x10; 6]);
+        f.extend_from_slice(&[0x88, 0xA4]);
+        f.extend_from_slice(&((12 + data.len() as u16) | 0x1000).to_le_bytes());
+        f.extend_from_slice(&[cmd, 0x42]);
+        f.extend_from_slice(&addr.to_le_bytes());
+        f.extend_from_slice(&(data.len() as u16).to_le_bytes());
+        f.extend_from_slice(&[0, 0]);
+        f.extend_from_slice(data);
+        f.extend_from_slice(&[0, 0]);
+        f
+    }
+
+    /// Send one datagram; (data, wkc) of the reply.
+    fn send(d: &mut SoftDevice, cmd: u8, addr: u32, data: &[u8], now: u64) -> (Vec<u8>, u16) {
+        let mut f = frame(cmd, addr, data);
+        assert!(d.answer(&mut f, now), "answered");
+        let n = data.len();
+        (f[26..26 + n].to_vec(), u16::from_le_bytes([f[26 + n], f[27 + n]]))
+    }
+
+    fn fpwr(d: &mut SoftDevice, ado: u16, data: &[u8], now: u64) {
+        send(d, 0x05, u32::from(STATION) | u32::from(ado) << 16, data, now);
+    }
+
+    fn sm(start: u16, len: u16, control: u8) -> [u8; 8] {
+        let mut b = [0u8; 8];
+        b[0..2].copy_from_slice(&start.to_le_bytes());
+        b[2..4].copy_from_slice(&len.to_le_bytes());
+        b[4] = control;
+        b[6] = 1;
+        b
+    }
+
+    fn fmmu(logical: u32, len: u16, phys: u16, kind: u8) -> [u8; 16] {
+        let mut b = [0u8; 16];
+        b[0..4].copy_from_slice(&logical.to_le_bytes());
+        b[4..6].copy_from_slice(&len.to_le_bytes());
+        b[7] = 7;
+        b[8..10].copy_from_slice(&phys.to_le_bytes());
+        b[11] = kind;
+        b[12] = 1;
+        b
+    }
+
+    /// Expedited SDO download through the mailbox sync managers.
+    fn sdo_write(d: &mut SoftDevice, idx: u16, sub: u8, v: &[u8]) -> [u8; 16] {
+        let mut req = [0u8; 128];
+        req[..8].copy_from_slice(&[0x0a, 0, 0, 0, 0, 0x13, 0x00, 0x20]);
+        req[8] = 0x23 | ((4 - v.len() as u8) << 2);
+        req[9..11].copy_from_slice(&idx.to_le_bytes());
+        req[11] = sub;
+        req[12..12 + v.len()].copy_from_slice(v);
+        fpwr(d, 0x1000, &req, 0);
+        let (resp, _) = send(d, 0x04, u32::from(STATION) | 0x1080 << 16, &[0; 128], 0);
+        resp[..16].try_into().unwrap()
+    }
+
+    fn image() -> ProcessImage {
+        ProcessImage::cst(index::RX_PDO, index::TX_PDO, Entry::new(index::ADDITIONAL_POSITION, 1, 32))
+    }
+
+    /// A device brought to Safe-Op (and Op with `dc`) the way a master does, with CST selected.
+    fn device(dc: bool) -> SoftDevice {
+        let mut d = SoftDevice::new(&Config::default());
+        send(&mut d, 0x02, 0x0010 << 16, &STATION.to_le_bytes(), 0);
+        fpwr(&mut d, 0x0800, &sm(0x1000, 128, 0x26), 0);
+        fpwr(&mut d, 0x0808, &sm(0x1080, 128, 0x22), 0);
+        fpwr(&mut d, 0x0120, &[al::PRE_OP, 0], 0);
+        assert_eq!(d.al_state(), al::PRE_OP);
+        assert_eq!(sdo_write(&mut d, index::MODES_OF_OPERATION, 0, &[10])[8], 0x60);
+        fpwr(&mut d, 0x0810, &sm(0x1100, 4, 0x64), 0);
+        fpwr(&mut d, 0x0818, &sm(0x1180, 18, 0x20), 0);
+        fpwr(&mut d, 0x0600, &fmmu(0, 18, 0x1180, 1), 0);
+        fpwr(&mut d, 0x0610, &fmmu(18, 4, 0x1100, 2), 0);
+        fpwr(&mut d, 0x0120, &[al::SAFE_OP, 0], 0);
+        assert_eq!((d.al_state(), d.al_status_code()), (al::SAFE_OP, 0));
+        if dc {
+            fpwr(&mut d, 0x09A0, &500_000u64.to_le_bytes(), 0);
+            fpwr(&mut d, 0x0981, &[0x03], 0);
+            fpwr(&mut d, 0x0120, &[al::OP, 0], 0);
+            assert_eq!((d.al_state(), d.al_status_code()), (al::OP, 0));
+        }
+        d
+    }
+
+    /// One LRW exchange at `now`: (inputs, wkc).
+    fn lrw(d: &mut SoftDevice, o: Outputs, now: u64) -> (Inputs, u16) {
+        let img = image();
+        let mut data = [0u8; 22];
+        img.pack_outputs(&o, &mut data[18..]);
+        let (back, wkc) = send(d, 0x0C, 0, &data, now);
+        (img.unpack_inputs(&back[..18]), wkc)
+    }
+
+    fn run(d: &mut SoftDevice, controlword: u16, target_torque: i16, now: u64) -> Inputs {
+        lrw(d, Outputs { controlword, target_torque }, now).0
+    }
+
+    fn enable(d: &mut SoftDevice, now: u64) {
+        for c in [cw::SHUTDOWN, cw::SWITCH_ON, cw::ENABLE_OPERATION] {
+            run(d, c, 0, now);
+        }
+        assert_eq!(d.cia402_state(), State::OperationEnabled);
+    }
+
+    #[test]
+    fn foreign_and_own_frames_get_no_reply() {
+        let mut d = SoftDevice::new(&Config::default());
+        assert!(!d.answer(&mut [0u8; 10], 0));
+        let mut f = frame(0x07, 0, &[0]);
+        f[12] = 0x08;
+        f[13] = 0x00;
+        assert!(!d.answer(&mut f, 0), "not EtherCAT");
+        let mut f = frame(0x07, 0, &[0]);
+        assert!(d.answer(&mut f, 0));
+        assert_eq!((f[6], u16::from_le_bytes([f[27], f[28]])), (0x12, 1), "marked, counted");
+        assert!(!d.answer(&mut f, 0), "an already processed frame");
+        assert_eq!(d.al_state(), al::INIT);
+    }
+
+    #[test]
+    fn the_inputs_of_an_exchange_are_the_ones_measured_after_the_previous_one() {
+        let mut d = device(true);
+        enable(&mut d, 0);
+        let n = d.exchanges();
+        let (first, wkc) = lrw(&mut d, Outputs { controlword: cw::ENABLE_OPERATION, target_torque: 500 }, 0);
+        assert_eq!(wkc, 3);
+        assert_eq!(first.torque, 0, "read before the torque was applied");
+        assert!((d.applied_torque_nm() - 0.015).abs() < 1e-12, "500 per mille of 0.03 N m");
+        let second = run(&mut d, cw::ENABLE_OPERATION, 500, 0);
+        assert_eq!(second.torque, 500);
+        assert_eq!(d.exchanges(), n + 2, "one plant period per exchange");
+        let truth = d.plant().true_state();
+        assert!(truth.q1_rad > 0.0);
+        // The mode display and the statusword follow.
+        assert_eq!(State::from_statusword(second.statusword), State::OperationEnabled);
+        assert_eq!(d.objects().mode, 10);
+    }
+
+    #[test]
+    fn op_needs_sync0_at_the_cycle_time() {
+        let mut d = device(false);
+        fpwr(&mut d, 0x0120, &[al::OP, 0], 0);
+        assert_eq!(d.al_status(), u16::from(al::SAFE_OP | al::ERROR));
+        assert_eq!(d.al_status_code(), al::CODE_INVALID_DC_SYNC);
+    }
+
+    #[test]
+    fn safe_op_reports_the_resting_plant_and_ignores_the_outputs() {
+        let mut d = device(false);
+        let (i, _) = lrw(&mut d, Outputs { controlword: cw::SHUTDOWN, target_torque: 800 }, 0);
+        assert_eq!(i.error_code, 0);
+        for _ in 0..5 {
+            run(&mut d, cw::ENABLE_OPERATION, 800, 0);
+        }
+        let i = run(&mut d, cw::ENABLE_OPERATION, 800, 0);
+        assert_eq!(State::from_statusword(i.statusword), State::SwitchOnDisabled);
+        assert_eq!((i.torque, d.applied_torque_nm()), (0, 0.0));
+    }
+
+    #[test]
+    fn the_sync_manager_watchdog_trips_and_needs_an_acknowledge_and_a_fault_reset() {
+        let mut d = device(true);
+        enable(&mut d, 0);
+        run(&mut d, cw::ENABLE_OPERATION, 100, 50 * MS);
+        run(&mut d, cw::ENABLE_OPERATION, 100, 149 * MS);
+        assert_eq!(d.al_state(), al::OP, "99 ms since the last outputs");
+        let i = run(&mut d, cw::ENABLE_OPERATION, 100, 250 * MS);
+        assert_eq!(d.al_status(), u16::from(al::SAFE_OP | al::ERROR));
+        assert_eq!(d.al_status_code(), al::CODE_SM_WATCHDOG);
+        assert_eq!(State::from_statusword(i.statusword), State::FaultReactionActive);
+        let i = run(&mut d, cw::ENABLE_OPERATION, 100, 251 * MS);
+        assert_eq!((State::from_statusword(i.statusword), i.error_code), (State::Fault, ERROR_WATCHDOG));
+        assert_eq!(d.applied_torque_nm(), 0.0);
+        // Not back up without the acknowledge; then Op, and the fault reset edge.
+        fpwr(&mut d, 0x0120, &[al::OP, 0], 252 * MS);
+        assert_eq!(d.al_state(), al::SAFE_OP);
+        fpwr(&mut d, 0x0120, &[al::SAFE_OP | al::ERROR, 0], 252 * MS);
+        fpwr(&mut d, 0x0120, &[al::OP, 0], 252 * MS);
+        assert_eq!(d.al_status(), u16::from(al::OP));
+        run(&mut d, 0, 0, 253 * MS);
+        let i = run(&mut d, cw::FAULT_RESET, 0, 253 * MS);
+        assert_eq!(State::from_statusword(i.statusword), State::Fault, "reported before this exchange");
+        let i = run(&mut d, cw::FAULT_RESET, 0, 253 * MS);
+        assert_eq!((State::from_statusword(i.statusword), i.error_code), (State::SwitchOnDisabled, 0));
+    }
+
+    #[test]
+    fn injected_drive_faults_latch_until_cleared_and_reset() {
+        let mut d = device(true);
+        enable(&mut d, 0);
+        d.faults_mut().drive_fault = Some(0x7500);
+        run(&mut d, cw::ENABLE_OPERATION, 200, 0);
+        let i = run(&mut d, cw::ENABLE_OPERATION, 200, 0);
+        assert_eq!(i.error_code, 0x7500);
+        assert_eq!(d.cia402_state(), State::Fault);
+        assert_eq!(d.applied_torque_nm(), 0.0);
+        run(&mut d, 0, 0, 0);
+        run(&mut d, cw::FAULT_RESET, 0, 0);
+        assert_eq!(d.cia402_state(), State::Fault, "fault still present");
+        d.faults_mut().drive_fault = None;
+        run(&mut d, cw::FAULT_RESET, 0, 0);
+        assert_eq!(d.cia402_state(), State::Fault, "no rising edge");
+        run(&mut d, 0, 0, 0);
+        run(&mut d, cw::FAULT_RESET, 0, 0);
+        assert_eq!(d.cia402_state(), State::SwitchOnDisabled);
+        assert_eq!(d.objects().error_code, 0);
+    }
+
+    #[test]
+    fn frames_are_dropped_and_working_counters_corrupted_on_request() {
+        let mut d = device(true);
+        d.faults_mut().drop_next = 2;
+        let mut f = frame(0x0C, 0, &[0; 22]);
+        assert!(!d.answer(&mut f, 0));
+        assert!(!d.answer(&mut f, 0));
+        assert!(d.answer(&mut f, 0));
+        let exchanges = d.exchanges();
+        d.faults_mut().drop_every = 3;
+        let answered: Vec<bool> = (0..6).map(|_| d.answer(&mut frame(0x0C, 0, &[0; 22]), 0)).collect();
+        assert_eq!(answered.iter().filter(|a| !**a).count(), 2);
+        assert_eq!(d.exchanges(), exchanges + 4, "a dropped frame never reaches the device");
+        d.faults_mut().drop_every = 0;
+        d.faults_mut().wkc_error_next = 1;
+        assert_eq!(lrw(&mut d, Outputs::default(), 0).1, 2);
+        assert_eq!(lrw(&mut d, Outputs::default(), 0).1, 3);
+        d.faults_mut().wkc_error_every = 2;
+        let wkcs: Vec<u16> = (0..4).map(|_| lrw(&mut d, Outputs::default(), 0).1).collect();
+        assert_eq!(wkcs.iter().filter(|w| **w == 2).count(), 2);
+        // Other datagrams keep their working counter.
+        d.faults_mut().wkc_error_next = 1;
+        assert_eq!(send(&mut d, 0x04, u32::from(STATION) | 0x0130 << 16, &[0, 0], 0).1, 1);
+    }
+
+    proptest::proptest! {
+        #[test]
+        fn random_bytes_never_panic(bytes in proptest::collection::vec(proptest::prelude::any::<u8>(), 0..200), now in proptest::prelude::any::<u64>()) {
+            let mut d = SoftDevice::new(&Config::default());
+            let mut f = bytes;
+            let _ = d.answer(&mut f, now);
+        }
+
+        #[test]
+        fn random_datagrams_never_panic(body in proptest::collection::vec(proptest::prelude::any::<u8>(), 0..300), now in proptest::prelude::any::<u64>()) {
+            let mut d = device(true);
+            let mut f = vec![0xff; 6];
+            f.extend_from_slice(&[0x10; 6]);
+            f.extend_from_slice(&[0x88, 0xA4]);
+            f.extend_from_slice(&((body.len() as u16 & 0x07FF) | 0x1000).to_le_bytes());
+            f.extend_from_slice(&body);
+            let _ = d.answer(&mut f, now);
+            let _ = d.answer(&mut frame(0x0C, 0, &[0xA5; 22]), now);
+        }
     }
 }

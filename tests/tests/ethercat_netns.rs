@@ -1,0 +1,287 @@
+//! The EtherCAT backend end to end, as root: a veth pair between two
+//! network namespaces (created and removed by the test), the software
+//! device (`sea ethercat-device`) in one, the whole stack (`sea up
+//! --backend ethercat`) in the other. Shows: force tracking on sine-1hz
+//! within tolerance of the sim backend (lockstep runs of both), the two runs' configs differing only
+//! in drive-io's keys, and the safe state when the device process is killed
+//! or the link is cut. Without root (or without `ip`) the tests say so and pass.
+
+use std::io::{BufRead, BufReader};
+use std::path::Path;
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+use sea::record::{read, Frame};
+use sea_core::msg::{StateMsg, STATE_FLAG_BUS_FAULT, STATE_FLAG_SAFE};
+use sea_core::Config;
+use sea_tests::{bin_dir, serial};
+
+/// Both ends of a veth pair, each in its own namespace; removed on drop.
+struct Link {
+    master_ns: String,
+    device_ns: String,
+    master_if: String,
+    device_if: String,
+}
+
+fn ip(args: &[&str]) -> bool {
+    Command::new("ip").args(args).stdout(Stdio::null()).stderr(Stdio::null()).status().is_ok_and(|s| s.success())
+}
+
+/// Root and iproute2 are there (else the test says it is skipped).
+fn privileged() -> bool {
+    let root = Command::new("id").arg("-u").output().is_ok_and(|o| o.stdout.starts_with(b"0\n"));
+    let ok = root && ip(&["netns", "list"]);
+    if !ok {
+        eprintln!("skipped: needs root and iproute2 (network namespaces, veth)");
+    }
+    ok
+}
+
+impl Link {
+    /// The pair, named after this test process and `tag`.
+    fn create(tag: &str) -> Self {
+        let id = std::process::id() % 100_000;
+        let link = Self {
+            master_ns: format!("seam{id}{tag}"),
+            device_ns: format!("sead{id}{tag}"),
+            master_if: format!("ecm{id}{tag}"),
+            device_if: format!("ecd{id}{tag}"),
+        };
+        let ok = ip(&["netns", "add", &link.master_ns])
+            && ip(&["netns", "add", &link.device_ns])
+            && ip(&["link", "add", &link.master_if, "type", "veth", "peer", "name", &link.device_if])
+            && ip(&["link", "set", &link.master_if, "netns", &link.master_ns])
+            && ip(&["link", "set", &link.device_if, "netns", &link.device_ns])
+            && ip(&["netns", "exec", &link.master_ns, "ip", "link", "set", &link.master_if, "up"])
+            && ip(&["netns", "exec", &link.device_ns, "ip", "link", "set", &link.device_if, "up"]);
+        assert!(ok, "creating the namespaces and the veth pair failed");
+        link
+    }
+
+    /// The software device in its namespace (above the stack's priorities,
+    /// as a drive has its own CPU), once it listens.
+    fn device(&self) -> Child {
+        let mut child = Command::new("ip")
+            .args(["netns", "exec", &self.device_ns])
+            .arg(bin_dir().join("sea"))
+            .args(["ethercat-device", "--interface", &self.device_if, "--rt-priority", "85"])
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("start the device");
+        let stderr = child.stderr.take().expect("piped");
+        let (tx, rx) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+                if line.contains("listening") {
+                    let _ = tx.send(());
+                }
+            }
+        });
+        if rx.recv_timeout(Duration::from_secs(20)).is_err() {
+            stop(child);
+            panic!("the device did not start listening within 20 s");
+        }
+        child
+    }
+
+    /// `sea up` in the master namespace.
+    fn up(&self, args: &[&str]) -> Command {
+        let mut c = Command::new("ip");
+        c.args(["netns", "exec", &self.master_ns]).arg(bin_dir().join("sea")).arg("up").args(args);
+        c
+    }
+
+    fn cut(&self) {
+        assert!(ip(&["netns", "exec", &self.master_ns, "ip", "link", "set", &self.master_if, "down"]));
+    }
+}
+
+impl Drop for Link {
+    fn drop(&mut self) {
+        // Deleting a namespace destroys the veth end in it, and with it the pair.
+        ip(&["netns", "del", &self.master_ns]);
+        ip(&["netns", "del", &self.device_ns]);
+    }
+}
+
+fn stop(mut child: Child) {
+    let _ = child.kill();
+    let _ = child.wait();
+}
+
+fn check(out: &Output, what: &str) {
+    assert!(
+        out.status.success(),
+        "{what} failed: {}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+fn up_args<'a>(p: &'a str, rec: &'a Path, extra: &[&'a str]) -> Vec<&'a str> {
+    let mut a =
+        vec!["--headless", "--prefix", p, "--record", rec.to_str().unwrap(), "--set", "scenario.name=\"sine-1hz\""];
+    a.extend_from_slice(extra);
+    a
+}
+
+fn states(rec: &Path) -> (Config, Vec<StateMsg>) {
+    let r = read(rec).expect("record");
+    let config = Config::load(Some(&r.header.config_toml), &[]).expect("recorded config");
+    let s = r.frames.iter().filter_map(|f| if let Frame::State(s) = f { Some(*s) } else { None }).collect();
+    (config, s)
+}
+
+/// RMS of F_des - F_meas after the first second (the measured spring torque:
+/// the EtherCAT backend has no simulated truth), N m.
+fn rms_error(rec: &Path, csv: &Path) -> f64 {
+    let out = Command::new(bin_dir().join("sea"))
+        .args(["export", rec.to_str().unwrap(), "--csv", csv.to_str().unwrap()])
+        .output()
+        .expect("sea export");
+    check(&out, "sea export");
+    let text = std::fs::read_to_string(csv).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let (t, fd, fm) = (col("t_s"), col("f_des_nm"), col("f_meas_nm"));
+    let (mut n, mut sum) = (0, 0.0);
+    for line in lines {
+        let v: Vec<f64> = line.split(',').map(|f| f.parse().unwrap_or(f64::NAN)).collect();
+        if v[t] >= 1.0 {
+            sum += (v[fd] - v[fm]).powi(2);
+            n += 1;
+        }
+    }
+    (sum / f64::from(n.max(1))).sqrt()
+}
+
+/// The config keys (flattened TOML paths) whose values differ.
+fn differing_keys(a: &Config, b: &Config) -> Vec<String> {
+    fn flat(prefix: &str, v: &toml::Value, out: &mut Vec<(String, String)>) {
+        match v {
+            toml::Value::Table(t) => t.iter().for_each(|(k, v)| flat(&format!("{prefix}{k}."), v, out)),
+            other => out.push((prefix.trim_end_matches('.').to_string(), other.to_string())),
+        }
+    }
+    let (mut fa, mut fb) = (Vec::new(), Vec::new());
+    flat("", &toml::Value::try_from(a).unwrap(), &mut fa);
+    flat("", &toml::Value::try_from(b).unwrap(), &mut fb);
+    fa.iter().filter(|x| !fb.contains(x)).map(|(k, _)| k.clone()).collect()
+}
+
+#[test]
+fn the_ethercat_stack_tracks_like_the_sim_backend_and_only_drive_io_config_differs() {
+    if !privileged() {
+        return;
+    }
+    let _one = serial();
+    let link = Link::create("t");
+    let dir = tempfile::tempdir().unwrap();
+    let device = link.device();
+    let p = format!("e{}t", std::process::id());
+    let (ec_rec, sim_rec) = (dir.path().join("ec.rec"), dir.path().join("sim.rec"));
+    let iface = link.master_if.clone();
+    // Lockstep: the comparison of the backends without this VM's scheduling
+    // stalls (realtime runs on EtherCAT are in the kill and cut tests below;
+    // their tracking under stalls is measured in the README). The exchange of
+    // every cycle still crosses the veth pair to the device process.
+    let ec_args = ["--clock", "lockstep", "--duration", "4", "--backend", "ethercat", "--interface", &iface];
+    let ec = link.up(&up_args(&p, &ec_rec, &ec_args)).output().unwrap();
+    stop(device);
+    check(&ec, "sea up --backend ethercat");
+    let sim = link.up(&up_args(&p, &sim_rec, &["--clock", "lockstep", "--duration", "4"])).output().unwrap();
+    check(&sim, "sea up (sim)");
+
+    let (ec_config, ec_states) = states(&ec_rec);
+    let (sim_config, _) = states(&sim_rec);
+    let mut keys = differing_keys(&ec_config, &sim_config);
+    keys.sort();
+    assert_eq!(keys, ["drive.backend", "drive.ethercat.interface"], "only drive-io's keys differ");
+    let normal = ec_states.iter().filter(|s| s.flags & (STATE_FLAG_BUS_FAULT | STATE_FLAG_SAFE) == 0).count();
+    assert!(normal as f64 > 0.95 * ec_states.len() as f64, "{normal} of {} cycles normal", ec_states.len());
+    let ec_rms = rms_error(&ec_rec, &dir.path().join("ec.csv"));
+    let sim_rms = rms_error(&sim_rec, &dir.path().join("sim.csv"));
+    eprintln!("sine-1hz RMS force error: ethercat {ec_rms:.3e} N m, sim {sim_rms:.3e} N m ({:.2}x)", ec_rms / sim_rms);
+    // One more period of delay (the command acts from the next exchange) and
+    // the torque resolution of 1 per mille of the rated torque (3e-5 N m):
+    // measured 1.08x.
+    assert!(ec_rms <= 1.3 * sim_rms, "ethercat {ec_rms:.3e} vs sim {sim_rms:.3e} N m");
+}
+
+/// Run 3 s on EtherCAT, `fault` after 1.5 s; the states from then on.
+fn run_and_break(tag: &str, fault: impl FnOnce(&Link, Child) -> Option<Child>) -> (Config, Vec<StateMsg>) {
+    let _one = serial();
+    let link = Link::create(tag);
+    let dir = tempfile::tempdir().unwrap();
+    let device = link.device();
+    let p = format!("e{}{tag}", std::process::id());
+    let rec = dir.path().join("run.rec");
+    let iface = link.master_if.clone();
+    let mut up = link
+        .up(&up_args(&p, &rec, &["--duration", "3", "--backend", "ethercat", "--interface", &iface]))
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(1500));
+    let device = fault(&link, device);
+    let t0 = Instant::now();
+    let status = loop {
+        if let Some(s) = up.try_wait().unwrap() {
+            break s;
+        }
+        if t0.elapsed() > Duration::from_secs(30) {
+            let _ = up.kill();
+            panic!("sea up did not finish");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    if let Some(d) = device {
+        stop(d);
+    }
+    assert!(status.success(), "sea up exits cleanly after the fault (drive-io stays in the safe state)");
+    states(&rec)
+}
+
+fn assert_safe_after_the_break(config: &Config, states: &[StateMsg]) {
+    // The break: where the last run of lost exchanges begins (a single late
+    // reply on this VM also counts as lost, and recovers at once).
+    let lost = |s: &StateMsg| s.flags & STATE_FLAG_BUS_FAULT != 0;
+    let first = states.iter().rposition(|s| !lost(s)).map_or(0, |i| i + 1);
+    let ok_before = states[..first].iter().filter(|s| !lost(s)).count();
+    assert!(ok_before > 2000, "tracked before the break ({ok_before} good exchanges, break at cycle {first})");
+    let within = config.drive.hold_cycles as usize + 1;
+    let safe_from = states[first..].iter().position(|s| s.flags & STATE_FLAG_SAFE != 0).expect("safe state");
+    assert!(safe_from <= within, "safe state {safe_from} cycles after the first lost exchange (bound {within})");
+    let after = &states[first + within..];
+    assert!(after.len() > 1000, "the run went on after the break ({} cycles)", after.len());
+    assert!(after.iter().all(|s| s.flags & STATE_FLAG_SAFE != 0), "drive-io stays in the safe state without the drive");
+}
+
+#[test]
+fn killing_the_device_puts_drive_io_in_the_safe_state() {
+    if !privileged() {
+        return;
+    }
+    let (config, states) = run_and_break("k", |_, mut device| {
+        device.kill().unwrap();
+        device.wait().unwrap();
+        None
+    });
+    assert_safe_after_the_break(&config, &states);
+}
+
+#[test]
+fn cutting_the_link_puts_drive_io_in_the_safe_state() {
+    if !privileged() {
+        return;
+    }
+    let (config, states) = run_and_break("c", |link, device| {
+        link.cut();
+        Some(device)
+    });
+    assert_safe_after_the_break(&config, &states);
+}
