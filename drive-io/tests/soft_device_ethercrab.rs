@@ -301,7 +301,8 @@ fn missing_outputs_trip_the_sync_manager_watchdog() {
         bench.clock.fetch_add(WATCHDOG_NS + 1_000_000, Ordering::SeqCst);
         let run = Outputs { controlword: cw::ENABLE_OPERATION, target_torque: 100 };
         let (i, _) = cycle(&md, &group, img, run).await.expect("cycle");
-        let (status, code) = (bench.device().al_status(), bench.device().al_status_code());
+        let status = bench.device().al_status();
+        let code = bench.device().al_status_code();
         assert_eq!(status, u16::from(al::SAFE_OP | al::ERROR));
         assert_eq!(code, al::CODE_SM_WATCHDOG);
         // The inputs of the tripping exchange already show the drive fault.

@@ -28,12 +28,13 @@ fn ip(args: &[&str]) -> bool {
     Command::new("ip").args(args).stdout(Stdio::null()).stderr(Stdio::null()).status().is_ok_and(|s| s.success())
 }
 
-/// Root and iproute2 are there (else the test says it is skipped).
+/// Root, iproute2 and network namespaces are there (else the test says it is skipped).
 fn privileged() -> bool {
     let root = Command::new("id").arg("-u").output().is_ok_and(|o| o.stdout.starts_with(b"0\n"));
-    let ok = root && ip(&["netns", "list"]);
+    let probe = format!("seaprobe{}", std::process::id());
+    let ok = root && ip(&["netns", "add", &probe]) && ip(&["netns", "del", &probe]);
     if !ok {
-        eprintln!("skipped: needs root and iproute2 (network namespaces, veth)");
+        eprintln!("skipped: needs root, iproute2 and network namespaces (veth)");
     }
     ok
 }

@@ -853,7 +853,7 @@ mod tests {
             let mut resp = [0u8; 128];
             if let Some(n) = d.serve(&req, &mut resp, state, 1) {
                 proptest::prop_assert!(n <= resp.len());
-                proptest::prop_assert!(matches!(resp[8] >> 5, 2 | 3 | 4));
+                proptest::prop_assert!(matches!(resp[8] >> 5, 2..=4));
             }
         }
     }
