@@ -152,8 +152,8 @@ pub struct EthercatConfig {
     pub distributed_clocks: bool,
     /// Time each bring-up step (AL transition, CiA 402 state) may take, s.
     pub bring_up_timeout_s: f64,
-    /// Time the cyclic exchange may take before the cycle counts as lost, us.
-    pub exchange_timeout_us: f64,
+    /// Time the cyclic exchange may take before the cycle counts as lost, as a fraction of the period.
+    pub exchange_timeout_fraction: f64,
     /// Cycles of zero torque before a quick stop when torque is not enabled.
     pub quick_stop_after_cycles: u32,
 }
@@ -721,14 +721,8 @@ fn validate_ethercat(e: &EthercatConfig, period_s: f64) -> Result<(), ConfigErro
     below_nyquist("drive.ethercat.link_velocity_filter_hz", e.link_velocity_filter_hz, period_s)?;
     let b = e.bring_up_timeout_s;
     check("drive.ethercat.bring_up_timeout_s", b, b > 0.0 && b <= 60.0, "> 0 and <= 60 s")?;
-    let x = e.exchange_timeout_us;
-    let period_us = period_s * 1e6;
-    check(
-        "drive.ethercat.exchange_timeout_us",
-        x,
-        x > 0.0 && x < period_us,
-        &format!("> 0 and < the period ({period_us} us)"),
-    )?;
+    let x = e.exchange_timeout_fraction;
+    check("drive.ethercat.exchange_timeout_fraction", x, x > 0.0 && x < 1.0, "> 0 and < 1 (of the period)")?;
     let q = f64::from(e.quick_stop_after_cycles);
     check("drive.ethercat.quick_stop_after_cycles", q, q <= 100_000.0, "an integer in 0..=100000")
 }
@@ -849,6 +843,35 @@ mod tests {
         assert_eq!(c.plant.model, NominalModel::default());
         assert_eq!(c.timing.sample_period_s, 0.0005);
         assert_eq!(c.controller.poles_rad_s, [-75.0, -75.0, -100.0, -100.0]);
+    }
+
+    #[test]
+    fn the_ethercat_table_is_validated_key_by_key() {
+        let c = Config::load(
+            Some("[drive]\nbackend = \"ethercat\"\n[drive.ethercat]\ninterface = \"enp3s0\"\nlink_encoder_index = 0x2010"),
+            &[],
+        )
+        .unwrap();
+        assert_eq!(c.drive.backend, DriveBackend::Ethercat);
+        assert_eq!((c.drive.ethercat.interface.as_str(), c.drive.ethercat.link_encoder_index), ("enp3s0", 0x2010));
+        for (set, key) in [
+            ("drive.ethercat.rated_torque_nm=0", "drive.ethercat.rated_torque_nm"),
+            ("drive.ethercat.interface=\"\"", "drive.ethercat.interface"),
+            ("drive.ethercat.interface=\"a/b\"", "drive.ethercat.interface"),
+            ("drive.ethercat.rx_pdo_index=0x1A00", "drive.ethercat.rx_pdo_index"),
+            ("drive.ethercat.tx_pdo_index=0x1600", "drive.ethercat.tx_pdo_index"),
+            ("drive.ethercat.link_encoder_index=0x1000", "drive.ethercat.link_encoder_index"),
+            ("drive.ethercat.exchange_timeout_fraction=1.0", "drive.ethercat.exchange_timeout_fraction"),
+            ("drive.ethercat.motor_counts_per_rev=0", "drive.ethercat.motor_counts_per_rev"),
+            ("drive.ethercat.max_torque_permille=0", "drive.ethercat.max_torque_permille"),
+            ("drive.ethercat.bring_up_timeout_s=0", "drive.ethercat.bring_up_timeout_s"),
+            ("drive.ethercat.link_velocity_filter_hz=5000", "drive.ethercat.link_velocity_filter_hz"),
+            ("drive.backend=\"can\"", "drive.backend"),
+            ("drive.ethercat.interfce=\"x\"", "drive.ethercat.interfce"),
+        ] {
+            let e = Config::load(None, &[set.into()]).unwrap_err().to_string();
+            assert!(e.contains(key), "{set}: {e}");
+        }
     }
 
     #[test]

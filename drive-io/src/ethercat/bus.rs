@@ -226,8 +226,15 @@ impl<T: Transport> Bus<T> {
         let whole = (step_timeout.as_nanos() as u64).saturating_mul(8);
         let group = drive(configure(md, config, &image, period), &mut tx, &mut rx, &mut link, now_ns() + whole)?
             .ok_or(BringUpError::Timeout { step: "bring-up to SAFE-OP", timeout_ms: whole / 1_000_000 })??;
-        let mut bus =
-            Self { md, tx, rx, link, group, image, exchange_timeout_ns: (config.exchange_timeout_us * 1e3) as u64 };
+        let mut bus = Self {
+            md,
+            tx,
+            rx,
+            link,
+            group,
+            image,
+            exchange_timeout_ns: (config.exchange_timeout_fraction * period_s * 1e9) as u64,
+        };
         // OP is reached while process data flows (as a real drive's SM watchdog wants).
         let period_ns = (period_s * 1e9) as u64;
         let until = now_ns() + step_timeout.as_nanos() as u64;
