@@ -81,12 +81,18 @@ impl UpOutcome {
 /// The directory holding the process binaries, building them first when
 /// `sea` runs from a source checkout (so one command works on a fresh clone).
 pub fn binaries(explicit: Option<&Path>) -> anyhow::Result<PathBuf> {
+    binaries_built(explicit, false)
+}
+
+/// [`binaries`], but with `always` the checkout's processes are rebuilt even
+/// when present (a no-op when fresh; the tests never run stale binaries).
+pub fn binaries_built(explicit: Option<&Path>, always: bool) -> anyhow::Result<PathBuf> {
     let dir = match explicit.map(Path::to_path_buf).or_else(|| std::env::var_os("SEA_BIN_DIR").map(PathBuf::from)) {
         Some(d) => d,
         None => std::env::current_exe()?.parent().context("sea has no parent directory")?.to_path_buf(),
     };
     let missing = |d: &Path| ROLES.iter().chain(&[Role::Tui]).any(|r| !d.join(r.name()).exists());
-    if missing(&dir) {
+    if always || missing(&dir) {
         let workspace = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
         if workspace.join("Cargo.toml").exists() {
             let release = dir.file_name().is_some_and(|n| n == "release");
@@ -107,7 +113,9 @@ pub fn binaries(explicit: Option<&Path>) -> anyhow::Result<PathBuf> {
             if release {
                 cmd.arg("--release");
             }
-            eprintln!("building the stack's processes ({})", if release { "release" } else { "debug" });
+            if !always {
+                eprintln!("building the stack's processes ({})", if release { "release" } else { "debug" });
+            }
             let status = cmd.status().context("running cargo to build the processes")?;
             if !status.success() {
                 bail!("building the processes failed ({status})");

@@ -4,15 +4,15 @@
 use std::path::{Path, PathBuf};
 use std::sync::{Mutex, MutexGuard, OnceLock};
 
-/// The process binaries next to the test's deps dir, built first if missing
-/// (a clean `cargo test --workspace` builds only the binaries of packages
-/// with integration tests), so no test's bounded wait includes a build.
+/// The process binaries next to the test's deps dir, built (or rebuilt when
+/// stale) first: `cargo test --workspace` builds only the binaries of
+/// packages with integration tests, and no test's bounded wait may include a build.
 pub fn bin_dir() -> PathBuf {
     static DIR: OnceLock<PathBuf> = OnceLock::new();
     DIR.get_or_init(|| {
         let exe = std::env::current_exe().expect("test exe");
         let dir = exe.parent().and_then(Path::parent).expect("target dir").to_path_buf();
-        sea::up::binaries(Some(&dir)).expect("process binaries")
+        sea::up::binaries_built(Some(&dir), true).expect("process binaries")
     })
     .clone()
 }
