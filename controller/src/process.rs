@@ -105,6 +105,8 @@ impl Ports {
 
 /// Run until stopped.
 pub fn run(setup: &Setup, prefix: &str, clock: ClockMode) -> anyhow::Result<()> {
+    // Built before subscribing: states published meanwhile would queue up.
+    let mut stage = ControllerStage::new(&setup.config)?;
     let stack = Stack::join(prefix, Role::Controller.name())?;
     let ports = Ports {
         state: stack.receiver(Topic::State, STAGE_BUFFER)?,
@@ -116,16 +118,20 @@ pub fn run(setup: &Setup, prefix: &str, clock: ClockMode) -> anyhow::Result<()> 
     };
     let mut status = StatusReporter::new(&stack, Role::Controller)?;
     status.ready()?;
-    let mut stage = ControllerStage::new(&setup.config)?;
     let period_ns = (setup.config.timing.sample_period_s * 1e9).round() as u64;
     let estimate_wait_ns = ((setup.config.stack.estimate_wait_us * 1e3) as u64).min(period_ns);
     let wait = setup.config.stack.controller_wait;
     let mut last: Option<StateMsg> = None;
     let mut without_estimate = 0u32;
+    // States that queued while this process started (a restart mid-run) are
+    // stale: begin with the newest, never command the old ones late.
+    let mut first = ports.state.latest()?;
     while !setup.stop.requested() {
-        let Some(state) = next_message(&ports.state, last.map(|s| s.t_ns), clock, wait, period_ns, setup)? else {
-            continue;
+        let next = match first.take() {
+            Some(s) => Some(s),
+            None => next_message(&ports.state, last.map(|s| s.t_ns), clock, wait, period_ns, setup)?,
         };
+        let Some(state) = next else { continue };
         let lost = without_estimate >= LOST_AFTER;
         let give_up = state.t_ns + estimate_wait_ns;
         let estimate = ports.wait_estimate(state.seq, clock, give_up, lost, setup)?;

@@ -1,6 +1,7 @@
 //! drive-io: the owner of the cycle. This crate holds the simulated plant
-//! backend (a pure library: no clock, no I/O); the process loop around it
-//! comes with the multi-process stack.
+//! (a pure library: no clock, no I/O), the EtherCAT backend and the software
+//! EtherCAT device ([`ethercat`]), the cycle logic both backends share
+//! ([`stage`]) and the process loop ([`process`]).
 
 pub mod ethercat;
 pub mod plant;

@@ -1,4 +1,4 @@
-//! drive-io: the cycle owner (simulated plant backend).
+//! drive-io: the cycle owner (simulated plant or EtherCAT drive, per `drive.backend`).
 
 use clap::Parser;
 use sea_core::msg::Role;

@@ -16,6 +16,8 @@ use crate::stage::ObserverStage;
 
 /// Run until stopped.
 pub fn run(setup: &Setup, prefix: &str, clock: ClockMode) -> anyhow::Result<()> {
+    // Built before subscribing: states published meanwhile would queue up.
+    let mut stage = ObserverStage::new(&setup.config)?;
     let stack = Stack::join(prefix, Role::Observer.name())?;
     let state_rx = stack.receiver::<StateMsg>(Topic::State, STAGE_BUFFER)?;
     let params_rx = stack.receiver::<ParamsMsg>(Topic::Params, 4)?;
@@ -23,15 +25,24 @@ pub fn run(setup: &Setup, prefix: &str, clock: ClockMode) -> anyhow::Result<()> 
     let ack_tx = stack.sender::<AckMsg>(Topic::Ack)?;
     let mut status = StatusReporter::new(&stack, Role::Observer)?;
     status.ready()?;
-    let mut stage = ObserverStage::new(&setup.config)?;
     let period_ns = (setup.config.timing.sample_period_s * 1e9).round() as u64;
     let mut last: Option<StateMsg> = None;
+    // States that queued while this process started (a restart mid-run) are
+    // stale: begin with the newest, never answer the old ones late.
+    let mut first = state_rx.latest()?;
     while !setup.stop.requested() {
-        let Some(state) =
-            next_message(&state_rx, last.map(|s| s.t_ns), clock, setup.config.stack.observer_wait, period_ns, setup)?
-        else {
-            continue;
+        let next = match first.take() {
+            Some(s) => Some(s),
+            None => next_message(
+                &state_rx,
+                last.map(|s| s.t_ns),
+                clock,
+                setup.config.stack.observer_wait,
+                period_ns,
+                setup,
+            )?,
         };
+        let Some(state) = next else { continue };
         if let Some(prev) = &last {
             if state.seq != prev.seq + 1 {
                 // A gap (or drive-io restarted): start again from the measured state.

@@ -71,6 +71,9 @@ pub enum BringUpError {
         /// Its time limit, ms.
         timeout_ms: u64,
     },
+    /// The PDU storage could not be split (it is in use).
+    #[error("the ethercrab PDU storage is already in use")]
+    Storage,
     /// Not exactly one SubDevice on the segment.
     #[error("found {0} EtherCAT SubDevices, expected exactly one drive")]
     Count(usize),
@@ -209,7 +212,7 @@ impl<T: Transport> Bus<T> {
     /// the ethercrab MainDevice live for the rest of the process.
     pub fn bring_up(config: &EthercatConfig, period_s: f64, mut link: T) -> Result<Self, BringUpError> {
         let storage: &'static Storage = Box::leak(Box::new(Storage::new()));
-        let (mut tx, mut rx, pdu_loop) = storage.try_split().map_err(|()| BringUpError::Count(0))?;
+        let (mut tx, mut rx, pdu_loop) = storage.try_split().map_err(|()| BringUpError::Storage)?;
         let step_timeout = Duration::from_secs_f64(config.bring_up_timeout_s);
         let timeouts = Timeouts {
             state_transition: step_timeout,
