@@ -62,6 +62,9 @@ pub struct EthercatDeviceArgs {
     /// Raise a drive fault after this many process-data exchanges.
     #[arg(long, value_name = "N")]
     pub drive_fault_after: Option<u64>,
+    /// The fault's cause goes away after this many more exchanges (default: it stays).
+    #[arg(long, value_name = "N")]
+    pub drive_fault_for: Option<u64>,
     /// Error code (0x603F) of that drive fault.
     #[arg(long, value_name = "CODE", default_value = "0x2310", value_parser = parse_u16)]
     pub drive_fault_code: u16,
@@ -877,6 +880,7 @@ fn ethercat_device(args: &EthercatDeviceArgs) -> anyhow::Result<()> {
     let schedule = Schedule {
         faults: Faults { drop_every: args.drop_every, wkc_error_every: args.wkc_error_every, ..Faults::default() },
         drive_fault_after: args.drive_fault_after.map(|n| (n, args.drive_fault_code)),
+        drive_fault_for: args.drive_fault_for,
     };
     let stop = sea_ipc::stop::StopFlag::install()?;
     let ready = || eprintln!("software EtherCAT drive listening on {} (Ctrl-C stops)", args.interface);

@@ -37,7 +37,14 @@ pub struct SupervisorStage {
     operator_text: Text,
     estop: bool,
     silent_cycles: u64,
+    /// A reset whose only obstacle was a drive fault: (request id, last cycle
+    /// to wait for the drive to leave Fault after its fault-reset edge).
+    reset_waiting: Option<(u64, u64)>,
 }
+
+/// Cycles a reset waits for the drive to leave Fault (drive-io sends it the
+/// fault-reset edge on the same request), 25 ms at 2 kHz.
+const DRIVE_RESET_WAIT_CYCLES: u64 = 50;
 
 impl SupervisorStage {
     /// A supervisor with nothing seen yet.
@@ -59,6 +66,7 @@ impl SupervisorStage {
             operator_text: Text::default(),
             estop: false,
             silent_cycles: 0,
+            reset_waiting: None,
         }
     }
 
@@ -104,9 +112,12 @@ impl SupervisorStage {
 
     /// An operator request arrived; it is answered in the next heartbeat.
     pub fn on_operator(&mut self, r: &OperatorMsg) {
-        if r.request_id == 0 || r.request_id == self.operator_request_id {
+        let waiting = self.reset_waiting.is_some_and(|(id, _)| id == r.request_id);
+        if r.request_id == 0 || r.request_id == self.operator_request_id || waiting {
             return;
         }
+        self.reset_waiting = None;
+        let previous = self.operator_request_id;
         self.operator_request_id = r.request_id;
         match r.action {
             a if a == OperatorAction::EStop as u32 => {
@@ -122,6 +133,12 @@ impl SupervisorStage {
                         self.pending = None;
                         self.operator_result = OPERATOR_DONE;
                         self.operator_text = Text::new("reset: torque enabled");
+                    }
+                    Err(Trip::DriveFault { .. }) => {
+                        // Answered once the drive has left Fault (or the wait is over).
+                        let k = self.last_state.map_or(0, |s| s.seq);
+                        self.reset_waiting = Some((r.request_id, k + DRIVE_RESET_WAIT_CYCLES));
+                        self.operator_request_id = previous;
                     }
                     Err(t) => {
                         self.operator_result = OPERATOR_REFUSED;
@@ -213,7 +230,36 @@ impl SupervisorStage {
         if self.miss_streak >= self.limits.miss_streak_max {
             condition = condition.or(Some(Trip::MissStreak { count: self.miss_streak }));
         }
+        self.resolve_waiting_reset(k);
         self.heartbeat(k, t_ns, condition, stale_roles, degraded)
+    }
+
+    /// A reset waiting for the drive: done once nothing holds any more,
+    /// refused when another condition holds or the wait is over.
+    fn resolve_waiting_reset(&mut self, k: u64) {
+        let Some((id, until)) = self.reset_waiting else { return };
+        let refusal = match self.condition_now() {
+            None => match self.latch.reset(None) {
+                Ok(()) => None,
+                Err(t) => Some(format!("reset refused: {t}")),
+            },
+            Some(Trip::DriveFault { .. }) if k <= until => return,
+            Some(t @ Trip::DriveFault { .. }) => Some(format!("reset refused: {t} (the drive stayed in Fault)")),
+            Some(t) => Some(format!("reset refused: {t}")),
+        };
+        self.reset_waiting = None;
+        self.operator_request_id = id;
+        match refusal {
+            None => {
+                self.pending = None;
+                self.operator_result = OPERATOR_DONE;
+                self.operator_text = Text::new("reset: torque enabled (the drive left Fault)");
+            }
+            Some(text) => {
+                self.operator_result = OPERATOR_REFUSED;
+                self.operator_text = Text::new(&text);
+            }
+        }
     }
 
     /// drive-io published nothing for `cycles` cycles (by the wall clock):
@@ -423,21 +469,36 @@ mod tests {
         let mut s = SupervisorStage::new(&config());
         run(&mut s, 0, 5, true, true);
         let faulted = |k| StateMsg { flags: STATE_FLAG_DRIVE_FAULT, drive_error: 0x2310, ..state(k) };
-        let h = s.on_state(&faulted(5), 0);
+        let cycle = |s: &mut SupervisorStage, st: StateMsg| {
+            let h = s.on_state(&st, 0);
+            s.on_estimate(&estimate(st.seq));
+            s.on_command(&command(st.seq));
+            h
+        };
+        let h = cycle(&mut s, faulted(5));
         assert_eq!((h.enable, h.trip_code), (0, 12));
         assert!(h.text.as_string().contains("0x2310"), "{}", h.text.as_string());
-        s.on_estimate(&estimate(5));
-        s.on_command(&command(5));
-        // Still in fault: the reset is refused (drive-io sends the drive its fault-reset edge meanwhile).
+        // A reset while the drive still reports Fault waits (drive-io sends the
+        // drive its fault-reset edge on the same request); no answer yet.
         s.on_operator(&OperatorMsg { request_id: 1, action: OperatorAction::Reset as u32, ..Default::default() });
-        let h = s.on_state(&faulted(6), 0);
-        assert_eq!((h.enable, h.operator_result), (0, OPERATOR_REFUSED));
-        s.on_estimate(&estimate(6));
-        s.on_command(&command(6));
-        // The drive left Fault: the next reset enables.
-        run(&mut s, 7, 8, true, true);
+        let h = cycle(&mut s, faulted(6));
+        assert_eq!((h.enable, h.operator_request_id), (0, 0));
+        // The drive leaves Fault: the same request enables torque.
+        let h = cycle(&mut s, state(7));
+        assert_eq!((h.enable, h.operator_request_id, h.operator_result), (1, 1, OPERATOR_DONE));
+        // A drive that stays in Fault: the reset is refused after the wait.
+        let mut k = 8;
+        cycle(&mut s, faulted(k));
         s.on_operator(&OperatorMsg { request_id: 2, action: OperatorAction::Reset as u32, ..Default::default() });
-        assert_eq!(run(&mut s, 8, 9, true, true).enable, 1);
+        let mut h = cycle(&mut s, faulted(k + 1));
+        while h.operator_request_id != 2 && k < 200 {
+            k += 1;
+            h = cycle(&mut s, faulted(k + 1));
+        }
+        assert_eq!((h.enable, h.operator_result), (0, OPERATOR_REFUSED));
+        assert!(k - 8 >= DRIVE_RESET_WAIT_CYCLES - 1, "waited {} cycles", k - 8);
+        // While tripped the heartbeat's text is the trip's (the refusal names it).
+        assert!(h.text.as_string().contains("0x2310"), "{}", h.text.as_string());
     }
 
     #[test]

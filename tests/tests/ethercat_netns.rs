@@ -12,7 +12,7 @@ use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
 use sea::record::{read, Frame};
-use sea_core::msg::{StateMsg, STATE_FLAG_BUS_FAULT, STATE_FLAG_SAFE};
+use sea_core::msg::{StateMsg, STATE_FLAG_BUS_FAULT, STATE_FLAG_DRIVE_FAULT, STATE_FLAG_SAFE};
 use sea_core::Config;
 use sea_tests::{bin_dir, serial};
 
@@ -63,10 +63,16 @@ impl Link {
     /// The software device in its namespace (above the stack's priorities,
     /// as a drive has its own CPU), once it listens.
     fn device(&self) -> Child {
+        self.device_with(&[])
+    }
+
+    /// [`Link::device`] with extra flags (fault injection).
+    fn device_with(&self, extra: &[&str]) -> Child {
         let mut child = Command::new("ip")
             .args(["netns", "exec", &self.device_ns])
             .arg(bin_dir().join("sea"))
             .args(["ethercat-device", "--interface", &self.device_if, "--rt-priority", "85"])
+            .args(extra)
             .stdout(Stdio::null())
             .stderr(Stdio::piped())
             .spawn()
@@ -92,6 +98,16 @@ impl Link {
         let mut c = Command::new("ip");
         c.args(["netns", "exec", &self.master_ns]).arg(bin_dir().join("sea")).arg("up").args(args);
         c
+    }
+
+    /// `sea reset` on the stack `prefix`, from the master namespace.
+    fn reset(&self, prefix: &str) -> Output {
+        Command::new("ip")
+            .args(["netns", "exec", &self.master_ns])
+            .arg(bin_dir().join("sea"))
+            .args(["reset", "--prefix", prefix])
+            .output()
+            .expect("sea reset")
     }
 
     fn cut(&self) {
@@ -285,4 +301,55 @@ fn cutting_the_link_puts_drive_io_in_the_safe_state() {
         Some(device)
     });
     assert_safe_after_the_break(&config, &states);
+}
+
+#[test]
+fn a_drive_fault_trips_with_its_code_and_one_reset_brings_torque_back() {
+    if !privileged() {
+        return;
+    }
+    let _one = serial();
+    let link = Link::create("f");
+    let dir = tempfile::tempdir().unwrap();
+    // The fault after 1 s of exchanges; its cause is gone 50 ms later, the drive stays in Fault.
+    let device =
+        link.device_with(&["--drive-fault-after", "2000", "--drive-fault-for", "100", "--drive-fault-code", "0x2310"]);
+    let p = format!("e{}f", std::process::id());
+    let rec = dir.path().join("run.rec");
+    let iface = link.master_if.clone();
+    let mut up = link
+        .up(&up_args(&p, &rec, &["--duration", "4", "--backend", "ethercat", "--interface", &iface]))
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(2000));
+    let reset = link.reset(&p);
+    let t0 = Instant::now();
+    let status = loop {
+        if let Some(s) = up.try_wait().unwrap() {
+            break s;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(30), "sea up did not finish");
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    stop(device);
+    assert!(status.success());
+    check(&reset, "sea reset");
+    let r = read(&rec).expect("record");
+    let states: Vec<StateMsg> =
+        r.frames.iter().filter_map(|f| if let Frame::State(s) = f { Some(*s) } else { None }).collect();
+    let trip = r.frames.iter().find_map(|f| match f {
+        Frame::Safety(h) if h.trip_code == 12 => Some(*h),
+        _ => None,
+    });
+    let trip = trip.expect("the supervisor tripped on the drive fault");
+    assert!(trip.text.as_string().contains("0x2310"), "{}", trip.text.as_string());
+    let first = states.iter().position(|s| s.flags & STATE_FLAG_DRIVE_FAULT != 0).expect("drive fault published");
+    assert_eq!(states[first].drive_error, 0x2310);
+    let cleared =
+        states[first..].iter().position(|s| s.flags & STATE_FLAG_DRIVE_FAULT == 0).expect("the fault cleared") + first;
+    // Not cleared by itself: the cause went away after 100 exchanges, the reset came ~1 s later.
+    assert!(cleared - first > 1000, "the drive stayed in Fault until the reset ({} cycles)", cleared - first);
+    assert!(states[cleared..].iter().any(|s| s.u_applied_nm != 0.0), "torque back after the one reset");
 }

@@ -23,6 +23,9 @@ pub struct Schedule {
     pub faults: Faults,
     /// Raise a drive fault with this error code after this many process-data exchanges.
     pub drive_fault_after: Option<(u64, u16)>,
+    /// Its cause goes away after this many more exchanges (None: it stays);
+    /// the drive stays in Fault until the master's fault reset.
+    pub drive_fault_for: Option<u64>,
 }
 
 /// What a served run did.
@@ -75,6 +78,11 @@ pub fn serve(
                 tracing::warn!("injecting drive fault {code:#06x} after {after} exchanges");
                 device.faults_mut().drive_fault = Some(code);
                 fault_raised = true;
+            }
+            let cleared = schedule.drive_fault_for.is_some_and(|n| served.exchanges >= after + n);
+            if fault_raised && cleared && device.faults().drive_fault.is_some() {
+                tracing::warn!("the drive fault's cause is gone (the drive stays in Fault until reset)");
+                device.faults_mut().drive_fault = None;
             }
         }
     }
