@@ -123,15 +123,10 @@ pub fn run(setup: &Setup, prefix: &str, clock: ClockMode) -> anyhow::Result<()> 
     let wait = setup.config.stack.controller_wait;
     let mut last: Option<StateMsg> = None;
     let mut without_estimate = 0u32;
-    // States that queued while this process started (a restart mid-run) are
-    // stale: begin with the newest, never command the old ones late.
-    let mut first = ports.state.latest()?;
     while !setup.stop.requested() {
-        let next = match first.take() {
-            Some(s) => Some(s),
-            None => next_message(&ports.state, last.map(|s| s.t_ns), clock, wait, period_ns, setup)?,
+        let Some(state) = next_message(&ports.state, last.map(|s| s.t_ns), clock, wait, period_ns, setup)? else {
+            continue;
         };
-        let Some(state) = next else { continue };
         let lost = without_estimate >= LOST_AFTER;
         let give_up = state.t_ns + estimate_wait_ns;
         let estimate = ports.wait_estimate(state.seq, clock, give_up, lost, setup)?;

@@ -27,22 +27,12 @@ pub fn run(setup: &Setup, prefix: &str, clock: ClockMode) -> anyhow::Result<()> 
     status.ready()?;
     let period_ns = (setup.config.timing.sample_period_s * 1e9).round() as u64;
     let mut last: Option<StateMsg> = None;
-    // States that queued while this process started (a restart mid-run) are
-    // stale: begin with the newest, never answer the old ones late.
-    let mut first = state_rx.latest()?;
     while !setup.stop.requested() {
-        let next = match first.take() {
-            Some(s) => Some(s),
-            None => next_message(
-                &state_rx,
-                last.map(|s| s.t_ns),
-                clock,
-                setup.config.stack.observer_wait,
-                period_ns,
-                setup,
-            )?,
+        let Some(state) =
+            next_message(&state_rx, last.map(|s| s.t_ns), clock, setup.config.stack.observer_wait, period_ns, setup)?
+        else {
+            continue;
         };
-        let Some(state) = next else { continue };
         if let Some(prev) = &last {
             if state.seq != prev.seq + 1 {
                 // A gap (or drive-io restarted): start again from the measured state.

@@ -13,6 +13,10 @@ pub const FALLBACK_WAIT_MS: u64 = 1;
 /// The next message on `rx` after one stamped `last_t_ns`, waiting as the
 /// clock mode and `[stack]` say; None if nothing arrived in this round (the
 /// caller re-checks the stop flag). Shared by observer and controller.
+///
+/// The first message a process takes (`last_t_ns` None) is the newest one
+/// waiting: what queued while it started (a restart mid-run) is stale, and
+/// answering it late would only hide the outage.
 pub fn next_message<T: std::fmt::Debug + iceoryx2::prelude::ZeroCopySend + Copy + 'static>(
     rx: &Receiver<T>,
     last_t_ns: Option<u64>,
@@ -21,7 +25,8 @@ pub fn next_message<T: std::fmt::Debug + iceoryx2::prelude::ZeroCopySend + Copy 
     period_ns: u64,
     setup: &Setup,
 ) -> anyhow::Result<Option<T>> {
-    if let Some(m) = rx.try_next()? {
+    let take = || if last_t_ns.is_some() { rx.try_next() } else { rx.latest() };
+    if let Some(m) = take()? {
         return Ok(Some(m));
     }
     let stack = &setup.config.stack;
@@ -41,5 +46,5 @@ pub fn next_message<T: std::fmt::Debug + iceoryx2::prelude::ZeroCopySend + Copy 
         }
     }
     rx.wait(std::time::Duration::from_millis(FALLBACK_WAIT_MS))?;
-    Ok(rx.try_next()?)
+    Ok(take()?)
 }
