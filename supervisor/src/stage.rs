@@ -194,9 +194,7 @@ impl SupervisorStage {
         }
         let state = self.last_state?;
         let inputs = Inputs { x: state.state(), u_nm: self.last_command_u_nm, disturbance: None };
-        let drive_fault =
-            (state.flags & STATE_FLAG_DRIVE_FAULT != 0).then_some(Trip::DriveFault { code: state.drive_error as u16 });
-        check(&self.limits, &inputs).or(drive_fault).or(self.stale_now(state.seq).0)
+        check(&self.limits, &inputs).or(drive_fault(&state)).or(self.stale_now(state.seq).0)
     }
 
     /// The heartbeat of cycle `state.seq`, stamped `t_ns`.
@@ -221,10 +219,7 @@ impl SupervisorStage {
         if !state.u_applied_nm.is_finite() {
             condition = condition.or(Some(Trip::NonFinite("applied torque")));
         }
-        condition = condition.or(check(&self.limits, &inputs));
-        if state.flags & STATE_FLAG_DRIVE_FAULT != 0 {
-            condition = condition.or(Some(Trip::DriveFault { code: state.drive_error as u16 }));
-        }
+        condition = condition.or(check(&self.limits, &inputs)).or(drive_fault(state));
         let (stale, stale_roles, degraded) = self.stale_now(k);
         condition = condition.or(stale);
         if self.miss_streak >= self.limits.miss_streak_max {
@@ -306,6 +301,11 @@ impl SupervisorStage {
             text,
         }
     }
+}
+
+/// The drive's fault, if `state` reports one.
+fn drive_fault(state: &StateMsg) -> Option<Trip> {
+    (state.flags & STATE_FLAG_DRIVE_FAULT != 0).then_some(Trip::DriveFault { code: state.drive_error as u16 })
 }
 
 #[cfg(test)]
