@@ -5,7 +5,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use sea_core::config::{EncoderConfig, VelocitySource};
-use sea_core::filter::LowPass;
+use sea_core::filter::FilteredDifference;
 use sea_core::State;
 
 /// Encoders of motor and link with noise and velocity estimation.
@@ -16,10 +16,8 @@ pub struct Sensors {
     noise: Option<Normal<f64>>,
     rng: ChaCha8Rng,
     velocity: VelocitySource,
-    period_s: f64,
-    v1: LowPass,
-    v2: LowPass,
-    previous: Option<(f64, f64)>,
+    v1: FilteredDifference,
+    v2: FilteredDifference,
 }
 
 fn resolution(counts_per_rev: u32) -> f64 {
@@ -47,10 +45,8 @@ impl Sensors {
             noise: (config.noise_std_rad > 0.0).then(|| Normal::new(0.0, config.noise_std_rad).ok()).flatten(),
             rng: ChaCha8Rng::seed_from_u64(config.seed),
             velocity: config.velocity,
-            period_s,
-            v1: LowPass::new(config.velocity_filter_hz, period_s),
-            v2: LowPass::new(config.velocity_filter_hz, period_s),
-            previous: None,
+            v1: FilteredDifference::new(config.velocity_filter_hz, period_s),
+            v2: FilteredDifference::new(config.velocity_filter_hz, period_s),
         }
     }
 
@@ -72,12 +68,8 @@ impl Sensors {
         let q2 = quantise(truth.q2_rad + self.noise(), self.link_resolution_rad);
         let (dq1, dq2) = match self.velocity {
             VelocitySource::Exact => (truth.dq1_rad_s + self.noise(), truth.dq2_rad_s + self.noise()),
-            VelocitySource::FilteredDifference => {
-                let (p1, p2) = self.previous.unwrap_or((q1, q2));
-                (self.v1.step((q1 - p1) / self.period_s), self.v2.step((q2 - p2) / self.period_s))
-            }
+            VelocitySource::FilteredDifference => (self.v1.step(q1), self.v2.step(q2)),
         };
-        self.previous = Some((q1, q2));
         State { q1_rad: q1, dq1_rad_s: dq1, q2_rad: q2, dq2_rad_s: dq2 }
     }
 }

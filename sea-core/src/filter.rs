@@ -37,6 +37,28 @@ impl LowPass {
     }
 }
 
+/// A velocity from consecutive position samples: the backward difference
+/// over the sample period, low-passed (the first sample gives zero).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FilteredDifference {
+    low_pass: LowPass,
+    period_s: f64,
+    previous: Option<f64>,
+}
+
+impl FilteredDifference {
+    /// Samples `period_s` apart, low-passed at `cutoff_hz` (<= 0: none).
+    pub fn new(cutoff_hz: f64, period_s: f64) -> Self {
+        Self { low_pass: LowPass::new(cutoff_hz, period_s), period_s, previous: None }
+    }
+
+    /// Feed the position `q` of this sample; the filtered velocity (units of q per s).
+    pub fn step(&mut self, q: f64) -> f64 {
+        let previous = self.previous.replace(q).unwrap_or(q);
+        self.low_pass.step((q - previous) / self.period_s)
+    }
+}
+
 /// Quintic smooth step on `[0, 1]`: value, first and second derivative with
 /// respect to `tau`. Zero slope and curvature at both ends.
 pub fn smoothstep5(tau: f64) -> (f64, f64, f64) {

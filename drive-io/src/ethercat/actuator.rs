@@ -8,7 +8,7 @@
 //! later than with the simulated plant (which applies it on arrival).
 
 use sea_core::config::EthercatConfig;
-use sea_core::filter::LowPass;
+use sea_core::filter::FilteredDifference;
 use sea_core::msg::{STATE_FLAG_BUS_FAULT, STATE_FLAG_DRIVE_FAULT, STATE_FLAG_SAFE};
 use sea_core::State;
 
@@ -67,9 +67,7 @@ pub struct EthercatActuator<T: Transport> {
     outputs: Outputs,
     inputs: Inputs,
     last: Sample,
-    link_velocity: LowPass,
-    previous_link_rad: Option<f64>,
-    period_s: f64,
+    link_velocity: FilteredDifference,
     disabled_cycles: u32,
     quick_stop_after_cycles: u32,
     reset_requested: bool,
@@ -93,9 +91,7 @@ impl<T: Transport> EthercatActuator<T> {
             outputs: Outputs { controlword: cia402::cw::SHUTDOWN, target_torque: 0 },
             inputs: Inputs::default(),
             last: Sample { x: State::default(), truth: None, u_applied_nm: Some(0.0), flags: 0, drive_error: 0 },
-            link_velocity: LowPass::new(config.link_velocity_filter_hz, period_s),
-            previous_link_rad: None,
-            period_s,
+            link_velocity: FilteredDifference::new(config.link_velocity_filter_hz, period_s),
             disabled_cycles: 0,
             quick_stop_after_cycles: config.quick_stop_after_cycles,
             reset_requested: false,
@@ -126,8 +122,7 @@ impl<T: Transport> EthercatActuator<T> {
     fn measured(&mut self, i: &Inputs) -> Sample {
         let s = &self.scaling;
         let q2 = f64::from(i.link_position) * s.link_rad_per_count;
-        let previous = self.previous_link_rad.replace(q2).unwrap_or(q2);
-        let dq2 = self.link_velocity.step((q2 - previous) / self.period_s);
+        let dq2 = self.link_velocity.step(q2);
         let state = cia402::State::from_statusword(i.statusword);
         let fault = matches!(state, cia402::State::Fault | cia402::State::FaultReactionActive);
         // Not Operation enabled: the drive applies no torque, whatever is commanded.
