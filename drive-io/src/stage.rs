@@ -80,7 +80,7 @@ pub enum Finish {
 /// drive-io's cycle logic around an actuator (the simulated plant by default).
 #[derive(Debug, Clone)]
 pub struct DriveStage<A = SimPlant> {
-    plant: A,
+    actuator: A,
     hold_cycles: u32,
     torque_limit_nm: f64,
     enable_fresh_cycles: u64,
@@ -103,10 +103,10 @@ impl DriveStage {
 }
 
 impl<A: Actuator> DriveStage<A> {
-    /// The cycle logic of `config` around `plant`, at cycle 0.
-    pub fn with_actuator(config: &Config, plant: A) -> Self {
+    /// The cycle logic of `config` around `actuator`, at cycle 0.
+    pub fn with_actuator(config: &Config, actuator: A) -> Self {
         Self {
-            plant,
+            actuator,
             hold_cycles: config.drive.hold_cycles,
             torque_limit_nm: config.drive.torque_limit_nm,
             enable_fresh_cycles: u64::from(config.drive.enable_fresh_cycles),
@@ -134,17 +134,17 @@ impl<A: Actuator> DriveStage<A> {
 
     /// The actuator.
     pub fn actuator(&self) -> &A {
-        &self.plant
+        &self.actuator
     }
 
     /// The actuator, mutable (e.g. to inject faults).
     pub fn actuator_mut(&mut self) -> &mut A {
-        &mut self.plant
+        &mut self.actuator
     }
 
     /// Sample x(k) (and the simulated truth) at monotonic time `t_ns`.
     pub fn sample(&mut self, t_ns: u64) -> StateMsg {
-        let s = self.plant.sample();
+        let s = self.actuator.sample();
         let x = s.x;
         self.measured_dq1_rad_s = x.dq1_rad_s;
         if let Some(u) = s.u_applied_nm {
@@ -186,7 +186,7 @@ impl<A: Actuator> DriveStage<A> {
         }
     }
 
-    /// drive-io's own clamp (a non-finite value passes on; the plant applies zero for it).
+    /// drive-io's own clamp (a non-finite value passes on; the actuator applies zero for it).
     fn clamp(&self, u_nm: f64) -> f64 {
         if u_nm.is_finite() {
             u_nm.clamp(-self.torque_limit_nm, self.torque_limit_nm)
@@ -195,7 +195,7 @@ impl<A: Actuator> DriveStage<A> {
         }
     }
 
-    /// End cycle k: integrate the plant over the period and move to k+1.
+    /// End cycle k: apply the period's torque and move to k+1.
     pub fn finish(&mut self, how: Finish) -> Applied {
         self.flags = 0;
         let applied = match how {
@@ -206,7 +206,7 @@ impl<A: Actuator> DriveStage<A> {
                     self.flags |= STATE_FLAG_CLAMPED;
                 }
                 // The previous command stays on until the new one arrives.
-                let applied = self.plant.apply(self.last_command_nm, u, fraction, true);
+                let applied = self.actuator.apply(self.last_command_nm, u, fraction, true);
                 self.last_command_nm = u;
                 applied
             }
@@ -221,13 +221,13 @@ impl<A: Actuator> DriveStage<A> {
                     self.last_command_nm = 0.0;
                     (self.safe_torque_nm(), false)
                 };
-                self.plant.apply(u, u, 0.0, enabled)
+                self.actuator.apply(u, u, 0.0, enabled)
             }
             Finish::Disabled => {
                 self.flags |= STATE_FLAG_SAFE | STATE_FLAG_DISABLED;
                 self.last_command_nm = 0.0;
                 let u = self.safe_torque_nm();
-                self.plant.apply(u, u, 0.0, false)
+                self.actuator.apply(u, u, 0.0, false)
             }
         };
         self.u_applied_nm = applied.u_nm;
