@@ -11,7 +11,7 @@ use std::path::Path;
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
-use sea::record::{read, Frame};
+use sea::record::{read, Frame, Record};
 use sea_core::msg::{StateMsg, STATE_FLAG_BUS_FAULT, STATE_FLAG_DRIVE_FAULT, STATE_FLAG_SAFE};
 use sea_core::Config;
 use sea_tests::{bin_dir, serial};
@@ -147,8 +147,35 @@ fn up_args<'a>(p: &'a str, rec: &'a Path, extra: &[&'a str]) -> Vec<&'a str> {
 fn states(rec: &Path) -> (Config, Vec<StateMsg>) {
     let r = read(rec).expect("record");
     let config = Config::load(Some(&r.header.config_toml), &[]).expect("recorded config");
-    let s = r.frames.iter().filter_map(|f| if let Frame::State(s) = f { Some(*s) } else { None }).collect();
-    (config, s)
+    (config, state_msgs(&r))
+}
+
+fn state_msgs(r: &Record) -> Vec<StateMsg> {
+    r.frames.iter().filter_map(|f| if let Frame::State(s) = f { Some(*s) } else { None }).collect()
+}
+
+/// `sea up --backend ethercat` on `link` for `duration` s, in the background (output discarded).
+fn spawn_up(link: &Link, prefix: &str, rec: &Path, duration: &str) -> Child {
+    link.up(&up_args(prefix, rec, &["--duration", duration, "--backend", "ethercat", "--interface", &link.master_if]))
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("start sea up")
+}
+
+/// Wait for `child` to exit (at most 30 s, then it is killed and the test fails).
+fn wait_bounded(mut child: Child) -> std::process::ExitStatus {
+    let t0 = Instant::now();
+    loop {
+        if let Some(s) = child.try_wait().expect("wait") {
+            return s;
+        }
+        if t0.elapsed() > Duration::from_secs(30) {
+            stop(child);
+            panic!("sea up did not finish within 30 s");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
 }
 
 /// RMS of F_des - F_meas after the first second (the measured spring torque:
@@ -236,26 +263,10 @@ fn run_and_break(tag: &str, fault: impl FnOnce(&Link, Child) -> Option<Child>) -
     let device = link.device();
     let p = format!("e{}{tag}", std::process::id());
     let rec = dir.path().join("run.rec");
-    let iface = link.master_if.clone();
-    let mut up = link
-        .up(&up_args(&p, &rec, &["--duration", "3", "--backend", "ethercat", "--interface", &iface]))
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let up = spawn_up(&link, &p, &rec, "3");
     std::thread::sleep(Duration::from_millis(1500));
     let device = fault(&link, device);
-    let t0 = Instant::now();
-    let status = loop {
-        if let Some(s) = up.try_wait().unwrap() {
-            break s;
-        }
-        if t0.elapsed() > Duration::from_secs(30) {
-            let _ = up.kill();
-            panic!("sea up did not finish");
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    };
+    let status = wait_bounded(up);
     if let Some(d) = device {
         stop(d);
     }
@@ -316,29 +327,15 @@ fn a_drive_fault_trips_with_its_code_and_one_reset_brings_torque_back() {
         link.device_with(&["--drive-fault-after", "2000", "--drive-fault-for", "100", "--drive-fault-code", "0x2310"]);
     let p = format!("e{}f", std::process::id());
     let rec = dir.path().join("run.rec");
-    let iface = link.master_if.clone();
-    let mut up = link
-        .up(&up_args(&p, &rec, &["--duration", "4", "--backend", "ethercat", "--interface", &iface]))
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
+    let up = spawn_up(&link, &p, &rec, "4");
     std::thread::sleep(Duration::from_millis(2000));
     let reset = link.reset(&p);
-    let t0 = Instant::now();
-    let status = loop {
-        if let Some(s) = up.try_wait().unwrap() {
-            break s;
-        }
-        assert!(t0.elapsed() < Duration::from_secs(30), "sea up did not finish");
-        std::thread::sleep(Duration::from_millis(50));
-    };
+    let status = wait_bounded(up);
     stop(device);
     assert!(status.success());
     check(&reset, "sea reset");
     let r = read(&rec).expect("record");
-    let states: Vec<StateMsg> =
-        r.frames.iter().filter_map(|f| if let Frame::State(s) = f { Some(*s) } else { None }).collect();
+    let states = state_msgs(&r);
     let trip = r.frames.iter().find_map(|f| match f {
         Frame::Safety(h) if h.trip_code == 12 => Some(*h),
         _ => None,
