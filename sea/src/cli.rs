@@ -172,11 +172,11 @@ impl UpArgs {
     pub fn sets(&self) -> Vec<String> {
         let mut sets = self.config.sets.clone();
         if let Some(b) = self.backend {
-            let name = match b {
-                Backend::Sim => "sim",
-                Backend::Ethercat => "ethercat",
+            let backend = match b {
+                Backend::Sim => sea_core::config::DriveBackend::Sim,
+                Backend::Ethercat => sea_core::config::DriveBackend::Ethercat,
             };
-            sets.push(format!("drive.backend=\"{name}\""));
+            sets.push(format!("drive.backend={}", toml_value(backend.name())));
         }
         if let Some(i) = &self.interface {
             sets.push(format!("drive.ethercat.interface={}", toml_value(i.as_str())));
