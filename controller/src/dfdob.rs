@@ -111,9 +111,9 @@ impl DfDob {
     /// feed-forward is advanced to the middle of the hold, removing the
     /// first-order (half-sample delay) error of the zero-order hold.
     /// `u_nom = m1 (y'' + F''/k) + b1 (y' + F'/k) + F` (d1^ is not advanced:
-    /// its derivative is the noisiest estimate). `F'''` comes from a difference.
-    fn hold_lead(&mut self, refs: &FlatReferences, r: &ForceRef, d: &DisturbanceTorques) -> f64 {
-        let ddf_prev = self.ddf_prev.replace(r.ddf_nm_s2);
+    /// its derivative is the noisiest estimate). `F'''` comes from the
+    /// difference with the previous sample's `F''` (`ddf_prev`).
+    fn hold_lead(&self, refs: &FlatReferences, r: &ForceRef, d: &DisturbanceTorques, ddf_prev: Option<f64>) -> f64 {
         if !self.zoh_compensation {
             return 0.0;
         }
@@ -124,6 +124,38 @@ impl DfDob {
         let y_dddot = (r.df_nm_s - d.d2_dot_nm_s - b2 * refs.y_ddot) / m2;
         let u_dot = m1 * (y_dddot + dddf / k) + b1 * (refs.y_ddot + r.ddf_nm_s2 / k) + r.df_nm_s;
         0.5 * self.period_s * u_dot
+    }
+
+    /// The flat output one sample on: `m2 y'' + b2 y' = c(t)` with `c` starting
+    /// at `c0` and rising at `slope` over the sample.
+    fn advance(&self, flat: &Vector2<f64>, c0: f64, slope: f64) -> Vector2<f64> {
+        self.phi * flat + self.gamma_hold * c0 + self.gamma_ramp * (slope * self.period_s)
+    }
+
+    /// The deflection law the controller runs without estimates (flat output
+    /// re-anchored on the measured link, d2 the quasi-static link balance
+    /// `k (q1 - q2) - b2 q2'`; no hold lead), written as `u = u_ff - G x` for
+    /// force goal `r` and collocated disturbance `d1_nm`: linear in the
+    /// measured state, so drive-io can run it for cycles ahead without the
+    /// controller. Returns `(G, u_ff)`.
+    ///
+    /// With `a = m1 k / m2` and `K = [K0, K1, K2, K3]`:
+    /// `G = [a + K0, K1, -(a + K0), -(b1 + K1)]`,
+    /// `u_ff = (m1/m2) F + m1 F''/k + b1 F'/k + F + d1 + K0 F/k + K1 F'/k`.
+    pub fn deflection_law(&self, r: &ForceRef, d1_nm: f64) -> ([f64; 4], f64) {
+        let m = &self.model;
+        let (m1, m2, k, b1) = (m.m1_kgm2, m.m2_kgm2, m.k_nm_per_rad, m.b1_nms_per_rad);
+        let (k0, k1) = (self.gain[0], self.gain[1]);
+        let a = m1 * k / m2;
+        let g = [a + k0, k1, -(a + k0), -(b1 + k1)];
+        let u_ff = m1 / m2 * r.f_nm
+            + m1 * r.ddf_nm_s2 / k
+            + b1 * r.df_nm_s / k
+            + r.f_nm
+            + d1_nm
+            + k0 * r.f_nm / k
+            + k1 * r.df_nm_s / k;
+        (g, u_ff)
     }
 }
 
@@ -140,7 +172,8 @@ impl ForceController for DfDob {
         let (y, y_dot) = (self.flat[0], self.flat[1]);
         let refs = Self::references(&self.model, y, y_dot, [r.f_nm, r.df_nm_s, r.ddf_nm_s2], d.d1_nm, d.d2_nm);
         let e = input.x.vector() - refs.x_ref;
-        let u_ff = refs.u_ref_nm + self.hold_lead(&refs, r, &d);
+        let ddf_prev = self.ddf_prev.replace(r.ddf_nm_s2);
+        let u_ff = refs.u_ref_nm + self.hold_lead(&refs, r, &d, ddf_prev);
         let (u, saturated) = limit(u_ff - (self.gain * e)[0], self.u_max_nm);
         // Advance y over the sample: m2 y'' + b2 y' = c(t), c = F - d2^ with slope F' - d2^'.
         // While the torque is clipped the goal is not reachable: drive y with the
@@ -155,7 +188,7 @@ impl ForceController for DfDob {
         };
         let c0 = f_drive - d.d2_nm;
         let slope = df_drive - d.d2_dot_nm_s;
-        self.flat = self.phi * self.flat + self.gamma_hold * c0 + self.gamma_ramp * (slope * self.period_s);
+        self.flat = self.advance(&self.flat, c0, slope);
         let x_ref = [refs.x_ref[0], refs.x_ref[1], refs.x_ref[2], refs.x_ref[3]];
         Ok(ControlOutput { u_nm: u, y_rad: y, x_ref, saturated })
     }

@@ -6,6 +6,7 @@
 
 mod baselines;
 mod dfdob;
+pub mod extrapolate;
 pub mod process;
 pub mod reference;
 pub mod stage;

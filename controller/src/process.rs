@@ -1,79 +1,70 @@
-//! The controller process loop: wake on each state, take the estimate of
-//! the same cycle, compute the command, publish it.
+//! The controller process loop, on the critical path with drive-io: take
+//! the state x(k), complete the observer's prediction of cycle k with it,
+//! publish the command, then the horizon of the next cycles (drive-io needs
+//! it only from the next cycle on, so it is off the path).
 //!
-//! Realtime: it waits for the state as `[stack] controller_wait` says, then
-//! looks for the estimate of the same cycle (sleeping in short absolute
-//! steps, never spinning: two CPUs are shared by four processes) until
-//! `stack.estimate_wait_us` after the state's sample instant; without one it
-//! computes anyway (the last estimate fades out, the command is flagged).
-//! Every state gets its command, late ones included, so the record is complete.
-//! After three cycles in a row without, the observer counts as lost and the
-//! controller stops waiting for it until estimates come again. Lockstep: it
-//! always waits for the estimate.
+//! Realtime: it waits for the state as `[stack] controller_wait` says
+//! (`poll`: sleep until `wake_lead_us` before it is due, then poll shared
+//! memory); a prediction not in yet is looked for until
+//! `stack.prediction_wait_us` after the sample instant, then the stage
+//! extrapolates (counted as a miss). Every state gets its command, late ones
+//! included, so the record is complete. Lockstep: it always waits for the
+//! prediction.
 //!
 //! Parameter and setpoint requests are applied between cycles and answered
-//! on the ack topic (refused requests change nothing).
+//! on the ack topic (refused requests change nothing). Spells without a
+//! complete estimate are logged once each, when they end.
 
-use sea_core::msg::{AckMsg, CommandMsg, EstimateMsg, ParamsMsg, Role, SetpointMsg, StateMsg};
+use sea_core::msg::{AckMsg, CommandMsg, HorizonMsg, ParamsMsg, PredictionMsg, Role, SetpointMsg, StateMsg};
 use sea_ipc::clock::{now_ns, sleep_until};
 use sea_ipc::process::{ClockMode, Setup};
 use sea_ipc::services::{Receiver, Sender, Stack, Topic, STAGE_BUFFER};
-use sea_ipc::status::StatusReporter;
-use sea_ipc::wait::next_message;
+use sea_ipc::status::{input_lateness, StatusReporter};
+use sea_ipc::wait::{next_message, BySeq};
 
 use crate::stage::ControllerStage;
 
-/// Cycles in a row without an estimate after which the observer counts as lost.
-const LOST_AFTER: u32 = 3;
-/// Lockstep: how often to look at the stop flag while waiting for the estimate, ms.
+/// Lockstep: how often to look at the stop flag while waiting for the prediction, ms.
 const LOCKSTEP_WAIT_MS: u64 = 50;
-/// Realtime: look for the estimate this often, ns.
-const POLL_STEP_NS: u64 = 10_000;
+/// Realtime: look for a late prediction this often, ns.
+const POLL_STEP_NS: u64 = 5_000;
 
 struct Ports {
     state: Receiver<StateMsg>,
-    estimate: Receiver<EstimateMsg>,
+    predictions: BySeq<PredictionMsg>,
     command: Sender<CommandMsg>,
+    horizon: Sender<HorizonMsg>,
     params: Receiver<ParamsMsg>,
     setpoint: Receiver<SetpointMsg>,
     ack: Sender<AckMsg>,
 }
 
 impl Ports {
-    /// The estimate of cycle `seq` if it is in (older ones are dropped);
-    /// `alive` is set when one of the cycle before shows up.
-    fn estimate_of(&self, seq: u64, alive: &mut bool) -> anyhow::Result<Option<EstimateMsg>> {
-        while let Some(e) = self.estimate.try_next()? {
-            *alive |= e.seq + 1 >= seq;
-            if e.seq == seq {
-                return Ok(Some(e));
-            }
-        }
-        Ok(None)
-    }
-
-    /// Wait for the estimate of `seq`: realtime, until `give_up_ns` (not at
-    /// all while the observer is `lost`, unless a recent estimate shows it is
-    /// back); lockstep, until it comes or a stop is requested.
-    fn wait_estimate(
-        &self,
+    /// The prediction of cycle `seq`: realtime, until `give_up_ns`; lockstep,
+    /// until it comes or a stop is requested.
+    fn prediction(
+        &mut self,
         seq: u64,
         clock: ClockMode,
         give_up_ns: u64,
-        lost: bool,
         setup: &Setup,
-    ) -> anyhow::Result<Option<EstimateMsg>> {
-        let mut alive = !lost;
+    ) -> anyhow::Result<Option<PredictionMsg>> {
         loop {
-            if let Some(e) = self.estimate_of(seq, &mut alive)? {
-                return Ok(Some(e));
+            if let Some(p) = self.predictions.take(seq)? {
+                return Ok(Some(p));
             }
-            let now = now_ns();
             match clock {
-                ClockMode::Realtime if !alive || now >= give_up_ns => return Ok(None),
-                ClockMode::Realtime => sleep_until((now + POLL_STEP_NS).min(give_up_ns)),
+                ClockMode::Realtime => {
+                    let now = now_ns();
+                    if now >= give_up_ns {
+                        return Ok(None);
+                    }
+                    sleep_until((now + POLL_STEP_NS).min(give_up_ns));
+                }
                 ClockMode::Lockstep if setup.stop.requested() => return Ok(None),
-                ClockMode::Lockstep => self.estimate.wait(std::time::Duration::from_millis(LOCKSTEP_WAIT_MS))?,
+                ClockMode::Lockstep => {
+                    self.predictions.receiver().wait(std::time::Duration::from_millis(LOCKSTEP_WAIT_MS))?
+                }
             }
         }
     }
@@ -108,54 +99,45 @@ pub fn run(setup: &Setup, prefix: &str, clock: ClockMode) -> anyhow::Result<()> 
     // Built before subscribing: states published meanwhile would queue up.
     let mut stage = ControllerStage::new(&setup.config)?;
     let stack = Stack::join(prefix, Role::Controller.name())?;
-    let ports = Ports {
+    let mut ports = Ports {
         state: stack.receiver(Topic::State, STAGE_BUFFER)?,
-        estimate: stack.receiver(Topic::Estimate, STAGE_BUFFER)?,
+        predictions: BySeq::new(stack.receiver(Topic::Prediction, STAGE_BUFFER)?),
         command: stack.sender(Topic::Command)?,
+        horizon: stack.sender(Topic::Horizon)?,
         params: stack.receiver(Topic::Params, 4)?,
         setpoint: stack.receiver(Topic::Setpoint, 4)?,
         ack: stack.sender(Topic::Ack)?,
     };
-    let mut status = StatusReporter::new(&stack, Role::Controller)?;
-    status.ready()?;
     let period_ns = (setup.config.timing.sample_period_s * 1e9).round() as u64;
-    let estimate_wait_ns = ((setup.config.stack.estimate_wait_us * 1e3) as u64).min(period_ns);
+    let mut status = StatusReporter::new(&stack, Role::Controller, period_ns)?;
+    status.ready()?;
+    let prediction_wait_ns = ((setup.config.stack.prediction_wait_us * 1e3) as u64).min(period_ns);
     let wait = setup.config.stack.controller_wait;
+    let mut horizon = HorizonMsg::default();
+    let mut next_due: Option<u64> = None;
     let mut last: Option<StateMsg> = None;
-    let mut without_estimate = 0u32;
     while !setup.stop.requested() {
-        let Some(state) = next_message(&ports.state, last.map(|s| s.t_ns), clock, wait, period_ns, setup)? else {
+        let Some(state) = next_message(&ports.state, next_due, clock, wait, period_ns, setup)? else {
             continue;
         };
-        let lost = without_estimate >= LOST_AFTER;
-        let give_up = state.t_ns + estimate_wait_ns;
-        let estimate = ports.wait_estimate(state.seq, clock, give_up, lost, setup)?;
-        match (&estimate, without_estimate >= LOST_AFTER) {
-            (Some(_), true) => tracing::warn!(seq = state.seq, "observer back: disturbance estimates again"),
-            (None, false) if without_estimate + 1 == LOST_AFTER => {
-                tracing::warn!(seq = state.seq, "observer lost: continuing without disturbance estimates")
-            }
-            _ => {}
-        }
-        without_estimate = if estimate.is_some() { 0 } else { without_estimate.saturating_add(1) };
-        if estimate.is_none() {
+        let previous = last.map(|s: StateMsg| (s.seq, s.t_ns));
+        status.late(input_lateness(previous, state.seq, state.t_ns, now_ns(), period_ns, 0));
+        last = Some(state);
+        next_due = Some(state.due_ns + period_ns);
+        let prediction = ports.prediction(state.seq, clock, state.t_ns + prediction_wait_ns, setup)?;
+        ports.requests(&mut stage, state.seq)?;
+        let command = stage.on_inputs(&state, prediction.as_ref(), now_ns());
+        ports.command.send(command)?;
+        stage.horizon(state.seq, now_ns(), &mut horizon);
+        ports.horizon.send(horizon)?;
+        if command.flags & sea_core::msg::COMMAND_FLAG_NO_ESTIMATE != 0 {
             status.miss();
         }
-        if let Some(prev) = &last {
-            if state.seq != prev.seq + 1 {
-                // A gap (or drive-io restarted): start again from the measured state.
-                status.miss();
-                stage.reseed();
-            }
-        }
-        ports.requests(&mut stage, state.seq)?;
-        let command = stage.on_inputs(&state, estimate.as_ref(), now_ns());
-        ports.command.send(command)?;
-        if last.is_some() {
-            status.cycle(command.t_ns.saturating_sub(state.t_ns));
+        status.cycle(command.t_ns.saturating_sub(state.t_ns));
+        if let Some(episode) = stage.take_episode() {
+            tracing::warn!("ran degraded {episode}");
         }
         status.maybe_publish(now_ns(), false)?;
-        last = Some(state);
     }
     status.maybe_publish(now_ns(), true)?;
     Ok(())

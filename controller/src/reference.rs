@@ -71,15 +71,23 @@ impl Reference {
         self.blend = (cycles > 0 && f_nm.is_finite()).then_some((Source::Constant(f_nm), seq, cycles));
     }
 
-    /// F_des, F_des', F_des'' of cycle `seq`.
+    /// F_des, F_des', F_des'' of cycle `seq` (a blend that is over is dropped).
     pub fn sample(&mut self, seq: u64) -> ForceRef {
+        if self.blend.as_ref().is_some_and(|(_, start, cycles)| seq.saturating_sub(*start) >= *cycles) {
+            self.blend = None;
+        }
+        self.peek(seq)
+    }
+
+    /// F_des, F_des', F_des'' of cycle `seq` without changing anything (for
+    /// the horizon: the cycles ahead).
+    pub fn peek(&self, seq: u64) -> ForceRef {
         let new = self.current.sample(seq, self.period_s);
         let Some((old_source, start, cycles)) = &self.blend else {
             return new;
         };
         let tau = seq.saturating_sub(*start) as f64 / *cycles as f64;
         if tau >= 1.0 {
-            self.blend = None;
             return new;
         }
         let old = old_source.sample(seq, self.period_s);

@@ -1,35 +1,48 @@
-//! One cycle of the controller process, the same in the process and in the
-//! in-process harness: seed on the first state, compute u(k) from x(k), the
-//! estimate and F_des(k T).
+//! One cycle of the controller, the same in the process and in the
+//! in-process harness: complete the observer's prediction of cycle k with
+//! x(k) (the split-phase DOb, `observer` crate docs), compute u(k) from
+//! x(k), the estimate and F_des(k T), then the horizon of the next cycles
+//! that drive-io runs on while commands are late.
 //!
-//! Without an estimate of its cycle (the observer is late or lost) the last
-//! estimate is held for `controller.estimate_hold_cycles` cycles (a late
-//! estimate on a busy machine changes nothing else); after that the
-//! controller degrades to a collocated deflection controller: the flat output
-//! is re-anchored on the measured link every such cycle (the flatness model
-//! of a free link would otherwise wind y up against any contact), d2 is taken
-//! as the quasi-static link balance `F_meas - b2 q2'` (the measured spring
-//! torque: what the link pushes against when it does not accelerate), the
-//! last d1^ fades linearly to zero over `controller.observer_loss_fade_s`,
-//! derivatives are dropped, and the command is flagged
-//! [`COMMAND_FLAG_NO_ESTIMATE`]. When estimates come back, the compensation
-//! blends from that quasi-static value to them over the same fade time.
+//! Every per-cycle decision about the disturbance compensation is here, as
+//! one explicit [`ControllerMode`]:
 //!
-//! While drive-io reports its safe state for more than
-//! [`RESEED_AFTER_SAFE_CYCLES`] cycles in a row the controller re-seeds every
-//! cycle (a shorter drop, e.g. one late heartbeat, is ridden through), and
-//! whenever it seeds after cycle 0 (torque back, a restart, a gap)
-//! its reference blends from the measured spring torque to the scenario over
-//! `controller.resume_blend_s`: torque comes back without a kick.
+//! - `Normal`: the complete estimate of the cycle.
+//! - `Extrapolating`: no valid prediction for the cycle (the observer is
+//!   late or lost): the recent complete estimates are extrapolated
+//!   ([`crate::extrapolate`]) for up to `controller.extrapolation_cycles`.
+//! - `Degraded`: beyond the budget, a collocated deflection controller: the
+//!   flat output is re-anchored on the measured link every cycle (the
+//!   flatness model of a free link would otherwise wind y up against any
+//!   contact), d2 is the quasi-static link balance `F_meas - b2 q2'` (what
+//!   the link pushes against when it does not accelerate), the last d1^
+//!   fades linearly to zero over `controller.observer_loss_fade_s`,
+//!   derivatives are dropped.
+//! - `BlendingBack`: estimates are back after a degraded spell: the
+//!   compensation blends from the quasi-static value to them over the same
+//!   fade time.
+//! - `Reseeding`: drive-io has reported its safe state for more than
+//!   [`RESEED_AFTER_SAFE_CYCLES`] cycles in a row (a shorter drop is ridden
+//!   through): the controller re-seeds every cycle.
+//!
+//! Whenever it seeds after cycle 0 (torque back, a restart, a gap in the
+//! states) its reference blends from the measured spring torque to the
+//! scenario over `controller.resume_blend_s`: torque comes back without a kick.
+//! Commands without a complete estimate are flagged
+//! [`COMMAND_FLAG_NO_ESTIMATE`]; an episode away from `Normal` is reported
+//! once, when it ends ([`ControllerStage::take_episode`]).
 
+use observer::{Completion, DisturbanceObserver, Prediction};
 use sea_core::config::ControllerKind;
 use sea_core::model::DisturbanceTorques;
 use sea_core::msg::{
-    CommandMsg, EstimateMsg, ParamsMsg, SetpointMsg, StateMsg, COMMAND_FLAG_NO_ESTIMATE, STATE_FLAG_SAFE,
+    CommandMsg, ControllerMode, HorizonMsg, ParamsMsg, PredictionMsg, SetpointMsg, StateMsg, COMMAND_FLAG_NO_ESTIMATE,
+    HORIZON_CAPACITY, STATE_FLAG_SAFE,
 };
 use sea_core::request::{validate_params, validate_setpoint, RequestError};
-use sea_core::{Config, ModelError, NominalModel, State};
+use sea_core::{Config, Estimate, ModelError, NominalModel, State};
 
+use crate::extrapolate::DisturbanceHistory;
 use crate::reference::Reference;
 use crate::{AnyController, ControlInput, ForceController};
 
@@ -45,62 +58,148 @@ pub enum ApplyError {
     /// The gains could not be designed (nothing was changed).
     #[error(transparent)]
     Design(#[from] ModelError),
+    /// The observer's split form could not be built for the bandwidth (nothing was changed).
+    #[error(transparent)]
+    Observer(#[from] observer::ObserverError),
 }
 
-/// The controller with its reference and seeding logic.
+/// A spell away from [`ControllerMode::Normal`], reported when it ends.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Episode {
+    /// First cycle of the spell.
+    pub from_seq: u64,
+    /// Cycles on extrapolated estimates.
+    pub extrapolated: u64,
+    /// Cycles as a deflection controller.
+    pub degraded: u64,
+    /// Cycles blending back.
+    pub blended: u64,
+    /// Cycles whose prediction was there but invalid (the observer settling).
+    pub invalid: u64,
+}
+
+impl std::fmt::Display for Episode {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "from cycle {}: {} cycles without a complete estimate ({} extrapolated, {} as a deflection controller; \
+             {} of them with an invalid prediction, the observer settling), then {} cycles blending back",
+            self.from_seq,
+            self.extrapolated + self.degraded,
+            self.extrapolated,
+            self.degraded,
+            self.invalid,
+            self.blended
+        )
+    }
+}
+
+/// The split-phase completions the controller has built, by bandwidth (the
+/// configured one and the latest requested, so a change never waits for a
+/// discretisation on the critical path).
+#[derive(Debug, Clone)]
+struct Completions {
+    config: Config,
+    built: [Option<Completion>; 2],
+}
+
+impl Completions {
+    fn new(config: &Config) -> Result<Self, observer::ObserverError> {
+        let mut c = Self { config: config.clone(), built: [None, None] };
+        c.prepare(config.observer.bandwidth_rad_s)?;
+        Ok(c)
+    }
+
+    /// Build the completion of bandwidth `g` unless it is there.
+    fn prepare(&mut self, g: f64) -> Result<(), observer::ObserverError> {
+        if self.get(g).is_none() {
+            let c = &self.config;
+            let built = DisturbanceObserver::completion_at(&c.nominal, c.timing.sample_period_s, &c.observer, g)?;
+            self.built.rotate_right(1);
+            self.built[0] = Some(built);
+        }
+        Ok(())
+    }
+
+    fn get(&self, g: f64) -> Option<&Completion> {
+        self.built.iter().flatten().find(|c| c.bandwidth_rad_s() == g)
+    }
+}
+
+/// The controller with its reference, seeding and degradation logic.
 #[derive(Debug, Clone)]
 pub struct ControllerStage {
     controller: AnyController,
     reference: Reference,
     config: Config,
     model: NominalModel,
+    completions: Completions,
     seeded: bool,
     poles_rad_s: [f64; 4],
     design: sea_core::config::GainDesign,
-    last_disturbance: Option<DisturbanceTorques>,
-    cycles_without_estimate: u64,
-    fade_cycles: u64,
+    mode: ControllerMode,
+    /// The recent complete estimates.
+    history: DisturbanceHistory,
+    /// The d1^ compensated when the controller degraded, N m.
+    d1_at_loss_nm: f64,
+    /// Cycles degraded so far in this spell.
+    degraded_cycles: u64,
     /// Cycles left of the blend back to the estimates.
-    blend_back: u64,
-    /// Cycles the last estimate is held before degrading.
-    hold_cycles: u64,
-    /// Running as a deflection controller (no estimate beyond the hold).
-    degraded: bool,
+    blend_left: u64,
+    fade_cycles: u64,
+    budget_cycles: u64,
     /// Consecutive cycles drive-io reported its safe state.
     safe_streak: u32,
+    last_seq: Option<u64>,
+    /// This cycle's compensation and state (for the horizon).
+    last_disturbance: DisturbanceTorques,
+    last_u_nm: f64,
+    episode: Option<Episode>,
+    ended: Option<Episode>,
 }
 
 impl ControllerStage {
     /// An unseeded controller from the config.
-    pub fn new(config: &Config) -> Result<Self, ModelError> {
+    pub fn new(config: &Config) -> Result<Self, ApplyError> {
         let period = config.timing.sample_period_s;
         Ok(Self {
             controller: AnyController::from_config(config)?,
             reference: Reference::new(&config.scenario, period),
             config: config.clone(),
             model: config.nominal,
+            completions: Completions::new(config)?,
             seeded: false,
             poles_rad_s: config.controller.poles_rad_s,
             design: config.controller.gain_design,
-            last_disturbance: None,
-            cycles_without_estimate: 0,
+            mode: ControllerMode::Normal,
+            history: DisturbanceHistory::new(
+                config.controller.extrapolation,
+                config.controller.fit_window_cycles as usize,
+                period,
+            ),
+            d1_at_loss_nm: 0.0,
+            degraded_cycles: 0,
+            blend_left: 0,
             fade_cycles: (config.controller.observer_loss_fade_s / period).round() as u64,
-            blend_back: 0,
-            hold_cycles: u64::from(config.controller.estimate_hold_cycles),
-            degraded: false,
+            budget_cycles: u64::from(config.controller.extrapolation_cycles),
             safe_streak: 0,
+            last_seq: None,
+            last_disturbance: DisturbanceTorques::default(),
+            last_u_nm: 0.0,
+            episode: None,
+            ended: None,
         })
     }
 
     /// Re-seed from the next state.
     pub fn reseed(&mut self) {
         self.seeded = false;
-        self.last_disturbance = None;
+        self.history.clear();
     }
 
-    /// Cycles without a fresh estimate so far (0: the last one had one).
-    pub fn cycles_without_estimate(&self) -> u64 {
-        self.cycles_without_estimate
+    /// The mode of the last cycle.
+    pub fn mode(&self) -> ControllerMode {
+        self.mode
     }
 
     /// The closed-loop poles in effect, rad/s.
@@ -113,13 +212,20 @@ impl ControllerStage {
         ControllerKind::ALL.iter().position(|k| *k == self.config.controller.kind).unwrap_or(0) as u32
     }
 
+    /// A spell away from normal operation that ended in the last cycle, once.
+    pub fn take_episode(&mut self) -> Option<Episode> {
+        self.ended.take()
+    }
+
     /// Apply a parameter request between cycles, checked whole first: another
     /// controller (built from the config, seeded from the next state, its
     /// reference blended from the measured force), new closed-loop poles for
-    /// the DF controller (the gain changes; the references stay continuous).
-    /// On error nothing changes.
+    /// the DF controller (the gain changes; the references stay continuous),
+    /// the split form of a new DOb bandwidth made ready (the observer's
+    /// predictions say from which cycle it applies). On error nothing changes.
     pub fn apply(&mut self, params: &ParamsMsg) -> Result<(), ApplyError> {
         validate_params(&self.config, params)?;
+        self.completions.prepare(params.dob_bandwidth_rad_s)?;
         let kind = ControllerKind::ALL[params.controller as usize];
         if kind != self.config.controller.kind {
             let mut config = self.config.clone();
@@ -145,81 +251,174 @@ impl ControllerStage {
         Ok(())
     }
 
-    /// The disturbance to compensate this cycle at measured state `x`, and whether it is a fresh estimate.
-    fn disturbance(&mut self, fresh: Option<DisturbanceTorques>, x: &State) -> (DisturbanceTorques, bool) {
+    /// The complete estimate of cycle `state.seq` from its prediction, if valid.
+    fn complete(&mut self, state: &StateMsg, prediction: Option<&PredictionMsg>) -> Option<Estimate> {
+        let p = prediction.filter(|p| p.seq == state.seq && p.is_finite())?;
+        let estimate = p.estimate()?;
+        if self.completions.get(p.bandwidth_rad_s).is_none() {
+            // A bandwidth this controller was not told about (it restarted
+            // after a change): built now, once.
+            self.completions.prepare(p.bandwidth_rad_s).ok()?;
+        }
+        let c = self.completions.get(p.bandwidth_rad_s)?;
+        let split = Prediction { estimate, x_ref: p.reference_state(), u_assumed_nm: p.u_assumed_nm };
+        let e = c.estimate(&split, &state.state(), state.u_applied_nm);
+        e.is_finite().then_some(e)
+    }
+
+    /// The disturbance to compensate in cycle `k` at measured state `x`, and the mode.
+    fn disturbance(&mut self, k: u64, fresh: Option<Estimate>, x: &State) -> (DisturbanceTorques, ControllerMode) {
+        let estimate = match fresh {
+            Some(e) => {
+                let d = e.torques(&self.model);
+                self.history.push(k, d);
+                Some((d, true))
+            }
+            None => self
+                .history
+                .newest_seq()
+                .filter(|seen| k.saturating_sub(*seen) <= self.budget_cycles)
+                .and_then(|_| self.history.at(k))
+                .map(|d| (d, false)),
+        };
         let d2_static = self.model.spring_torque_nm(x) - self.model.b2_nms_per_rad * x.dq2_rad_s;
         let fade = self.fade_cycles.max(1);
-        if let Some(d) = fresh {
-            if self.degraded {
-                self.blend_back = self.fade_cycles;
+        let Some((e, fresh)) = estimate else {
+            if self.mode != ControllerMode::Degraded {
+                self.d1_at_loss_nm = self.last_disturbance.d1_nm;
+                self.degraded_cycles = 0;
             }
-            self.degraded = false;
-            self.last_disturbance = Some(d);
-            self.cycles_without_estimate = 0;
-            if self.blend_back == 0 {
-                return (d, true);
-            }
-            self.blend_back -= 1;
-            let w = 1.0 - self.blend_back as f64 / fade as f64;
+            self.degraded_cycles += 1;
+            let left = (1.0 - self.degraded_cycles as f64 / fade as f64).max(0.0);
+            let d = DisturbanceTorques { d1_nm: self.d1_at_loss_nm * left, d2_nm: d2_static, ..Default::default() };
+            return (d, ControllerMode::Degraded);
+        };
+        if self.mode == ControllerMode::Degraded {
+            self.blend_left = self.fade_cycles;
+        }
+        let d = e;
+        if self.blend_left > 0 {
+            self.blend_left -= 1;
+            let w = 1.0 - self.blend_left as f64 / fade as f64;
             let blended = DisturbanceTorques {
                 d1_nm: w * d.d1_nm,
                 d2_nm: w * d.d2_nm + (1.0 - w) * d2_static,
                 d2_dot_nm_s: w * d.d2_dot_nm_s,
                 d2_ddot_nm_s2: w * d.d2_ddot_nm_s2,
             };
-            return (blended, true);
+            return (blended, ControllerMode::BlendingBack);
         }
-        self.cycles_without_estimate += 1;
-        if self.cycles_without_estimate <= self.hold_cycles {
-            if let Some(d) = self.last_disturbance {
-                return (d, false);
-            }
-        }
-        self.blend_back = 0;
-        self.degraded = true;
-        let degraded = self.cycles_without_estimate.saturating_sub(self.hold_cycles);
-        let left = (1.0 - degraded as f64 / fade as f64).max(0.0);
-        let d1 = self.last_disturbance.map_or(0.0, |d| d.d1_nm * left);
-        (DisturbanceTorques { d1_nm: d1, d2_nm: d2_static, d2_dot_nm_s: 0.0, d2_ddot_nm_s2: 0.0 }, false)
+        (d, if fresh { ControllerMode::Normal } else { ControllerMode::Extrapolating })
     }
 
-    /// The command of cycle `state.seq`, stamped `t_ns`; `estimate` only if it is of the same cycle.
-    pub fn on_inputs(&mut self, state: &StateMsg, estimate: Option<&EstimateMsg>, t_ns: u64) -> CommandMsg {
+    /// Count the cycle into the current episode; close it when back to normal.
+    fn note_episode(&mut self, k: u64, mode: ControllerMode, invalid: bool) {
+        if mode == ControllerMode::Normal {
+            self.ended = self.episode.take().or(self.ended);
+            return;
+        }
+        let e =
+            self.episode.get_or_insert(Episode { from_seq: k, extrapolated: 0, degraded: 0, blended: 0, invalid: 0 });
+        match mode {
+            ControllerMode::Extrapolating => e.extrapolated += 1,
+            ControllerMode::Degraded => e.degraded += 1,
+            ControllerMode::BlendingBack => e.blended += 1,
+            ControllerMode::Normal | ControllerMode::Reseeding => {}
+        }
+        e.invalid += u64::from(invalid);
+    }
+
+    /// The command of cycle `state.seq`, stamped `t_ns`; `prediction` is used
+    /// only if it is of the same cycle.
+    pub fn on_inputs(&mut self, state: &StateMsg, prediction: Option<&PredictionMsg>, t_ns: u64) -> CommandMsg {
+        let k = state.seq;
+        if self.last_seq.is_some_and(|last| k != last + 1) {
+            // A gap, or drive-io restarted: start again from the measured state.
+            self.reseed();
+        }
+        self.last_seq = Some(k);
         let x = state.state();
         self.safe_streak = if state.flags & STATE_FLAG_SAFE != 0 { self.safe_streak + 1 } else { 0 };
-        if self.safe_streak > RESEED_AFTER_SAFE_CYCLES {
+        let reseeding = self.safe_streak > RESEED_AFTER_SAFE_CYCLES;
+        if reseeding {
             self.reseed();
         }
         if !self.seeded && x.is_finite() {
             self.controller.reset(&x);
             self.seeded = true;
-            if state.seq > 0 {
+            if k > 0 {
                 let f = self.model.spring_torque_nm(&x);
-                self.reference.resume_from(f, state.seq, self.config.controller.resume_blend_s);
+                self.reference.resume_from(f, k, self.config.controller.resume_blend_s);
             }
         }
-        let reference = self.reference.sample(state.seq);
-        let fresh = estimate.filter(|e| e.seq == state.seq).and_then(|e| e.torques(&self.model));
-        let (d, is_fresh) = self.disturbance(fresh, &x);
-        if self.degraded && x.is_finite() {
+        let reference = self.reference.sample(k);
+        let fresh = self.complete(state, prediction);
+        let invalid = fresh.is_none() && prediction.is_some_and(|p| p.seq == k && p.estimate().is_none());
+        let (d, mode) = self.disturbance(k, fresh, &x);
+        if mode == ControllerMode::Degraded && x.is_finite() {
             self.controller.reset(&x);
         }
+        let mode = if reseeding { ControllerMode::Reseeding } else { mode };
+        self.note_episode(k, mode, invalid);
+        self.mode = mode;
+        self.last_disturbance = d;
         let out = self.controller.step(&ControlInput { x, reference, disturbance: Some(d) });
         let (u_nm, y_rad, x_ref, saturated, fault) = match out {
             Ok(o) => (o.u_nm, o.y_rad, o.x_ref, o.saturated, false),
             Err(_) => (0.0, f64::NAN, [f64::NAN; 4], false, true),
         };
+        self.last_u_nm = u_nm;
         CommandMsg {
-            seq: state.seq,
+            seq: k,
             t_ns,
             u_nm,
             y_rad,
             f_des: [reference.f_nm, reference.df_nm_s, reference.ddf_nm_s2],
             x_ref,
+            disturbance: [d.d1_nm, d.d2_nm, d.d2_dot_nm_s, d.d2_ddot_nm_s2],
             saturated: u32::from(saturated),
             fault: u32::from(fault),
-            flags: if is_fresh { 0 } else { COMMAND_FLAG_NO_ESTIMATE },
-            reserved: 0,
+            flags: if fresh.is_some() { 0 } else { COMMAND_FLAG_NO_ESTIMATE },
+            mode: mode as u32,
+        }
+    }
+
+    /// The horizon after the command of cycle `seq` (the last
+    /// [`Self::on_inputs`]), stamped `t_ns`, into `out`: for
+    /// `drive.command_budget_cycles` cycles, the DF controller's deflection
+    /// law ([`crate::DfDob::deflection_law`]: what it runs without estimates)
+    /// with the scenario's force goal and d1^ as the controller would
+    /// compensate it. A baseline holds its last command (gain 0).
+    ///
+    /// Why not continue the flat output with extrapolated estimates: the flat
+    /// output integrates an extrapolation's error twice. Measured in-process
+    /// (`tests/tests/degradation.rs`), 24 cycles without commands on sine-5hz
+    /// cost a worst force error of 0.43 mN m that way, 0.07 mN m on the
+    /// deflection law (0.02 mN m without the outage).
+    pub fn horizon(&self, seq: u64, t_ns: u64, out: &mut HorizonMsg) {
+        let len = (self.config.drive.command_budget_cycles as usize).min(HORIZON_CAPACITY);
+        out.seq = seq;
+        out.t_ns = t_ns;
+        out.len = len as u32;
+        let estimating = matches!(self.mode, ControllerMode::Normal | ControllerMode::Extrapolating);
+        let d1 = |i: usize| {
+            let ahead = if estimating { self.history.at(seq + 1 + i as u64) } else { None };
+            ahead.map_or(self.last_disturbance.d1_nm, |d| d.d1_nm)
+        };
+        match &self.controller {
+            AnyController::DfDob(c) if self.seeded && self.last_u_nm.is_finite() => {
+                for i in 0..len {
+                    let (g, u_ff) = c.deflection_law(&self.reference.peek(seq + 1 + i as u64), d1(i));
+                    out.gain = g;
+                    out.u_ff_nm[i] = u_ff;
+                    out.x_ref[i] = [0.0; 4];
+                }
+            }
+            _ => {
+                out.gain = [0.0; 4];
+                out.u_ff_nm[..len].fill(if self.last_u_nm.is_finite() { self.last_u_nm } else { 0.0 });
+                out.x_ref[..len].fill([0.0; 4]);
+            }
         }
     }
 }

@@ -102,3 +102,29 @@ fn pole_requests_change_the_gain_and_bad_ones_are_refused() {
     // The accepted poles stay in force: re-applying them is a no-op success.
     assert!(stage.apply(&ok).is_ok());
 }
+
+/// The horizon's linear deflection law is the controller's own degraded step
+/// (flat output on the measured link, d2 the quasi-static link balance),
+/// written in another form: the two agree for any state and force goal.
+#[test]
+fn the_deflection_law_is_the_degraded_step() {
+    let m = NominalModel::default();
+    let mut c =
+        DfDob::new(&m, 5e-4, &[-75.0, -75.0, -100.0, -100.0], sea_core::config::GainDesign::Continuous, 1.0, false)
+            .unwrap();
+    let cases = [
+        (State { q1_rad: 0.05, dq1_rad_s: 0.3, q2_rad: 0.01, dq2_rad_s: -0.2 }, [0.007, 0.02, -1.5], 2e-4),
+        (State { q1_rad: -0.02, dq1_rad_s: -1.1, q2_rad: 0.003, dq2_rad_s: 0.7 }, [0.001, -0.3, 40.0], -1e-3),
+        (State::default(), [0.0, 0.0, 0.0], 0.0),
+    ];
+    for (x, f, d1) in cases {
+        let r = ForceRef { f_nm: f[0], df_nm_s: f[1], ddf_nm_s2: f[2] };
+        let (g, u_ff) = c.deflection_law(&r, d1);
+        let law = u_ff - (g[0] * x.q1_rad + g[1] * x.dq1_rad_s + g[2] * x.q2_rad + g[3] * x.dq2_rad_s);
+        c.reset(&x);
+        let d2 = m.spring_torque_nm(&x) - m.b2_nms_per_rad * x.dq2_rad_s;
+        let disturbance = Some(DisturbanceTorques { d1_nm: d1, d2_nm: d2, ..Default::default() });
+        let step = c.step(&ControlInput { x, reference: r, disturbance }).unwrap().u_nm;
+        assert!((law - step).abs() < 1e-12 * (1.0 + step.abs()), "{law} vs {step}");
+    }
+}

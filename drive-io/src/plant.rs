@@ -195,7 +195,8 @@ impl SimPlant {
         }
         self.time_s += self.period_s;
         Applied {
-            u_nm: after.u_nm,
+            // The period's average torque (what a zero-order-hold model of it sees).
+            u_nm: fraction * before.u_nm + (1.0 - fraction) * after.u_nm,
             clipped: before.clipped || after.clipped,
             rejected: before.rejected || after.rejected,
         }

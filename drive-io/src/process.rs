@@ -1,10 +1,13 @@
 //! The drive-io process loop: the only clock, for either backend.
 //!
-//! realtime: cycle k starts at the absolute deadline t0 + k T; the state is
-//! published and notified, then the command of cycle k is polled for until
-//! `drive.deadline_fraction` of the period has passed (spinning briefly, then
-//! sleeping in short absolute steps). The plant integrates the previous torque
-//! up to the instant the command arrived and the new one after it.
+//! realtime: cycle k starts at its absolute deadline (`due`, every period);
+//! the state is published, then the command of cycle k is polled for until
+//! `drive.deadline_fraction` of the period after `due` (spinning briefly,
+//! then sleeping in short absolute steps). The plant integrates the
+//! provisional torque (the horizon's, see `DriveStage`) up to the instant
+//! the command arrived and the command after it. A wake-up more than a
+//! period late (a stall of this process) skips the periods it slept
+//! through, counted as misses, instead of catching up in a burst.
 //! lockstep: the plant advances only once cycle k's command and the
 //! supervisor's heartbeat of cycle k have arrived.
 //!
@@ -17,12 +20,16 @@
 //! reach the drive as one fault-reset edge each.
 
 use anyhow::Context;
-use sea_core::config::DriveBackend;
-use sea_core::msg::{CommandMsg, OperatorAction, OperatorMsg, Role, SafetyMsg, StateMsg, STATE_FLAG_BUS_FAULT};
+use sea_core::config::{DriveBackend, WaitMode};
+use sea_core::msg::{
+    CommandMsg, HorizonMsg, OperatorAction, OperatorMsg, Role, SafetyMsg, StateMsg, STATE_FLAG_BUS_FAULT,
+    STATE_FLAG_END,
+};
 use sea_ipc::clock::{now_ns, sleep_until};
 use sea_ipc::process::{ClockMode, Setup};
 use sea_ipc::services::{Receiver, Stack, Topic, STAGE_BUFFER};
 use sea_ipc::status::StatusReporter;
+use sea_ipc::wait::BySeq;
 
 use crate::ethercat::actuator::EthercatActuator;
 use crate::ethercat::bus::Bus;
@@ -35,6 +42,8 @@ const POLL_STEP_NS: u64 = 10_000;
 const LOCKSTEP_EXCHANGE_TIMEOUT_NS: u64 = 50_000_000;
 /// Lockstep: how often to look at the stop flag while waiting, ms.
 const LOCKSTEP_WAIT_MS: u64 = 50;
+/// A cycle that began late still gives its command this long, ns.
+const MIN_WINDOW_NS: u64 = 25_000;
 
 /// Run until `cycles` cycles are done (0 = until stopped), on the configured backend.
 pub fn run(setup: &Setup, prefix: &str, clock: ClockMode, cycles: u64) -> anyhow::Result<()> {
@@ -67,37 +76,63 @@ fn run_on<A: Actuator>(
 ) -> anyhow::Result<()> {
     let stack = Stack::join(prefix, Role::DriveIo.name())?;
     let state_tx = stack.sender::<StateMsg>(Topic::State)?;
-    let command_rx = stack.receiver::<CommandMsg>(Topic::Command, STAGE_BUFFER)?;
+    let mut commands = BySeq::new(stack.receiver::<CommandMsg>(Topic::Command, STAGE_BUFFER)?);
+    let horizon_rx = stack.receiver::<HorizonMsg>(Topic::Horizon, 4)?;
     let mut safety = Heartbeats { rx: stack.receiver::<SafetyMsg>(Topic::Safety, STAGE_BUFFER)?, newest: None };
     let operator_rx = stack.receiver::<OperatorMsg>(Topic::Operator, STAGE_BUFFER)?;
-    let mut status = StatusReporter::new(&stack, Role::DriveIo)?;
     let period_ns = (setup.config.timing.sample_period_s * 1e9).round() as u64;
+    let mut status = StatusReporter::new(&stack, Role::DriveIo, period_ns)?;
     let deadline_ns = (setup.config.drive.deadline_fraction * period_ns as f64) as u64;
     let spin_ns = ((setup.config.stack.drive_spin_us * 1e3) as u64).min(deadline_ns);
-    let t0 = now_ns() + 20 * period_ns;
+    // Waiters on the state event: in lockstep and with an event-driven
+    // controller, at once; otherwise only the observer, which wants the
+    // cycle closed (its command in, or the deadline past): notified then,
+    // off the critical path.
+    let notify_at_once = clock == ClockMode::Lockstep || setup.config.stack.controller_wait == WaitMode::Event;
+    let mut due = now_ns() + 20 * period_ns;
     while !setup.stop.requested() && (cycles == 0 || drive.seq() < cycles) {
         let k = drive.seq();
         let start = match clock {
             ClockMode::Realtime => {
-                let due = t0 + k * period_ns;
                 sleep_until(due);
-                now_ns()
+                let now = now_ns();
+                let late = now.saturating_sub(due);
+                status.late(late);
+                if late >= period_ns {
+                    // A stall of this process (or a stop): the periods it slept
+                    // through are lost (the simulated plant was frozen with it);
+                    // go on from now rather than in a burst.
+                    let skipped = late / period_ns;
+                    drive.skipped(skipped);
+                    due += skipped * period_ns;
+                }
+                now
             }
-            ClockMode::Lockstep => now_ns(),
+            ClockMode::Lockstep => {
+                due = now_ns();
+                due
+            }
         };
         while let Some(r) = operator_rx.try_next()? {
             if r.action == OperatorAction::Reset as u32 {
                 drive.actuator_mut().operator_reset();
             }
         }
-        let state = drive.sample(start);
-        state_tx.send(state)?;
-        let window = Window { k, start, deadline_ns, spin_ns, period_ns };
+        while let Some(h) = horizon_rx.try_next()? {
+            drive.offer_horizon(&h);
+        }
+        let state = drive.sample(start, due);
+        state_tx.publish(state)?;
+        if notify_at_once {
+            state_tx.notify()?;
+        }
+        let deadline = (due + deadline_ns).max(start + MIN_WINDOW_NS);
+        let window = Window { k, start, deadline, spin_ns, period_ns };
         let finish = match clock {
             // No valid measurement this cycle: whatever comes back is not for it.
             _ if state.flags & STATE_FLAG_BUS_FAULT != 0 => Finish::Missed,
-            ClockMode::Realtime => wait_realtime(&command_rx, &mut safety, &drive, &window)?,
-            ClockMode::Lockstep => match wait_lockstep(&command_rx, &mut safety, k, setup)? {
+            ClockMode::Realtime => wait_realtime(&mut commands, &mut safety, &mut drive, &window)?,
+            ClockMode::Lockstep => match wait_lockstep(&mut commands, &mut safety, k, setup)? {
                 Some(c) => drive.decide(Some((c.u_nm, 0.0)), safety.newest.as_ref()),
                 None => break,
             },
@@ -108,10 +143,18 @@ fn run_on<A: Actuator>(
             Finish::Disabled => {}
         }
         drive.finish(finish);
+        if !notify_at_once {
+            state_tx.notify()?;
+        }
+        due += period_ns;
         status.maybe_publish(now_ns(), false)?;
     }
-    // The state of the cycle after the last one carries the last applied torque.
-    state_tx.send(drive.sample(now_ns()))?;
+    // The state of the cycle after the last one carries the last applied
+    // torque, and says the run ends here.
+    let now = now_ns();
+    let mut last = drive.sample(now, now);
+    last.flags |= STATE_FLAG_END;
+    state_tx.send(last)?;
     status.maybe_publish(now_ns(), true)?;
     Ok(())
 }
@@ -136,53 +179,43 @@ impl Heartbeats {
 struct Window {
     k: u64,
     start: u64,
-    deadline_ns: u64,
+    deadline: u64,
     spin_ns: u64,
     period_ns: u64,
 }
 
-fn matching(command_rx: &Receiver<CommandMsg>, k: u64) -> anyhow::Result<Option<CommandMsg>> {
-    while let Some(c) = command_rx.try_next()? {
-        if c.seq == k {
-            return Ok(Some(c));
-        }
-    }
-    Ok(None)
-}
-
 /// Poll for the command of cycle k (and a fresh heartbeat) until the deadline.
 fn wait_realtime<A: Actuator>(
-    command_rx: &Receiver<CommandMsg>,
+    commands: &mut BySeq<CommandMsg>,
     safety: &mut Heartbeats,
-    drive: &DriveStage<A>,
+    drive: &mut DriveStage<A>,
     w: &Window,
 ) -> anyhow::Result<Finish> {
-    let deadline = w.start + w.deadline_ns;
     let spin_until = w.start + w.spin_ns;
     let mut command: Option<(f64, f64)> = None;
     loop {
         if command.is_none() {
-            if let Some(c) = matching(command_rx, w.k)? {
+            if let Some(c) = commands.take(w.k)? {
                 let fraction = now_ns().saturating_sub(w.start) as f64 / w.period_ns as f64;
                 command = Some((c.u_nm, fraction.min(1.0)));
             }
         }
         let enabled = drive.enabled_by(safety.poll()?);
         let now = now_ns();
-        if (command.is_some() && enabled) || now >= deadline {
+        if (command.is_some() && enabled) || now >= w.deadline {
             return Ok(drive.decide(command, safety.newest.as_ref()));
         }
         if now < spin_until {
             std::hint::spin_loop();
         } else {
-            sleep_until((now + POLL_STEP_NS).min(deadline));
+            sleep_until((now + POLL_STEP_NS).min(w.deadline));
         }
     }
 }
 
 /// Block until cycle k's command and heartbeat are both in (None if stopped).
 fn wait_lockstep(
-    command_rx: &Receiver<CommandMsg>,
+    commands: &mut BySeq<CommandMsg>,
     safety: &mut Heartbeats,
     k: u64,
     setup: &Setup,
@@ -190,7 +223,7 @@ fn wait_lockstep(
     let mut command = None;
     loop {
         if command.is_none() {
-            command = matching(command_rx, k)?;
+            command = commands.take(k)?;
         }
         let heartbeat_in = safety.poll()?.is_some_and(|h| h.seq >= k);
         if command.is_some() && heartbeat_in {
@@ -201,7 +234,7 @@ fn wait_lockstep(
         }
         let rx_wait = std::time::Duration::from_millis(LOCKSTEP_WAIT_MS);
         if command.is_none() {
-            command_rx.wait(rx_wait)?;
+            commands.receiver().wait(rx_wait)?;
         } else {
             safety.rx.wait(rx_wait)?;
         }

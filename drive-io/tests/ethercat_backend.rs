@@ -12,7 +12,10 @@ use drive_io::ethercat::link::InProcess;
 use drive_io::ethercat::soft_drive::SoftDevice;
 use drive_io::stage::{Actuator, DriveStage, Finish};
 use drive_io::SimPlant;
-use sea_core::msg::{SafetyMsg, StateMsg, STATE_FLAG_BUS_FAULT, STATE_FLAG_DRIVE_FAULT, STATE_FLAG_SAFE};
+use sea_core::msg::{
+    HorizonMsg, SafetyMsg, StateMsg, HORIZON_CAPACITY, STATE_FLAG_BUS_FAULT, STATE_FLAG_DRIVE_FAULT,
+    STATE_FLAG_HORIZON, STATE_FLAG_SAFE,
+};
 use sea_core::Config;
 
 type Stage = DriveStage<EthercatActuator<InProcess<SoftDevice>>>;
@@ -27,13 +30,19 @@ fn device(s: &mut Stage) -> &mut SoftDevice {
     s.actuator_mut().bus_mut().link_mut().device_mut()
 }
 
-/// One cycle with torque `u` (None: no enable); the state sampled at its start.
+/// One cycle with torque `u` (None: no enable); the state sampled at its
+/// start. With each command comes a horizon that holds it (gain 0).
 fn cycle(s: &mut Stage, u: Option<f64>) -> StateMsg {
     let k = s.seq();
-    let state = s.sample(0);
+    let state = s.sample(0, 0);
+    let lease = SafetyMsg { seq: k, enable: 1, lease_seq: k + 24, ..Default::default() };
     let finish = match u {
         _ if state.flags & STATE_FLAG_BUS_FAULT != 0 => Finish::Missed,
-        Some(u) => s.decide(Some((u, 0.0)), Some(&SafetyMsg { seq: k, enable: 1, ..Default::default() })),
+        Some(u) => {
+            let f = s.decide(Some((u, 0.0)), Some(&lease));
+            s.offer_horizon(&HorizonMsg { seq: k, len: 24, u_ff_nm: [u; HORIZON_CAPACITY], ..Default::default() });
+            f
+        }
         None => s.decide(Some((0.0, 0.0)), None),
     };
     s.finish(finish);
@@ -102,13 +111,18 @@ fn a_lost_frame_and_a_working_counter_error_are_bus_faults_then_it_recovers() {
     let st = cycle(&mut s, Some(0.002));
     assert!(st.flags & STATE_FLAG_BUS_FAULT != 0);
     assert!(matches!(s.actuator().last_fault(), Some(ExchangeFault::WorkingCounter { want: 3, .. })));
-    // Bus faults count as missed cycles: the last torque is held, then the safe state.
-    device(&mut s).faults_mut().drop_next = c.drive.hold_cycles + 3;
-    for _ in 0..c.drive.hold_cycles + 3 {
+    // Bus faults count as missed cycles: the horizon goes on for the budget, then the safe state.
+    let budget = c.drive.command_budget_cycles;
+    device(&mut s).faults_mut().drop_next = budget + 3;
+    let st = cycle(&mut s, Some(0.002));
+    cycle(&mut s, Some(0.002));
+    let on_horizon = cycle(&mut s, Some(0.002));
+    assert!(on_horizon.flags & STATE_FLAG_HORIZON != 0 && on_horizon.flags & STATE_FLAG_SAFE == 0, "{:#x}", st.flags);
+    for _ in 3..budget + 3 {
         cycle(&mut s, Some(0.002));
     }
     let st = cycle(&mut s, Some(0.002));
-    assert!(st.flags & STATE_FLAG_SAFE != 0, "safe state after the hold: {:#x}", st.flags);
+    assert!(st.flags & STATE_FLAG_SAFE != 0, "safe state after the budget: {:#x}", st.flags);
     for _ in 0..10 {
         cycle(&mut s, Some(0.002));
     }

@@ -24,6 +24,36 @@
 //!
 //! A step is allocation-free; only a bandwidth change recomputes the
 //! discretisation.
+//!
+//! # Split-phase form (the process stack's critical path)
+//!
+//! Every hold is affine in the newest state `x(k)` and in the torque applied
+//! over the last period `ū(k-1)`. Writing `C` for the output map (`dis^ =
+//! w1 - 3g x`, `dis^' = g w2 - 3g^2 x`, `dis^'' = g^2 w3 - g^3 x`, i.e.
+//! `est = C w - Lx x`) and `u_a` for any torque assumed in advance (the
+//! commanded one):
+//!
+//! - `zoh`: `w(k) = Φ w + F0 x(k-1) + Fu ū`
+//! - `foh`: `w(k) = Φ w + (F0 - R) x(k-1) + Fu ū + R x(k)`
+//! - `model`: `w(k) = Φ w + (F0 - R Px) x(k-1) + (Fe - R Pe) est(k-1) + (Fu - R Pu) ū + R x(k)`
+//!
+//! so with `Nw = Fu` (zoh, foh) or `Fu - R Pu` (model), `Rw = 0` (zoh) or `R`
+//! (foh, model), and `M = C Rw - Lx`, `N = C Nw`:
+//!
+//! `est(k) = p(k) + M (x(k) - x(k-1)) + N (ū(k-1) - u_a)`
+//!
+//! where `p(k)` is the estimate the update gives for `x(k) = x(k-1)` and
+//! `ū = u_a`: it uses only data up to cycle k-1. This is the affine form
+//! `p + M x(k) + N (ū - u_a)` of CONTROL.md with `M x(k-1)` moved into `p`,
+//! so that the completion adds small increments to an estimate-sized value
+//! (rounding stays that of the sequential update whatever the angles are).
+//!
+//! [`DisturbanceObserver::predict`] computes `p(k)` one period early from
+//! data up to cycle k-1; [`Completion::estimate`] adds the two products (the
+//! controller does this with `x(k)`); [`DisturbanceObserver::complete`]
+//! brings the observer itself to cycle k. `M` and `N` depend only on g, T,
+//! the hold and the nominal model. The result equals the sequential
+//! [`DisturbanceObserver::update`] to rounding, for any `u_a`.
 
 use nalgebra::{DMatrix, Matrix4, SMatrix, SVector, Vector4};
 use sea_core::config::{ObserverConfig, StateHold};
@@ -72,6 +102,10 @@ struct Update {
     pred_x: Matrix4<f64>,
     pred_est: M4x12,
     pred_u: Vector4<f64>,
+    /// Split form `Nw`: how the applied torque moves w(k).
+    split_u: V12,
+    /// Split form `Rw`: how the newest state moves w(k).
+    split_x1: M12x4,
 }
 
 /// The second-order DOb of CONTROL.md section 2.
@@ -88,6 +122,46 @@ pub struct DisturbanceObserver {
     w: V12,
     x_prev: Vector4<f64>,
     estimate: Estimate,
+    /// `w_pred` of the next cycle and the torque it assumed, after [`DisturbanceObserver::predict`].
+    pending: Option<(V12, f64)>,
+}
+
+/// The part of the next cycle's estimate known before its state is
+/// measured: `p(k)` of the split form, the state it is relative to and the
+/// torque it assumed for the last period.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Prediction {
+    /// `p(k)`: `[dis^, dis^', dis^'']` if `x(k) = x_ref` and `ū(k-1) = u_a`.
+    pub estimate: Estimate,
+    /// `x(k-1)`, the state the prediction is relative to.
+    pub x_ref: State,
+    /// `u_a`: the torque assumed over the last period, N m.
+    pub u_assumed_nm: f64,
+}
+
+/// `M` and `N` of the split form for one bandwidth (and the config's hold,
+/// model and period): what completes a [`Prediction`] with the measured state.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Completion {
+    bandwidth_rad_s: f64,
+    m: M12x4,
+    n: V12,
+}
+
+impl Completion {
+    /// The bandwidth these matrices belong to, rad/s.
+    pub fn bandwidth_rad_s(&self) -> f64 {
+        self.bandwidth_rad_s
+    }
+
+    /// `est(k) = p(k) + M (x(k) - x_ref) + N (ū(k-1) - u_a)`: the estimate of
+    /// cycle k from its prediction, the state measured at k and the torque
+    /// applied over the last period, N m.
+    pub fn estimate(&self, p: &Prediction, x: &State, u_applied_nm: f64) -> Estimate {
+        let dx = x.vector() - p.x_ref.vector();
+        let v = stack(&p.estimate) + self.m * dx + self.n * (u_applied_nm - p.u_assumed_nm);
+        unstack(&v)
+    }
 }
 
 fn block<const R: usize, const C: usize>(e: &DMatrix<f64>, r: usize, c: usize) -> SMatrix<f64, R, C> {
@@ -108,10 +182,24 @@ impl DisturbanceObserver {
             w: V12::zeros(),
             x_prev: Vector4::zeros(),
             estimate: Estimate::default(),
+            pending: None,
         };
         dob.set_bandwidth(config.bandwidth_rad_s)?;
         dob.reset(&State::default());
         Ok(dob)
+    }
+
+    /// The split form's `M` and `N` at bandwidth `g` for this model, period and
+    /// config (what a process without the observer's state needs to complete
+    /// its predictions).
+    pub fn completion_at(
+        model: &NominalModel,
+        period_s: f64,
+        config: &ObserverConfig,
+        g: f64,
+    ) -> Result<Completion, ObserverError> {
+        let config = ObserverConfig { bandwidth_rad_s: g, ..config.clone() };
+        Ok(Self::new(model, period_s, &config)?.completion())
     }
 
     /// Current bandwidth g, rad/s.
@@ -129,6 +217,7 @@ impl DisturbanceObserver {
     pub fn reset(&mut self, x: &State) {
         self.x_prev = x.vector();
         self.estimate = Estimate::default();
+        self.pending = None;
         self.seed_from_estimate();
     }
 
@@ -140,6 +229,8 @@ impl DisturbanceObserver {
         }
         self.g = g;
         self.m = self.discretise();
+        // A prediction made with the old gains no longer fits the auxiliary state.
+        self.pending = None;
         self.seed_from_estimate();
         Ok(())
     }
@@ -212,7 +303,83 @@ impl DisturbanceObserver {
             m.from_est = block::<12, 12>(&e, 16, 4) * c;
             m.from_u = block::<12, 1>(&e, 16, 28) * c;
         }
+        (m.split_u, m.split_x1) = match self.hold {
+            StateHold::Zoh => (m.from_u, M12x4::zeros()),
+            StateHold::Foh => (m.from_u, m.ramp),
+            StateHold::Model => (m.from_u - m.ramp * m.pred_u, m.ramp),
+        };
         m
+    }
+
+    /// The output map `C` (scaled w to estimates) as a 12-vector of row factors.
+    fn output_scale(&self) -> V12 {
+        let g = self.g;
+        V12::from_fn(|i, _| [1.0, g, g * g][i / 4])
+    }
+
+    /// `M` and `N` of the split form at the current bandwidth.
+    pub fn completion(&self) -> Completion {
+        let c = self.output_scale();
+        let g = self.g;
+        let lx = [3.0 * g, 3.0 * g * g, g * g * g];
+        let mut m = self.m.split_x1;
+        for i in 0..12 {
+            for j in 0..4 {
+                m[(i, j)] *= c[i];
+            }
+            m[(i, i % 4)] -= lx[i / 4];
+        }
+        Completion { bandwidth_rad_s: g, m, n: self.m.split_u.component_mul(&c) }
+    }
+
+    /// Phase one of the split form: from everything up to the last cycle and
+    /// the torque `u_assumed_nm` assumed for the coming period (the command),
+    /// the estimate the next cycle would have if the state did not move;
+    /// [`Self::complete`] (or a [`Completion`]) then adds the measured state.
+    pub fn predict(&mut self, u_assumed_nm: f64) -> Result<Prediction, ObserverError> {
+        if !u_assumed_nm.is_finite() {
+            return Err(ObserverError::NonFinite);
+        }
+        let w_pred = self.step(&self.x_prev, u_assumed_nm);
+        self.pending = Some((w_pred, u_assumed_nm));
+        let x_ref = self.x_prev;
+        Ok(Prediction { estimate: self.output_of(&w_pred, &x_ref), x_ref: State::from_vector(&x_ref), u_assumed_nm })
+    }
+
+    /// Phase two: bring the observer to the cycle of `x` (measured now) with
+    /// the torque applied over the last period. Equal to [`Self::update`] to
+    /// rounding; without a prediction pending it is [`Self::update`].
+    pub fn complete(&mut self, x: &State, u_applied_nm: f64) -> Result<&Estimate, ObserverError> {
+        let Some((w_pred, u_assumed)) = self.pending.take() else {
+            return self.update(x, u_applied_nm);
+        };
+        if !(x.is_finite() && u_applied_nm.is_finite()) {
+            return Err(ObserverError::NonFinite);
+        }
+        let x1 = x.vector();
+        self.w = w_pred + self.m.split_x1 * (x1 - self.x_prev) + self.m.split_u * (u_applied_nm - u_assumed);
+        self.x_prev = x1;
+        self.estimate = self.output(&x1);
+        Ok(&self.estimate)
+    }
+
+    /// w(k) from w(k-1), x(k-1) and the estimate of k-1, for a newest state
+    /// `x1` and the torque `u` over the period (the sequential update).
+    fn step(&self, x1: &Vector4<f64>, u: f64) -> V12 {
+        let x0 = self.x_prev;
+        let m = &self.m;
+        let mut w = m.phi_w * self.w + m.from_x0 * x0 + m.from_u * u;
+        match self.hold {
+            StateHold::Zoh => {}
+            StateHold::Foh => w += m.ramp * (x1 - x0),
+            StateHold::Model => {
+                let est = stack(&self.estimate);
+                w += m.from_est * est;
+                let predicted = m.pred_x * x0 + m.pred_est * est + m.pred_u * u;
+                w += m.ramp * (x1 - predicted);
+            }
+        }
+        w
     }
 
     /// Advance one sample: `x` is the state measured now (sample k), `u_prev_nm`
@@ -222,19 +389,8 @@ impl DisturbanceObserver {
         if !(x.is_finite() && u_prev_nm.is_finite()) {
             return Err(ObserverError::NonFinite);
         }
-        let x0 = self.x_prev;
-        let m = &self.m;
-        let mut w = m.phi_w * self.w + m.from_x0 * x0 + m.from_u * u_prev_nm;
-        match self.hold {
-            StateHold::Zoh => {}
-            StateHold::Foh => w += m.ramp * (x1 - x0),
-            StateHold::Model => {
-                let est = stack(&self.estimate);
-                w += m.from_est * est;
-                let predicted = m.pred_x * x0 + m.pred_est * est + m.pred_u * u_prev_nm;
-                w += m.ramp * (x1 - predicted);
-            }
-        }
+        self.pending = None;
+        let w = self.step(&x1, u_prev_nm);
         self.w = w;
         self.x_prev = x1;
         self.estimate = self.output(&x1);
@@ -243,8 +399,12 @@ impl DisturbanceObserver {
 
     /// Estimates from the scaled state: `dis^ = z1 - L1 x` etc.
     fn output(&self, x: &Vector4<f64>) -> Estimate {
+        self.output_of(&self.w, x)
+    }
+
+    /// Estimates of the scaled state `w` at state `x`.
+    fn output_of(&self, w: &V12, x: &Vector4<f64>) -> Estimate {
         let g = self.g;
-        let w = &self.w;
         Estimate {
             dis: w.fixed_rows::<4>(0) - x * (3.0 * g),
             dis_dot: w.fixed_rows::<4>(4) * g - x * (3.0 * g * g),
@@ -265,8 +425,7 @@ impl DisturbanceObserver {
     /// Spectral radius of the undriven update (x = 0, u = 0): the discrete
     /// estimate-error dynamics. For zoh/foh it is `exp(-g T)` exactly.
     pub fn error_dynamics_radius(&self) -> f64 {
-        let g = self.g;
-        let d = M12::from_diagonal(&V12::from_fn(|i, _| [1.0, g, g * g][i / 4]));
+        let d = M12::from_diagonal(&self.output_scale());
         let mut h = self.m.phi_w;
         if self.hold == StateHold::Model {
             h += (self.m.from_est - self.m.ramp * self.m.pred_est) * d;
@@ -282,6 +441,15 @@ fn stack(e: &Estimate) -> V12 {
     v.fixed_rows_mut::<4>(4).copy_from(&e.dis_dot);
     v.fixed_rows_mut::<4>(8).copy_from(&e.dis_ddot);
     v
+}
+
+/// The inverse of [`stack`].
+fn unstack(v: &V12) -> Estimate {
+    Estimate {
+        dis: v.fixed_rows::<4>(0).into_owned(),
+        dis_dot: v.fixed_rows::<4>(4).into_owned(),
+        dis_ddot: v.fixed_rows::<4>(8).into_owned(),
+    }
 }
 
 #[cfg(test)]

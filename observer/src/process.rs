@@ -1,18 +1,30 @@
-//! The observer process loop: wake on each state, publish its estimate.
+//! The observer process loop, off the critical path: for each state x(k),
+//! bring the DOb to cycle k, then predict cycle k+1 from the command of
+//! cycle k and publish the prediction, which the controller completes with
+//! x(k+1) almost a period later.
 //!
-//! Time-triggered in realtime mode: from the last state's timestamp it knows
-//! when the next is due, sleeps on an absolute deadline until just before,
-//! then polls briefly; if nothing comes it falls back to blocking on the
-//! state event. Parameter requests are picked up between cycles.
+//! Realtime with `stack.controller_wait = "poll"`: drive-io notifies the
+//! state event only once cycle k is closed (its command arrived or the
+//! deadline passed), so the observer, blocked on that event, wakes once per
+//! cycle with everything it needs and never waits for the command. With
+//! `"event"` drive-io notifies at once and the observer waits on the command
+//! event (at most one millisecond; iceoryx2 cannot wait shorter). Lockstep:
+//! it waits for the command. A missing command is replaced by the last one
+//! (the completion corrects any assumed torque exactly). Parameter requests
+//! are applied between the two phases and answered on the ack topic.
 
-use sea_core::msg::{AckMsg, EstimateMsg, ParamsMsg, Role, StateMsg};
+use sea_core::config::WaitMode;
+use sea_core::msg::{AckMsg, CommandMsg, ParamsMsg, PredictionMsg, Role, StateMsg};
 use sea_ipc::clock::now_ns;
 use sea_ipc::process::{ClockMode, Setup};
 use sea_ipc::services::{Stack, Topic, STAGE_BUFFER};
-use sea_ipc::status::StatusReporter;
-use sea_ipc::wait::next_message;
+use sea_ipc::status::{input_lateness, StatusReporter};
+use sea_ipc::wait::{BySeq, FALLBACK_WAIT_MS};
 
 use crate::stage::ObserverStage;
+
+/// Lockstep: how often to look at the stop flag while waiting for the command, ms.
+const LOCKSTEP_WAIT_MS: u64 = 50;
 
 /// Run until stopped.
 pub fn run(setup: &Setup, prefix: &str, clock: ClockMode) -> anyhow::Result<()> {
@@ -20,42 +32,62 @@ pub fn run(setup: &Setup, prefix: &str, clock: ClockMode) -> anyhow::Result<()> 
     let mut stage = ObserverStage::new(&setup.config)?;
     let stack = Stack::join(prefix, Role::Observer.name())?;
     let state_rx = stack.receiver::<StateMsg>(Topic::State, STAGE_BUFFER)?;
+    let mut commands = BySeq::new(stack.receiver::<CommandMsg>(Topic::Command, STAGE_BUFFER)?);
     let params_rx = stack.receiver::<ParamsMsg>(Topic::Params, 4)?;
-    let estimate_tx = stack.sender::<EstimateMsg>(Topic::Estimate)?;
+    let prediction_tx = stack.sender::<PredictionMsg>(Topic::Prediction)?;
     let ack_tx = stack.sender::<AckMsg>(Topic::Ack)?;
-    let mut status = StatusReporter::new(&stack, Role::Observer)?;
-    status.ready()?;
     let period_ns = (setup.config.timing.sample_period_s * 1e9).round() as u64;
-    let mut last: Option<StateMsg> = None;
+    let mut status = StatusReporter::new(&stack, Role::Observer, period_ns)?;
+    status.ready()?;
+    let wait_for_command = match clock {
+        ClockMode::Lockstep => Some(LOCKSTEP_WAIT_MS),
+        ClockMode::Realtime if setup.config.stack.controller_wait == WaitMode::Event => Some(FALLBACK_WAIT_MS),
+        ClockMode::Realtime => None,
+    };
+    let mut previous: Option<(u64, u64)> = None;
     while !setup.stop.requested() {
-        let Some(state) =
-            next_message(&state_rx, last.map(|s| s.t_ns), clock, setup.config.stack.observer_wait, period_ns, setup)?
-        else {
+        // The first state taken is the newest: what queued during a (re)start is stale.
+        let state = if previous.is_some() { state_rx.try_next()? } else { state_rx.latest()? };
+        let Some(state) = state else {
+            state_rx.wait(std::time::Duration::from_millis(FALLBACK_WAIT_MS))?;
             continue;
         };
-        if let Some(prev) = &last {
-            if state.seq != prev.seq + 1 {
-                // A gap (or drive-io restarted): start again from the measured state.
-                status.miss();
-                stage.reseed();
-            }
+        let now = now_ns();
+        // Its deadline: the next state, when the prediction is needed.
+        status.late(input_lateness(previous, state.seq, state.t_ns, now, period_ns, period_ns));
+        previous = Some((state.seq, state.t_ns));
+        if let Some(seed) = stage.on_state(&state, now) {
+            prediction_tx.send(seed)?;
         }
         while let Some(p) = params_rx.try_next()? {
             let result = stage.apply(&p).map_err(|e| e.to_string());
             if let Err(e) = &result {
                 tracing::warn!("parameter request {} refused: {e}", p.request_id);
             }
-            let mut ack = AckMsg::answer(Role::Observer, p.request_id, state.seq, now_ns(), result);
+            // The change takes effect in the prediction of the next cycle.
+            let mut ack = AckMsg::answer(Role::Observer, p.request_id, state.seq + 1, now_ns(), result);
             ack.dob_bandwidth_rad_s = stage.observer().bandwidth_rad_s();
             ack_tx.send(ack)?;
         }
-        let estimate = stage.on_state(&state, now_ns());
-        estimate_tx.send(estimate)?;
-        if last.is_some() {
-            status.cycle(estimate.t_ns.saturating_sub(state.t_ns));
+        let mut command = commands.take(state.seq)?;
+        if let Some(ms) = wait_for_command {
+            let lockstep = clock == ClockMode::Lockstep;
+            while command.is_none() && !setup.stop.requested() {
+                commands.receiver().wait(std::time::Duration::from_millis(ms))?;
+                command = commands.take(state.seq)?;
+                if !lockstep {
+                    break;
+                }
+            }
+        }
+        if command.is_none() {
+            status.miss();
+        }
+        if let Some(p) = stage.predict(command.as_ref(), now_ns()) {
+            prediction_tx.send(p)?;
+            status.cycle(p.t_ns.saturating_sub(state.t_ns));
         }
         status.maybe_publish(now_ns(), false)?;
-        last = Some(state);
     }
     status.maybe_publish(now_ns(), true)?;
     Ok(())

@@ -324,3 +324,83 @@ proptest::proptest! {
         proptest::prop_assert!(model.error_dynamics_radius() < 1.0, "model {}", model.error_dynamics_radius());
     }
 }
+
+/// The largest |a - b| of two estimates relative to `scale` (per component group).
+fn split_error(a: &Estimate, b: &Estimate, scale: &[f64; 3]) -> f64 {
+    let groups = [(a.dis, b.dis), (a.dis_dot, b.dis_dot), (a.dis_ddot, b.dis_ddot)];
+    groups.iter().zip(scale).map(|((x, y), s)| (x - y).abs().max() / s).fold(0.0, f64::max)
+}
+
+/// The split-phase form against the sequential update, for every hold: the
+/// observer predicts with an assumed torque (the command) before the state is
+/// measured, a separate [`Completion`] (the controller's) finishes it with the
+/// measured state and the applied torque; bandwidth changes and re-seeds
+/// happen on the way. Agreement to 1e-12 relative.
+#[test]
+fn split_phase_estimate_equals_the_sequential_update_for_every_hold() {
+    let m = NominalModel::default();
+    let dis = |t: f64| -> Vector4<f64> {
+        let mut d = Vector4::zeros();
+        d[1] = 2e-3 / m.m1_kgm2 * (7.0 * t).sin();
+        d[3] = 3e-3 / m.m2_kgm2 * (3.0 * t).cos();
+        d
+    };
+    for hold in [StateHold::Zoh, StateHold::Foh, StateHold::Model] {
+        let cfg = config(500.0, hold);
+        let mut sequential = DisturbanceObserver::new(&m, T, &cfg).unwrap();
+        let mut split = DisturbanceObserver::new(&m, T, &cfg).unwrap();
+        let mut completion = split.completion();
+        let mut x = Vector4::zeros();
+        let mut u_applied = 0.0;
+        let mut prediction = split.predict(0.0).unwrap();
+        let mut worst: f64 = 0.0;
+        let mut estimates = Vec::new();
+        for k in 0..4000 {
+            let t = k as f64 * T;
+            let state = State::from_vector(&x);
+            let want = *sequential.update(&state, u_applied).unwrap();
+            let got = completion.estimate(&prediction, &state, u_applied);
+            let own = *split.complete(&state, u_applied).unwrap();
+            estimates.push((want, got, own));
+            // Requests between cycles, both sides at once.
+            if k == 1000 || k == 2500 {
+                let g = if k == 1000 { 900.0 } else { 230.0 };
+                sequential.set_bandwidth(g).unwrap();
+                split.set_bandwidth(g).unwrap();
+                completion = split.completion();
+                assert_eq!(completion.bandwidth_rad_s(), g);
+            }
+            if k == 3000 {
+                sequential.reset(&state);
+                split.reset(&state);
+            }
+            // The command differs from what the drive applies (clamp, late arrival).
+            let u_cmd = 3e-3 * (2.0 * std::f64::consts::PI * 5.0 * t).sin();
+            u_applied = if k % 7 == 0 { 0.8 * u_cmd } else { u_cmd };
+            prediction = split.predict(u_cmd).unwrap();
+            plant_step(&m, &mut x, t, u_applied, &|s| dis(s));
+        }
+        let scale = |f: fn(&Estimate) -> f64| estimates.iter().map(|(w, _, _)| f(w)).fold(1e-30, f64::max);
+        let s = [scale(|e| e.dis.abs().max()), scale(|e| e.dis_dot.abs().max()), scale(|e| e.dis_ddot.abs().max())];
+        for (want, got, own) in &estimates {
+            worst = worst.max(split_error(want, got, &s)).max(split_error(want, own, &s));
+        }
+        assert!(worst < 1e-12, "{hold:?}: split vs sequential {worst:e}");
+    }
+}
+
+#[test]
+fn a_prediction_completes_exactly_whatever_torque_it_assumed() {
+    let m = NominalModel::default();
+    let mut dob = DisturbanceObserver::new(&m, T, &config(700.0, StateHold::Model)).unwrap();
+    let c = dob.completion();
+    let x = State { q1_rad: 0.01, dq1_rad_s: 0.3, q2_rad: 0.004, dq2_rad_s: -0.1 };
+    dob.update(&x, 1e-3).unwrap();
+    let a = dob.predict(0.0).unwrap();
+    let b = dob.predict(5e-3).unwrap();
+    let next = State { q1_rad: 0.0101, ..x };
+    let (ea, eb) = (c.estimate(&a, &next, 2e-3), c.estimate(&b, &next, 2e-3));
+    let scale = [ea.dis.abs().max(), ea.dis_dot.abs().max(), ea.dis_ddot.abs().max()];
+    assert!(split_error(&ea, &eb, &scale) < 1e-12);
+    assert!(dob.predict(f64::NAN).is_err());
+}

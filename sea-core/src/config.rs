@@ -53,33 +53,65 @@ pub enum WaitMode {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct StackConfig {
-    /// How the observer waits for the state.
-    pub observer_wait: WaitMode,
-    /// How the controller waits for the state (then it polls for the estimate).
+    /// How the controller waits for the state.
     pub controller_wait: WaitMode,
-    /// Wake this long before the input is due, µs.
+    /// The controller wakes this long before the state is due, µs.
     pub wake_lead_us: f64,
-    /// Poll for at most this long after the input was due, µs.
+    /// It polls for at most this long after the state was due, µs.
     pub spin_us: f64,
     /// drive-io polls for the command this long before sleeping between looks, µs.
     pub drive_spin_us: f64,
-    /// The controller waits for the estimate of a cycle until this long after
-    /// the state's sample instant, then computes without it (realtime), µs.
-    pub estimate_wait_us: f64,
+    /// A prediction not in when its state is (the observer is late) is
+    /// waited for until this long after the state's sample instant, µs.
+    pub prediction_wait_us: f64,
+    /// SCHED_FIFO priority per process (`sea up`, realtime), 1..=99.
+    pub priority: RolePriorities,
+    /// CPU per process (-1: any), for `sea up` in realtime.
+    pub cpu: RoleCpus,
+}
+
+/// A SCHED_FIFO priority for each process `sea up` starts.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RolePriorities {
+    /// drive-io (the clock).
+    pub drive_io: i32,
+    /// The observer.
+    pub observer: i32,
+    /// The controller.
+    pub controller: i32,
+    /// The supervisor.
+    pub supervisor: i32,
+    /// `sea up` itself (the recorder).
+    pub launcher: i32,
+}
+
+/// A CPU for each process `sea up` starts (-1: let the scheduler choose).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RoleCpus {
+    /// drive-io.
+    pub drive_io: i32,
+    /// The observer.
+    pub observer: i32,
+    /// The controller.
+    pub controller: i32,
+    /// The supervisor.
+    pub supervisor: i32,
 }
 
 /// drive-io settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct DriveConfig {
-    /// Cycles a late or missing command is replaced by the last one before zero torque.
-    pub hold_cycles: u32,
+    /// Cycles drive-io goes on without a fresh command, on the controller's
+    /// horizon (`u = u_ff - K (x - x_ref)` from the measured state), before the
+    /// safe state; at most `HORIZON_CAPACITY`.
+    pub command_budget_cycles: u32,
     /// Deadline for the command of a cycle, as a fraction of the period.
     pub deadline_fraction: f64,
     /// drive-io's own torque clamp, whatever the controller sends, N m.
     pub torque_limit_nm: f64,
-    /// A safety heartbeat is fresh while its seq is at most this many cycles old.
-    pub enable_fresh_cycles: u32,
     /// What the safe state does.
     pub safe_state: SafeState,
     /// Motor-velocity damping of the damped stop, N m s/rad.
@@ -196,8 +228,19 @@ pub struct SupervisorConfig {
     pub link_position_max_rad: f64,
     /// Largest plausible |d1^| or |d2^|, N m.
     pub disturbance_max_nm: f64,
-    /// A process whose messages are this many cycles old is lost (trip).
+    /// A process whose newest message is this many cycles old is flagged stale
+    /// (detection; it trips only beyond its budget).
     pub stale_cycles: u32,
+    /// Each heartbeat that enables torque leases it for this many cycles
+    /// after its own: drive-io goes to the safe state when the lease runs out.
+    pub lease_cycles: u32,
+    /// drive-io silent (by the wall clock) for more than this many cycles trips.
+    pub drive_io_budget_cycles: u32,
+    /// The observer silent for more than this many cycles trips (or, with
+    /// `observer_loss = "continue"`, is flagged degraded). The controller
+    /// covers it meanwhile; the controller itself trips beyond
+    /// `drive.command_budget_cycles`, the budget drive-io covers it for.
+    pub observer_budget_cycles: u32,
     /// This many drive-io deadline misses in a row trip.
     pub miss_streak_max: u32,
     /// Reaction to a lost observer.
@@ -275,6 +318,16 @@ impl ControllerKind {
     }
 }
 
+/// How the disturbance estimate is extrapolated over cycles without one.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Extrapolation {
+    /// The observer's own model: `d + iT d' + (iT)^2/2 d''` (CONTROL.md section 2).
+    Derivatives,
+    /// A least-squares line through the last `fit_window_cycles` estimates.
+    Fit,
+}
+
 /// How the feedback gain K is designed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -299,9 +352,15 @@ pub struct ControllerConfig {
     pub zoh_compensation: bool,
     /// Output limit of every controller, N m.
     pub u_max_nm: f64,
-    /// Without an estimate (observer late or lost) the last one is held this many cycles.
-    pub estimate_hold_cycles: u32,
-    /// After the hold, its d1^ fades to zero over this time (and back in when estimates return), s.
+    /// Without a prediction (observer late or lost) the estimate is
+    /// extrapolated this many cycles, then the controller runs as a
+    /// deflection controller (and blends back when estimates return).
+    pub extrapolation_cycles: u32,
+    /// How the estimate is extrapolated (also in the horizon for drive-io).
+    pub extrapolation: Extrapolation,
+    /// Estimates the `fit` extrapolation uses, cycles (2..=64).
+    pub fit_window_cycles: u32,
+    /// Beyond the budget, d1^ fades to zero over this time (and back in when estimates return), s.
     pub observer_loss_fade_s: f64,
     /// After a re-seed (torque back, restart) the reference blends from the measured force over this time, s.
     pub resume_blend_s: f64,
@@ -564,8 +623,10 @@ impl Config {
             check(&key, p, p < 0.0 && p >= -pmax, &format!("< 0 and >= -{pmax} rad/s (|p| T <= 1)"))?;
         }
         positive("controller.u_max_nm", c.u_max_nm)?;
-        let hold = c.estimate_hold_cycles as f64;
-        check("controller.estimate_hold_cycles", hold, hold <= 1000.0, "an integer in 0..=1000")?;
+        let ex = c.extrapolation_cycles as f64;
+        check("controller.extrapolation_cycles", ex, ex <= 1000.0, "an integer in 0..=1000")?;
+        let w = f64::from(c.fit_window_cycles);
+        check("controller.fit_window_cycles", w, (2.0..=64.0).contains(&w), "an integer in 2..=64")?;
         let fade = c.observer_loss_fade_s;
         check("controller.observer_loss_fade_s", fade, (0.0..=10.0).contains(&fade), ">= 0 and <= 10 s")?;
         let blend = c.resume_blend_s;
@@ -647,17 +708,29 @@ impl Config {
         positive("supervisor.disturbance_max_nm", sv.disturbance_max_nm)?;
         let stale = sv.stale_cycles as f64;
         check("supervisor.stale_cycles", stale, (1.0..=10_000.0).contains(&stale), "an integer in 1..=10000")?;
+        let lease = sv.lease_cycles as f64;
+        check("supervisor.lease_cycles", lease, (1.0..=10_000.0).contains(&lease), "an integer in 1..=10000")?;
+        for (key, v) in [
+            ("supervisor.drive_io_budget_cycles", sv.drive_io_budget_cycles),
+            ("supervisor.observer_budget_cycles", sv.observer_budget_cycles),
+        ] {
+            check(key, f64::from(v), (1..=10_000).contains(&v), "an integer in 1..=10000")?;
+        }
         let streak = sv.miss_streak_max as f64;
         check("supervisor.miss_streak_max", streak, (1.0..=10_000.0).contains(&streak), "an integer in 1..=10000")?;
 
         let dr = &self.drive;
-        let hc = dr.hold_cycles as f64;
-        check("drive.hold_cycles", hc, hc <= 1000.0, "an integer in 0..=1000")?;
+        let cb = dr.command_budget_cycles as f64;
+        let cap = crate::msg::HORIZON_CAPACITY;
+        check(
+            "drive.command_budget_cycles",
+            cb,
+            cb <= cap as f64,
+            &format!("an integer in 0..={cap} (the horizon a command carries)"),
+        )?;
         let df = dr.deadline_fraction;
         check("drive.deadline_fraction", df, df > 0.0 && df < 1.0, "> 0 and < 1")?;
         positive("drive.torque_limit_nm", dr.torque_limit_nm)?;
-        let fresh = dr.enable_fresh_cycles as f64;
-        check("drive.enable_fresh_cycles", fresh, (0.0..=100.0).contains(&fresh), "an integer in 0..=100")?;
         non_negative("drive.damping_nms_per_rad", dr.damping_nms_per_rad)?;
         validate_ethercat(&dr.ethercat, t)?;
 
@@ -667,9 +740,28 @@ impl Config {
             ("stack.wake_lead_us", st.wake_lead_us),
             ("stack.spin_us", st.spin_us),
             ("stack.drive_spin_us", st.drive_spin_us),
-            ("stack.estimate_wait_us", st.estimate_wait_us),
+            ("stack.prediction_wait_us", st.prediction_wait_us),
         ] {
             check(key, v, (0.0..=1e6).contains(&v), ">= 0 and <= 1e6 us")?;
+        }
+        let pr = &st.priority;
+        for (key, v) in [
+            ("stack.priority.drive_io", pr.drive_io),
+            ("stack.priority.observer", pr.observer),
+            ("stack.priority.controller", pr.controller),
+            ("stack.priority.supervisor", pr.supervisor),
+            ("stack.priority.launcher", pr.launcher),
+        ] {
+            check(key, f64::from(v), (1..=99).contains(&v), "an integer in 1..=99")?;
+        }
+        let cpu = &st.cpu;
+        for (key, v) in [
+            ("stack.cpu.drive_io", cpu.drive_io),
+            ("stack.cpu.observer", cpu.observer),
+            ("stack.cpu.controller", cpu.controller),
+            ("stack.cpu.supervisor", cpu.supervisor),
+        ] {
+            check(key, f64::from(v), (-1..=1023).contains(&v), "-1 (any CPU) or a CPU number in 0..=1023")?;
         }
 
         let sc = &self.scenario;

@@ -11,10 +11,10 @@ use iceoryx2::prelude::ZeroCopySend;
 use serde::{Deserialize, Serialize};
 
 use crate::model::DisturbanceTorques;
-use crate::{Estimate, ForceRef, NominalModel, State};
+use crate::{Estimate, ForceRef, State};
 
 /// Version of the message layouts; part of every iceoryx2 type name.
-pub const CONTRACT_VERSION: u32 = 3;
+pub const CONTRACT_VERSION: u32 = 4;
 
 /// `truth` is valid (simulated plant).
 pub const STATE_FLAG_TRUTH: u32 = 1;
@@ -31,16 +31,25 @@ pub const STATE_FLAG_CLAMPED: u32 = 16;
 pub const STATE_FLAG_BUS_FAULT: u32 = 32;
 /// The drive reports a fault (CiA 402 Fault); its error code is in `drive_error`.
 pub const STATE_FLAG_DRIVE_FAULT: u32 = 64;
+/// The last period ran on the controller's horizon (no fresh command; see [`HorizonMsg`]).
+pub const STATE_FLAG_HORIZON: u32 = 128;
+/// drive-io's own limit check (the supervisor's rules) found a violation:
+/// safe state until the supervisor enables again after it.
+pub const STATE_FLAG_LIMIT: u32 = 256;
+/// drive-io's last state of an orderly stop: the silence that follows is not a fault.
+pub const STATE_FLAG_END: u32 = 512;
 
 /// drive-io → everyone: the sampled state of cycle `seq`.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
-#[type_name("sea::State.v3")]
+#[type_name("sea::State.v4")]
 #[repr(C)]
 pub struct StateMsg {
     /// Cycle number k.
     pub seq: u64,
     /// Sample instant, monotonic ns.
     pub t_ns: u64,
+    /// When the sample was due (drive-io's schedule), monotonic ns; `t_ns - due_ns` is its lateness.
+    pub due_ns: u64,
     /// Measured `[q1, q1', q2, q2']`, rad and rad/s.
     pub x: [f64; 4],
     /// Torque applied over the last period (k-1 to k), N m.
@@ -57,32 +66,45 @@ pub struct StateMsg {
     pub reserved: u32,
 }
 
-/// observer → controller: the disturbance estimate of cycle `seq`.
+/// observer → controller: the prediction of cycle `seq`'s estimate, the part
+/// that does not depend on x(seq) (split-phase DOb, `observer` crate docs).
+/// The controller completes it with the state of that cycle:
+/// `est = p + M (x - x_ref) + N (u_applied - u_assumed)`.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
-#[type_name("sea::Estimate.v3")]
+#[type_name("sea::Prediction.v4")]
 #[repr(C)]
-pub struct EstimateMsg {
-    /// Cycle number k (of the state it was computed from).
+pub struct PredictionMsg {
+    /// The cycle whose estimate it predicts (one after the state it was computed from).
     pub seq: u64,
     /// Publish instant, monotonic ns.
     pub t_ns: u64,
-    /// `dis^` per channel.
+    /// `p` of `dis^` per channel.
     pub dis: [f64; 4],
-    /// `dis^'` per channel.
+    /// `p` of `dis^'` per channel.
     pub dis_dot: [f64; 4],
-    /// `dis^''` per channel.
+    /// `p` of `dis^''` per channel.
     pub dis_ddot: [f64; 4],
-    /// Bandwidth in effect, rad/s.
+    /// The state the prediction is relative to (that of cycle `seq - 1`), rad and rad/s.
+    pub x_ref: [f64; 4],
+    /// Torque assumed over the last period (the command of cycle `seq - 1`), N m.
+    pub u_assumed_nm: f64,
+    /// Bandwidth of the update, rad/s: the completion must use the same.
     pub bandwidth_rad_s: f64,
-    /// 1 if the estimate is valid (the observer accepted its inputs).
-    pub valid: u32,
+    /// `PREDICTION_FLAG_*` bits.
+    pub flags: u32,
     /// Padding.
     pub reserved: u32,
 }
 
+/// The estimate is valid (the observer accepted its inputs and has settled).
+pub const PREDICTION_FLAG_VALID: u32 = 1;
+/// The observer (re)seeded on the state of `seq` itself: the fields are the
+/// complete estimate of that cycle (no completion), published after its state.
+pub const PREDICTION_FLAG_SEED: u32 = 2;
+
 /// controller → drive-io: the torque command of cycle `seq`.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
-#[type_name("sea::Command.v3")]
+#[type_name("sea::Command.v4")]
 #[repr(C)]
 pub struct CommandMsg {
     /// Cycle number k it answers.
@@ -97,23 +119,107 @@ pub struct CommandMsg {
     pub f_des: [f64; 3],
     /// Reference state.
     pub x_ref: [f64; 4],
+    /// Disturbance torques used `[d1^, d2^, d2^', d2^'']`, N m, N m/s, N m/s^2.
+    pub disturbance: [f64; 4],
     /// 1 when clipped at the output limit.
     pub saturated: u32,
     /// 1 when the controller refused its input (u is then 0).
     pub fault: u32,
     /// `COMMAND_FLAG_*` bits.
     pub flags: u32,
-    /// Padding.
-    pub reserved: u32,
+    /// The controller's mode ([`ControllerMode`] as u32).
+    pub mode: u32,
 }
 
-/// The controller ran without a fresh estimate (observer lost): the
-/// disturbance compensation is fading out or off.
+/// The controller had no complete estimate of this cycle (its prediction was
+/// late, missing or invalid): the estimates are extrapolated or, beyond the
+/// budget, the controller runs as a deflection controller.
 pub const COMMAND_FLAG_NO_ESTIMATE: u32 = 1;
+
+/// What the controller's disturbance compensation does in a cycle.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[repr(u32)]
+pub enum ControllerMode {
+    /// The complete estimate of the cycle.
+    Normal = 0,
+    /// No prediction for the cycle: the last estimate extrapolated with its own
+    /// derivatives, within `controller.extrapolation_cycles`.
+    Extrapolating = 1,
+    /// Beyond the budget: a collocated deflection controller, d1^ fading out.
+    Degraded = 2,
+    /// Estimates are back: blending from the deflection controller to them.
+    BlendingBack = 3,
+    /// drive-io is in its safe state: re-seeding from the measured state every cycle.
+    Reseeding = 4,
+}
+
+impl ControllerMode {
+    /// Every mode, in `as u32` order.
+    pub const ALL: [ControllerMode; 5] =
+        [Self::Normal, Self::Extrapolating, Self::Degraded, Self::BlendingBack, Self::Reseeding];
+
+    /// The mode with this number, if any.
+    pub fn from_u32(v: u32) -> Option<Self> {
+        Self::ALL.get(v as usize).copied()
+    }
+
+    /// A short name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Normal => "normal",
+            Self::Extrapolating => "extrapolating",
+            Self::Degraded => "degraded",
+            Self::BlendingBack => "blending back",
+            Self::Reseeding => "re-seeding",
+        }
+    }
+}
+
+/// Cycles a [`HorizonMsg`] holds.
+pub const HORIZON_CAPACITY: usize = 32;
+
+/// controller → drive-io, right after the command of cycle `seq`: the
+/// references and feed-forward of the next cycles and the feedback gain, so
+/// drive-io can go on with `u = u_ff - K (x - x_ref)` from the measured state
+/// while commands are late (for `drive.command_budget_cycles`). Not recorded:
+/// it is derived from the command's inputs.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("sea::Horizon.v4")]
+#[repr(C)]
+pub struct HorizonMsg {
+    /// The command's cycle k; entry i is for cycle k + 1 + i.
+    pub seq: u64,
+    /// Publish instant, monotonic ns.
+    pub t_ns: u64,
+    /// Feedback gain K (state order q1, q1', q2, q2').
+    pub gain: [f64; 4],
+    /// Valid entries.
+    pub len: u32,
+    /// Padding.
+    pub reserved: u32,
+    /// Feed-forward torque per cycle, N m.
+    pub u_ff_nm: [f64; HORIZON_CAPACITY],
+    /// Reference state per cycle, rad and rad/s.
+    pub x_ref: [[f64; 4]; HORIZON_CAPACITY],
+}
+
+impl HorizonMsg {
+    /// The torque for cycle `seq` at measured state `x` (clamping is the
+    /// caller's), if this horizon covers that cycle.
+    pub fn torque_nm(&self, seq: u64, x: &State) -> Option<f64> {
+        let i = seq.checked_sub(self.seq + 1)? as usize;
+        if i >= (self.len as usize).min(HORIZON_CAPACITY) {
+            return None;
+        }
+        let r = &self.x_ref[i];
+        let e = [x.q1_rad - r[0], x.dq1_rad_s - r[1], x.q2_rad - r[2], x.dq2_rad_s - r[3]];
+        Some(self.u_ff_nm[i] - (0..4).map(|j| self.gain[j] * e[j]).sum::<f64>())
+    }
+}
 
 /// Parameter request (tui → observer, controller); applied between cycles.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
-#[type_name("sea::Params.v3")]
+#[type_name("sea::Params.v4")]
 #[repr(C)]
 pub struct ParamsMsg {
     /// Request number (increasing); 0 = none.
@@ -162,7 +268,7 @@ impl Text {
 /// supervisor → drive-io, everyone: the safety heartbeat, one per cycle.
 /// drive-io applies torque only while a fresh one says `enable`.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
-#[type_name("sea::Safety.v3")]
+#[type_name("sea::Safety.v4")]
 #[repr(C)]
 pub struct SafetyMsg {
     /// The cycle (state seq) it was decided on; with drive-io silent, the
@@ -176,6 +282,8 @@ pub struct SafetyMsg {
     pub trip_code: u32,
     /// Cycle the trip latched at.
     pub trip_seq: u64,
+    /// With `enable`, torque is allowed up to and including this cycle (the lease).
+    pub lease_seq: u64,
     /// Roles whose messages are stale now, bit `1 << role`.
     pub stale_roles: u32,
     /// `SAFETY_FLAG_*` bits.
@@ -184,8 +292,8 @@ pub struct SafetyMsg {
     pub operator_request_id: u64,
     /// Its outcome: 0 none, 1 done, 2 refused (the reason is in `text`).
     pub operator_result: u32,
-    /// Padding.
-    pub reserved: u32,
+    /// drive-io's silence when sent, cycles (0: this heartbeat answers a state).
+    pub silent_cycles: u32,
     /// The trip reason, or why a reset was refused.
     pub text: Text,
 }
@@ -212,7 +320,7 @@ pub enum OperatorAction {
 
 /// tui, `sea estop|reset` → supervisor: an operator request.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
-#[type_name("sea::Operator.v3")]
+#[type_name("sea::Operator.v4")]
 #[repr(C)]
 pub struct OperatorMsg {
     /// Request number (increasing, unique per sender); 0 = none.
@@ -229,7 +337,7 @@ pub struct OperatorMsg {
 /// restarted now, or a constant force; the controller blends from the old
 /// reference over `blend_s` so the reference stays smooth.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
-#[type_name("sea::Setpoint.v3")]
+#[type_name("sea::Setpoint.v4")]
 #[repr(C)]
 pub struct SetpointMsg {
     /// Request number (increasing); 0 = none.
@@ -251,7 +359,7 @@ pub const SETPOINT_CONSTANT: u32 = u32::MAX;
 
 /// observer, controller → everyone: the answer to a parameter or setpoint request.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
-#[type_name("sea::Ack.v3")]
+#[type_name("sea::Ack.v4")]
 #[repr(C)]
 pub struct AckMsg {
     /// The request answered.
@@ -278,7 +386,7 @@ pub struct AckMsg {
 
 /// Status of one process, published about ten times per second.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
-#[type_name("sea::Status.v3")]
+#[type_name("sea::Status.v4")]
 #[repr(C)]
 pub struct StatusMsg {
     /// Which process ([`Role`] as u32).
@@ -295,6 +403,10 @@ pub struct StatusMsg {
     pub latency_ns: [u64; 4],
     /// CPU time used so far, ns.
     pub cpu_ns: u64,
+    /// How late the process woke against its deadline, worst since the last status, ns.
+    pub worst_late_ns: u64,
+    /// Wake-ups more than one period late since start (stalls: the machine's or a stop).
+    pub stalls: u64,
 }
 
 /// The processes of the stack.
@@ -326,15 +438,16 @@ impl Role {
     }
 }
 
-const _: () = assert!(std::mem::size_of::<StateMsg>() == 8 * 2 + 8 * 4 + 8 + 8 * 6 + 4 * 4);
-const _: () = assert!(std::mem::size_of::<EstimateMsg>() == 8 * 2 + 8 * 12 + 8 + 4 * 2);
-const _: () = assert!(std::mem::size_of::<CommandMsg>() == 8 * 4 + 8 * 3 + 8 * 4 + 4 * 4);
-const _: () = assert!(std::mem::size_of::<SafetyMsg>() == 8 * 2 + 4 * 2 + 8 + 4 * 2 + 8 + 4 * 2 + Text::CAPACITY);
+const _: () = assert!(std::mem::size_of::<StateMsg>() == 8 * 3 + 8 * 4 + 8 + 8 * 6 + 4 * 4);
+const _: () = assert!(std::mem::size_of::<PredictionMsg>() == 8 * 2 + 8 * 16 + 8 * 2 + 4 * 2);
+const _: () = assert!(std::mem::size_of::<HorizonMsg>() == 8 * 2 + 8 * 4 + 4 * 2 + 8 * 5 * HORIZON_CAPACITY);
+const _: () = assert!(std::mem::size_of::<CommandMsg>() == 8 * 4 + 8 * 3 + 8 * 4 + 8 * 4 + 4 * 4);
+const _: () = assert!(std::mem::size_of::<SafetyMsg>() == 8 * 2 + 4 * 2 + 8 * 2 + 4 * 2 + 8 + 4 * 2 + Text::CAPACITY);
 const _: () = assert!(std::mem::size_of::<OperatorMsg>() == 8 * 2 + 4 * 2);
 const _: () = assert!(std::mem::size_of::<SetpointMsg>() == 8 * 2 + 4 * 2 + 8 * 2);
 const _: () = assert!(std::mem::size_of::<AckMsg>() == 8 * 3 + 4 * 2 + 8 * 5 + 4 * 2 + Text::CAPACITY);
 const _: () = assert!(std::mem::size_of::<ParamsMsg>() == 8 * 3 + 8 * 4 + 4 * 2);
-const _: () = assert!(std::mem::size_of::<StatusMsg>() == 4 * 2 + 8 * 3 + 8 * 4 + 8);
+const _: () = assert!(std::mem::size_of::<StatusMsg>() == 4 * 2 + 8 * 3 + 8 * 4 + 8 * 3);
 
 impl Role {
     /// Every role, in `Role as u32` order.
@@ -358,19 +471,31 @@ impl StateMsg {
     }
 }
 
-impl EstimateMsg {
-    /// The estimate, if valid.
+impl PredictionMsg {
+    /// The prediction, if valid.
     pub fn estimate(&self) -> Option<Estimate> {
-        (self.valid != 0).then(|| Estimate {
+        (self.flags & PREDICTION_FLAG_VALID != 0).then(|| Estimate {
             dis: self.dis.into(),
             dis_dot: self.dis_dot.into(),
             dis_ddot: self.dis_ddot.into(),
         })
     }
 
-    /// Disturbance torques with the nominal inertias, if valid.
-    pub fn torques(&self, model: &NominalModel) -> Option<DisturbanceTorques> {
-        self.estimate().map(|e| e.torques(model))
+    /// The state the prediction is relative to.
+    pub fn reference_state(&self) -> State {
+        State { q1_rad: self.x_ref[0], dq1_rad_s: self.x_ref[1], q2_rad: self.x_ref[2], dq2_rad_s: self.x_ref[3] }
+    }
+
+    /// Every value is finite.
+    pub fn is_finite(&self) -> bool {
+        let head = [self.u_assumed_nm, self.bandwidth_rad_s];
+        self.dis
+            .iter()
+            .chain(&self.dis_dot)
+            .chain(&self.dis_ddot)
+            .chain(&self.x_ref)
+            .chain(&head)
+            .all(|v| v.is_finite())
     }
 }
 
@@ -379,7 +504,30 @@ impl CommandMsg {
     pub fn reference(&self) -> ForceRef {
         ForceRef { f_nm: self.f_des[0], df_nm_s: self.f_des[1], ddf_nm_s2: self.f_des[2] }
     }
+
+    /// The disturbance torques the command compensated.
+    pub fn torques(&self) -> DisturbanceTorques {
+        let [d1_nm, d2_nm, d2_dot_nm_s, d2_ddot_nm_s2] = self.disturbance;
+        DisturbanceTorques { d1_nm, d2_nm, d2_dot_nm_s, d2_ddot_nm_s2 }
+    }
 }
+
+/// A message that belongs to one cycle.
+pub trait Sequenced {
+    /// The cycle it belongs to.
+    fn seq(&self) -> u64;
+}
+
+macro_rules! sequenced {
+    ($($t:ty),*) => {
+        $(impl Sequenced for $t {
+            fn seq(&self) -> u64 {
+                self.seq
+            }
+        })*
+    };
+}
+sequenced!(StateMsg, PredictionMsg, CommandMsg, HorizonMsg, SafetyMsg);
 
 #[cfg(test)]
 mod tests {

@@ -50,10 +50,12 @@ pub enum IpcError {
 pub enum Topic {
     /// drive-io → all: the sampled state.
     State,
-    /// observer → controller: the estimate.
-    Estimate,
+    /// observer → controller: the prediction of the next cycle's estimate.
+    Prediction,
     /// controller → drive-io: the command.
     Command,
+    /// controller → drive-io: the references of the next cycles (the fallback while commands are late).
+    Horizon,
     /// tui → observer, controller: parameter requests.
     Params,
     /// every process → tui, launcher: status.
@@ -73,8 +75,9 @@ impl Topic {
     pub fn name(self) -> &'static str {
         match self {
             Topic::State => "sea/state",
-            Topic::Estimate => "sea/estimate",
+            Topic::Prediction => "sea/prediction",
             Topic::Command => "sea/command",
+            Topic::Horizon => "sea/horizon",
             Topic::Params => "sea/params",
             Topic::Status => "sea/status",
             Topic::Safety => "sea/safety",
@@ -240,7 +243,19 @@ impl Stack {
 impl<T: Debug + ZeroCopySend + Copy + 'static> Sender<T> {
     /// Publish `msg` and wake the listeners. Never blocks (safe overflow).
     pub fn send(&self, msg: T) -> Result<(), IpcError> {
+        self.publish(msg)?;
+        self.notify()
+    }
+
+    /// Publish `msg` without waking anyone: pollers see it at once; call
+    /// [`Self::notify`] later (off the critical path) for event waiters.
+    pub fn publish(&self, msg: T) -> Result<(), IpcError> {
         self.publisher.send_copy(msg).map_err(|e| ice("send", self.topic.name(), e))?;
+        Ok(())
+    }
+
+    /// Wake the listeners of the topic.
+    pub fn notify(&self) -> Result<(), IpcError> {
         self.notifier.notify().map_err(|e| ice("notify", self.topic.name(), e))?;
         Ok(())
     }

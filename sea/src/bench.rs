@@ -43,7 +43,7 @@ pub struct DashboardBench {
 /// folded into the demo state, then a full draw into an off-screen terminal.
 pub fn dashboard(cols: u16, rows: u16, frames: usize) -> anyhow::Result<DashboardBench> {
     use ratatui::backend::TestBackend;
-    use sea_core::msg::{CommandMsg, EstimateMsg, StateMsg};
+    use sea_core::msg::{CommandMsg, PredictionMsg, StateMsg};
     let mut app = tui::demo::app();
     let mut terminal = ratatui::Terminal::new(TestBackend::new(cols, rows))?;
     let per_frame = 2000 / tui::run::FPS;
@@ -54,7 +54,7 @@ pub fn dashboard(cols: u16, rows: u16, frames: usize) -> anyhow::Result<Dashboar
         for _ in 0..per_frame {
             let f = 0.007 + 0.003 * (seq as f64 * 0.0005 * std::f64::consts::TAU).sin();
             app.on_state(&StateMsg { seq, x: [0.01 + f / 0.14, 0.0, 0.01, 0.0], ..Default::default() });
-            app.on_estimate(&EstimateMsg { seq, valid: 1, bandwidth_rad_s: 500.0, ..Default::default() });
+            app.on_prediction(&PredictionMsg { seq, bandwidth_rad_s: 500.0, ..Default::default() });
             app.on_command(&CommandMsg { seq, u_nm: f, f_des: [f, 0.0, 0.0], ..Default::default() });
             seq += 1;
         }

@@ -68,7 +68,7 @@ pub struct RoleFaults {
 }
 
 /// Messages of the processes that were not killed missing from the record:
-/// every drive-io run's states, and within each run the survivors' estimates,
+/// every drive-io run's states, and within each run the survivors' predictions,
 /// commands and heartbeats (each of them answers every state).
 fn lost_in_session(all: &[crate::faults::Run], killed: Role) -> u64 {
     let mut lost = 0;
@@ -77,7 +77,7 @@ fn lost_in_session(all: &[crate::faults::Run], killed: Role) -> u64 {
         let missing = |present: &dyn Fn(u64) -> bool| (lo + 1..hi).filter(|k| !present(*k)).count() as u64;
         lost += missing(&|k| run.states.contains_key(&k));
         if killed != Role::Observer && killed != Role::DriveIo {
-            lost += missing(&|k| run.estimates.contains_key(&k));
+            lost += missing(&|k| run.predictions.contains_key(&k));
         }
         if killed != Role::Controller && killed != Role::DriveIo {
             lost += missing(&|k| run.commands.contains_key(&k));

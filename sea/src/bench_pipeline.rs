@@ -1,16 +1,22 @@
-//! `sea bench pipeline`: the real stack in realtime mode, measured from its
-//! own record: per-hop and end-to-end latency, deadline misses, period
-//! jitter and CPU use per process.
+//! `sea bench pipeline`: first the platform's floor (bare SCHED_FIFO
+//! absolute-deadline timers at the stack's rate, priorities and CPUs, for
+//! the same duration, nothing else running), then the real stack in
+//! realtime mode, measured from its own record: end-to-end latency of the
+//! critical path (state → command), how far ahead the observer's
+//! predictions are, drive-io's own wake-up lateness, deadline misses,
+//! commands without a complete estimate, periods in the safe state and CPU
+//! per process; the stack's figures beside the floor's and as ratios to it.
 
 use std::collections::BTreeMap;
 
-use sea_core::msg::{CommandMsg, EstimateMsg, StateMsg};
+use sea_core::msg::{COMMAND_FLAG_NO_ESTIMATE, STATE_FLAG_HORIZON, STATE_FLAG_SAFE};
 use sea_core::Config;
 use sea_ipc::histogram::Histogram;
 use sea_ipc::process::ClockMode;
 use sea_ipc::stop::StopFlag;
 use serde::Serialize;
 
+use crate::bench_floor::{measure, Floor, TimerThread};
 use crate::export::{last_statuses, role_name};
 use crate::record::read;
 use crate::up::{up, UpOptions};
@@ -22,7 +28,7 @@ pub struct Pipeline {
     pub rate_hz: f64,
     /// Complete cycles in the record.
     pub cycles: u64,
-    /// drive-io deadline misses.
+    /// drive-io deadline misses (no command by the deadline, or a period slept through).
     pub misses: u64,
     /// Misses per cycle.
     pub miss_rate: f64,
@@ -34,25 +40,56 @@ pub struct Pipeline {
     pub e2e_p999_us: f64,
     /// Maximum.
     pub e2e_max_us: f64,
-    /// State → estimate, [p50, p99, p99.9, max].
+    /// State k → the observer's prediction of k+1 published, [p50, p99, p99.9, max]
+    /// (off the path: it has until state k+1).
     pub observer_hop_us: [f64; 4],
-    /// Estimate → command, [p50, p99, p99.9, max].
-    pub controller_hop_us: [f64; 4],
-    /// |period - nominal| of drive-io's sample instants, [p50, p99, p99.9, max].
-    pub jitter_us: [f64; 4],
+    /// drive-io's wake-up lateness against its schedule, [p50, p99, p99.9, max].
+    pub drive_late_us: [f64; 4],
+    /// Commands computed without a complete estimate, per cycle.
+    pub estimate_late_fraction: f64,
+    /// Periods drive-io spent in the safe state.
+    pub safe_periods: u64,
+    /// Periods drive-io ran on the controller's horizon.
+    pub horizon_periods: u64,
     /// CPU per process, percent of one core.
     pub cpu_percent: BTreeMap<String, f64>,
     /// Sum over the processes, percent of one core.
     pub cpu_percent_total: f64,
     /// RMS force error of the run, N m.
     pub rms_error_nm: f64,
+    /// The floor measured just before, on the same CPUs and priorities.
+    pub floor: Floor,
+    /// Floor lateness p99, µs.
+    pub floor_p99_us: f64,
+    /// Floor lateness p99.9, µs.
+    pub floor_p999_us: f64,
+    /// Floor: fraction of cycles in which a timer woke later than the command deadline.
+    pub floor_late_fraction: f64,
+    /// `e2e_p99_us / floor_p99_us`.
+    pub e2e_p99_to_floor: f64,
+    /// `e2e_p999_us / floor_p999_us`.
+    pub e2e_p999_to_floor: f64,
+    /// `miss_rate / floor_late_fraction`.
+    pub misses_to_floor: f64,
 }
 
 fn us(h: &Histogram) -> [f64; 4] {
     h.summary().map(|v| v as f64 / 1e3)
 }
 
-/// Run the stack at `rate_hz` for `duration_s` and measure it.
+/// The timers of the floor: one per CPU of drive-io and the controller, at their priorities.
+fn floor_threads(config: &Config, realtime: bool) -> Vec<TimerThread> {
+    let (p, c) = (&config.stack.priority, &config.stack.cpu);
+    let cpu = |v: i32| usize::try_from(v).ok();
+    let prio = |v: i32| realtime.then_some(v);
+    let mut threads = vec![TimerThread { cpu: cpu(c.drive_io), priority: prio(p.drive_io) }];
+    if c.controller != c.drive_io || c.controller < 0 {
+        threads.push(TimerThread { cpu: cpu(c.controller), priority: prio(p.controller) });
+    }
+    threads
+}
+
+/// Run the floor, then the stack at `rate_hz` for `duration_s`, and measure both.
 pub fn pipeline(
     base: &Config,
     sets: &[String],
@@ -63,6 +100,7 @@ pub fn pipeline(
     let mut sets = sets.to_vec();
     sets.push(format!("timing.sample_period_s={:e}", 1.0 / rate_hz));
     let config = base.with_sets(&sets)?;
+    let floor = measure(rate_hz, duration_s, config.drive.deadline_fraction, &floor_threads(&config, realtime_setup));
     let dir = tempfile_dir()?;
     let record = dir.join("pipeline.rec");
     // The processes get exactly this config.
@@ -87,24 +125,21 @@ pub fn pipeline(
     }
     let rec = read(&record)?;
     let _ = std::fs::remove_dir_all(&dir);
-    let crate::export::Cycles { states, estimates, commands, .. } = crate::export::cycles(&rec);
-    let (mut e2e, mut obs, mut ctl, mut jitter) =
-        (Histogram::default(), Histogram::default(), Histogram::default(), Histogram::default());
+    let crate::export::Cycles { states, predictions, commands, .. } = crate::export::cycles(&rec);
+    let (mut e2e, mut obs, mut late) = (Histogram::default(), Histogram::default(), Histogram::default());
     let period_ns = 1e9 / rate_hz;
-    let mut cycles = 0;
-    for (k, s) in states.iter().skip(1) {
-        let (Some(e), Some(c)): (Option<&EstimateMsg>, Option<&CommandMsg>) = (estimates.get(k), commands.get(k))
-        else {
-            continue;
-        };
-        cycles += 1;
-        e2e.record(c.t_ns.saturating_sub(s.t_ns));
-        obs.record(e.t_ns.saturating_sub(s.t_ns));
-        ctl.record(c.t_ns.saturating_sub(e.t_ns));
-        if let Some(prev) = states.get(&(k - 1)) {
-            let p: &StateMsg = prev;
-            jitter.record(((s.t_ns - p.t_ns) as f64 - period_ns).abs() as u64);
+    let (mut cycles, mut no_estimate, mut safe, mut horizon) = (0u64, 0u64, 0u64, 0u64);
+    for (k, s) in &states {
+        late.record(s.t_ns.saturating_sub(s.due_ns));
+        safe += u64::from(s.flags & STATE_FLAG_SAFE != 0);
+        horizon += u64::from(s.flags & STATE_FLAG_HORIZON != 0);
+        if let Some(p) = predictions.get(&(k + 1)) {
+            obs.record(p.t_ns.saturating_sub(s.t_ns));
         }
+        let Some(c) = commands.get(k) else { continue };
+        cycles += 1;
+        no_estimate += u64::from(c.flags & COMMAND_FLAG_NO_ESTIMATE != 0);
+        e2e.record(c.t_ns.saturating_sub(s.t_ns));
     }
     let statuses = last_statuses(&rec);
     let wall_ns = states.len() as f64 * period_ns;
@@ -122,21 +157,32 @@ pub fn pipeline(
         (exported.samples.iter().map(|s| (s.f_des_nm - s.f_spring_nm).powi(2)).sum::<f64>() / n).sqrt()
     };
     let [p50, p99, p999, max] = us(&e2e);
+    let miss_rate = misses as f64 / (cycles.max(1)) as f64;
+    let ratio = |a: f64, b: f64| if b > 0.0 { a / b } else { f64::INFINITY };
     Ok(Pipeline {
         rate_hz,
         cycles,
         misses,
-        miss_rate: misses as f64 / (cycles.max(1)) as f64,
+        miss_rate,
         e2e_p50_us: p50,
         e2e_p99_us: p99,
         e2e_p999_us: p999,
         e2e_max_us: max,
         observer_hop_us: us(&obs),
-        controller_hop_us: us(&ctl),
-        jitter_us: us(&jitter),
+        drive_late_us: us(&late),
+        estimate_late_fraction: no_estimate as f64 / cycles.max(1) as f64,
+        safe_periods: safe,
+        horizon_periods: horizon,
         cpu_percent_total: cpu_percent.values().sum(),
         cpu_percent,
         rms_error_nm: rms,
+        floor_p99_us: floor.late_us[1],
+        floor_p999_us: floor.late_us[2],
+        floor_late_fraction: floor.late_fraction,
+        e2e_p99_to_floor: ratio(p99, floor.late_us[1]),
+        e2e_p999_to_floor: ratio(p999, floor.late_us[2]),
+        misses_to_floor: ratio(miss_rate, floor.late_fraction),
+        floor,
     })
 }
 

@@ -629,7 +629,7 @@ fn export(args: &ExportArgs) -> anyhow::Result<()> {
             let [s, e, c] = ex.missing_by_kind;
             let first: Vec<String> = ex.missing.iter().take(8).map(|k| k.to_string()).collect();
             format!(
-                ", {} cycles incomplete (missing {s} states, {e} estimates, {c} commands; cycles {}{})",
+                ", {} cycles incomplete (missing {s} states, {e} predictions, {c} commands; cycles {}{})",
                 ex.missing.len(),
                 first.join(" "),
                 if ex.missing.len() > 8 { " ..." } else { "" }
@@ -679,16 +679,22 @@ fn bench(args: &BenchArgs) -> anyhow::Result<()> {
             if args.json {
                 println!("{}", serde_json::to_string(&p)?);
             } else {
+                let f = &p.floor;
+                println!("machine: {cpu}; {} Hz, {} cycles", p.rate_hz, p.cycles);
                 println!(
-                    "machine: {cpu}; {} Hz, {} cycles, {} misses ({:.1e})",
-                    p.rate_hz, p.cycles, p.misses, p.miss_rate
+                    "floor ({} bare FIFO timer(s), {} wake-ups each) lateness us: p50 {:.1} p99 {:.1} p99.9 {:.1} max {:.1}; late (> {:.0} us) {:.2e} of cycles; stalls {:?}",
+                    f.threads, f.cycles, f.late_us[0], f.late_us[1], f.late_us[2], f.late_us[3], f.deadline_us, f.late_fraction, f.stalls
                 );
                 println!(
-                    "end to end (state -> command) us: p50 {:.1} p99 {:.1} p99.9 {:.1} max {:.1}",
-                    p.e2e_p50_us, p.e2e_p99_us, p.e2e_p999_us, p.e2e_max_us
+                    "end to end (state -> command) us: p50 {:.1} p99 {:.1} p99.9 {:.1} max {:.1} (p99 {:.2}x, p99.9 {:.2}x the floor)",
+                    p.e2e_p50_us, p.e2e_p99_us, p.e2e_p999_us, p.e2e_max_us, p.e2e_p99_to_floor, p.e2e_p999_to_floor
                 );
-                println!("observer hop us: {:?}; controller hop us: {:?}", p.observer_hop_us, p.controller_hop_us);
-                println!("period jitter us (p50, p99, p99.9, max): {:?}", p.jitter_us);
+                println!(
+                    "misses {} ({:.2e}, {:.2}x the floor's late fraction); commands without a complete estimate {:.2e}; periods on the horizon {}, in the safe state {}",
+                    p.misses, p.miss_rate, p.misses_to_floor, p.estimate_late_fraction, p.horizon_periods, p.safe_periods
+                );
+                println!("drive-io wake-up lateness us (p50, p99, p99.9, max): {:?}", p.drive_late_us);
+                println!("observer: state k -> prediction k+1 us (p50, p99, p99.9, max): {:?}", p.observer_hop_us);
                 println!("CPU % of one core: {:?}, total {:.1}", p.cpu_percent, p.cpu_percent_total);
                 println!("RMS force error {:.4} mN m", p.rms_error_nm * 1e3);
             }

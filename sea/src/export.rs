@@ -3,7 +3,7 @@
 
 use std::collections::BTreeMap;
 
-use sea_core::msg::{CommandMsg, EstimateMsg, SafetyMsg, StateMsg};
+use sea_core::msg::{CommandMsg, PredictionMsg, SafetyMsg, StateMsg};
 use sea_core::Config;
 
 use crate::harness::{sample_of, Sample};
@@ -14,9 +14,9 @@ use crate::record::{Frame, Record};
 pub struct Exported {
     /// One sample per complete cycle, in cycle order.
     pub samples: Vec<Sample>,
-    /// Cycles (below the last one recorded) missing a state, estimate or command.
+    /// Cycles (below the last one recorded) missing a state or a command.
     pub missing: Vec<u64>,
-    /// How many cycles lack each kind: [state, estimate, command].
+    /// How many cycles lack each kind: [state, prediction, command].
     pub missing_by_kind: [u64; 3],
     /// The config from the header.
     pub config: Config,
@@ -29,15 +29,15 @@ pub struct Exported {
 pub struct Cycles {
     /// States by cycle.
     pub states: BTreeMap<u64, StateMsg>,
-    /// Estimates by cycle.
-    pub estimates: BTreeMap<u64, EstimateMsg>,
+    /// Predictions by the cycle they predict.
+    pub predictions: BTreeMap<u64, PredictionMsg>,
     /// Commands by cycle.
     pub commands: BTreeMap<u64, CommandMsg>,
     /// Safety heartbeats by cycle.
     pub safeties: BTreeMap<u64, SafetyMsg>,
 }
 
-/// Index a record's state, estimate, command and heartbeat frames by cycle.
+/// Index a record's state, prediction, command and heartbeat frames by cycle.
 pub fn cycles(record: &Record) -> Cycles {
     let mut c = Cycles::default();
     for f in &record.frames {
@@ -45,8 +45,8 @@ pub fn cycles(record: &Record) -> Cycles {
             Frame::State(s) => {
                 c.states.insert(s.seq, *s);
             }
-            Frame::Estimate(e) => {
-                c.estimates.insert(e.seq, *e);
+            Frame::Prediction(p) => {
+                c.predictions.insert(p.seq, *p);
             }
             Frame::Command(m) => {
                 c.commands.insert(m.seq, *m);
@@ -64,7 +64,7 @@ pub fn cycles(record: &Record) -> Cycles {
 /// `u_applied_nm` reported with state k+1.
 pub fn export(record: &Record) -> anyhow::Result<Exported> {
     let config = Config::load(Some(&record.header.config_toml), &[])?;
-    let Cycles { states, estimates, commands, safeties } = cycles(record);
+    let Cycles { states, predictions, commands, safeties } = cycles(record);
     let last = states.keys().next_back().copied().unwrap_or(0);
     let period = config.timing.sample_period_s;
     let mut samples = Vec::new();
@@ -72,12 +72,12 @@ pub fn export(record: &Record) -> anyhow::Result<Exported> {
     let mut missing_by_kind = [0u64; 3];
     for k in 0..last {
         missing_by_kind[0] += u64::from(!states.contains_key(&k));
-        missing_by_kind[1] += u64::from(!estimates.contains_key(&k));
+        missing_by_kind[1] += u64::from(!predictions.contains_key(&k));
         missing_by_kind[2] += u64::from(!commands.contains_key(&k));
-        match (states.get(&k), estimates.get(&k), commands.get(&k), states.get(&(k + 1))) {
-            (Some(s), Some(e), Some(c), Some(next)) => {
+        match (states.get(&k), commands.get(&k), states.get(&(k + 1))) {
+            (Some(s), Some(c), Some(next)) => {
                 let tripped = safeties.get(&k).is_some_and(|h| h.enable == 0);
-                samples.push(sample_of(s, e, c, next.u_applied_nm, &config.nominal, tripped, period));
+                samples.push(sample_of(s, c, (next.u_applied_nm, next.flags), &config.nominal, tripped, period));
             }
             _ => missing.push(k),
         }

@@ -12,10 +12,11 @@ use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context};
 use sea_core::msg::{
-    CommandMsg, EstimateMsg, OperatorAction, Role, SafetyMsg, StateMsg, SAFETY_FLAG_DEGRADED, STATE_FLAG_DISABLED,
+    CommandMsg, OperatorAction, PredictionMsg, Role, SafetyMsg, StateMsg, SAFETY_FLAG_DEGRADED, STATE_FLAG_DISABLED,
     STATE_FLAG_FALLBACK, STATE_FLAG_SAFE,
 };
 use sea_core::Config;
+use sea_ipc::clock::now_ns;
 use sea_ipc::process::ClockMode;
 use sea_ipc::stop::StopFlag;
 use serde::Serialize;
@@ -41,17 +42,32 @@ pub struct SessionOptions {
     pub realtime_setup: bool,
 }
 
-/// A kill that was made.
+/// How a process is faulted.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum FaultKind {
+    /// SIGKILL: it dies (`sea up` restarts it if the policy says so).
+    Kill,
+    /// SIGSTOP, then SIGCONT after this long: it hangs, then goes on.
+    Stop(Duration),
+}
+
+/// A fault that was made.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Kill {
-    /// The killed process.
+    /// The faulted process.
     pub role: Role,
     /// Its pid.
     pub pid: u32,
-    /// The newest state seq seen just before the kill.
+    /// What was done to it.
+    pub kind: FaultKind,
+    /// The newest state seq seen just before the fault.
     pub seq_at_kill: u64,
-    /// drive-io runs (restarts) before this kill: which run of the record it is in.
+    /// drive-io runs (restarts) before this fault: which run of the record it is in.
     pub run: usize,
+    /// Monotonic instant of the signal, ns.
+    pub t_ns: u64,
+    /// Monotonic instant of SIGCONT (a stop), ns.
+    pub resumed_ns: Option<u64>,
 }
 
 /// A running stack under fault injection.
@@ -105,9 +121,23 @@ impl Session {
     /// Wait until the loop runs with torque enabled (a heartbeat enables and states flow).
     pub fn wait_enabled(&mut self, timeout: Duration) -> anyhow::Result<()> {
         let op = &self.op;
-        until(timeout, "an enabled, running stack", || {
-            let enabled = op.safety(Duration::ZERO)?.is_some_and(|h| h.enable == 1);
-            Ok((enabled && op.state(Duration::ZERO)?.is_some_and(|s| s.seq > 100)).then_some(()))
+        let mut seen: (Option<SafetyMsg>, Option<StateMsg>) = (None, None);
+        let running = poll(timeout, || {
+            if let Some(h) = op.safety(Duration::ZERO)? {
+                seen.0 = Some(h);
+            }
+            if let Some(s) = op.state(Duration::ZERO)? {
+                seen.1 = Some(s);
+            }
+            let enabled = seen.0.is_some_and(|h| h.enable == 1);
+            Ok((enabled && seen.1.is_some_and(|s| s.seq > 100)).then_some(()))
+        })?;
+        running.with_context(|| {
+            let beat = seen.0.map_or("none".to_string(), |h| {
+                format!("seq {} enable {} trip {} \"{}\"", h.seq, h.enable, h.trip_code, h.text.as_string())
+            });
+            let state = seen.1.map_or("none".to_string(), |s| format!("seq {} flags {:#x}", s.seq, s.flags));
+            format!("timed out after {timeout:?} waiting for an enabled, running stack (newest heartbeat: {beat}; newest state: {state})")
         })
     }
 
@@ -118,24 +148,47 @@ impl Session {
 
     /// SIGKILL `role` now.
     pub fn kill(&mut self, role: Role) -> anyhow::Result<Kill> {
+        self.fault(role, FaultKind::Kill)
+    }
+
+    /// SIGSTOP `role` now, SIGCONT after `hang`.
+    pub fn stop(&mut self, role: Role, hang: Duration) -> anyhow::Result<Kill> {
+        self.fault(role, FaultKind::Stop(hang))
+    }
+
+    fn fault(&mut self, role: Role, kind: FaultKind) -> anyhow::Result<Kill> {
         let op = &mut self.op;
         let pid = until(Duration::from_secs(5), "the process's status", || Ok(op.status_of(role)?.map(|s| s.pid)))?;
         let seq_at_kill = self.op.state(Duration::from_secs(1))?.context("no state")?.seq;
-        kill9(pid);
-        let k = Kill { role, pid, seq_at_kill, run: self.drive_runs };
-        if role == Role::DriveIo {
+        let t_ns = now_ns();
+        let resumed_ns = match kind {
+            FaultKind::Kill => {
+                signal(pid, libc::SIGKILL);
+                None
+            }
+            FaultKind::Stop(hang) => {
+                signal(pid, libc::SIGSTOP);
+                std::thread::sleep(hang);
+                signal(pid, libc::SIGCONT);
+                Some(now_ns())
+            }
+        };
+        let k = Kill { role, pid, kind, seq_at_kill, run: self.drive_runs, t_ns, resumed_ns };
+        if role == Role::DriveIo && kind == FaultKind::Kill {
             self.drive_runs += 1;
         }
         Ok(k)
     }
 
-    /// Wait for the restarted instance of the killed process, then reset the
+    /// Wait for the restarted instance of a killed process, then reset the
     /// supervisor (repeating until accepted) if it has tripped.
     pub fn recover(&mut self, kill: &Kill, timeout: Duration) -> anyhow::Result<()> {
         let op = &mut self.op;
-        until(timeout, "the restarted process", || {
-            Ok(op.status_of(kill.role)?.filter(|s| s.pid != kill.pid && s.pid != 0).map(|_| ()))
-        })?;
+        if kill.kind == FaultKind::Kill {
+            until(timeout, "the restarted process", || {
+                Ok(op.status_of(kill.role)?.filter(|s| s.pid != kill.pid && s.pid != 0).map(|_| ()))
+            })?;
+        }
         let end = Instant::now() + timeout;
         loop {
             if self.op.safety(Duration::from_millis(100))?.is_some_and(|h| h.enable == 1) {
@@ -194,10 +247,10 @@ impl Drop for Session {
 }
 
 #[allow(unsafe_code)]
-fn kill9(pid: u32) {
+fn signal(pid: u32, sig: libc::c_int) {
     // SAFETY: kill() sends a signal; pid is a child of our `sea up` thread.
     unsafe {
-        libc::kill(pid as libc::pid_t, libc::SIGKILL);
+        libc::kill(pid as libc::pid_t, sig);
     }
 }
 
@@ -206,8 +259,8 @@ fn kill9(pid: u32) {
 pub struct Run {
     /// States.
     pub states: BTreeMap<u64, StateMsg>,
-    /// Estimates.
-    pub estimates: BTreeMap<u64, EstimateMsg>,
+    /// Predictions, by the cycle they predict.
+    pub predictions: BTreeMap<u64, PredictionMsg>,
     /// Commands.
     pub commands: BTreeMap<u64, CommandMsg>,
     /// Heartbeats, in arrival order.
@@ -230,8 +283,8 @@ pub fn runs(record: &Record) -> Vec<Run> {
             Frame::State(s) => {
                 r.states.insert(s.seq, *s);
             }
-            Frame::Estimate(e) => {
-                r.estimates.insert(e.seq, *e);
+            Frame::Prediction(e) => {
+                r.predictions.insert(e.seq, *e);
             }
             Frame::Command(c) => {
                 r.commands.insert(c.seq, *c);
@@ -242,15 +295,14 @@ pub fn runs(record: &Record) -> Vec<Run> {
     }
     // The recorder drains the state topic before the heartbeats, so the
     // supervisor's heartbeats of a silent (dead) drive-io can land after the
-    // first states of the next run: they belong to the previous one (their
-    // seq counts on from its last state, beyond the new run's states).
+    // first states of the next run: they belong to the previous one (they
+    // count the silence, or their seq is that run's, beyond the new one's).
     for i in 1..runs.len() {
         let (before, after) = runs.split_at_mut(i);
         let prev = &mut before[i - 1];
-        let prev_last = prev.states.keys().next_back().copied().unwrap_or(0);
         let cur = &mut after[0];
         let first_state = cur.states.keys().next().copied().unwrap_or(0);
-        let early = cur.safeties.iter().take_while(|h| h.seq > prev_last && h.seq > first_state + 1).count();
+        let early = cur.safeties.iter().take_while(|h| h.silent_cycles > 0 || h.seq > first_state + 1).count();
         prev.safeties.extend(cur.safeties.drain(..early));
     }
     runs
@@ -289,19 +341,12 @@ pub struct KillReport {
     /// Cycles of the survivors' messages missing from the record outside the
     /// outage (within 0.5 s of it).
     pub lost_messages: u64,
+    /// Which ones (kind and cycle; the first ten).
+    pub lost: Vec<String>,
 }
 
 fn normal(s: &StateMsg) -> bool {
     s.flags & (STATE_FLAG_SAFE | STATE_FLAG_FALLBACK | STATE_FLAG_DISABLED) == 0
-}
-
-/// The last seq of a contiguous run of keys starting at or after `from`.
-fn last_contiguous<V>(m: &BTreeMap<u64, V>, from: u64) -> Option<u64> {
-    let mut s = m.range(from..).next().map(|(k, _)| *k)?;
-    while m.contains_key(&(s + 1)) {
-        s += 1;
-    }
-    Some(s)
 }
 
 /// |F_spring - F_des| of cycle k (true spring torque, the command's reference).
@@ -327,45 +372,80 @@ fn oscillation(run: &Run, p: u64, window: u64) -> f64 {
 }
 
 /// Count the seqs in `lo..hi` missing from `m`, outside the window `[a, b]`.
-fn missing_outside<V>(m: &BTreeMap<u64, V>, lo: u64, hi: u64, a: u64, b: u64) -> u64 {
-    (lo..hi).filter(|k| (*k < a || *k > b) && !m.contains_key(k)).count() as u64
+fn missing_outside<V>(m: &BTreeMap<u64, V>, lo: u64, hi: u64, a: u64, b: u64) -> Vec<u64> {
+    (lo..hi).filter(|k| (*k < a || *k > b) && !m.contains_key(k)).collect()
 }
 
-/// Analyse one kill.
+/// The last seq of a map whose message was published by `t_ns` (and is at or after `from`).
+fn last_before<V>(m: &BTreeMap<u64, V>, from: u64, t_ns: u64, stamp: impl Fn(&V) -> u64) -> Option<u64> {
+    m.range(from..).filter(|(_, v)| stamp(v) <= t_ns).map(|(k, _)| *k).next_back()
+}
+
+/// Analyse one fault: cycles are counted from the faulted process's last
+/// message before the fault; messages it publishes late, after a stop
+/// (answers to states that queued meanwhile), are not "back": torque is
+/// back at the first normal period after it answers on time again.
 pub fn analyse(runs: &[Run], kill: &Kill, config: &Config) -> anyhow::Result<KillReport> {
     let period_ms = config.timing.sample_period_s * 1e3;
-    let run = runs.get(kill.run).context("the kill's run is not in the record")?;
-    let from = kill.seq_at_kill.saturating_sub(2);
+    let period_ns = (config.timing.sample_period_s * 1e9).round() as u64;
+    let run = runs.get(kill.run).context("the fault's run is not in the record")?;
+    // The run's messages before the fault instant (`until` below) are the candidates.
+    let from = 0;
+    let heartbeats: BTreeMap<u64, SafetyMsg> =
+        run.safeties.iter().filter(|h| h.silent_cycles == 0).map(|h| (h.seq, *h)).collect();
+    // The signal takes effect within microseconds of `kill.t_ns`: what the
+    // process published within a period after it was still before it.
+    let until = kill.t_ns + period_ns;
     let last_seq = match kill.role {
-        Role::DriveIo => run.states.keys().next_back().copied(),
-        Role::Observer => last_contiguous(&run.estimates, from),
-        Role::Controller => last_contiguous(&run.commands, from),
-        Role::Supervisor => {
-            let seqs: BTreeMap<u64, ()> = run.safeties.iter().map(|h| (h.seq, ())).collect();
-            last_contiguous(&seqs, from)
-        }
+        Role::DriveIo => last_before(&run.states, from, until, |s| s.t_ns),
+        Role::Observer => last_before(&run.predictions, from, until, |p| p.t_ns),
+        Role::Controller => last_before(&run.commands, from, until, |c| c.t_ns),
+        Role::Supervisor => last_before(&heartbeats, from, until, |h| h.t_ns),
         Role::Tui => None,
     }
-    .context("the killed process's last message is not in the record")?;
+    .context("the faulted process's last message is not in the record")?;
+    // Messages published in their own cycle (before the next state is due).
+    let on_time = |seq: u64, t_ns: u64| run.states.get(&seq).is_some_and(|s| t_ns < s.t_ns + period_ns);
     let bit = kill.role.bit();
     let detect_cycles = match kill.role {
         // Nobody watches the watchdog; drive-io's own reaction is the safe state.
         Role::Supervisor => None,
+        // drive-io is judged by the wall clock: the heartbeats count its silence.
+        Role::DriveIo => run
+            .safeties
+            .iter()
+            .find(|h| h.t_ns >= kill.t_ns && h.silent_cycles > 0 && h.stale_roles & bit != 0)
+            .map(|h| u64::from(h.silent_cycles)),
         _ => run
             .safeties
             .iter()
             .find(|h| h.seq > last_seq && (h.stale_roles & bit != 0 || h.enable == 0))
             .map(|h| h.seq - last_seq),
     };
-    // The run torque comes back in (drive-io restarts: the next run).
-    let (back_run, restart_seq) = match kill.role {
-        Role::DriveIo => {
+    let resumed_ns = kill.resumed_ns.unwrap_or(kill.t_ns);
+    // The run torque comes back in (a killed drive-io: the next run), and the
+    // first cycle the faulted process answered on time again.
+    let (back_run, restart_seq) = match (kill.role, kill.kind) {
+        (Role::DriveIo, FaultKind::Kill) => {
             let r = runs.get(kill.run + 1);
             (r, r.and_then(|r| r.states.keys().next().copied()))
         }
-        Role::Observer => (Some(run), run.estimates.range(last_seq + 2..).next().map(|(k, _)| *k)),
-        Role::Controller => (Some(run), run.commands.range(last_seq + 2..).next().map(|(k, _)| *k)),
-        _ => (Some(run), run.safeties.iter().map(|h| h.seq).find(|s| *s > last_seq + 1)),
+        (Role::DriveIo, FaultKind::Stop(_)) => {
+            (Some(run), run.states.range(last_seq + 1..).find(|(_, s)| s.t_ns >= resumed_ns).map(|(k, _)| *k))
+        }
+        (Role::Observer, _) => {
+            let back =
+                run.predictions.range(last_seq + 2..).find(|(k, p)| p.t_ns >= resumed_ns && on_time(**k - 1, p.t_ns));
+            (Some(run), back.map(|(k, _)| *k))
+        }
+        (Role::Controller, _) => {
+            let back = run.commands.range(last_seq + 2..).find(|(k, c)| c.t_ns >= resumed_ns && on_time(**k, c.t_ns));
+            (Some(run), back.map(|(k, _)| *k))
+        }
+        _ => {
+            let back = heartbeats.range(last_seq + 2..).find(|(k, h)| h.t_ns >= resumed_ns && on_time(**k, h.t_ns));
+            (Some(run), back.map(|(k, _)| *k))
+        }
     };
     // Period p ran normally if state p+1 says so.
     let first_abnormal = run.states.range(last_seq + 1..).find(|(_, s)| !normal(s)).map(|(k, _)| k - 1);
@@ -384,7 +464,7 @@ pub fn analyse(runs: &[Run], kill: &Kill, config: &Config) -> anyhow::Result<Kil
         _ => run.states.keys().next_back().copied().unwrap_or(last_seq),
     };
     // State k+1 reports the torque of period k: periods last+1 .. p-1 lie
-    // between the kill and the recovery.
+    // between the fault and the recovery.
     let max_torque = run
         .states
         .range(last_seq + 2..(end_same_run + 1).max(last_seq + 2))
@@ -414,26 +494,31 @@ pub fn analyse(runs: &[Run], kill: &Kill, config: &Config) -> anyhow::Result<Kil
         }
         _ => (None, None, None),
     };
-    // With `continue` the observer loss never stops the torque: the kick is the
-    // error growth from the loss on.
+    // When the torque never stopped (observer loss with `continue`, a stall
+    // within its budget) the kick is the error growth from the fault on.
     let back = match (kill.role, safe_cycles) {
-        (Role::Observer, None) => Some((run, last_seq)),
+        (_, None) => Some((run, last_seq)),
         _ => back,
     };
     let error_growth_nm = back.and_then(|(r, p)| error_growth(r, p, window));
     let kick_nm = back.zip(error_growth_nm).map(|((r, p), g)| (g - oscillation(r, p, before)).max(0.0));
-    // Around this kill only (0.5 s either side), so other kills' outages do not count.
+    // Around this fault only (0.5 s either side), so other faults' outages do not count.
     let margin = (0.5 / (period_ms / 1e3)) as u64;
     let outage_end = recovered.filter(|(r, _)| std::ptr::eq(*r, run)).map_or(last_state, |(_, p)| p + 1);
     let first_state = run.states.keys().next().copied().unwrap_or(0);
     let (lo, hi) = (last_seq.saturating_sub(margin).max(first_state), (outage_end + margin).min(last_state));
-    let mut lost = missing_outside(&run.states, lo, hi, u64::MAX, u64::MAX);
+    let mut lost: Vec<String> =
+        missing_outside(&run.states, lo, hi, u64::MAX, u64::MAX).iter().map(|k| format!("state {k}")).collect();
     if kill.role != Role::Observer {
-        lost += missing_outside(&run.estimates, lo + 1, hi, last_seq, outage_end);
+        let missing = missing_outside(&run.predictions, lo + 1, hi, last_seq, outage_end);
+        lost.extend(missing.iter().map(|k| format!("prediction {k}")));
     }
     if kill.role != Role::Controller {
-        lost += missing_outside(&run.commands, lo + 1, hi, last_seq, outage_end);
+        let missing = missing_outside(&run.commands, lo + 1, hi, last_seq, outage_end);
+        lost.extend(missing.iter().map(|k| format!("command {k}")));
     }
+    let lost_messages = lost.len() as u64;
+    lost.truncate(10);
     Ok(KillReport {
         role: kill.role.name(),
         last_seq,
@@ -446,7 +531,8 @@ pub fn analyse(runs: &[Run], kill: &Kill, config: &Config) -> anyhow::Result<Kil
         outage_ms,
         error_growth_nm,
         kick_nm,
-        lost_messages: lost,
+        lost_messages,
+        lost,
     })
 }
 

@@ -2,15 +2,17 @@
 //! the processes run, called in the cycle order of SYSTEM.md with no IPC.
 //!
 //! Cycle k: the plant's sensors give x(k); the supervisor answers it with the
-//! heartbeat of cycle k (having checked the estimate and command of k-1); the
-//! observer updates with x(k) and u(k-1); the controller computes u(k) from
-//! x(k), the estimate and F_des(t_k); the plant integrates u(k) over
-//! [t_k, t_k+1) if the heartbeat enables torque, else the safe state.
+//! heartbeat of cycle k (having checked the prediction and command of k-1);
+//! the controller completes the observer's prediction of cycle k with x(k)
+//! and computes u(k) from it and F_des(t_k), then its horizon; the observer
+//! takes x(k) and u(k) and predicts cycle k+1 (the split-phase DOb, as in
+//! the processes); the plant integrates u(k) over [t_k, t_k+1) if the
+//! heartbeat leases torque, else the safe state.
 
 use controller::stage::ControllerStage;
 use drive_io::stage::DriveStage;
 use observer::stage::ObserverStage;
-use sea_core::msg::{CommandMsg, EstimateMsg, ParamsMsg, SafetyMsg, StateMsg};
+use sea_core::msg::{CommandMsg, HorizonMsg, ParamsMsg, PredictionMsg, SafetyMsg, StateMsg};
 use sea_core::scenario::Scenario;
 use sea_core::Config;
 
@@ -49,6 +51,9 @@ pub struct Sample {
     pub fault: bool,
     /// The supervisor's latch is tripped (safe state: zero torque).
     pub tripped: bool,
+    /// How drive-io ended the period (`STATE_FLAG_*`: horizon, safe state, ...);
+    /// not part of trace.csv.
+    pub period_flags: u32,
 }
 
 /// The closed loop assembled from a validated config: the four process
@@ -61,6 +66,30 @@ pub struct Harness {
     observer: ObserverStage,
     controller: ControllerStage,
     supervisor: supervisor::stage::SupervisorStage,
+    /// The observer's prediction of the coming cycle.
+    prediction: Option<PredictionMsg>,
+    horizon: HorizonMsg,
+    /// The newest heartbeat drive-io received.
+    heartbeat: Option<SafetyMsg>,
+    drops: Drops,
+}
+
+/// Messages the harness loses on their way, by cycle: a stalled or dead
+/// process seen from the others, in-process and deterministic. The stages
+/// themselves run on (a stalled process catches up on its queued inputs,
+/// and answers too late to count).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Drops {
+    /// Commands (and their horizons) drive-io does not get.
+    pub commands: Vec<std::ops::Range<u64>>,
+    /// Predictions the controller does not get.
+    pub predictions: Vec<std::ops::Range<u64>>,
+    /// Heartbeats drive-io does not get.
+    pub heartbeats: Vec<std::ops::Range<u64>>,
+}
+
+fn dropped(ranges: &[std::ops::Range<u64>], k: u64) -> bool {
+    ranges.iter().any(|r| r.contains(&k))
 }
 
 /// A model or design error while assembling the loop.
@@ -68,7 +97,7 @@ pub struct Harness {
 pub enum HarnessError {
     /// The controller could not be designed.
     #[error("controller: {0}")]
-    Controller(#[from] sea_core::ModelError),
+    Controller(#[from] controller::stage::ApplyError),
     /// The observer could not be built.
     #[error("observer: {0}")]
     Observer(#[from] observer::ObserverError),
@@ -80,14 +109,13 @@ pub enum HarnessError {
 /// The trace row of one cycle from the messages the stages exchanged.
 pub fn sample_of(
     state: &StateMsg,
-    estimate: &EstimateMsg,
     command: &CommandMsg,
-    applied_nm: f64,
+    (applied_nm, period_flags): (f64, u32),
     model: &sea_core::NominalModel,
     tripped: bool,
     period_s: f64,
 ) -> Sample {
-    let d = estimate.torques(model).unwrap_or_default();
+    let d = command.torques();
     Sample {
         t_s: state.seq as f64 * period_s,
         f_des_nm: command.f_des[0],
@@ -105,6 +133,7 @@ pub fn sample_of(
         saturated: command.saturated != 0,
         fault: command.fault != 0,
         tripped,
+        period_flags,
     }
 }
 
@@ -118,6 +147,10 @@ impl Harness {
             observer: ObserverStage::new(config)?,
             controller: ControllerStage::new(config)?,
             supervisor: supervisor::stage::SupervisorStage::new(config),
+            prediction: None,
+            horizon: HorizonMsg::default(),
+            heartbeat: None,
+            drops: Drops::default(),
         })
     }
 
@@ -146,26 +179,53 @@ impl Harness {
         Ok(())
     }
 
+    /// The controller's horizon after the last cycle.
+    pub fn horizon(&self) -> &HorizonMsg {
+        &self.horizon
+    }
+
+    /// Lose these messages from now on (see [`Drops`]).
+    pub fn set_drops(&mut self, drops: Drops) {
+        self.drops = drops;
+    }
+
     /// Run one cycle and return its sample.
     pub fn cycle(&mut self) -> Sample {
-        let (state, safety, estimate, command) = self.exchange();
-        let finish = self.drive.decide(Some((command.u_nm, 0.0)), Some(&safety));
+        let (state, safety, command) = self.exchange();
+        let k = state.seq;
+        if !dropped(&self.drops.heartbeats, k) {
+            self.heartbeat = Some(safety);
+        }
+        let delivered = (!dropped(&self.drops.commands, k)).then_some((command.u_nm, 0.0));
+        let finish = self.drive.decide(delivered, self.heartbeat.as_ref());
         let applied = self.drive.finish(finish);
         let tripped = safety.enable == 0;
         let period = self.config.timing.sample_period_s;
-        sample_of(&state, &estimate, &command, applied.u_nm, &self.config.nominal, tripped, period)
+        let period_end = (applied.u_nm, self.drive.period_flags());
+        sample_of(&state, &command, period_end, &self.config.nominal, tripped, period)
     }
 
-    /// The four messages of the current cycle (drive-io sample, heartbeat, estimate, command).
-    fn exchange(&mut self) -> (StateMsg, SafetyMsg, EstimateMsg, CommandMsg) {
+    /// The messages of the current cycle (drive-io sample, heartbeat, command);
+    /// the prediction of the next cycle is kept for it.
+    fn exchange(&mut self) -> (StateMsg, SafetyMsg, CommandMsg) {
         let t_ns = self.drive.seq() * (self.config.timing.sample_period_s * 1e9).round() as u64;
-        let state = self.drive.sample(t_ns);
+        let state = self.drive.sample(t_ns, t_ns);
         let safety = self.supervisor.on_state(&state, t_ns);
-        let estimate = self.observer.on_state(&state, t_ns);
-        self.supervisor.on_estimate(&estimate);
-        let command = self.controller.on_inputs(&state, Some(&estimate), t_ns);
+        if let Some(seed) = self.observer.on_state(&state, t_ns) {
+            self.prediction = Some(seed);
+        }
+        if let Some(p) = &self.prediction {
+            self.supervisor.on_prediction(p);
+        }
+        let prediction = self.prediction.filter(|_| !dropped(&self.drops.predictions, state.seq));
+        let command = self.controller.on_inputs(&state, prediction.as_ref(), t_ns);
         self.supervisor.on_command(&command);
-        (state, safety, estimate, command)
+        self.controller.horizon(state.seq, t_ns, &mut self.horizon);
+        if !dropped(&self.drops.commands, state.seq) {
+            self.drive.offer_horizon(&self.horizon);
+        }
+        self.prediction = self.observer.predict(Some(&command), t_ns);
+        (state, safety, command)
     }
 
     /// The supervisor's latched trip and when it happened (s), if any.

@@ -4,6 +4,7 @@
 
 pub mod bench;
 pub mod bench_faults;
+pub mod bench_floor;
 pub mod bench_ipc;
 pub mod bench_pipeline;
 pub mod cli;

@@ -11,7 +11,7 @@ use std::io::{self, BufReader, BufWriter, Read, Write};
 use std::path::Path;
 
 use sea_core::msg::{
-    AckMsg, CommandMsg, EstimateMsg, OperatorMsg, ParamsMsg, SafetyMsg, SetpointMsg, StateMsg, StatusMsg,
+    AckMsg, CommandMsg, OperatorMsg, ParamsMsg, PredictionMsg, SafetyMsg, SetpointMsg, StateMsg, StatusMsg,
 };
 use serde::{Deserialize, Serialize};
 
@@ -36,8 +36,8 @@ pub struct Header {
 pub enum Frame {
     /// drive-io state.
     State(StateMsg),
-    /// observer estimate.
-    Estimate(EstimateMsg),
+    /// observer prediction.
+    Prediction(PredictionMsg),
     /// controller command.
     Command(CommandMsg),
     /// parameter request.

@@ -75,6 +75,7 @@ pub fn read_csv(input: impl BufRead) -> io::Result<Vec<Sample>> {
             saturated: v[13] != 0.0,
             fault: v[14] != 0.0,
             tripped: v[15] != 0.0,
+            period_flags: 0,
         });
     }
     Ok(out)

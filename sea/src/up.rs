@@ -13,8 +13,9 @@ use std::process::{Child, Command};
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context};
+use sea_core::config::StackConfig;
 use sea_core::msg::{
-    AckMsg, CommandMsg, EstimateMsg, OperatorMsg, ParamsMsg, Role, SafetyMsg, SetpointMsg, StateMsg, StatusMsg,
+    AckMsg, CommandMsg, OperatorMsg, ParamsMsg, PredictionMsg, Role, SafetyMsg, SetpointMsg, StateMsg, StatusMsg,
 };
 use sea_core::Config;
 use sea_ipc::process::ClockMode;
@@ -134,7 +135,7 @@ pub fn binaries_built(explicit: Option<&Path>, always: bool) -> anyhow::Result<P
 struct Recorder {
     writer: RecordWriter,
     state: Receiver<StateMsg>,
-    estimate: Receiver<EstimateMsg>,
+    prediction: Receiver<PredictionMsg>,
     command: Receiver<CommandMsg>,
     params: Receiver<ParamsMsg>,
     status: Receiver<StatusMsg>,
@@ -163,7 +164,7 @@ impl Recorder {
     fn drain(&mut self) -> anyhow::Result<()> {
         let w = &mut self.writer;
         self.frames += drain_into(&self.state, w, Frame::State)?
-            + drain_into(&self.estimate, w, Frame::Estimate)?
+            + drain_into(&self.prediction, w, Frame::Prediction)?
             + drain_into(&self.command, w, Frame::Command)?
             + drain_into(&self.params, w, Frame::Params)?
             + drain_into(&self.status, w, Frame::Status)?
@@ -180,7 +181,7 @@ pub fn log_file(prefix: &str, role: Role) -> PathBuf {
     std::env::temp_dir().join(format!("sea-{prefix}-{}.log", role.name()))
 }
 
-fn spawn(dir: &Path, role: Role, opts: &UpOptions, extra: &[String]) -> anyhow::Result<Child> {
+fn spawn(dir: &Path, role: Role, opts: &UpOptions, stack: &StackConfig, extra: &[String]) -> anyhow::Result<Child> {
     let mut cmd = Command::new(dir.join(role.name()));
     cmd.arg("--prefix").arg(&opts.prefix);
     if opts.dashboard() {
@@ -198,23 +199,37 @@ fn spawn(dir: &Path, role: Role, opts: &UpOptions, extra: &[String]) -> anyhow::
         cmd.arg("--set").arg(s);
     }
     if opts.realtime_setup {
-        // drive-io highest (the clock; it never spins), the two stages that
-        // poll below it and equal, so a poller never starves its producer.
-        // The supervisor is off the state-to-command path (drive-io accepts
-        // a heartbeat a few cycles old), so it runs below the loop.
-        let prio = match role {
-            Role::DriveIo => 80,
-            Role::Observer | Role::Controller => 79,
-            Role::Supervisor => 70,
-            Role::Tui => 50,
+        // `[stack.priority]` and `[stack.cpu]` (see config/default.toml).
+        let (prio, cpu) = match role {
+            Role::DriveIo => (stack.priority.drive_io, stack.cpu.drive_io),
+            Role::Observer => (stack.priority.observer, stack.cpu.observer),
+            Role::Controller => (stack.priority.controller, stack.cpu.controller),
+            Role::Supervisor => (stack.priority.supervisor, stack.cpu.supervisor),
+            Role::Tui => (0, -1),
         };
-        cmd.arg("--rt-priority").arg(prio.to_string()).arg("--lock-memory");
+        if prio > 0 {
+            cmd.arg("--rt-priority").arg(prio.to_string()).arg("--lock-memory");
+        }
+        if cpu >= 0 {
+            cmd.arg("--cpu").arg(cpu.to_string());
+        }
     }
     cmd.args(extra);
     cmd.spawn().with_context(|| format!("starting {}", role.name()))
 }
 
+/// Stop the processes: drive-io first (the clock: its last state says the
+/// run ends, and every state it published still gets its answers), then the
+/// others; SIGTERM, then SIGKILL after `grace`.
 fn terminate(children: &mut [(Role, Child, Option<i32>)], grace: Duration) {
+    let (clock, others): (Vec<_>, Vec<_>) = children.iter_mut().partition(|(r, _, _)| *r == Role::DriveIo);
+    stop_all(clock, grace);
+    std::thread::sleep(Duration::from_millis(20));
+    stop_all(others, grace);
+}
+
+fn stop_all(children: Vec<&mut (Role, Child, Option<i32>)>, grace: Duration) {
+    let mut children = children;
     for (_, child, exit) in children.iter_mut() {
         if exit.is_none() {
             signal(child.id(), libc::SIGTERM);
@@ -267,8 +282,9 @@ pub fn up(opts: &UpOptions, config: &Config, stop: &StopFlag) -> anyhow::Result<
     let opts = &UpOptions { realtime_setup: realtime, ..opts.clone() };
     if realtime {
         // The recorder must keep up with the stack, below it in priority.
-        for line in sea_ipc::rt::apply(&sea_ipc::rt::RtRequest { fifo_priority: Some(60), ..Default::default() }).lines
-        {
+        let request =
+            sea_ipc::rt::RtRequest { fifo_priority: Some(config.stack.priority.launcher), ..Default::default() };
+        for line in sea_ipc::rt::apply(&request).lines {
             if line.starts_with("not") {
                 eprintln!("sea up: {line}");
             }
@@ -286,7 +302,7 @@ pub fn up(opts: &UpOptions, config: &Config, stop: &StopFlag) -> anyhow::Result<
             Some(Recorder {
                 writer: RecordWriter::create(path, &header).with_context(|| format!("creating {}", path.display()))?,
                 state: stack.receiver(Topic::State, MAX_BUFFER)?,
-                estimate: stack.receiver(Topic::Estimate, MAX_BUFFER)?,
+                prediction: stack.receiver(Topic::Prediction, MAX_BUFFER)?,
                 command: stack.receiver(Topic::Command, MAX_BUFFER)?,
                 params: stack.receiver(Topic::Params, MAX_BUFFER)?,
                 status: stack.receiver(Topic::Status, MAX_BUFFER)?,
@@ -324,7 +340,7 @@ pub fn up(opts: &UpOptions, config: &Config, stop: &StopFlag) -> anyhow::Result<
             }
             clock_started = Some(Instant::now());
         }
-        match spawn(&dir, role, opts, &role_args(role, cycles)) {
+        match spawn(&dir, role, opts, &config.stack, &role_args(role, cycles)) {
             Ok(c) => children.push((role, c, None)),
             Err(e) => {
                 terminate(&mut children, Duration::from_secs(2));
@@ -399,7 +415,7 @@ pub fn up(opts: &UpOptions, config: &Config, stop: &StopFlag) -> anyhow::Result<
                 eprintln!("sea up: {} died ({}), restarting", role.name(), describe(code));
             }
             restarts.push((*role, code));
-            match spawn(&dir, *role, opts, &role_args(*role, left)) {
+            match spawn(&dir, *role, opts, &config.stack, &role_args(*role, left)) {
                 Ok(c) => *child = c,
                 Err(e) => {
                     eprintln!("sea up: restarting {} failed: {e:#}", role.name());

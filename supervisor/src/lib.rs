@@ -56,12 +56,15 @@ pub enum Trip {
         /// Bound, N m.
         limit: f64,
     },
-    /// A process published nothing new for `cycles` cycles (dead or stuck).
+    /// A process published nothing new for `cycles` cycles, beyond its budget.
     Stale {
         /// The silent process.
         role: Role,
         /// Cycles since its last message.
         cycles: u64,
+        /// How late it reported waking once it came back, µs (0: not back, or
+        /// no report: a hang or a death).
+        woke_late_us: u64,
     },
     /// drive-io missed this many deadlines in a row.
     MissStreak {
@@ -86,6 +89,14 @@ pub enum Trip {
 }
 
 impl Trip {
+    /// The process whose silence this trip is, if it is one.
+    pub fn silent_role(&self) -> Option<Role> {
+        match self {
+            Trip::Stale { role, .. } => Some(*role),
+            _ => None,
+        }
+    }
+
     /// A stable numeric code per reason (for messages and records).
     pub fn code(&self) -> u16 {
         match self {
@@ -116,7 +127,15 @@ impl std::fmt::Display for Trip {
                 write!(f, "link angle {value:.4e} rad outside [{min}, {max}] rad")
             }
             Trip::Disturbance { value, limit } => write!(f, "disturbance estimate {value:.4e} N m beyond ±{limit} N m"),
-            Trip::Stale { role, cycles } => write!(f, "{} silent for {cycles} cycles", role.name()),
+            Trip::Stale { role, cycles, woke_late_us: 0 } => {
+                write!(f, "{} silent for {cycles} cycles (no stall reported: hung or dead)", role.name())
+            }
+            Trip::Stale { role, cycles, woke_late_us } => write!(
+                f,
+                "{} silent for {cycles} cycles: it woke {:.1} ms late (stalled or stopped)",
+                role.name(),
+                *woke_late_us as f64 / 1e3
+            ),
             Trip::MissStreak { count } => write!(f, "drive-io missed {count} deadlines in a row"),
             Trip::EStop => write!(f, "operator e-stop"),
             Trip::ControllerFault => write!(f, "controller refused its input"),
@@ -141,15 +160,16 @@ pub struct Inputs {
 
 /// The first limit `inputs` violate, if any.
 pub fn check(limits: &SupervisorConfig, inputs: &Inputs) -> Option<Trip> {
-    let x = &inputs.x;
+    check_state(limits, &inputs.x)
+        .or_else(|| check_torque(limits, inputs.u_nm))
+        .or_else(|| inputs.disturbance.and_then(|d| check_disturbance(limits, &d)))
+}
+
+/// The first limit the measured state violates (non-finite, deflection, link
+/// speed, link angle): the fast checks drive-io runs itself every cycle.
+pub fn check_state(limits: &SupervisorConfig, x: &State) -> Option<Trip> {
     if !x.is_finite() {
         return Some(Trip::NonFinite("state"));
-    }
-    if !inputs.u_nm.is_finite() {
-        return Some(Trip::NonFinite("torque command"));
-    }
-    if inputs.u_nm.abs() > limits.torque_max_nm {
-        return Some(Trip::Torque { value: inputs.u_nm, limit: limits.torque_max_nm });
     }
     let deflection = x.q1_rad - x.q2_rad;
     if deflection.abs() > limits.deflection_max_rad {
@@ -165,18 +185,25 @@ pub fn check(limits: &SupervisorConfig, inputs: &Inputs) -> Option<Trip> {
             max: limits.link_position_max_rad,
         });
     }
-    if let Some(d) = &inputs.disturbance {
-        for v in [d.d1_nm, d.d2_nm, d.d2_dot_nm_s, d.d2_ddot_nm_s2] {
-            if !v.is_finite() {
-                return Some(Trip::NonFinite("disturbance estimate"));
-            }
-        }
-        let worst = if d.d1_nm.abs() > d.d2_nm.abs() { d.d1_nm } else { d.d2_nm };
-        if worst.abs() > limits.disturbance_max_nm {
-            return Some(Trip::Disturbance { value: worst, limit: limits.disturbance_max_nm });
-        }
-    }
     None
+}
+
+/// A torque command that is not finite or beyond the limit (drive-io checks it too).
+pub fn check_torque(limits: &SupervisorConfig, u_nm: f64) -> Option<Trip> {
+    if !u_nm.is_finite() {
+        return Some(Trip::NonFinite("torque command"));
+    }
+    (u_nm.abs() > limits.torque_max_nm).then_some(Trip::Torque { value: u_nm, limit: limits.torque_max_nm })
+}
+
+/// A disturbance estimate that is not finite or implausibly large.
+pub fn check_disturbance(limits: &SupervisorConfig, d: &DisturbanceTorques) -> Option<Trip> {
+    if [d.d1_nm, d.d2_nm, d.d2_dot_nm_s, d.d2_ddot_nm_s2].iter().any(|v| !v.is_finite()) {
+        return Some(Trip::NonFinite("disturbance estimate"));
+    }
+    let worst = if d.d1_nm.abs() > d.d2_nm.abs() { d.d1_nm } else { d.d2_nm };
+    (worst.abs() > limits.disturbance_max_nm)
+        .then_some(Trip::Disturbance { value: worst, limit: limits.disturbance_max_nm })
 }
 
 /// A latched trip: once set, it stays until [`Latch::reset`] succeeds.
@@ -198,6 +225,15 @@ impl Latch {
     /// The latched trip.
     pub fn trip(&self) -> Option<Trip> {
         self.trip
+    }
+
+    /// A silence trip of `role` learns how late the process woke when it came back, µs.
+    pub fn explain_silence(&mut self, role: Role, woke_late_us: u64) {
+        if let Some(Trip::Stale { role: r, woke_late_us: late, .. }) = &mut self.trip {
+            if *r == role {
+                *late = (*late).max(woke_late_us);
+            }
+        }
     }
 
     /// Torque enabled (no trip latched).

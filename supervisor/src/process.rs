@@ -1,16 +1,17 @@
 //! The supervisor process loop: check every message as it arrives, answer
-//! each state with the heartbeat of its cycle, keep the heartbeat going
-//! (disabled) when drive-io falls silent, and clean up the resources of dead
-//! nodes.
+//! each state with the heartbeat of its cycle (a lease of
+//! `supervisor.lease_cycles`), keep the heartbeat going when drive-io falls
+//! silent, log trips, their explanations and stalls that stayed within
+//! their budget, and clean up the resources of dead nodes.
 //!
 //! Realtime: time-triggered. It is not on the state-to-command path
-//! (drive-io accepts a heartbeat up to `drive.enable_fresh_cycles` old), so
-//! it sleeps on absolute deadlines to a quarter period after each state is
-//! due and looks then; while drive-io is silent it looks every half period
-//! (an iceoryx2 event wait cannot time out in under a few ms here).
+//! (drive-io runs on the lease), so it sleeps on absolute deadlines to a
+//! quarter period after each state is due and looks then; while drive-io is
+//! silent it looks every half period (an iceoryx2 event wait cannot time out
+//! in under a few ms here).
 //! Lockstep: it blocks on the state event; silence is not judged (no wall clock).
 
-use sea_core::msg::{CommandMsg, EstimateMsg, OperatorMsg, Role, SafetyMsg, StateMsg};
+use sea_core::msg::{CommandMsg, OperatorMsg, PredictionMsg, Role, SafetyMsg, StateMsg, StatusMsg};
 use sea_ipc::clock::{now_ns, sleep_until};
 use sea_ipc::process::{ClockMode, Setup};
 use sea_ipc::services::{Receiver, Sender, Stack, Topic, STAGE_BUFFER};
@@ -23,16 +24,20 @@ const LIVENESS_INTERVAL_NS: u64 = 100_000_000;
 
 struct Ports {
     state: Receiver<StateMsg>,
-    estimate: Receiver<EstimateMsg>,
+    prediction: Receiver<PredictionMsg>,
     command: Receiver<CommandMsg>,
     operator: Receiver<OperatorMsg>,
+    status: Receiver<StatusMsg>,
     safety: Sender<SafetyMsg>,
 }
 
 impl Ports {
     fn drain_side_inputs(&self, stage: &mut SupervisorStage) -> anyhow::Result<()> {
-        while let Some(e) = self.estimate.try_next()? {
-            stage.on_estimate(&e);
+        while let Some(p) = self.prediction.try_next()? {
+            stage.on_prediction(&p);
+        }
+        while let Some(s) = self.status.try_next()? {
+            stage.on_status(&s);
         }
         while let Some(c) = self.command.try_next()? {
             stage.on_command(&c);
@@ -49,15 +54,17 @@ pub fn run(setup: &Setup, prefix: &str, clock: ClockMode) -> anyhow::Result<()> 
     let stack = Stack::join(prefix, Role::Supervisor.name())?;
     let ports = Ports {
         state: stack.receiver(Topic::State, STAGE_BUFFER)?,
-        estimate: stack.receiver(Topic::Estimate, STAGE_BUFFER)?,
+        prediction: stack.receiver(Topic::Prediction, STAGE_BUFFER)?,
         command: stack.receiver(Topic::Command, STAGE_BUFFER)?,
         operator: stack.receiver(Topic::Operator, 16)?,
+        status: stack.receiver(Topic::Status, 64)?,
         safety: stack.sender(Topic::Safety)?,
     };
-    let mut status = StatusReporter::new(&stack, Role::Supervisor)?;
+    let period_ns = (setup.config.timing.sample_period_s * 1e9).round() as u64;
+    let mut status = StatusReporter::new(&stack, Role::Supervisor, period_ns)?;
     status.ready()?;
     let mut stage = SupervisorStage::new(&setup.config);
-    let period_ns = (setup.config.timing.sample_period_s * 1e9).round() as u64;
+
     let mut last_state_at: Option<u64> = None;
     let mut silent_published = 0;
     let mut next_liveness = 0;
@@ -85,6 +92,9 @@ pub fn run(setup: &Setup, prefix: &str, clock: ClockMode) -> anyhow::Result<()> 
         if let Some(h) = heartbeat {
             ports.safety.send(h)?;
             log_transition(&mut latched, &h);
+            if let Some(stall) = stage.take_stall() {
+                tracing::warn!(seq = h.seq, "stall within its budget: {stall}");
+            }
             continue;
         }
         let now = now_ns();
@@ -97,7 +107,9 @@ pub fn run(setup: &Setup, prefix: &str, clock: ClockMode) -> anyhow::Result<()> 
         match (clock, last_state_at) {
             (ClockMode::Realtime, Some(t)) => {
                 let due = t + period_ns + period_ns / 4;
-                sleep_until(if due > now { due } else { now + period_ns / 2 });
+                let wake = if due > now { due } else { now + period_ns / 2 };
+                sleep_until(wake);
+                status.late(now_ns().saturating_sub(wake));
             }
             _ => ports.state.wait(std::time::Duration::from_millis(1))?,
         }
@@ -106,12 +118,17 @@ pub fn run(setup: &Setup, prefix: &str, clock: ClockMode) -> anyhow::Result<()> 
     Ok(())
 }
 
-fn log_transition(latched: &mut Option<u32>, h: &SafetyMsg) {
-    let now = (h.enable == 0).then_some(h.trip_code);
+/// Log a trip when it latches, again when its text changes (a silent
+/// process came back and said how late it woke), and when it clears.
+fn log_transition(latched: &mut Option<(u32, sea_core::msg::Text)>, h: &SafetyMsg) {
+    let now = (h.enable == 0).then_some((h.trip_code, h.text));
     if now != *latched {
-        match now {
-            Some(code) => tracing::warn!(seq = h.seq, code, "trip: {}", h.text.as_string()),
-            None => tracing::warn!(seq = h.seq, "trip cleared: {}", h.text.as_string()),
+        match (now, *latched) {
+            (Some((code, _)), Some((was, _))) if code == was => {
+                tracing::warn!(seq = h.seq, code, "trip explained: {}", h.text.as_string())
+            }
+            (Some((code, _)), _) => tracing::warn!(seq = h.seq, code, "trip: {}", h.text.as_string()),
+            (None, _) => tracing::warn!(seq = h.seq, "trip cleared: {}", h.text.as_string()),
         }
         *latched = now;
     }

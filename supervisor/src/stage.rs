@@ -1,29 +1,65 @@
 //! One cycle of the supervisor, the same in the process and in the
 //! in-process harness. Messages are checked as they arrive (non-finite
-//! values, limits); on each state x(k) the stage also checks the state, the
-//! age of every process's newest message (in cycles) and drive-io's miss
-//! streak, latches the first violation and answers with the heartbeat of
-//! cycle k. With drive-io silent, [`SupervisorStage::on_silence`] keeps the
-//! heartbeat going (disabled).
+//! values, limits, the disturbance the controller compensates); on each
+//! state x(k) the stage also checks the state, the age of every process's
+//! newest message (in cycles) and drive-io's miss streak, latches the first
+//! violation and answers with the heartbeat of cycle k, whose enable is a
+//! lease of `supervisor.lease_cycles` cycles.
+//!
+//! Budgets, not luck: a process silent for `supervisor.stale_cycles` is
+//! flagged stale (detection); it trips only beyond the budget another role
+//! covers it for — the controller beyond `drive.command_budget_cycles`
+//! (drive-io runs on its horizon meanwhile), the observer beyond
+//! `supervisor.observer_budget_cycles` (the controller covers for it),
+//! drive-io beyond `supervisor.drive_io_budget_cycles` (by the wall clock,
+//! [`SupervisorStage::on_silence`]). A process that comes back reports how
+//! late it woke ([`SupervisorStage::on_status`]): a trip for its silence then
+//! says whether it was stalled (the machine, or a stop) or never came back
+//! (a hang or a death), and a stale spell below the budget is reported once
+//! ([`SupervisorStage::take_stall`]).
 
 use sea_core::config::{ObserverLoss, SupervisorConfig};
 use sea_core::msg::{
-    CommandMsg, EstimateMsg, OperatorAction, OperatorMsg, Role, SafetyMsg, StateMsg, Text, OPERATOR_DONE,
-    OPERATOR_REFUSED, SAFETY_FLAG_DEGRADED, SAFETY_FLAG_ESTOP, STATE_FLAG_DRIVE_FAULT, STATE_FLAG_FALLBACK,
+    CommandMsg, OperatorAction, OperatorMsg, PredictionMsg, Role, SafetyMsg, StateMsg, StatusMsg, Text, OPERATOR_DONE,
+    OPERATOR_REFUSED, SAFETY_FLAG_DEGRADED, SAFETY_FLAG_ESTOP, STATE_FLAG_DRIVE_FAULT, STATE_FLAG_END,
+    STATE_FLAG_FALLBACK,
 };
-use sea_core::{Config, NominalModel};
+use sea_core::Config;
 
-use crate::{check, Inputs, Latch, Trip};
+use crate::{check, check_disturbance, check_torque, Inputs, Latch, Trip};
+
+/// The roles whose silence the supervisor judges, in [`SupervisorStage::stale_since`] order.
+const WATCHED: [Role; 3] = [Role::DriveIo, Role::Observer, Role::Controller];
+
+/// A stale spell of one process that ended without a trip.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Stall {
+    /// The process.
+    pub role: Role,
+    /// How long it was silent, cycles.
+    pub cycles: u64,
+    /// How late it reported waking, µs (0: no report).
+    pub woke_late_us: u64,
+}
+
+impl std::fmt::Display for Stall {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{} was silent for {} cycles", self.role.name(), self.cycles)?;
+        match self.woke_late_us {
+            0 => write!(f, " (no lateness reported)"),
+            us => write!(f, ": it woke {:.1} ms late", us as f64 / 1e3),
+        }
+    }
+}
 
 /// The supervisor's per-cycle logic.
 #[derive(Debug, Clone)]
 pub struct SupervisorStage {
     limits: SupervisorConfig,
-    model: NominalModel,
     latch: Latch,
     trip_seq: u64,
     /// Newest seq seen from the observer and the controller (since the current drive-io run began).
-    estimate_seq: Option<u64>,
+    prediction_seq: Option<u64>,
     command_seq: Option<u64>,
     /// First cycle of the current drive-io run (ages count from it before a first message).
     run_start: u64,
@@ -37,24 +73,41 @@ pub struct SupervisorStage {
     operator_text: Text,
     estop: bool,
     silent_cycles: u64,
+    /// The lease of the last heartbeat that enabled torque.
+    lease_seq: u64,
+    /// Budgets: cycles of silence that trip, per role in `WATCHED` order.
+    budgets: [u64; 3],
+    /// Per role in `WATCHED` order: the longest age of its current stale spell.
+    stale_since: [u64; 3],
+    /// Per role: the worst lateness it reported since its spell began, µs.
+    late_us: [u64; 3],
+    /// Per role: a spell that ended without a trip, and the last cycle to
+    /// wait for the process's lateness report before it is given out anyway.
+    stalls: [Option<(Stall, u64)>; 3],
     /// A reset whose only obstacle was a drive fault: (request id, last cycle
     /// to wait for the drive to leave Fault after its fault-reset edge).
     reset_waiting: Option<(u64, u64)>,
 }
 
+/// Cycles a stall waits for the process's lateness report (a status period at 2 kHz).
+const STALL_REPORT_WAIT_CYCLES: u64 = 200;
+
 /// Cycles a reset waits for the drive to leave Fault (drive-io sends it the
 /// fault-reset edge on the same request), 25 ms at 2 kHz.
 const DRIVE_RESET_WAIT_CYCLES: u64 = 50;
+
+fn watched(role: Role) -> Option<usize> {
+    WATCHED.iter().position(|r| *r == role)
+}
 
 impl SupervisorStage {
     /// A supervisor with nothing seen yet.
     pub fn new(config: &Config) -> Self {
         Self {
             limits: config.supervisor.clone(),
-            model: config.nominal,
             latch: Latch::default(),
             trip_seq: 0,
-            estimate_seq: None,
+            prediction_seq: None,
             command_seq: None,
             run_start: 0,
             last_state: None,
@@ -66,6 +119,15 @@ impl SupervisorStage {
             operator_text: Text::default(),
             estop: false,
             silent_cycles: 0,
+            lease_seq: 0,
+            budgets: [
+                u64::from(config.supervisor.drive_io_budget_cycles),
+                u64::from(config.supervisor.observer_budget_cycles),
+                u64::from(config.drive.command_budget_cycles),
+            ],
+            stale_since: [0; 3],
+            late_us: [0; 3],
+            stalls: [None; 3],
             reset_waiting: None,
         }
     }
@@ -75,23 +137,26 @@ impl SupervisorStage {
         self.latch.trip().map(|t| (self.trip_seq, t))
     }
 
+    /// A stale spell that ended below its budget (no trip), once, as soon as
+    /// the process has said how late it woke (or a status period has passed).
+    pub fn take_stall(&mut self) -> Option<Stall> {
+        let k = self.last_state.map_or(0, |s| s.seq);
+        let i = self.stalls.iter().position(|s| s.is_some_and(|(st, until)| st.woke_late_us > 0 || k > until))?;
+        self.stalls[i].take().map(|(st, _)| st)
+    }
+
     fn note(&mut self, violation: Option<Trip>) {
         if self.pending.is_none() {
             self.pending = violation;
         }
     }
 
-    /// An estimate arrived.
-    pub fn on_estimate(&mut self, e: &EstimateMsg) {
-        self.estimate_seq = Some(self.estimate_seq.map_or(e.seq, |s| s.max(e.seq)));
-        if let Some(d) = e.torques(&self.model) {
-            let values = [d.d1_nm, d.d2_nm, d.d2_dot_nm_s, d.d2_ddot_nm_s2];
-            if values.iter().any(|v| !v.is_finite()) {
-                self.note(Some(Trip::NonFinite("disturbance estimate")));
-            } else if let Some(x) = self.last_state.map(|s| s.state()) {
-                let inputs = Inputs { x, u_nm: self.last_command_u_nm, disturbance: Some(d) };
-                self.note(check(&self.limits, &inputs));
-            }
+    /// A prediction arrived (the observer's sign of life; its values are
+    /// checked for being finite, the compensation itself in the command).
+    pub fn on_prediction(&mut self, p: &PredictionMsg) {
+        self.prediction_seq = Some(self.prediction_seq.map_or(p.seq, |s| s.max(p.seq)));
+        if !p.is_finite() {
+            self.note(Some(Trip::NonFinite("disturbance prediction")));
         }
     }
 
@@ -104,10 +169,24 @@ impl SupervisorStage {
             self.note(Some(Trip::ControllerFault));
         } else if values.any(|v| !v.is_finite()) {
             self.note(Some(Trip::NonFinite("torque command")));
-        } else if c.u_nm.abs() > self.limits.torque_max_nm {
-            self.note(Some(Trip::Torque { value: c.u_nm, limit: self.limits.torque_max_nm }));
+        } else {
+            self.note(check_torque(&self.limits, c.u_nm).or_else(|| check_disturbance(&self.limits, &c.torques())));
         }
         self.last_command_u_nm = c.u_nm;
+    }
+
+    /// A process status arrived: how late it woke explains a silence.
+    pub fn on_status(&mut self, s: &StatusMsg) {
+        let Some(i) = Role::from_u32(s.role).and_then(watched) else { return };
+        let late_us = s.worst_late_ns / 1000;
+        if let Some((stall, _)) = &mut self.stalls[i] {
+            stall.woke_late_us = stall.woke_late_us.max(late_us);
+        }
+        let tripped = self.latch.trip().is_some_and(|t| t.silent_role() == Some(WATCHED[i]));
+        if self.stale_since[i] > 0 || tripped {
+            self.late_us[i] = self.late_us[i].max(late_us);
+            self.latch.explain_silence(WATCHED[i], self.late_us[i]);
+        }
     }
 
     /// An operator request arrived; it is answered in the next heartbeat.
@@ -153,31 +232,40 @@ impl SupervisorStage {
         }
     }
 
-    /// Age in cycles at cycle `k` of the newest message with seq `seen`.
-    fn age(&self, seen: Option<u64>, k: u64) -> u64 {
-        // A cycle's estimate and command come after its state, so the newest
-        // one expected when x(k) is sampled is that of k-1.
-        let newest_expected = k.saturating_sub(1);
+    /// Age in cycles at cycle `k` of the newest message with seq `seen`, when
+    /// the newest one expected then is of `expected`.
+    fn age(&self, seen: Option<u64>, expected: u64) -> u64 {
         let last = seen.filter(|&s| s >= self.run_start).unwrap_or(self.run_start.saturating_sub(1));
-        newest_expected.saturating_sub(last)
+        expected.saturating_sub(last)
     }
 
-    /// Observer and controller ages at cycle k, and what they mean.
+    /// Observer and controller ages at cycle k and what they mean: the trip
+    /// (beyond a budget), the stale roles (beyond `stale_cycles`), degraded.
     fn stale_now(&self, k: u64) -> (Option<Trip>, u32, bool) {
         let limit = u64::from(self.limits.stale_cycles);
         let mut stale_roles = 0;
         let mut trip = None;
         let mut degraded = false;
-        // The first cycles of a run: nobody can have answered yet.
-        let grace = k < self.run_start + limit;
-        for (role, seen) in [(Role::Controller, self.command_seq), (Role::Observer, self.estimate_seq)] {
-            let age = self.age(seen, k);
-            if !grace && age > limit {
+        // A cycle's command comes after its state, the prediction of cycle k
+        // after the state of k-1.
+        let ages = [
+            (Role::Controller, self.age(self.command_seq, k.saturating_sub(1))),
+            (Role::Observer, self.age(self.prediction_seq, k)),
+        ];
+        for (role, age) in ages {
+            let budget = self.budgets[watched(role).unwrap_or(0)];
+            // The first cycles of a run: nobody can have answered yet.
+            if k < self.run_start + limit.max(1) {
+                continue;
+            }
+            if age > limit {
                 stale_roles |= role.bit();
+            }
+            if age > budget {
                 if role == Role::Observer && self.limits.observer_loss == ObserverLoss::Continue {
                     degraded = true;
                 } else if trip.is_none() {
-                    trip = Some(Trip::Stale { role, cycles: age });
+                    trip = Some(Trip::Stale { role, cycles: age, woke_late_us: 0 });
                 }
             }
         }
@@ -189,12 +277,29 @@ impl SupervisorStage {
         if self.estop {
             return Some(Trip::EStop);
         }
-        if self.silent_cycles > u64::from(self.limits.stale_cycles) {
-            return Some(Trip::Stale { role: Role::DriveIo, cycles: self.silent_cycles });
+        if self.silent_cycles > self.budgets[0] {
+            return Some(Trip::Stale { role: Role::DriveIo, cycles: self.silent_cycles, woke_late_us: 0 });
         }
         let state = self.last_state?;
         let inputs = Inputs { x: state.state(), u_nm: self.last_command_u_nm, disturbance: None };
         check(&self.limits, &inputs).or(drive_fault(&state)).or(self.stale_now(state.seq).0)
+    }
+
+    /// Track the stale spells of the watched roles at cycle `k` (bit set = stale now).
+    fn track_stale(&mut self, k: u64, stale_roles: u32, ages: [u64; 3]) {
+        for (i, role) in WATCHED.iter().enumerate() {
+            if stale_roles & role.bit() != 0 {
+                self.stale_since[i] = self.stale_since[i].max(ages[i]);
+            } else if self.stale_since[i] > 0 {
+                let tripped = self.latch.trip().is_some_and(|t| t.silent_role() == Some(*role));
+                if !tripped {
+                    let stall = Stall { role: *role, cycles: self.stale_since[i], woke_late_us: self.late_us[i] };
+                    self.stalls[i] = Some((stall, k + STALL_REPORT_WAIT_CYCLES));
+                }
+                self.stale_since[i] = 0;
+                self.late_us[i] = 0;
+            }
+        }
     }
 
     /// The heartbeat of cycle `state.seq`, stamped `t_ns`.
@@ -203,7 +308,7 @@ impl SupervisorStage {
         if self.last_state.is_some_and(|s| k <= s.seq) {
             // drive-io restarted: a new run, the others re-seed and answer again.
             self.run_start = k;
-            self.estimate_seq = None;
+            self.prediction_seq = None;
             self.command_seq = None;
         } else if self.last_state.is_none() {
             self.run_start = k;
@@ -211,6 +316,7 @@ impl SupervisorStage {
                 self.note(Some(Trip::StartedMidRun { seq: k }));
             }
         }
+        let silence = self.silent_cycles;
         self.last_state = Some(*state);
         self.silent_cycles = 0;
         self.miss_streak = if state.flags & STATE_FLAG_FALLBACK != 0 { self.miss_streak + 1 } else { 0 };
@@ -225,6 +331,8 @@ impl SupervisorStage {
         if self.miss_streak >= self.limits.miss_streak_max {
             condition = condition.or(Some(Trip::MissStreak { count: self.miss_streak }));
         }
+        let ages = [silence, self.age(self.prediction_seq, k), self.age(self.command_seq, k.saturating_sub(1))];
+        self.track_stale(k, stale_roles, ages);
         self.resolve_waiting_reset(k);
         self.heartbeat(k, t_ns, condition, stale_roles, degraded)
     }
@@ -258,15 +366,25 @@ impl SupervisorStage {
     }
 
     /// drive-io published nothing for `cycles` cycles (by the wall clock):
-    /// the heartbeat continues, counting cycles on from the last state.
+    /// the heartbeat goes on, decided on the last state (its lease is not
+    /// extended), flagging drive-io stale beyond `stale_cycles` and tripping
+    /// beyond its budget.
     pub fn on_silence(&mut self, cycles: u64, t_ns: u64) -> SafetyMsg {
+        let ended = self.last_state.is_some_and(|s| s.flags & STATE_FLAG_END != 0);
+        // After drive-io's orderly stop its silence is no fault.
+        let cycles = if ended { 0 } else { cycles };
         self.silent_cycles = cycles;
-        let k = self.last_state.map_or(0, |s| s.seq) + cycles;
+        let k = self.last_state.map_or(0, |s| s.seq);
         let condition = self.pending.take().or_else(|| {
-            (cycles > u64::from(self.limits.stale_cycles)).then_some(Trip::Stale { role: Role::DriveIo, cycles })
+            (cycles > self.budgets[0]).then_some(Trip::Stale { role: Role::DriveIo, cycles, woke_late_us: 0 })
         });
         let stale = if cycles > u64::from(self.limits.stale_cycles) { Role::DriveIo.bit() } else { 0 };
-        self.heartbeat(k, t_ns, condition, stale, false)
+        if stale != 0 {
+            self.stale_since[0] = self.stale_since[0].max(cycles);
+        }
+        let mut h = self.heartbeat(k, t_ns, condition, stale, false);
+        h.silent_cycles = cycles.min(u64::from(u32::MAX)) as u32;
+        h
     }
 
     fn heartbeat(&mut self, k: u64, t_ns: u64, condition: Option<Trip>, stale_roles: u32, degraded: bool) -> SafetyMsg {
@@ -275,6 +393,10 @@ impl SupervisorStage {
         let trip = if checking { self.latch.update(condition) } else { self.latch.trip() };
         if was.is_none() && trip.is_some() {
             self.trip_seq = k;
+        }
+        if trip.is_none() && self.silent_cycles == 0 {
+            // Only a state extends the lease.
+            self.lease_seq = k + u64::from(self.limits.lease_cycles);
         }
         let mut flags = 0;
         if degraded {
@@ -293,11 +415,12 @@ impl SupervisorStage {
             enable: u32::from(trip.is_none()),
             trip_code: trip.map_or(0, |t| u32::from(t.code())),
             trip_seq: if trip.is_some() { self.trip_seq } else { 0 },
+            lease_seq: if trip.is_none() { self.lease_seq } else { 0 },
             stale_roles,
             flags,
             operator_request_id: self.operator_request_id,
             operator_result: self.operator_result,
-            reserved: 0,
+            silent_cycles: 0,
             text,
         }
     }
@@ -312,21 +435,42 @@ fn drive_fault(state: &StateMsg) -> Option<Trip> {
 mod tests {
     use super::*;
 
-    /// The defaults with a short staleness limit (3 cycles), so the cycle numbers below are fixed.
+    /// The defaults with short limits (flagged stale after 3 cycles, every
+    /// budget 6 cycles, a lease of 5), so the cycle numbers below are fixed.
+    fn config_with(extra: &[&str]) -> Config {
+        let mut sets: Vec<String> = [
+            "supervisor.stale_cycles=3",
+            "supervisor.lease_cycles=5",
+            "supervisor.drive_io_budget_cycles=6",
+            "drive.command_budget_cycles=6",
+            "supervisor.observer_budget_cycles=6",
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+        sets.extend(extra.iter().map(|s| s.to_string()));
+        Config::load(None, &sets).unwrap()
+    }
+
     fn config() -> Config {
-        Config::load(None, &["supervisor.stale_cycles=3".into()]).unwrap()
+        config_with(&[])
     }
 
     fn state(seq: u64) -> StateMsg {
         StateMsg { seq, x: [0.01, 0.0, 0.0, 0.0], ..Default::default() }
     }
 
-    fn estimate(seq: u64) -> EstimateMsg {
-        EstimateMsg { seq, valid: 1, ..Default::default() }
+    /// The observer's prediction of cycle `seq + 1`, made after state `seq`.
+    fn prediction_after(seq: u64) -> PredictionMsg {
+        PredictionMsg { seq: seq + 1, flags: sea_core::msg::PREDICTION_FLAG_VALID, ..Default::default() }
     }
 
     fn command(seq: u64) -> CommandMsg {
         CommandMsg { seq, u_nm: 0.001, ..Default::default() }
+    }
+
+    fn reset(s: &mut SupervisorStage, id: u64) {
+        s.on_operator(&OperatorMsg { request_id: id, action: OperatorAction::Reset as u32, ..Default::default() });
     }
 
     /// Run cycles `from..to` with the given processes answering.
@@ -335,7 +479,7 @@ mod tests {
         for k in from..to {
             last = s.on_state(&state(k), k);
             if observer {
-                s.on_estimate(&estimate(k));
+                s.on_prediction(&prediction_after(k));
             }
             if controller {
                 s.on_command(&command(k));
@@ -345,36 +489,69 @@ mod tests {
     }
 
     #[test]
-    fn a_healthy_loop_is_enabled_every_cycle() {
-        let mut s = SupervisorStage::new(&config());
+    fn a_healthy_loop_is_enabled_every_cycle_with_a_lease() {
+        let c = config();
+        let mut s = SupervisorStage::new(&c);
         for k in 0..100 {
             let h = s.on_state(&state(k), k);
             assert_eq!((h.seq, h.enable, h.trip_code, h.stale_roles), (k, 1, 0, 0), "cycle {k}");
-            s.on_estimate(&estimate(k));
+            assert_eq!(h.lease_seq, k + u64::from(c.supervisor.lease_cycles));
+            s.on_prediction(&prediction_after(k));
             s.on_command(&command(k));
         }
     }
 
     #[test]
-    fn a_silent_controller_trips_after_stale_cycles() {
+    fn a_silent_controller_is_flagged_then_trips_beyond_its_budget() {
         let c = config();
-        let n = u64::from(c.supervisor.stale_cycles);
+        let (stale, budget) = (u64::from(c.supervisor.stale_cycles), u64::from(c.drive.command_budget_cycles));
         let mut s = SupervisorStage::new(&c);
         run(&mut s, 0, 10, true, true);
         // The controller's last command is of cycle 9, the one expected at cycle k is
-        // of k - 1: its age at cycle k is k - 10, n + 1 at cycle 11 + n.
-        let h = run(&mut s, 10, 11 + n, true, false);
-        assert_eq!(h.enable, 1, "age n is still fresh");
-        let h = run(&mut s, 11 + n, 12 + n, true, false);
-        assert_eq!((h.enable, h.trip_code, h.trip_seq), (0, 7, 11 + n));
-        assert_eq!(h.text.as_string(), format!("controller silent for {} cycles", n + 1));
-        assert!(h.stale_roles & Role::Controller.bit() != 0);
-        // It comes back: still latched until a reset, which is then accepted.
-        let h = run(&mut s, 12 + n, 20, true, true);
+        // of k - 1: its age at cycle k is k - 10.
+        let h = run(&mut s, 10, 11 + stale, true, false);
+        assert_eq!((h.enable, h.stale_roles), (1, 0), "age {stale} is fresh");
+        let h = run(&mut s, 11 + stale, 12 + stale, true, false);
+        assert_eq!((h.enable, h.stale_roles), (1, Role::Controller.bit()), "flagged, not tripped");
+        let h = run(&mut s, 12 + stale, 11 + budget, true, false);
+        assert_eq!(h.enable, 1, "within the budget: no trip");
+        let h = run(&mut s, 11 + budget, 12 + budget, true, false);
+        assert_eq!((h.enable, h.trip_code, h.trip_seq), (0, 7, 11 + budget));
+        assert_eq!(h.lease_seq, 0, "no lease while tripped");
+        assert_eq!(
+            h.text.as_string(),
+            format!("controller silent for {} cycles (no stall reported: hung or dead)", budget + 1)
+        );
+        // It comes back and says how late it woke: the trip says so; still latched until a reset.
+        s.on_status(&StatusMsg { role: Role::Controller as u32, worst_late_ns: 4_200_000, ..Default::default() });
+        let h = run(&mut s, 12 + budget, 20, true, true);
         assert_eq!(h.enable, 0);
-        s.on_operator(&OperatorMsg { request_id: 1, action: OperatorAction::Reset as u32, ..Default::default() });
+        assert_eq!(
+            h.text.as_string(),
+            format!("controller silent for {} cycles: it woke 4.2 ms late (stalled or stopped)", budget + 1)
+        );
+        reset(&mut s, 1);
         let h = run(&mut s, 20, 21, true, true);
         assert_eq!((h.enable, h.operator_request_id, h.operator_result), (1, 1, OPERATOR_DONE));
+    }
+
+    #[test]
+    fn a_stale_spell_within_the_budget_is_reported_once_with_its_lateness() {
+        let c = config();
+        let mut s = SupervisorStage::new(&c);
+        run(&mut s, 0, 10, true, true);
+        // The observer's newest prediction is of cycle 10: it is 4 cycles old at cycle 14.
+        let h = run(&mut s, 10, 15, false, true);
+        assert_eq!(h.stale_roles, Role::Observer.bit());
+        // It catches up and says how late it woke.
+        s.on_prediction(&prediction_after(14));
+        s.on_status(&StatusMsg { role: Role::Observer as u32, worst_late_ns: 2_500_000, ..Default::default() });
+        let h = run(&mut s, 15, 16, true, true);
+        assert_eq!((h.enable, h.stale_roles), (1, 0));
+        let stall = s.take_stall().expect("a stall was reported");
+        assert_eq!((stall.role, stall.cycles, stall.woke_late_us), (Role::Observer, 4, 2500));
+        assert_eq!(stall.to_string(), "observer was silent for 4 cycles: it woke 2.5 ms late");
+        assert!(s.take_stall().is_none(), "once");
     }
 
     #[test]
@@ -383,21 +560,20 @@ mod tests {
         run(&mut s, 0, 10, true, false);
         let h = run(&mut s, 10, 11, true, false);
         assert_eq!(h.trip_code, 7);
-        s.on_operator(&OperatorMsg { request_id: 5, action: OperatorAction::Reset as u32, ..Default::default() });
+        reset(&mut s, 5);
         let h = run(&mut s, 11, 12, true, false);
         assert_eq!((h.enable, h.operator_result), (0, OPERATOR_REFUSED));
         assert!(h.text.as_string().starts_with("controller silent"), "{}", h.text.as_string());
         // The same request id again is ignored; a new one after recovery succeeds.
         run(&mut s, 12, 14, true, true);
-        s.on_operator(&OperatorMsg { request_id: 6, action: OperatorAction::Reset as u32, ..Default::default() });
+        reset(&mut s, 6);
         assert_eq!(run(&mut s, 14, 15, true, true).enable, 1);
     }
 
     #[test]
     fn observer_loss_follows_the_policy() {
         for (policy, enable, degraded) in [("trip", 0, 0), ("continue", 1, SAFETY_FLAG_DEGRADED)] {
-            let sets = [format!("supervisor.observer_loss=\"{policy}\""), "supervisor.stale_cycles=3".into()];
-            let c = Config::load(None, &sets).unwrap();
+            let c = config_with(&[&format!("supervisor.observer_loss=\"{policy}\"")]);
             let mut s = SupervisorStage::new(&c);
             run(&mut s, 0, 10, true, true);
             let h = run(&mut s, 10, 20, false, true);
@@ -407,19 +583,23 @@ mod tests {
     }
 
     #[test]
-    fn a_silent_drive_io_disables_and_a_restarted_one_gets_a_grace() {
+    fn a_silent_drive_io_trips_beyond_its_budget_and_a_restarted_one_gets_a_grace() {
         let c = config();
-        let n = u64::from(c.supervisor.stale_cycles);
+        let budget = u64::from(c.supervisor.drive_io_budget_cycles);
         let mut s = SupervisorStage::new(&c);
-        run(&mut s, 0, 50, true, true);
-        assert_eq!(s.on_silence(n, 0).enable, 1);
-        let h = s.on_silence(n + 1, 0);
-        assert_eq!((h.enable, h.trip_code, h.seq), (0, 7, 49 + n + 1));
+        let h = run(&mut s, 0, 50, true, true);
+        let lease = h.lease_seq;
+        let h = s.on_silence(4, 0);
+        assert_eq!((h.enable, h.seq, h.lease_seq, h.silent_cycles), (1, 49, lease, 4), "the lease is not extended");
+        assert_eq!(h.stale_roles, Role::DriveIo.bit());
+        assert_eq!(s.on_silence(budget, 0).enable, 1);
+        let h = s.on_silence(budget + 1, 0);
+        assert_eq!((h.enable, h.trip_code, h.seq), (0, 7, 49));
         assert!(h.text.as_string().starts_with("drive-io silent"));
         // drive-io restarts from seq 0; observer and controller answer again.
         let h = run(&mut s, 0, 10, true, true);
         assert_eq!((h.enable, h.stale_roles), (0, 0), "latched, nothing stale");
-        s.on_operator(&OperatorMsg { request_id: 1, action: OperatorAction::Reset as u32, ..Default::default() });
+        reset(&mut s, 1);
         assert_eq!(run(&mut s, 10, 11, true, true).enable, 1);
     }
 
@@ -427,10 +607,11 @@ mod tests {
     fn nan_in_any_message_trips() {
         let c = config();
         type Poison = Box<dyn Fn(&mut SupervisorStage)>;
-        let poison: [Poison; 4] = [
-            Box::new(|s| s.on_estimate(&EstimateMsg { dis: [0.0, f64::NAN, 0.0, 0.0], ..estimate(5) })),
+        let poison: [Poison; 5] = [
+            Box::new(|s| s.on_prediction(&PredictionMsg { dis: [0.0, f64::NAN, 0.0, 0.0], ..prediction_after(5) })),
             Box::new(|s| s.on_command(&CommandMsg { u_nm: f64::NAN, ..command(5) })),
             Box::new(|s| s.on_command(&CommandMsg { x_ref: [0.0, f64::INFINITY, 0.0, 0.0], ..command(5) })),
+            Box::new(|s| s.on_command(&CommandMsg { disturbance: [0.0, f64::NAN, 0.0, 0.0], ..command(5) })),
             Box::new(|s| {
                 s.on_state(&StateMsg { x: [f64::NAN, 0.0, 0.0, 0.0], ..state(6) }, 0);
             }),
@@ -445,11 +626,21 @@ mod tests {
     }
 
     #[test]
+    fn an_implausible_compensation_trips() {
+        let c = config();
+        let mut s = SupervisorStage::new(&c);
+        run(&mut s, 0, 6, true, true);
+        s.on_command(&CommandMsg { disturbance: [0.0, 0.25, 0.0, 0.0], ..command(6) });
+        let h = run(&mut s, 7, 8, true, true);
+        assert_eq!((h.enable, h.trip_code), (0, 6), "{}", h.text.as_string());
+    }
+
+    #[test]
     fn a_supervisor_started_mid_run_waits_for_a_reset() {
         let mut s = SupervisorStage::new(&config());
         let h = run(&mut s, 1000, 1001, true, true);
         assert_eq!((h.enable, h.trip_code), (0, 11));
-        s.on_operator(&OperatorMsg { request_id: 1, action: OperatorAction::Reset as u32, ..Default::default() });
+        reset(&mut s, 1);
         assert_eq!(run(&mut s, 1001, 1002, true, true).enable, 1);
     }
 
@@ -460,7 +651,7 @@ mod tests {
         s.on_operator(&OperatorMsg { request_id: 1, action: OperatorAction::EStop as u32, ..Default::default() });
         let h = run(&mut s, 5, 6, true, true);
         assert_eq!((h.enable, h.trip_code, h.flags & SAFETY_FLAG_ESTOP), (0, 9, SAFETY_FLAG_ESTOP));
-        s.on_operator(&OperatorMsg { request_id: 2, action: OperatorAction::Reset as u32, ..Default::default() });
+        reset(&mut s, 2);
         assert_eq!(run(&mut s, 6, 7, true, true).enable, 1);
     }
 
@@ -471,7 +662,7 @@ mod tests {
         let faulted = |k| StateMsg { flags: STATE_FLAG_DRIVE_FAULT, drive_error: 0x2310, ..state(k) };
         let cycle = |s: &mut SupervisorStage, st: StateMsg| {
             let h = s.on_state(&st, 0);
-            s.on_estimate(&estimate(st.seq));
+            s.on_prediction(&prediction_after(st.seq));
             s.on_command(&command(st.seq));
             h
         };
@@ -480,7 +671,7 @@ mod tests {
         assert!(h.text.as_string().contains("0x2310"), "{}", h.text.as_string());
         // A reset while the drive still reports Fault waits (drive-io sends the
         // drive its fault-reset edge on the same request); no answer yet.
-        s.on_operator(&OperatorMsg { request_id: 1, action: OperatorAction::Reset as u32, ..Default::default() });
+        reset(&mut s, 1);
         let h = cycle(&mut s, faulted(6));
         assert_eq!((h.enable, h.operator_request_id), (0, 0));
         // The drive leaves Fault: the same request enables torque.
@@ -489,7 +680,7 @@ mod tests {
         // A drive that stays in Fault: the reset is refused after the wait.
         let mut k = 8;
         cycle(&mut s, faulted(k));
-        s.on_operator(&OperatorMsg { request_id: 2, action: OperatorAction::Reset as u32, ..Default::default() });
+        reset(&mut s, 2);
         let mut h = cycle(&mut s, faulted(k + 1));
         while h.operator_request_id != 2 && k < 200 {
             k += 1;
@@ -509,7 +700,7 @@ mod tests {
         let mut h = SafetyMsg::default();
         for k in 5..5 + u64::from(c.supervisor.miss_streak_max) {
             h = s.on_state(&StateMsg { flags: STATE_FLAG_FALLBACK, ..state(k) }, 0);
-            s.on_estimate(&estimate(k));
+            s.on_prediction(&prediction_after(k));
             s.on_command(&command(k));
         }
         assert_eq!((h.enable, h.trip_code), (0, 8));

@@ -169,11 +169,14 @@ fn a_bandwidth_change_mid_run_does_not_kick_the_force() {
         }
         trace.push(h.cycle());
     }
-    // Largest sample-to-sample change of the spring torque around the change vs. elsewhere.
+    // Largest sample-to-sample change of the spring torque around the change
+    // vs. elsewhere: before it (g = 100) and after it (g = 1000 is noisier
+    // by itself; what it does anyway is not a kick).
     let step = |i: usize| (trace[i + 1].f_spring_nm - trace[i].f_spring_nm).abs();
     let around = (3990..4040).map(step).fold(0.0, f64::max);
     let before = (3000..3990).map(step).fold(0.0, f64::max);
-    assert!(around < 2.0 * before, "kick: {around} vs ordinary {before}");
+    let after = (4100..5000).map(step).fold(0.0, f64::max);
+    assert!(around < 2.0 * before.max(after), "kick: {around} vs ordinary {before} before, {after} after");
 }
 
 #[test]

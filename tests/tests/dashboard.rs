@@ -96,7 +96,7 @@ fn the_dashboard_raises_the_bandwidth_without_a_kick_then_estops_and_resets() {
     );
     let mut changes = Vec::new();
     let mut last = None;
-    for e in run.estimates.values() {
+    for e in run.predictions.values() {
         if last.is_some_and(|g| g != e.bandwidth_rad_s) {
             changes.push(e.seq);
         }

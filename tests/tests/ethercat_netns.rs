@@ -281,7 +281,7 @@ fn assert_safe_after_the_break(config: &Config, states: &[StateMsg]) {
     let first = states.iter().rposition(|s| !lost(s)).map_or(0, |i| i + 1);
     let ok_before = states[..first].iter().filter(|s| !lost(s)).count();
     assert!(ok_before > 2000, "tracked before the break ({ok_before} good exchanges, break at cycle {first})");
-    let within = config.drive.hold_cycles as usize + 1;
+    let within = config.drive.command_budget_cycles as usize + 1;
     let safe_from = states[first..].iter().position(|s| s.flags & STATE_FLAG_SAFE != 0).expect("safe state");
     assert!(safe_from <= within, "safe state {safe_from} cycles after the first lost exchange (bound {within})");
     let after = &states[first + within..];

@@ -1,117 +1,248 @@
-//! Fault injection with the real binaries: SIGKILL each process during a
-//! realtime run (`sea up` restarts it), check the reaction in cycles from the
-//! record, the torque bound, the recovery and the kick. One iceoryx2 prefix
-//! per test, every wait bounded, every process reaped by `sea up`. The stacks
-//! run one at a time (they are timing-sensitive on two CPUs).
+//! Fault injection with the real binaries: SIGKILL (death) and SIGSTOP
+//! (a hang, longer than every budget) of each process during a realtime
+//! run, then SIGCONT or `sea up`'s restart and an operator reset; and short
+//! SIGSTOPs (stalls within the budgets) of every process in one run. Each
+//! reaction is checked in cycles from the record, with the torque bound,
+//! the recovery, the kick and the record's completeness. One iceoryx2
+//! prefix per test, every wait bounded, every process reaped by `sea up`.
+//! The stacks run one at a time (they are timing-sensitive on two CPUs).
 //!
-//! Stated bounds (cycles from the killed process's last message):
-//! - controller: safe state within `drive.hold_cycles + 1` = 4 (drive-io
-//!   holds the last command 3 cycles, then goes safe; the supervisor trips too);
-//! - supervisor: disabled within `drive.enable_fresh_cycles + 1` = 4;
-//! - observer (policy `trip`): the supervisor trips when its estimate is
-//!   more than `supervisor.stale_cycles` old, drive-io is disabled at most
-//!   `drive.enable_fresh_cycles` + 1 cycles later; (policy `continue`): no
-//!   trip, flagged as degraded, the controller runs on without estimates
-//!   (a deflection controller, see `controller::stage`) and the force error
-//!   grows by less than 2 mN m at the switch (measured 0–1.4 mN m);
-//! - drive-io: the supervisor flags it after `supervisor.stale_cycles` of
-//!   wall time (a timing figure, + 2..4 cycles typically, reported by
-//!   `sea bench faults`; the test checks that it is flagged), and no command
-//!   is published for a cycle that was never sampled;
+//! Stated bounds (cycles from the faulted process's last message):
+//! - controller: drive-io runs on its horizon for `drive.command_budget_cycles`,
+//!   then the safe state (bound: budget + 1); the supervisor flags it after
+//!   `supervisor.stale_cycles` and trips beyond the budget;
+//! - supervisor: drive-io's lease (`supervisor.lease_cycles`) runs out:
+//!   disabled within lease + 1 cycles of its last heartbeat;
+//! - observer (policy `trip`): flagged after `stale_cycles`, the trip beyond
+//!   `supervisor.observer_budget_cycles` (the controller covers for it
+//!   meanwhile), the safe state a few cycles later; (policy `continue`):
+//!   no trip, flagged as degraded, the controller runs on without estimates
+//!   (a deflection controller) and the force error grows by less than
+//!   2 mN m at the switch;
+//! - drive-io: flagged by the wall clock after `stale_cycles` (a timing
+//!   figure; the test checks that it is flagged), and no command is
+//!   published for a cycle that was never sampled;
+//! - a hang longer than the budget trips, and the trip says the process
+//!   woke late once it is back;
+//! - a stall within the budget: no safe state, no trip, a small error;
 //! - |applied torque| never above `drive.torque_limit_nm`;
-//! - after restart and reset: torque back with a force kick below 0.5 mN m
+//! - after recovery and reset: torque back with a force kick below 0.5 mN m
 //!   (the error growth over 25 ms beyond the error at that instant and the
 //!   ringing the spring was already in, see `sea::faults::KillReport`).
 
 use std::time::Duration;
 
-use sea::faults::{analyse, degraded_after, runs, KillReport, Session, SessionOptions};
-use sea_core::msg::{Role, StateMsg, STATE_FLAG_DISABLED};
+use sea::faults::{analyse, degraded_after, runs, Kill, KillReport, Run, Session, SessionOptions};
+use sea_core::msg::{Role, StateMsg, STATE_FLAG_DISABLED, STATE_FLAG_SAFE};
+use sea_core::Config;
 use sea_tests::{bin_dir, serial};
 
 const KICK_BOUND_NM: f64 = 0.5e-3;
+/// A hang: longer than every budget (12 ms) by far.
+const HANG: Duration = Duration::from_millis(300);
 
-/// Run a stack on sine-1hz, kill `role` once it tracks, restart it, reset, and analyse.
-fn kill_once(name: &str, role: Role, extra: &[&str]) -> (KillReport, sea::faults::Run, sea_core::Config) {
-    let _guard = serial();
+/// How a test faults its process.
+#[derive(Clone, Copy)]
+enum How {
+    Kill,
+    Hang,
+}
+
+fn session(name: &str, restart: Vec<Role>, extra: &[&str]) -> Session {
     let mut sets = vec!["scenario.name=\"sine-1hz\"".to_string()];
     sets.extend(extra.iter().map(|s| s.to_string()));
     let opts = SessionOptions {
         prefix: format!("f{}{name}", std::process::id()),
         sets,
         duration_s: 4.0,
-        restart: vec![role],
+        restart,
         bin_dir: Some(bin_dir()),
         realtime_setup: false,
     };
-    let mut session = Session::start(&opts).expect("stack starts");
+    Session::start(&opts).expect("stack starts")
+}
+
+fn check_torque_bound(all: &[Run], config: &Config) {
+    let limit = config.drive.torque_limit_nm;
+    for r in all {
+        let worst = r.states.values().map(|s: &StateMsg| s.u_applied_nm.abs()).fold(0.0, f64::max);
+        assert!(worst <= limit + 1e-12, "|u| {worst} above the clamp {limit}");
+    }
+}
+
+/// Run a stack on sine-1hz, fault `role` once it tracks, recover, reset, and analyse.
+fn fault_once(name: &str, role: Role, how: How, extra: &[&str]) -> (KillReport, Run, Config, Kill) {
+    let _guard = serial();
+    let restart = match how {
+        How::Kill => vec![role],
+        How::Hang => vec![],
+    };
+    let mut session = session(name, restart, extra);
     std::thread::sleep(Duration::from_millis(800));
-    let kill = session.kill(role).expect("kill");
+    let kill = match how {
+        How::Kill => session.kill(role),
+        How::Hang => session.stop(role, HANG),
+    }
+    .expect("fault");
+    if matches!(how, How::Hang) {
+        // An operator reads the reason before resetting: the process is back and has said how late it woke.
+        std::thread::sleep(Duration::from_millis(100));
+    }
     session.recover(&kill, Duration::from_secs(10)).expect("recovers");
     std::thread::sleep(Duration::from_millis(600));
     let config = session.config.clone();
     let (outcome, record) = session.finish().expect("finish");
-    assert_eq!(outcome.restarts.len(), 1, "one restart: {:?}", outcome.restarts);
-    assert_eq!(outcome.restarts[0].1, Some(-9), "killed by SIGKILL");
+    match how {
+        How::Kill => {
+            assert_eq!(outcome.restarts.len(), 1, "one restart: {:?}", outcome.restarts);
+            assert_eq!(outcome.restarts[0].1, Some(-9), "killed by SIGKILL");
+        }
+        How::Hang => assert!(outcome.restarts.is_empty(), "a hang is not a death: {:?}", outcome.restarts),
+    }
     assert!(outcome.clean(), "every process (after the restart) exits 0: {:?}", outcome.exits);
     let all = runs(&record);
     let report = analyse(&all, &kill, &config).expect("analysis");
     eprintln!("{name}: {kill:?} {report:?}");
-    let limit = config.drive.torque_limit_nm;
-    for r in &all {
-        let worst = r.states.values().map(|s: &StateMsg| s.u_applied_nm.abs()).fold(0.0, f64::max);
-        assert!(worst <= limit + 1e-12, "|u| {worst} above the clamp {limit}");
+    if report.recovery_ms.is_none() {
+        // What the supervisor said from the fault on (every 10th heartbeat), to see why.
+        let beats = record.frames.iter().filter_map(|f| match f {
+            sea::record::Frame::Safety(h) if h.t_ns + 5_000_000 > kill.t_ns => Some(*h),
+            _ => None,
+        });
+        for h in beats.step_by(10).take(60) {
+            let t = (h.t_ns as f64 - kill.t_ns as f64) / 1e6;
+            eprintln!(
+                "  {t:8.2} ms: heartbeat {} enable {} trip {} silent {} operator {}:{} text {}",
+                h.seq,
+                h.enable,
+                h.trip_code,
+                h.silent_cycles,
+                h.operator_request_id,
+                h.operator_result,
+                h.text.as_string()
+            );
+        }
     }
-    assert_eq!(report.lost_messages, 0, "the record lost survivors' messages");
-    (report, all[kill.run].clone(), config)
+    check_torque_bound(&all, &config);
+    assert_eq!(report.lost_messages, 0, "the record lost survivors' messages: {:?}", report.lost);
+    (report, all[kill.run].clone(), config, kill)
 }
 
 fn assert_recovered(r: &KillReport) {
     let kick = r.kick_nm.expect("torque came back");
-    assert!(kick <= KICK_BOUND_NM, "force kick {kick} N m after the restart");
+    assert!(kick <= KICK_BOUND_NM, "force kick {kick} N m after the recovery");
     assert!(r.recovery_ms.is_some(), "recovery measured");
 }
 
-#[test]
-fn killing_the_controller_puts_drive_io_in_the_safe_state_within_4_cycles() {
-    let (r, _, c) = kill_once("ctl", Role::Controller, &[]);
-    let bound = u64::from(c.drive.hold_cycles) + 1;
+/// A silence trip of `role` latched, and once the process was back it said how late it woke.
+fn assert_silence_explained(run: &Run, role: Role) {
+    let mut texts: Vec<String> = run.safeties.iter().filter(|h| h.trip_code == 7).map(|h| h.text.as_string()).collect();
+    texts.dedup();
+    let name = role.name();
+    assert!(texts.iter().any(|t| t.starts_with(&format!("{name} silent for"))), "silence trip of {name}: {texts:?}");
+    assert!(texts.iter().any(|t| t.contains("woke") && t.contains("ms late")), "the trip says it woke late: {texts:?}");
+}
+
+fn controller_reaction(how: How, name: &str) {
+    let (r, run, c, _) = fault_once(name, Role::Controller, how, &[]);
+    let budget = u64::from(c.drive.command_budget_cycles);
     let safe = r.safe_cycles.expect("safe state reached");
-    assert!(safe <= bound, "safe after {safe} cycles (bound {bound})");
+    assert!(safe <= budget + 1, "safe after {safe} cycles (bound {})", budget + 1);
+    assert!(safe >= budget, "the horizon covered the budget: safe after {safe} cycles");
     let detect = r.detect_cycles.expect("the supervisor noticed");
     assert!(detect <= u64::from(c.supervisor.stale_cycles) + 2, "detected after {detect} cycles");
+    if matches!(how, How::Hang) {
+        assert_silence_explained(&run, Role::Controller);
+    }
     assert_recovered(&r);
 }
 
-#[test]
-fn killing_the_supervisor_disables_torque_within_4_cycles() {
-    let (r, run, c) = kill_once("sup", Role::Supervisor, &[]);
-    let bound = u64::from(c.drive.enable_fresh_cycles) + 1;
+fn supervisor_reaction(how: How, name: &str) {
+    let (r, run, c, _) = fault_once(name, Role::Supervisor, how, &[]);
+    let bound = u64::from(c.supervisor.lease_cycles) + 1;
     let safe = r.safe_cycles.expect("safe state reached");
     assert!(safe <= bound, "safe after {safe} cycles (bound {bound})");
-    // It was the missing enable, not a missing command.
+    // It was the lease running out, not a missing command.
     let first_disabled = run.states.range(r.last_seq + 1..).find(|(_, s)| s.flags & STATE_FLAG_DISABLED != 0);
-    assert!(first_disabled.is_some(), "drive-io flags the missing enable");
-    // A restarted supervisor starts tripped (the cycles before it were unsupervised).
-    assert!(run.safeties.iter().any(|h| h.seq > r.last_seq && h.trip_code == 11), "started-mid-run trip");
+    assert!(first_disabled.is_some(), "drive-io flags the missing lease");
+    if matches!(how, How::Kill) {
+        // A restarted supervisor starts tripped (the cycles before it were unsupervised).
+        assert!(run.safeties.iter().any(|h| h.seq > r.last_seq && h.trip_code == 11), "started-mid-run trip");
+    }
+    assert_recovered(&r);
+}
+
+fn observer_reaction(how: How, name: &str) {
+    let (r, run, c, _) = fault_once(name, Role::Observer, how, &[]);
+    let detect = r.detect_cycles.expect("the supervisor noticed");
+    assert!(detect <= u64::from(c.supervisor.stale_cycles) + 2, "detected after {detect} cycles");
+    // The trip latches on the cycle count (beyond the budget); drive-io is
+    // disabled when that heartbeat reaches it, at the latest when the lease of
+    // the last enabling one runs out (the supervisor may answer late).
+    let budget = u64::from(c.supervisor.observer_budget_cycles);
+    let trip = run.safeties.iter().find(|h| h.seq > r.last_seq && h.trip_code == 7).expect("silence trip");
+    let tripped_after = trip.trip_seq - r.last_seq;
+    assert!(
+        tripped_after > budget && tripped_after <= budget + 2,
+        "tripped after {tripped_after} cycles (budget {budget})"
+    );
+    let safe = r.safe_cycles.expect("safe state reached");
+    let bound = tripped_after + u64::from(c.supervisor.lease_cycles) + 1;
+    assert!(safe > budget && safe <= bound, "safe after {safe} cycles (bound {bound})");
+    if matches!(how, How::Hang) {
+        assert_silence_explained(&run, Role::Observer);
+    }
+    assert_recovered(&r);
+}
+
+fn drive_io_reaction(how: How, name: &str) {
+    let (r, run, _, kill) = fault_once(name, Role::DriveIo, how, &[]);
+
+    // drive-io's silence is measured on the wall clock, so how soon it is
+    // flagged is a timing figure (`sea bench faults`): the test asserts that it is.
+    r.detect_cycles.expect("the supervisor noticed");
+    assert_eq!(r.commands_without_state, 0, "commands for cycles that were never sampled");
+    if matches!(how, How::Hang) {
+        assert_silence_explained(&run, Role::DriveIo);
+        // The hang froze the simulated plant: drive-io goes on from where it stopped.
+        assert!(run.states.range(kill.seq_at_kill..).count() > 1000, "drive-io went on after the hang");
+    }
     assert_recovered(&r);
 }
 
 #[test]
-fn killing_the_observer_trips_by_default() {
-    let (r, _, c) = kill_once("obs", Role::Observer, &[]);
-    let stale = u64::from(c.supervisor.stale_cycles);
-    let detect = r.detect_cycles.expect("the supervisor noticed");
-    assert!(detect <= stale + 2, "detected after {detect} cycles");
-    let safe = r.safe_cycles.expect("safe state reached");
-    let bound = detect + u64::from(c.drive.enable_fresh_cycles) + 1;
-    assert!(safe <= bound, "safe after {safe} cycles (bound {bound})");
-    assert_recovered(&r);
+fn killing_the_controller_runs_the_horizon_for_its_budget_then_the_safe_state() {
+    controller_reaction(How::Kill, "ctl");
+}
+
+#[test]
+fn a_hung_controller_is_caught_after_its_budget_and_explained() {
+    controller_reaction(How::Hang, "ctlh");
+}
+
+#[test]
+fn killing_the_supervisor_ends_the_lease() {
+    supervisor_reaction(How::Kill, "sup");
+}
+
+#[test]
+fn a_hung_supervisor_ends_the_lease() {
+    supervisor_reaction(How::Hang, "suph");
+}
+
+#[test]
+fn killing_the_observer_trips_by_default_after_its_budget() {
+    observer_reaction(How::Kill, "obs");
+}
+
+#[test]
+fn a_hung_observer_trips_after_its_budget_and_is_explained() {
+    observer_reaction(How::Hang, "obsh");
 }
 
 #[test]
 fn killing_the_observer_with_policy_continue_keeps_tracking_without_a_kick() {
-    let (r, run, _) = kill_once("obsc", Role::Observer, &["supervisor.observer_loss=\"continue\""]);
+    let (r, run, _, _) = fault_once("obsc", Role::Observer, How::Kill, &["supervisor.observer_loss=\"continue\""]);
     assert!(degraded_after(&run, r.last_seq), "the supervisor flags degraded operation");
     assert!(run.safeties.iter().all(|h| h.trip_code == 0), "no trip with policy continue");
     let kick = r.kick_nm.expect("kick measured");
@@ -124,11 +255,64 @@ fn killing_the_observer_with_policy_continue_keeps_tracking_without_a_kick() {
 
 #[test]
 fn killing_drive_io_is_noticed_and_nothing_else_commands_torque() {
-    let (r, _, _) = kill_once("drv", Role::DriveIo, &[]);
-    // drive-io's silence is measured on the wall clock, so how soon it is
-    // flagged is a timing figure (`sea bench faults`: stale_cycles + 2..4
-    // typically; seen up to 225 here once): the test asserts that it is flagged.
-    r.detect_cycles.expect("the supervisor noticed");
-    assert_eq!(r.commands_without_state, 0, "commands for cycles that were never sampled");
-    assert_recovered(&r);
+    drive_io_reaction(How::Kill, "drv");
+}
+
+#[test]
+fn a_hung_drive_io_is_caught_and_explained() {
+    drive_io_reaction(How::Hang, "drvh");
+}
+
+/// A stall of each process in turn, shorter than every budget: no safe
+/// state, no trip, and a force error that stays small.
+#[test]
+fn stalls_within_the_budgets_cost_no_safe_state_and_no_trip() {
+    let _guard = serial();
+    let mut s = session("stall", vec![], &[]);
+    let config = s.config.clone();
+    // Half the smallest budget (12 ms at the defaults).
+    let budget = [
+        config.drive.command_budget_cycles,
+        config.supervisor.lease_cycles,
+        config.supervisor.observer_budget_cycles,
+        config.supervisor.drive_io_budget_cycles,
+    ]
+    .into_iter()
+    .min()
+    .unwrap();
+    let stall = Duration::from_secs_f64(0.5 * f64::from(budget) * config.timing.sample_period_s);
+    let mut faults = Vec::new();
+    std::thread::sleep(Duration::from_millis(600));
+    for role in [Role::Controller, Role::Supervisor, Role::Observer, Role::DriveIo] {
+        faults.push(s.stop(role, stall).expect("stall"));
+        std::thread::sleep(Duration::from_millis(400));
+    }
+    let (outcome, record) = s.finish().expect("finish");
+    assert!(outcome.clean(), "{:?}", outcome.exits);
+    let all = runs(&record);
+    assert_eq!(all.len(), 1, "drive-io never restarted");
+    let run = &all[0];
+    check_torque_bound(&all, &config);
+    assert!(
+        run.safeties.iter().all(|h| h.trip_code == 0),
+        "no trip: {:?}",
+        run.safeties.iter().find(|h| h.trip_code != 0).map(|h| h.text.as_string())
+    );
+    for f in &faults {
+        eprintln!("fault {:?} at seq {}", f.role, f.seq_at_kill);
+    }
+    for st in run.states.values().filter(|s| s.flags & STATE_FLAG_SAFE != 0) {
+        eprintln!("safe {} flags {:#x} t {}", st.seq, st.flags, st.t_ns);
+    }
+    // (The first cycles of a run, before the supervisor's first heartbeat, are without a lease.)
+    let from = faults[0].seq_at_kill.saturating_sub(200);
+    let safe = run.states.range(from..).filter(|(_, s)| s.flags & STATE_FLAG_SAFE != 0).count();
+    assert_eq!(safe, 0, "no period in the safe state from cycle {from} on");
+    for f in &faults {
+        let r = analyse(&all, f, &config).expect("analysis");
+        eprintln!("stall {:?}: {r:?}", f.role);
+        let growth = r.error_growth_nm.expect("error measured");
+        assert!(growth <= 1e-3, "{}: force error grew {growth} N m during the stall", f.role.name());
+        assert_eq!(r.lost_messages, 0, "the record lost survivors' messages: {:?}", r.lost);
+    }
 }

@@ -6,9 +6,9 @@
 //!
 //! Our loop code allocates nothing per cycle. iceoryx2 0.10's publish path
 //! (`send_copy` and `loan_uninit` + `send` alike) allocates exactly once per
-//! message, measured in isolation; the three loops publish three messages
-//! per cycle, so the test pins the count to exactly that: anything our code
-//! added would show.
+//! message, measured in isolation; the three loops publish four messages
+//! per cycle (state, prediction, command, horizon), so the test pins the
+//! count to exactly that: anything our code added would show.
 #![allow(unsafe_code)]
 
 use std::alloc::{GlobalAlloc, Layout, System};
@@ -104,7 +104,7 @@ fn steady_state_allocates_only_what_iceoryx2_publishing_does() {
     drop(rx);
     drop(probe);
     sea::up::remove_stack_files(&prefix);
-    // 4000 cycles x 3 publishes (state, estimate, command) plus a few status messages.
+    // 4000 cycles x 4 publishes (state, prediction, command, horizon) plus a few status messages.
     let per_cycle = (after - before) as f64 / 4000.0;
-    assert!(per_cycle <= 3.02, "allocations per cycle between cycles 1000 and 5000: {per_cycle}");
+    assert!(per_cycle <= 4.02, "allocations per cycle between cycles 1000 and 5000: {per_cycle}");
 }

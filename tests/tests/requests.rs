@@ -9,7 +9,9 @@ use std::time::Duration;
 
 use sea::faults::{runs, Session, SessionOptions};
 use sea::operator::Answer;
-use sea_core::msg::{EstimateMsg, OperatorAction, ParamsMsg, Role, StateMsg, STATE_FLAG_DISABLED};
+use sea_core::msg::{
+    OperatorAction, ParamsMsg, PredictionMsg, Role, StateMsg, PREDICTION_FLAG_VALID, STATE_FLAG_DISABLED,
+};
 use sea_ipc::services::{IpcError, Stack, Topic};
 use sea_tests::{bin_dir, serial};
 
@@ -64,20 +66,26 @@ fn out_of_range_parameter_requests_are_refused_everywhere_with_the_reason() {
     let from = observer.seq;
     let (_, record) = s.finish().expect("finish");
     let run = &runs(&record)[0];
-    let estimates: Vec<&EstimateMsg> = run.estimates.values().collect();
-    assert!(estimates.iter().all(|e| e.bandwidth_rad_s == if e.seq < from { 500.0 } else { 800.0 }));
+    // The observer's predictions carry the bandwidth they were made with: the change from cycle `from` on.
+    let predictions: Vec<&PredictionMsg> = run.predictions.values().collect();
+    assert!(predictions.iter().all(|p| p.bandwidth_rad_s == if p.seq < from { 500.0 } else { 800.0 }));
 }
 
 #[test]
-fn a_nan_injected_into_an_estimate_trips_the_supervisor_until_reset() {
+fn a_nan_injected_into_a_prediction_trips_the_supervisor_until_reset() {
     let _g = serial();
     let mut s = session("nan");
     let prefix = format!("r{}nan", std::process::id());
     let injector = Stack::join(&prefix, "injector").unwrap();
-    let tx = injector.sender::<EstimateMsg>(Topic::Estimate).unwrap();
+    let tx = injector.sender::<PredictionMsg>(Topic::Prediction).unwrap();
     let seq = s.operator().state(ANSWER).unwrap().expect("a state").seq;
-    let poison =
-        EstimateMsg { seq, valid: 1, dis: [0.0, f64::NAN, 0.0, 0.0], bandwidth_rad_s: 500.0, ..Default::default() };
+    let poison = PredictionMsg {
+        seq,
+        flags: PREDICTION_FLAG_VALID,
+        dis: [0.0, f64::NAN, 0.0, 0.0],
+        bandwidth_rad_s: 500.0,
+        ..Default::default()
+    };
     tx.send(poison).unwrap();
     let op = s.operator();
     let tripped = (0..2000).find_map(|_| {
@@ -86,7 +94,7 @@ fn a_nan_injected_into_an_estimate_trips_the_supervisor_until_reset() {
     });
     let h = tripped.expect("the supervisor trips");
     assert_eq!(h.trip_code, 1, "{}", h.text.as_string());
-    assert_eq!(h.text.as_string(), "non-finite disturbance estimate");
+    assert_eq!(h.text.as_string(), "non-finite disturbance prediction");
     match op.request(OperatorAction::Reset, ANSWER).unwrap() {
         Answer::Done(h) => assert_eq!(h.enable, 1, "the NaN is gone: reset accepted"),
         Answer::Refused(why) => panic!("reset refused: {why}"),
@@ -147,7 +155,7 @@ fn a_binary_with_another_message_layout_is_refused_at_connect() {
     let prefix = format!("r{}layout", std::process::id());
     // A service `sea/state` created with another type stands for an older binary.
     let other = Stack::join(&prefix, "older").unwrap();
-    let _wrong = other.sender::<EstimateMsg>(Topic::State).unwrap();
+    let _wrong = other.sender::<PredictionMsg>(Topic::State).unwrap();
     let me = Stack::join(&prefix, "newer").unwrap();
     match me.receiver::<StateMsg>(Topic::State, 4) {
         Err(IpcError::Incompatible { topic, .. }) => assert_eq!(topic, "sea/state"),

@@ -7,7 +7,7 @@ use std::collections::VecDeque;
 use crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
 use sea_core::config::{ControllerKind, ScenarioName};
 use sea_core::msg::{
-    AckMsg, CommandMsg, EstimateMsg, OperatorAction, ParamsMsg, Role, SafetyMsg, SetpointMsg, StateMsg, StatusMsg,
+    AckMsg, CommandMsg, OperatorAction, ParamsMsg, PredictionMsg, Role, SafetyMsg, SetpointMsg, StateMsg, StatusMsg,
     OPERATOR_REFUSED, SAFETY_FLAG_DEGRADED,
 };
 use sea_core::Config;
@@ -214,25 +214,21 @@ impl App {
         }
     }
 
-    /// An estimate arrived.
-    pub fn on_estimate(&mut self, e: &EstimateMsg) {
-        self.bandwidth_in_effect_rad_s = Some(e.bandwidth_rad_s);
-        if e.seq.is_multiple_of(DECIMATE) {
-            if let Some(d) = e.torques(&self.model) {
-                let t = self.t(e.seq);
-                History::push(&mut self.history.d1, t, d.d1_nm);
-                History::push(&mut self.history.d2, t, d.d2_nm);
-            }
-        }
+    /// A prediction arrived (it carries the bandwidth in effect).
+    pub fn on_prediction(&mut self, p: &PredictionMsg) {
+        self.bandwidth_in_effect_rad_s = Some(p.bandwidth_rad_s);
     }
 
-    /// A command arrived.
+    /// A command arrived (with the disturbance it compensated).
     pub fn on_command(&mut self, c: &CommandMsg) {
         if c.seq.is_multiple_of(DECIMATE) {
             let t = self.t(c.seq);
+            let d = c.torques();
             History::push(&mut self.history.f_des, t, c.f_des[0]);
             History::push(&mut self.history.u, t, c.u_nm);
             History::push(&mut self.history.y, t, c.y_rad);
+            History::push(&mut self.history.d1, t, d.d1_nm);
+            History::push(&mut self.history.d2, t, d.d2_nm);
         }
     }
 

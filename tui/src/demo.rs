@@ -2,7 +2,7 @@
 //! four live processes, an enabled heartbeat. For the snapshot test and the
 //! frame-time benchmark.
 
-use sea_core::msg::{CommandMsg, EstimateMsg, Role, SafetyMsg, StateMsg, StatusMsg, Text};
+use sea_core::msg::{CommandMsg, PredictionMsg, Role, SafetyMsg, StateMsg, StatusMsg, Text};
 use sea_core::Config;
 
 use crate::app::App;
@@ -22,6 +22,7 @@ pub fn app() -> App {
                 misses: i as u64,
                 latency_ns: [20_000, 40_000 + 10_000 * i as u64, 90_000, 120_000],
                 cpu_ns: 0,
+                ..Default::default()
             });
         }
     }
@@ -30,10 +31,16 @@ pub fn app() -> App {
         let f = 0.007 + 0.003 * (2.0 * std::f64::consts::PI * t).sin();
         let q2 = 0.01;
         app.on_state(&StateMsg { seq: k, x: [q2 + f / c.nominal.k_nm_per_rad, 0.0, q2, 0.0], ..Default::default() });
-        let mut dis = [0.0; 4];
-        dis[3] = f / c.nominal.m2_kgm2;
-        app.on_estimate(&EstimateMsg { seq: k, valid: 1, dis, bandwidth_rad_s: 500.0, ..Default::default() });
-        app.on_command(&CommandMsg { seq: k, u_nm: f * 1.1, y_rad: q2, f_des: [f, 0.0, 0.0], ..Default::default() });
+        app.on_prediction(&PredictionMsg { seq: k, bandwidth_rad_s: 500.0, ..Default::default() });
+        let disturbance = [0.0, f, 0.0, 0.0];
+        app.on_command(&CommandMsg {
+            seq: k,
+            u_nm: f * 1.1,
+            y_rad: q2,
+            f_des: [f, 0.0, 0.0],
+            disturbance,
+            ..Default::default()
+        });
     }
     app.on_safety(&SafetyMsg { seq: 7999, enable: 1, text: Text::new(""), ..Default::default() });
     app.event("torque enabled");

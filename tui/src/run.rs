@@ -6,7 +6,7 @@
 use std::time::{Duration, Instant};
 
 use crossterm::event::{self, Event, KeyEventKind};
-use sea_core::msg::{CommandMsg, EstimateMsg, StateMsg};
+use sea_core::msg::{CommandMsg, PredictionMsg, StateMsg};
 use sea_core::Config;
 use sea_ipc::clock::now_ns;
 use sea_ipc::operator::Operator;
@@ -23,7 +23,7 @@ pub const FPS: u64 = 30;
 struct Feed {
     _stack: Stack,
     state: Receiver<StateMsg>,
-    estimate: Receiver<EstimateMsg>,
+    prediction: Receiver<PredictionMsg>,
     command: Receiver<CommandMsg>,
 }
 
@@ -32,7 +32,7 @@ impl Feed {
         let stack = Stack::join(prefix, name)?;
         Ok(Self {
             state: stack.receiver(Topic::State, MAX_BUFFER)?,
-            estimate: stack.receiver(Topic::Estimate, MAX_BUFFER)?,
+            prediction: stack.receiver(Topic::Prediction, MAX_BUFFER)?,
             command: stack.receiver(Topic::Command, MAX_BUFFER)?,
             _stack: stack,
         })
@@ -43,8 +43,8 @@ impl Feed {
         while let Some(m) = self.state.try_next()? {
             app.on_state(&m);
         }
-        while let Some(m) = self.estimate.try_next()? {
-            app.on_estimate(&m);
+        while let Some(m) = self.prediction.try_next()? {
+            app.on_prediction(&m);
         }
         while let Some(m) = self.command.try_next()? {
             app.on_command(&m);

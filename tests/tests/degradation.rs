@@ -1,0 +1,152 @@
+//! How the loop degrades when messages are lost, in-process and
+//! deterministic (the harness's [`Drops`]: the same stages as the
+//! processes, with a stalled or dead process's messages not delivered):
+//! commands (drive-io runs on the controller's horizon, then the safe
+//! state), predictions (the controller extrapolates, then runs as a
+//! deflection controller and blends back), heartbeats (drive-io runs on the
+//! supervisor's lease, then the safe state). Also why the extrapolation is
+//! a fit: measured against the true contact torque.
+
+use controller::extrapolate::DisturbanceHistory;
+use sea::harness::{Drops, Harness, Sample};
+use sea_core::config::Extrapolation;
+use sea_core::msg::{HorizonMsg, PredictionMsg, SafetyMsg, STATE_FLAG_HORIZON, STATE_FLAG_SAFE};
+use sea_core::Config;
+
+fn config(scenario: &str) -> Config {
+    Config::load(None, &[format!("scenario.name=\"{scenario}\"")]).unwrap()
+}
+
+/// Run `cycles` with `drops`; the samples.
+fn run(c: &Config, drops: Drops, cycles: usize) -> Vec<Sample> {
+    let mut h = Harness::new(c).unwrap();
+    h.set_drops(drops);
+    (0..cycles).map(|_| h.cycle()).collect()
+}
+
+fn error(s: &Sample) -> f64 {
+    (s.f_spring_nm - s.f_des_nm).abs()
+}
+
+/// Largest |force error| over `range` of a run.
+fn worst(t: &[Sample], range: std::ops::Range<usize>) -> f64 {
+    t[range].iter().map(error).fold(0.0, f64::max)
+}
+
+const FROM: u64 = 1300;
+
+#[test]
+fn a_controller_stall_within_its_budget_runs_on_the_horizon_at_a_small_error() {
+    for scenario in ["sine-1hz", "sine-5hz"] {
+        let c = config(scenario);
+        let budget = u64::from(c.drive.command_budget_cycles);
+        let clean = run(&c, Drops::default(), 1500);
+        let t = run(&c, Drops { commands: vec![FROM..FROM + budget], ..Default::default() }, 1500);
+        let stall = FROM as usize..(FROM + budget) as usize;
+        assert!(
+            t[stall.clone()].iter().all(|s| s.period_flags & STATE_FLAG_HORIZON != 0),
+            "{scenario}: on the horizon"
+        );
+        assert!(t.iter().skip(100).all(|s| s.period_flags & STATE_FLAG_SAFE == 0), "{scenario}: never safe");
+        let (during, normal) = (worst(&t, stall.start..stall.end + 50), worst(&clean, stall.start..stall.end + 50));
+        eprintln!("{scenario}: worst error over the stall and after {during:.2e} vs {normal:.2e} N m without it");
+        assert!(during <= normal + 0.15e-3, "{scenario}: {during:.2e} vs {normal:.2e} N m");
+    }
+}
+
+#[test]
+fn a_controller_lost_beyond_its_budget_puts_drive_io_in_the_safe_state_at_once() {
+    let c = config("sine-1hz");
+    let budget = u64::from(c.drive.command_budget_cycles);
+    let t = run(&c, Drops { commands: vec![FROM..FROM + 100], ..Default::default() }, 1500);
+    let safe_from = t.iter().position(|s| s.period_flags & STATE_FLAG_SAFE != 0 && s.t_s > 0.1).unwrap() as u64;
+    assert_eq!(safe_from, FROM + budget, "the first safe period is the one after the budget");
+    assert!(t[(FROM + budget) as usize..(FROM + 100) as usize].iter().all(|s| s.u_nm == 0.0));
+    // drive-io's misses in a row trip the supervisor (in-process it sees the
+    // controller answer, so the trip is the miss streak): torque stays off
+    // after commands come back, until a reset.
+    let streak = u64::from(c.supervisor.miss_streak_max);
+    assert!(t[(FROM + streak + 2) as usize..].iter().all(|s| s.tripped && s.u_nm == 0.0));
+}
+
+#[test]
+fn an_observer_stall_within_its_budget_is_extrapolated_at_a_small_error() {
+    for scenario in ["sine-1hz", "sine-5hz"] {
+        let c = config(scenario);
+        let budget = u64::from(c.supervisor.observer_budget_cycles);
+        let clean = run(&c, Drops::default(), 1500);
+        let t = run(&c, Drops { predictions: vec![FROM..FROM + budget], ..Default::default() }, 1500);
+        let window = FROM as usize..(FROM + budget + 50) as usize;
+        let (during, normal) = (worst(&t, window.clone()), worst(&clean, window));
+        eprintln!("{scenario}: observer stall: worst error {during:.2e} vs {normal:.2e} N m without it");
+        assert!(during <= normal + 0.15e-3, "{scenario}: {during:.2e} vs {normal:.2e} N m");
+        assert!(t.iter().skip(100).all(|s| !s.tripped && s.period_flags & STATE_FLAG_SAFE == 0));
+    }
+}
+
+#[test]
+fn a_supervisor_stall_within_the_lease_costs_nothing_and_beyond_it_the_safe_state() {
+    let c = config("sine-1hz");
+    let lease = u64::from(c.supervisor.lease_cycles);
+    let clean = run(&c, Drops::default(), 1500);
+    let t = run(&c, Drops { heartbeats: vec![FROM..FROM + lease], ..Default::default() }, 1500);
+    let same = clean.iter().zip(&t).all(|(a, b)| a.u_nm.to_bits() == b.u_nm.to_bits());
+    assert!(same, "a stall within the lease changes nothing");
+    let t = run(&c, Drops { heartbeats: vec![FROM..FROM + lease + 20], ..Default::default() }, 1500);
+    // The heartbeat of FROM - 1 leases up to FROM - 1 + lease.
+    let safe_from = t.iter().skip(100).position(|s| s.period_flags & STATE_FLAG_SAFE != 0).unwrap() as u64 + 100;
+    assert_eq!(safe_from, FROM + lease);
+}
+
+/// The disturbance 12 cycles ahead, extrapolated from the complete estimates
+/// the controller had, against the true contact torque then: the fit is
+/// 10-30x closer than the observer's own derivatives (whose noise the
+/// quadratic term amplifies) with this sensing.
+#[test]
+fn the_fit_extrapolates_the_disturbance_far_better_than_the_derivatives() {
+    for scenario in ["sine-1hz", "sine-5hz", "steps"] {
+        let c = config(scenario);
+        let t = c.timing.sample_period_s;
+        // The stages one by one, to keep each cycle's complete estimate and the truth.
+        let mut drive = drive_io::stage::DriveStage::new(&c);
+        let mut obs = observer::stage::ObserverStage::new(&c).unwrap();
+        let mut ctl = controller::stage::ControllerStage::new(&c).unwrap();
+        let (mut estimates, mut truth) = (Vec::new(), Vec::new());
+        let mut prediction: Option<PredictionMsg> = None;
+        let mut horizon = HorizonMsg::default();
+        for k in 0..8000u64 {
+            let s = drive.sample(0, 0);
+            truth.push(s.truth[5]);
+            if let Some(seed) = obs.on_state(&s, 0) {
+                prediction = Some(seed);
+            }
+            let cmd = ctl.on_inputs(&s, prediction.as_ref(), 0);
+            ctl.horizon(k, 0, &mut horizon);
+            drive.offer_horizon(&horizon);
+            estimates.push(cmd.torques());
+            prediction = obs.predict(Some(&cmd), 0);
+            let lease = SafetyMsg { seq: k, enable: 1, lease_seq: k + 10, ..Default::default() };
+            let f = drive.decide(Some((cmd.u_nm, 0.0)), Some(&lease));
+            drive.finish(f);
+        }
+        let ahead = 12;
+        let rms = |how: Extrapolation, window: usize| {
+            let mut h = DisturbanceHistory::new(how, window, t);
+            let mut sum = 0.0;
+            let mut n = 0.0;
+            for (k, d) in estimates.iter().enumerate().take(estimates.len() - ahead) {
+                h.push(k as u64, *d);
+                if k >= 2000 {
+                    sum += (h.at((k + ahead) as u64).unwrap().d2_nm - truth[k + ahead]).powi(2);
+                    n += 1.0;
+                }
+            }
+            (sum / n).sqrt()
+        };
+        let fit = rms(Extrapolation::Fit, c.controller.fit_window_cycles as usize);
+        let derivatives = rms(Extrapolation::Derivatives, 2);
+        eprintln!("{scenario}: 12 cycles ahead, RMS error fit {fit:.2e}, derivatives {derivatives:.2e} N m");
+        assert!(fit < 0.15 * derivatives, "{scenario}: fit {fit:.2e} vs derivatives {derivatives:.2e}");
+        assert!(fit < 0.3e-3, "{scenario}: fit {fit:.2e} N m");
+    }
+}
