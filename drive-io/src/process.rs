@@ -123,7 +123,9 @@ fn run_on<A: Actuator>(
         }
         let state = drive.sample(start, due);
         state_tx.publish(state)?;
-        if notify_at_once {
+        // The first cycle of a run: nobody knows the schedule yet, so wake the
+        // waiters at once (they poll from then on).
+        if notify_at_once || k == 0 {
             state_tx.notify()?;
         }
         let deadline = (due + deadline_ns).max(start + MIN_WINDOW_NS);

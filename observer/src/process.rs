@@ -19,7 +19,7 @@ use sea_ipc::clock::now_ns;
 use sea_ipc::process::{ClockMode, Setup};
 use sea_ipc::services::{Stack, Topic, STAGE_BUFFER};
 use sea_ipc::status::{input_lateness, StatusReporter};
-use sea_ipc::wait::{BySeq, FALLBACK_WAIT_MS};
+use sea_ipc::wait::{first_fresh, BySeq, FALLBACK_WAIT_MS};
 
 use crate::stage::ObserverStage;
 
@@ -46,8 +46,8 @@ pub fn run(setup: &Setup, prefix: &str, clock: ClockMode) -> anyhow::Result<()> 
     };
     let mut previous: Option<(u64, u64)> = None;
     while !setup.stop.requested() {
-        // The first state taken is the newest: what queued during a (re)start is stale.
-        let state = if previous.is_some() { state_rx.try_next()? } else { state_rx.latest()? };
+        // The first state taken is the first fresh one (see `first_fresh`).
+        let state = if previous.is_some() { state_rx.try_next()? } else { first_fresh(&state_rx, period_ns)? };
         let Some(state) = state else {
             state_rx.wait(std::time::Duration::from_millis(FALLBACK_WAIT_MS))?;
             continue;

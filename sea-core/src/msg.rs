@@ -176,14 +176,14 @@ impl ControllerMode {
 }
 
 /// Cycles a [`HorizonMsg`] holds.
-pub const HORIZON_CAPACITY: usize = 32;
+pub const HORIZON_CAPACITY: usize = 48;
 
 /// controller → drive-io, right after the command of cycle `seq`: the
 /// references and feed-forward of the next cycles and the feedback gain, so
 /// drive-io can go on with `u = u_ff - K (x - x_ref)` from the measured state
 /// while commands are late (for `drive.command_budget_cycles`). Not recorded:
 /// it is derived from the command's inputs.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[type_name("sea::Horizon.v4")]
 #[repr(C)]
 pub struct HorizonMsg {
@@ -201,6 +201,20 @@ pub struct HorizonMsg {
     pub u_ff_nm: [f64; HORIZON_CAPACITY],
     /// Reference state per cycle, rad and rad/s.
     pub x_ref: [[f64; 4]; HORIZON_CAPACITY],
+}
+
+impl Default for HorizonMsg {
+    fn default() -> Self {
+        Self {
+            seq: 0,
+            t_ns: 0,
+            gain: [0.0; 4],
+            len: 0,
+            reserved: 0,
+            u_ff_nm: [0.0; HORIZON_CAPACITY],
+            x_ref: [[0.0; 4]; HORIZON_CAPACITY],
+        }
+    }
 }
 
 impl HorizonMsg {

@@ -83,6 +83,13 @@ impl ProcessArgs {
             }
         }
         let stop = StopFlag::install().context("installing the SIGINT/SIGTERM handler")?;
+        // Stop with the launcher; one that died before this line left us to init.
+        if !crate::rt::terminate_with_parent() {
+            tracing::warn!(process = role.name(), "the process will not stop with its parent");
+        }
+        if std::os::unix::process::parent_id() == 1 {
+            stop.request();
+        }
         Ok(Setup { config, stop })
     }
 }

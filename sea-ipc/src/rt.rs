@@ -25,6 +25,14 @@ fn errno_text() -> String {
     std::io::Error::last_os_error().to_string()
 }
 
+/// Ask the kernel to send this process SIGTERM when the process that
+/// started it dies (a killed `sea up` must not leave its stack running,
+/// spinning at real-time priority). True if set.
+pub fn terminate_with_parent() -> bool {
+    // SAFETY: prctl(PR_SET_PDEATHSIG) takes an integer signal number and touches no memory.
+    unsafe { libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM as libc::c_ulong, 0, 0, 0) == 0 }
+}
+
 /// Apply `req` to the calling process (all threads created later inherit it).
 pub fn apply(req: &RtRequest) -> RtReport {
     let mut lines = Vec::new();

@@ -19,10 +19,9 @@ pub const SLOW_POLL_NS: u64 = 20_000;
 /// Returns None if nothing arrived in this round (the caller re-checks the
 /// stop flag).
 ///
-/// The first message a process takes (`next_due_ns` None) is the newest one
-/// waiting: what queued while it started (a restart mid-run) is stale, and
-/// answering it late would only hide the outage.
-pub fn next_message<T: std::fmt::Debug + iceoryx2::prelude::ZeroCopySend + Copy + 'static>(
+/// The first message a process takes (`next_due_ns` None) is the first
+/// fresh one ([`first_fresh`]).
+pub fn next_message<T: std::fmt::Debug + iceoryx2::prelude::ZeroCopySend + Copy + Stamped + 'static>(
     rx: &Receiver<T>,
     next_due_ns: Option<u64>,
     clock: ClockMode,
@@ -30,7 +29,7 @@ pub fn next_message<T: std::fmt::Debug + iceoryx2::prelude::ZeroCopySend + Copy 
     period_ns: u64,
     setup: &Setup,
 ) -> anyhow::Result<Option<T>> {
-    let take = || if next_due_ns.is_some() { rx.try_next() } else { rx.latest() };
+    let take = || if next_due_ns.is_some() { rx.try_next() } else { first_fresh(rx, period_ns) };
     if let Some(m) = take()? {
         return Ok(Some(m));
     }
@@ -60,6 +59,34 @@ pub fn next_message<T: std::fmt::Debug + iceoryx2::prelude::ZeroCopySend + Copy 
     }
     rx.wait(std::time::Duration::from_millis(FALLBACK_WAIT_MS))?;
     Ok(take()?)
+}
+
+/// A message with its publish instant.
+pub trait Stamped {
+    /// Publish instant, monotonic ns.
+    fn t_ns(&self) -> u64;
+}
+
+impl Stamped for sea_core::msg::StateMsg {
+    fn t_ns(&self) -> u64 {
+        self.t_ns
+    }
+}
+
+/// The first message a process takes after it (re)started: the oldest one
+/// waiting if it is fresh (published within the last period: the stack is
+/// just starting and every state is still worth its answer), otherwise the
+/// newest (what queued during a restart mid-run is stale, and answering it
+/// late would only hide the outage).
+pub fn first_fresh<T: std::fmt::Debug + iceoryx2::prelude::ZeroCopySend + Copy + Stamped + 'static>(
+    rx: &Receiver<T>,
+    period_ns: u64,
+) -> Result<Option<T>, IpcError> {
+    let Some(oldest) = rx.try_next()? else { return Ok(None) };
+    if now_ns().saturating_sub(oldest.t_ns()) <= period_ns {
+        return Ok(Some(oldest));
+    }
+    Ok(Some(rx.latest()?.unwrap_or(oldest)))
 }
 
 /// Messages of one topic matched to cycles: [`BySeq::take`] returns the one

@@ -9,17 +9,13 @@
 
 use std::collections::BTreeMap;
 
-use sea_core::msg::{COMMAND_FLAG_NO_ESTIMATE, STATE_FLAG_HORIZON, STATE_FLAG_SAFE};
+use sea_core::msg::COMMAND_FLAG_NO_ESTIMATE;
 use sea_core::Config;
 use sea_ipc::histogram::Histogram;
-use sea_ipc::process::ClockMode;
-use sea_ipc::stop::StopFlag;
 use serde::Serialize;
 
 use crate::bench_floor::{measure, Floor, TimerThread};
 use crate::export::{last_statuses, role_name};
-use crate::record::read;
-use crate::up::{up, UpOptions};
 
 /// Result of one pipeline run (times in µs).
 #[derive(Debug, Clone, Serialize)]
@@ -47,8 +43,10 @@ pub struct Pipeline {
     pub drive_late_us: [f64; 4],
     /// Commands computed without a complete estimate, per cycle.
     pub estimate_late_fraction: f64,
-    /// Periods drive-io spent in the safe state.
+    /// Periods drive-io spent in the safe state after start-up.
     pub safe_periods: u64,
+    /// Their causes, with counts.
+    pub safe_causes: BTreeMap<String, u64>,
     /// Periods drive-io ran on the controller's horizon.
     pub horizon_periods: u64,
     /// CPU per process, percent of one core.
@@ -101,38 +99,14 @@ pub fn pipeline(
     sets.push(format!("timing.sample_period_s={:e}", 1.0 / rate_hz));
     let config = base.with_sets(&sets)?;
     let floor = measure(rate_hz, duration_s, config.drive.deadline_fraction, &floor_threads(&config, realtime_setup));
-    let dir = tempfile_dir()?;
-    let record = dir.join("pipeline.rec");
-    // The processes get exactly this config.
-    let config_file = dir.join("config.toml");
-    std::fs::write(&config_file, config.to_toml())?;
-    let opts = UpOptions {
-        prefix: format!("bench{}", std::process::id()),
-        clock: ClockMode::Realtime,
-        headless: true,
-        no_tui: true,
-        duration_s: Some(duration_s),
-        record: Some(record.clone()),
-        config_file: Some(config_file),
-        sets: Vec::new(),
-        realtime_setup,
-        bin_dir: None,
-        restart: Vec::new(),
-    };
-    let outcome = up(&opts, &config, &StopFlag::manual())?;
-    if !outcome.clean() {
-        anyhow::bail!("the stack did not exit cleanly: {:?}", outcome.exits);
-    }
-    let rec = read(&record)?;
-    let _ = std::fs::remove_dir_all(&dir);
+    let rec = crate::recorded_run::run(&config, duration_s, realtime_setup, "bench")?;
+    let exported = crate::export::export(&rec)?;
     let crate::export::Cycles { states, predictions, commands, .. } = crate::export::cycles(&rec);
     let (mut e2e, mut obs, mut late) = (Histogram::default(), Histogram::default(), Histogram::default());
     let period_ns = 1e9 / rate_hz;
-    let (mut cycles, mut no_estimate, mut safe, mut horizon) = (0u64, 0u64, 0u64, 0u64);
+    let (mut cycles, mut no_estimate) = (0u64, 0u64);
     for (k, s) in &states {
         late.record(s.t_ns.saturating_sub(s.due_ns));
-        safe += u64::from(s.flags & STATE_FLAG_SAFE != 0);
-        horizon += u64::from(s.flags & STATE_FLAG_HORIZON != 0);
         if let Some(p) = predictions.get(&(k + 1)) {
             obs.record(p.t_ns.saturating_sub(s.t_ns));
         }
@@ -151,7 +125,6 @@ pub fn pipeline(
             misses = s.misses;
         }
     }
-    let exported = crate::export::export(&rec)?;
     let rms = {
         let n = exported.samples.len().max(1) as f64;
         (exported.samples.iter().map(|s| (s.f_des_nm - s.f_spring_nm).powi(2)).sum::<f64>() / n).sqrt()
@@ -171,8 +144,9 @@ pub fn pipeline(
         observer_hop_us: us(&obs),
         drive_late_us: us(&late),
         estimate_late_fraction: no_estimate as f64 / cycles.max(1) as f64,
-        safe_periods: safe,
-        horizon_periods: horizon,
+        safe_periods: exported.periods.safe,
+        safe_causes: exported.periods.safe_causes.clone(),
+        horizon_periods: exported.periods.horizon,
         cpu_percent_total: cpu_percent.values().sum(),
         cpu_percent,
         rms_error_nm: rms,
@@ -184,10 +158,4 @@ pub fn pipeline(
         misses_to_floor: ratio(miss_rate, floor.late_fraction),
         floor,
     })
-}
-
-fn tempfile_dir() -> std::io::Result<std::path::PathBuf> {
-    let dir = std::env::temp_dir().join(format!("sea-pipeline-{}", std::process::id()));
-    std::fs::create_dir_all(&dir)?;
-    Ok(dir)
 }

@@ -264,6 +264,21 @@ pub enum BenchKind {
         #[command(flatten)]
         config: ConfigArgs,
     },
+    /// The same scenario in-process and on the realtime stack: RMS force error of each, ratio, safe-state periods and causes.
+    Tracking {
+        /// Scenario: steps, sine-1hz, sine-5hz, chirp.
+        #[arg(long, default_value = "steps")]
+        scenario: String,
+        /// Run length, s.
+        #[arg(long, default_value_t = 60.0)]
+        duration: f64,
+        /// Do not ask for SCHED_FIFO and locked memory.
+        #[arg(long)]
+        no_rt: bool,
+        /// Config file and overrides.
+        #[command(flatten)]
+        config: ConfigArgs,
+    },
     /// SIGKILL every process many times during a realtime run (restart, reset): detection, safe state, recovery, kick.
     Faults {
         /// Kills per process.
@@ -613,10 +628,14 @@ fn export(args: &ExportArgs) -> anyhow::Result<()> {
             s.latency_ns[3] as f64 / 1e3
         );
     }
-    let [normal, held, safe, disabled] = ex.periods;
+    let p = &ex.periods;
     eprintln!(
-        "drive-io periods: {normal} normal, {held} on the held command, {safe} in the safe state ({disabled} without a fresh enable)"
+        "drive-io periods: {} normal, {} on the horizon, {} start-up, {} in the safe state after start-up",
+        p.normal, p.horizon, p.startup, p.safe
     );
+    for (cause, n) in &p.safe_causes {
+        eprintln!("  {n} periods in the safe state: {cause}");
+    }
     let file = std::fs::File::create(&args.csv).with_context(|| format!("creating {}", args.csv.display()))?;
     crate::trace::write_csv(std::io::BufWriter::new(file), &ex.samples)?;
     println!(
@@ -697,6 +716,41 @@ fn bench(args: &BenchArgs) -> anyhow::Result<()> {
                 println!("observer: state k -> prediction k+1 us (p50, p99, p99.9, max): {:?}", p.observer_hop_us);
                 println!("CPU % of one core: {:?}, total {:.1}", p.cpu_percent, p.cpu_percent_total);
                 println!("RMS force error {:.4} mN m", p.rms_error_nm * 1e3);
+            }
+        }
+        BenchKind::Tracking { scenario, duration, no_rt, config } => {
+            if !(duration.is_finite() && *duration > 0.0 && *duration <= 3600.0) {
+                return Err(UsageError(format!("--duration {duration}: must be > 0 and <= 3600 s")).into());
+            }
+            let base = config.load(&[format!("scenario.name={}", toml_value(scenario.as_str()))])?;
+            let t = crate::bench_tracking::tracking(&base, *duration, !no_rt)?;
+            if args.json {
+                println!("{}", serde_json::to_string(&t)?);
+            } else {
+                println!("machine: {cpu}; {} for {} s, {} cycles", t.scenario, t.duration_s, t.cycles);
+                println!(
+                    "RMS force error: in-process {:.4} mN m, realtime stack {:.4} mN m: {:.2}x",
+                    t.in_process_rms_nm * 1e3,
+                    t.realtime_rms_nm * 1e3,
+                    t.rms_ratio
+                );
+                println!(
+                    "safe-state periods {} (start-up {}), on the horizon {}, misses {}, commands without a complete estimate {:.2e}",
+                    t.safe_periods, t.startup_periods, t.horizon_periods, t.misses, t.estimate_late_fraction
+                );
+                println!(
+                    "longest spell without a command {} cycles, longest gap between heartbeats {:.1} ms",
+                    t.longest_command_gap, t.longest_heartbeat_gap_ms
+                );
+                for (role, (ms, stalls)) in &t.lateness {
+                    println!("  {role}: woke at worst {ms:.1} ms late, {stalls} stalls (more than a period late)");
+                }
+                for (cause, n) in &t.safe_causes {
+                    println!("  {n} periods: {cause}");
+                }
+                for trip in &t.trips {
+                    println!("  trip: {trip}");
+                }
             }
         }
         BenchKind::Ipc { samples } => {

@@ -3,7 +3,10 @@
 
 use std::collections::BTreeMap;
 
-use sea_core::msg::{CommandMsg, PredictionMsg, SafetyMsg, StateMsg};
+use sea_core::msg::{
+    CommandMsg, PredictionMsg, SafetyMsg, StateMsg, STATE_FLAG_DISABLED, STATE_FLAG_FALLBACK, STATE_FLAG_HORIZON,
+    STATE_FLAG_LIMIT, STATE_FLAG_SAFE,
+};
 use sea_core::Config;
 
 use crate::harness::{sample_of, Sample};
@@ -20,8 +23,64 @@ pub struct Exported {
     pub missing_by_kind: [u64; 3],
     /// The config from the header.
     pub config: Config,
-    /// How drive-io ended its periods: [normal, on the held command, safe state, of those without a fresh enable].
-    pub periods: [u64; 4],
+    /// How drive-io ended its periods.
+    pub periods: Periods,
+}
+
+/// How drive-io ended its periods (from the flags of the state after each).
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
+pub struct Periods {
+    /// Ran on their command.
+    pub normal: u64,
+    /// Ran on the controller's horizon (no fresh command).
+    pub horizon: u64,
+    /// Before the first normal one (start-up: the others' first answers were on their way).
+    pub startup: u64,
+    /// In the safe state after start-up.
+    pub safe: u64,
+    /// Why, with counts.
+    pub safe_causes: BTreeMap<String, u64>,
+}
+
+/// Why drive-io spent the period that `next` reports in the safe state
+/// (`heartbeat`: the supervisor's for that period, if any).
+fn safe_cause(next: &StateMsg, heartbeat: Option<&SafetyMsg>) -> String {
+    if next.flags & STATE_FLAG_LIMIT != 0 {
+        return "drive-io's own limit check".into();
+    }
+    if next.flags & STATE_FLAG_DISABLED != 0 {
+        return match heartbeat.filter(|h| h.enable == 0) {
+            Some(h) => format!("trip: {}", h.text.as_string()),
+            None => "no lease: the supervisor's heartbeats were late".into(),
+        };
+    }
+    if next.flags & STATE_FLAG_FALLBACK != 0 {
+        return "no command beyond drive.command_budget_cycles".into();
+    }
+    "other".into()
+}
+
+/// Classify every period of a record's cycles.
+pub fn periods(c: &Cycles) -> Periods {
+    let abnormal = STATE_FLAG_SAFE | STATE_FLAG_FALLBACK | STATE_FLAG_DISABLED;
+    let first_normal = c.states.iter().skip(1).find(|(_, s)| s.flags & abnormal == 0).map_or(u64::MAX, |(k, _)| k - 1);
+    let mut p = Periods::default();
+    // State k reports how period k-1 ended.
+    for (k, next) in c.states.iter().skip(1) {
+        if next.flags & STATE_FLAG_SAFE == 0 {
+            if next.flags & STATE_FLAG_HORIZON != 0 {
+                p.horizon += 1;
+            } else {
+                p.normal += 1;
+            }
+        } else if k - 1 < first_normal {
+            p.startup += 1;
+        } else {
+            p.safe += 1;
+            *p.safe_causes.entry(safe_cause(next, c.safeties.get(&(k - 1)))).or_insert(0) += 1;
+        }
+    }
+    p
 }
 
 /// A record's cycle messages by `seq` (the newest wins for a repeated seq).
@@ -82,19 +141,7 @@ pub fn export(record: &Record) -> anyhow::Result<Exported> {
             _ => missing.push(k),
         }
     }
-    let mut periods = [0u64; 4];
-    for st in states.values().skip(1) {
-        use sea_core::msg::{STATE_FLAG_DISABLED, STATE_FLAG_FALLBACK, STATE_FLAG_SAFE};
-        let i = if st.flags & STATE_FLAG_SAFE != 0 {
-            2
-        } else if st.flags & STATE_FLAG_FALLBACK != 0 {
-            1
-        } else {
-            0
-        };
-        periods[i] += 1;
-        periods[3] += u64::from(st.flags & STATE_FLAG_DISABLED != 0);
-    }
+    let periods = periods(&Cycles { states, predictions, commands, safeties });
     Ok(Exported { samples, missing, missing_by_kind, config, periods })
 }
 

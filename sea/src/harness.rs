@@ -88,6 +88,23 @@ pub struct Drops {
     pub heartbeats: Vec<std::ops::Range<u64>>,
 }
 
+impl Drops {
+    /// Lose the commands of these cycles.
+    pub fn commands_in(cycles: std::ops::Range<u64>) -> Self {
+        Self { commands: vec![cycles], ..Self::default() }
+    }
+
+    /// Lose the predictions of these cycles.
+    pub fn predictions_in(cycles: std::ops::Range<u64>) -> Self {
+        Self { predictions: vec![cycles], ..Self::default() }
+    }
+
+    /// Lose the heartbeats of these cycles.
+    pub fn heartbeats_in(cycles: std::ops::Range<u64>) -> Self {
+        Self { heartbeats: vec![cycles], ..Self::default() }
+    }
+}
+
 fn dropped(ranges: &[std::ops::Range<u64>], k: u64) -> bool {
     ranges.iter().any(|r| r.contains(&k))
 }

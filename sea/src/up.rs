@@ -396,6 +396,10 @@ pub fn up(opts: &UpOptions, config: &Config, stop: &StopFlag) -> anyhow::Result<
             }
             let Ok(Some(s)) = child.try_wait() else { continue };
             let code = s.code().or_else(|| std::os::unix::process::ExitStatusExt::signal(&s).map(|sig| -sig));
+            if code != Some(0) {
+                // A death: remove its stale iceoryx2 resources now, here, off every cycle.
+                let _ = stack.live_nodes();
+            }
             let finished = *role == Role::DriveIo && code == Some(0);
             let quiet = dashboard.is_some();
             if finished || stop.requested() || !opts.restart.contains(role) {

@@ -1,8 +1,11 @@
 //! The supervisor process loop: check every message as it arrives, answer
 //! each state with the heartbeat of its cycle (a lease of
 //! `supervisor.lease_cycles`), keep the heartbeat going when drive-io falls
-//! silent, log trips, their explanations and stalls that stayed within
-//! their budget, and clean up the resources of dead nodes.
+//! silent, and log trips, their explanations and stalls that stayed within
+//! their budget. (The resources of dead nodes are cleaned up by `sea up`
+//! when a process exits, and by every node a restarted process creates:
+//! listing the nodes takes a millisecond and now and then hundreds, which
+//! must not happen on this cycle.)
 //!
 //! Realtime: time-triggered. It is not on the state-to-command path
 //! (drive-io runs on the lease), so it sleeps on absolute deadlines to a
@@ -18,9 +21,6 @@ use sea_ipc::services::{Receiver, Sender, Stack, Topic, STAGE_BUFFER};
 use sea_ipc::status::StatusReporter;
 
 use crate::stage::SupervisorStage;
-
-/// How often dead nodes of the stack are looked for and cleaned up, ns.
-const LIVENESS_INTERVAL_NS: u64 = 100_000_000;
 
 struct Ports {
     state: Receiver<StateMsg>,
@@ -67,10 +67,13 @@ pub fn run(setup: &Setup, prefix: &str, clock: ClockMode) -> anyhow::Result<()> 
 
     let mut last_state_at: Option<u64> = None;
     let mut silent_published = 0;
-    let mut next_liveness = 0;
     let mut latched = None;
     while !setup.stop.requested() {
         ports.drain_side_inputs(&mut stage)?;
+        // The clock first, then the queue: silence is judged only at an instant
+        // after which no state was waiting (being descheduled in between then
+        // only shortens the silence measured, never invents one).
+        let looked = now_ns();
         let heartbeat = if let Some(state) = ports.state.try_next()? {
             let now = now_ns();
             last_state_at = Some(state.t_ns);
@@ -78,7 +81,7 @@ pub fn run(setup: &Setup, prefix: &str, clock: ClockMode) -> anyhow::Result<()> 
             status.cycle(now.saturating_sub(state.t_ns));
             Some(stage.on_state(&state, now))
         } else {
-            let now = now_ns();
+            let now = looked;
             // Lockstep has no wall clock: drive-io waits as long as the others take.
             let silent = match (clock, last_state_at) {
                 (ClockMode::Realtime, Some(t)) => now.saturating_sub(t) / period_ns,
@@ -98,11 +101,6 @@ pub fn run(setup: &Setup, prefix: &str, clock: ClockMode) -> anyhow::Result<()> 
             continue;
         }
         let now = now_ns();
-        if now >= next_liveness {
-            // Lists the stack's nodes; dead ones have their stale resources removed.
-            next_liveness = now + LIVENESS_INTERVAL_NS;
-            let _ = stack.live_nodes();
-        }
         status.maybe_publish(now, false)?;
         match (clock, last_state_at) {
             (ClockMode::Realtime, Some(t)) => {

@@ -41,7 +41,7 @@ fn a_controller_stall_within_its_budget_runs_on_the_horizon_at_a_small_error() {
         let c = config(scenario);
         let budget = u64::from(c.drive.command_budget_cycles);
         let clean = run(&c, Drops::default(), 1500);
-        let t = run(&c, Drops { commands: vec![FROM..FROM + budget], ..Default::default() }, 1500);
+        let t = run(&c, Drops::commands_in(FROM..FROM + budget), 1500);
         let stall = FROM as usize..(FROM + budget) as usize;
         assert!(
             t[stall.clone()].iter().all(|s| s.period_flags & STATE_FLAG_HORIZON != 0),
@@ -58,7 +58,7 @@ fn a_controller_stall_within_its_budget_runs_on_the_horizon_at_a_small_error() {
 fn a_controller_lost_beyond_its_budget_puts_drive_io_in_the_safe_state_at_once() {
     let c = config("sine-1hz");
     let budget = u64::from(c.drive.command_budget_cycles);
-    let t = run(&c, Drops { commands: vec![FROM..FROM + 100], ..Default::default() }, 1500);
+    let t = run(&c, Drops::commands_in(FROM..FROM + 100), 1500);
     let safe_from = t.iter().position(|s| s.period_flags & STATE_FLAG_SAFE != 0 && s.t_s > 0.1).unwrap() as u64;
     assert_eq!(safe_from, FROM + budget, "the first safe period is the one after the budget");
     assert!(t[(FROM + budget) as usize..(FROM + 100) as usize].iter().all(|s| s.u_nm == 0.0));
@@ -75,7 +75,7 @@ fn an_observer_stall_within_its_budget_is_extrapolated_at_a_small_error() {
         let c = config(scenario);
         let budget = u64::from(c.supervisor.observer_budget_cycles);
         let clean = run(&c, Drops::default(), 1500);
-        let t = run(&c, Drops { predictions: vec![FROM..FROM + budget], ..Default::default() }, 1500);
+        let t = run(&c, Drops::predictions_in(FROM..FROM + budget), 1500);
         let window = FROM as usize..(FROM + budget + 50) as usize;
         let (during, normal) = (worst(&t, window.clone()), worst(&clean, window));
         eprintln!("{scenario}: observer stall: worst error {during:.2e} vs {normal:.2e} N m without it");
@@ -89,10 +89,10 @@ fn a_supervisor_stall_within_the_lease_costs_nothing_and_beyond_it_the_safe_stat
     let c = config("sine-1hz");
     let lease = u64::from(c.supervisor.lease_cycles);
     let clean = run(&c, Drops::default(), 1500);
-    let t = run(&c, Drops { heartbeats: vec![FROM..FROM + lease], ..Default::default() }, 1500);
+    let t = run(&c, Drops::heartbeats_in(FROM..FROM + lease), 1500);
     let same = clean.iter().zip(&t).all(|(a, b)| a.u_nm.to_bits() == b.u_nm.to_bits());
     assert!(same, "a stall within the lease changes nothing");
-    let t = run(&c, Drops { heartbeats: vec![FROM..FROM + lease + 20], ..Default::default() }, 1500);
+    let t = run(&c, Drops::heartbeats_in(FROM..FROM + lease + 20), 1500);
     // The heartbeat of FROM - 1 leases up to FROM - 1 + lease.
     let safe_from = t.iter().skip(100).position(|s| s.period_flags & STATE_FLAG_SAFE != 0).unwrap() as u64 + 100;
     assert_eq!(safe_from, FROM + lease);

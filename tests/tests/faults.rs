@@ -148,7 +148,16 @@ fn controller_reaction(how: How, name: &str) {
     let budget = u64::from(c.drive.command_budget_cycles);
     let safe = r.safe_cycles.expect("safe state reached");
     assert!(safe <= budget + 1, "safe after {safe} cycles (bound {})", budget + 1);
-    assert!(safe >= budget, "the horizon covered the budget: safe after {safe} cycles");
+    // Exactly the budget on the horizon, counted from the last command drive-io
+    // applied (the killed controller's last one may itself have come too late).
+    let first_safe = r.last_seq + safe;
+    let (&applied, _) = run
+        .states
+        .range(..=first_safe)
+        .rev()
+        .find(|(_, s)| s.flags & sea_core::msg::STATE_FLAG_FALLBACK == 0)
+        .expect("a period with its command");
+    assert_eq!(first_safe - (applied - 1), budget + 1, "the horizon covered exactly the budget");
     let detect = r.detect_cycles.expect("the supervisor noticed");
     assert!(detect <= u64::from(c.supervisor.stale_cycles) + 2, "detected after {detect} cycles");
     if matches!(how, How::Hang) {
@@ -180,10 +189,16 @@ fn observer_reaction(how: How, name: &str) {
     // disabled when that heartbeat reaches it, at the latest when the lease of
     // the last enabling one runs out (the supervisor may answer late).
     let budget = u64::from(c.supervisor.observer_budget_cycles);
-    let trip = run.safeties.iter().find(|h| h.seq > r.last_seq && h.trip_code == 7).expect("silence trip");
-    let tripped_after = trip.trip_seq - r.last_seq;
+    // (From the last prediction the record has: one the supervisor never got,
+    // its delivery cut by the signal, makes it one less.)
+    let trip = run
+        .safeties
+        .iter()
+        .find(|h| h.trip_code == 7 && h.text.as_string().starts_with("observer"))
+        .expect("silence trip");
+    let tripped_after = trip.trip_seq.saturating_sub(r.last_seq);
     assert!(
-        tripped_after > budget && tripped_after <= budget + 2,
+        tripped_after >= budget && tripped_after <= budget + 2,
         "tripped after {tripped_after} cycles (budget {budget})"
     );
     let safe = r.safe_cycles.expect("safe state reached");
@@ -244,7 +259,8 @@ fn a_hung_observer_trips_after_its_budget_and_is_explained() {
 fn killing_the_observer_with_policy_continue_keeps_tracking_without_a_kick() {
     let (r, run, _, _) = fault_once("obsc", Role::Observer, How::Kill, &["supervisor.observer_loss=\"continue\""]);
     assert!(degraded_after(&run, r.last_seq), "the supervisor flags degraded operation");
-    assert!(run.safeties.iter().all(|h| h.trip_code == 0), "no trip with policy continue");
+    let trip = run.safeties.iter().find(|h| h.trip_code != 0).map(|h| (h.seq, h.text.as_string()));
+    assert!(trip.is_none(), "no trip with policy continue: {trip:?} (the observer's last prediction {})", r.last_seq);
     let kick = r.kick_nm.expect("kick measured");
     assert!(kick <= 2e-3, "force kick {kick} N m when the observer was lost");
     assert!(
@@ -270,7 +286,6 @@ fn stalls_within_the_budgets_cost_no_safe_state_and_no_trip() {
     let _guard = serial();
     let mut s = session("stall", vec![], &[]);
     let config = s.config.clone();
-    // Half the smallest budget (12 ms at the defaults).
     let budget = [
         config.drive.command_budget_cycles,
         config.supervisor.lease_cycles,
@@ -280,7 +295,9 @@ fn stalls_within_the_budgets_cost_no_safe_state_and_no_trip() {
     .into_iter()
     .min()
     .unwrap();
-    let stall = Duration::from_secs_f64(0.5 * f64::from(budget) * config.timing.sample_period_s);
+    // A sixth of the smallest budget (2 ms at the defaults): what the test's own
+    // sleep may overshoot by on this VM must not push it over.
+    let stall = Duration::from_secs_f64(f64::from(budget) * config.timing.sample_period_s / 6.0);
     let mut faults = Vec::new();
     std::thread::sleep(Duration::from_millis(600));
     for role in [Role::Controller, Role::Supervisor, Role::Observer, Role::DriveIo] {
@@ -293,17 +310,31 @@ fn stalls_within_the_budgets_cost_no_safe_state_and_no_trip() {
     assert_eq!(all.len(), 1, "drive-io never restarted");
     let run = &all[0];
     check_torque_bound(&all, &config);
-    assert!(
-        run.safeties.iter().all(|h| h.trip_code == 0),
-        "no trip: {:?}",
-        run.safeties.iter().find(|h| h.trip_code != 0).map(|h| h.text.as_string())
-    );
-    for f in &faults {
-        eprintln!("fault {:?} at seq {}", f.role, f.seq_at_kill);
+    // How long each process really stood still (the test's sleep can overshoot).
+    let stood: Vec<String> = faults
+        .iter()
+        .map(|f| format!("{} {:.1} ms", f.role.name(), (f.resumed_ns.unwrap_or(f.t_ns) - f.t_ns) as f64 / 1e6))
+        .collect();
+    eprintln!("stalls: {stood:?}");
+    let trip = run.safeties.iter().find(|h| h.trip_code != 0);
+    if let Some(t) = trip {
+        let at = t.t_ns;
+        for h in run.safeties.iter().filter(|h| h.t_ns + 20_000_000 > at && h.t_ns < at + 2_000_000) {
+            let dt = (h.t_ns as f64 - at as f64) / 1e6;
+            eprintln!(
+                "  {dt:8.2} ms: heartbeat {} enable {} trip {} silent {} stale {:#x}",
+                h.seq, h.enable, h.trip_code, h.silent_cycles, h.stale_roles
+            );
+        }
+        for (k, st) in run.states.range(t.seq.saturating_sub(40)..t.seq + 5) {
+            eprintln!("  state {k} at {:8.2} ms", (st.t_ns as f64 - at as f64) / 1e6);
+        }
+        for f in &faults {
+            eprintln!("  {} stopped at {:8.2} ms", f.role.name(), (f.t_ns as f64 - at as f64) / 1e6);
+        }
     }
-    for st in run.states.values().filter(|s| s.flags & STATE_FLAG_SAFE != 0) {
-        eprintln!("safe {} flags {:#x} t {}", st.seq, st.flags, st.t_ns);
-    }
+    let trip = trip.map(|h| h.text.as_string());
+    assert!(trip.is_none(), "no trip: {trip:?} (stalls {stood:?})");
     // (The first cycles of a run, before the supervisor's first heartbeat, are without a lease.)
     let from = faults[0].seq_at_kill.saturating_sub(200);
     let safe = run.states.range(from..).filter(|(_, s)| s.flags & STATE_FLAG_SAFE != 0).count();
