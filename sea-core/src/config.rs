@@ -720,6 +720,14 @@ impl Config {
         check("supervisor.miss_streak_max", streak, (1.0..=10_000.0).contains(&streak), "an integer in 1..=10000")?;
 
         let dr = &self.drive;
+        // A stall within the command budget must not trip the miss streak.
+        ordered(
+            "drive.command_budget_cycles",
+            f64::from(dr.command_budget_cycles),
+            "supervisor.miss_streak_max",
+            f64::from(sv.miss_streak_max),
+            false,
+        )?;
         let cb = dr.command_budget_cycles as f64;
         let cap = crate::msg::HORIZON_CAPACITY;
         check(

@@ -133,15 +133,6 @@ impl Estimate {
     pub fn is_finite(&self) -> bool {
         self.dis.iter().chain(self.dis_dot.iter()).chain(self.dis_ddot.iter()).all(|v| v.is_finite())
     }
-    /// The estimate `dt_s` later under the observer's own model (third
-    /// derivative zero): `dis + dt dis' + dt^2/2 dis''`, `dis' + dt dis''`, `dis''`.
-    pub fn extrapolate(&self, dt_s: f64) -> Estimate {
-        Estimate {
-            dis: self.dis + self.dis_dot * dt_s + self.dis_ddot * (0.5 * dt_s * dt_s),
-            dis_dot: self.dis_dot + self.dis_ddot * dt_s,
-            dis_ddot: self.dis_ddot,
-        }
-    }
 }
 
 /// A force reference sample with its analytic derivatives.

@@ -52,7 +52,10 @@ pub fn measure(rate_hz: f64, duration_s: f64, deadline_fraction: f64, threads: &
                     lock_memory: false,
                     cpu: t.cpu,
                 });
-                let mut late = vec![0u64; n];
+                // Touched before the clock starts: a first touch of a page is a
+                // page fault, which on this VM (free pages handed back to the
+                // host) can take milliseconds and is not the timer's lateness.
+                let mut late = vec![u64::MAX; n];
                 for (i, l) in late.iter_mut().enumerate() {
                     let due = t0 + i as u64 * period_ns;
                     sleep_until(due);

@@ -148,8 +148,10 @@ fn controller_reaction(how: How, name: &str) {
     let budget = u64::from(c.drive.command_budget_cycles);
     let safe = r.safe_cycles.expect("safe state reached");
     assert!(safe <= budget + 1, "safe after {safe} cycles (bound {})", budget + 1);
-    // Exactly the budget on the horizon, counted from the last command drive-io
-    // applied (the killed controller's last one may itself have come too late).
+    // The budget on the horizon, counted from the last command drive-io
+    // applied (the killed controller's last one may itself have come too
+    // late); one cycle less when the signal fell between that command and its
+    // horizon (drive-io then runs on the horizon before, which ends a cycle earlier).
     let first_safe = r.last_seq + safe;
     let (&applied, _) = run
         .states
@@ -157,7 +159,8 @@ fn controller_reaction(how: How, name: &str) {
         .rev()
         .find(|(_, s)| s.flags & sea_core::msg::STATE_FLAG_FALLBACK == 0)
         .expect("a period with its command");
-    assert_eq!(first_safe - (applied - 1), budget + 1, "the horizon covered exactly the budget");
+    let covered = first_safe - (applied - 1);
+    assert!(covered == budget + 1 || covered == budget, "the horizon covered {covered} cycles (budget {budget})");
     let detect = r.detect_cycles.expect("the supervisor noticed");
     assert!(detect <= u64::from(c.supervisor.stale_cycles) + 2, "detected after {detect} cycles");
     if matches!(how, How::Hang) {
