@@ -175,9 +175,10 @@ impl<A: Actuator> DriveStage<A> {
         self.misses = self.misses.saturating_add(n.min(u64::from(u32::MAX)) as u32);
     }
 
-    /// A horizon from the controller (the newest one is kept).
+    /// A horizon from the controller: the newest one is kept; one for a cycle
+    /// this drive-io has not reached cannot be from its controller and is ignored.
     pub fn offer_horizon(&mut self, h: &HorizonMsg) {
-        if self.horizon.is_none_or(|old| h.seq >= old.seq || old.seq > self.seq) {
+        if h.seq <= self.seq && self.horizon.is_none_or(|old| h.seq >= old.seq) {
             self.horizon = Some(*h);
         }
     }
