@@ -20,7 +20,7 @@ use sea_core::config::Extrapolation;
 use sea_core::model::DisturbanceTorques;
 
 /// Estimates a fit can hold, cycles.
-pub const FIT_CAPACITY: usize = 64;
+pub const FIT_CAPACITY: usize = sea_core::config::FIT_WINDOW_MAX_CYCLES as usize;
 
 /// The recent complete estimates and what they say about the next cycles.
 #[derive(Debug, Clone)]

@@ -15,6 +15,9 @@ pub const DEFAULT_TOML: &str = include_str!("../../config/default.toml");
 /// The built-in baseline gains (`config/baselines.toml`, written by `sea tune`).
 pub const BASELINES_TOML: &str = include_str!("../../config/baselines.toml");
 
+/// The longest `controller.fit_window_cycles` (the extrapolation's fixed history).
+pub const FIT_WINDOW_MAX_CYCLES: u32 = 64;
+
 /// The whole configuration of a run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -593,6 +596,35 @@ impl Config {
         Config::load(Some(&text), sets)
     }
 
+    /// The `--set` overrides that move this config to `rate_hz` with the same
+    /// timing in seconds: the sample period, every `_cycles` budget and window
+    /// scaled by the rate ratio (the command budget at most the horizon a
+    /// command carries), the stack's waits (µs) as the same fractions of the
+    /// period. Applied before a user's own overrides, which win.
+    pub fn at_rate(&self, rate_hz: f64) -> Vec<String> {
+        let ratio = rate_hz * self.timing.sample_period_s;
+        let cycles = |n: u32| ((f64::from(n) * ratio).round() as u32).max(1);
+        let us = |v: f64| v / ratio;
+        let (sv, dr, ct, st) = (&self.supervisor, &self.drive, &self.controller, &self.stack);
+        let cap = crate::msg::HORIZON_CAPACITY as u32;
+        vec![
+            format!("timing.sample_period_s={:e}", 1.0 / rate_hz),
+            format!("drive.command_budget_cycles={}", cycles(dr.command_budget_cycles).min(cap)),
+            format!("drive.ethercat.quick_stop_after_cycles={}", cycles(dr.ethercat.quick_stop_after_cycles)),
+            format!("supervisor.stale_cycles={}", cycles(sv.stale_cycles)),
+            format!("supervisor.lease_cycles={}", cycles(sv.lease_cycles)),
+            format!("supervisor.drive_io_budget_cycles={}", cycles(sv.drive_io_budget_cycles)),
+            format!("supervisor.observer_budget_cycles={}", cycles(sv.observer_budget_cycles)),
+            format!("supervisor.miss_streak_max={}", cycles(sv.miss_streak_max)),
+            format!("controller.extrapolation_cycles={}", cycles(ct.extrapolation_cycles)),
+            format!("controller.fit_window_cycles={}", cycles(ct.fit_window_cycles).clamp(2, FIT_WINDOW_MAX_CYCLES)),
+            format!("stack.wake_lead_us={:e}", us(st.wake_lead_us)),
+            format!("stack.spin_us={:e}", us(st.spin_us)),
+            format!("stack.drive_spin_us={:e}", us(st.drive_spin_us)),
+            format!("stack.prediction_wait_us={:e}", us(st.prediction_wait_us)),
+        ]
+    }
+
     /// The full config as TOML text.
     pub fn to_toml(&self) -> String {
         toml::to_string(self).unwrap_or_default()
@@ -626,7 +658,13 @@ impl Config {
         let ex = c.extrapolation_cycles as f64;
         check("controller.extrapolation_cycles", ex, ex <= 1000.0, "an integer in 0..=1000")?;
         let w = f64::from(c.fit_window_cycles);
-        check("controller.fit_window_cycles", w, (2.0..=64.0).contains(&w), "an integer in 2..=64")?;
+        let max = f64::from(FIT_WINDOW_MAX_CYCLES);
+        check(
+            "controller.fit_window_cycles",
+            w,
+            (2.0..=max).contains(&w),
+            &format!("an integer in 2..={FIT_WINDOW_MAX_CYCLES}"),
+        )?;
         let fade = c.observer_loss_fade_s;
         check("controller.observer_loss_fade_s", fade, (0.0..=10.0).contains(&fade), ">= 0 and <= 10 s")?;
         let blend = c.resume_blend_s;
@@ -943,6 +981,23 @@ mod tests {
         assert_eq!(c.plant.model, NominalModel::default());
         assert_eq!(c.timing.sample_period_s, 0.0005);
         assert_eq!(c.controller.poles_rad_s, [-75.0, -75.0, -100.0, -100.0]);
+    }
+
+    #[test]
+    fn at_rate_keeps_the_timing_in_seconds() {
+        let c = Config::default();
+        // At its own rate it changes nothing.
+        assert_eq!(c.with_sets(&c.at_rate(2000.0)).unwrap().to_toml(), c.to_toml());
+        let fast = c.with_sets(&c.at_rate(4000.0)).unwrap();
+        assert_eq!(fast.timing.sample_period_s, 0.00025);
+        assert_eq!(fast.supervisor.lease_cycles, 2 * c.supervisor.lease_cycles);
+        assert_eq!(fast.supervisor.drive_io_budget_cycles, 2 * c.supervisor.drive_io_budget_cycles);
+        assert_eq!(fast.stack.spin_us, c.stack.spin_us / 2.0);
+        // The command budget cannot exceed the horizon a command carries.
+        assert_eq!(fast.drive.command_budget_cycles, crate::msg::HORIZON_CAPACITY as u32);
+        let slow = c.with_sets(&c.at_rate(1000.0)).unwrap();
+        assert_eq!(slow.drive.command_budget_cycles, c.drive.command_budget_cycles / 2);
+        assert!(c.with_sets(&c.at_rate(8000.0)).is_ok(), "valid at 8 kHz too");
     }
 
     #[test]

@@ -142,8 +142,8 @@ pub const COMMAND_FLAG_NO_ESTIMATE: u32 = 1;
 pub enum ControllerMode {
     /// The complete estimate of the cycle.
     Normal = 0,
-    /// No prediction for the cycle: the last estimate extrapolated with its own
-    /// derivatives, within `controller.extrapolation_cycles`.
+    /// No prediction for the cycle: the estimates extrapolated
+    /// (`controller.extrapolation`), within `controller.extrapolation_cycles`.
     Extrapolating = 1,
     /// Beyond the budget: a collocated deflection controller, d1^ fading out.
     Degraded = 2,

@@ -65,25 +65,34 @@ pub fn next_message<T: std::fmt::Debug + iceoryx2::prelude::ZeroCopySend + Copy 
 pub trait Stamped {
     /// Publish instant, monotonic ns.
     fn t_ns(&self) -> u64;
+    /// Whether it is the first of its producer's run (every later one of
+    /// that run is worth its answer too).
+    fn starts_run(&self) -> bool {
+        false
+    }
 }
 
 impl Stamped for sea_core::msg::StateMsg {
     fn t_ns(&self) -> u64 {
         self.t_ns
     }
+    fn starts_run(&self) -> bool {
+        self.seq == 0
+    }
 }
 
 /// The first message a process takes after it (re)started: the oldest one
-/// waiting if it is fresh (published within the last period: the stack is
-/// just starting and every state is still worth its answer), otherwise the
-/// newest (what queued during a restart mid-run is stale, and answering it
-/// late would only hide the outage).
+/// waiting if it is fresh (published within the last period) or the first
+/// of its producer's run (the stack is just starting and every state is
+/// still worth its answer, even when the first cycle of a process is slow),
+/// otherwise the newest (what queued during a restart mid-run is stale, and
+/// answering it late would only hide the outage).
 pub fn first_fresh<T: std::fmt::Debug + iceoryx2::prelude::ZeroCopySend + Copy + Stamped + 'static>(
     rx: &Receiver<T>,
     period_ns: u64,
 ) -> Result<Option<T>, IpcError> {
     let Some(oldest) = rx.try_next()? else { return Ok(None) };
-    if now_ns().saturating_sub(oldest.t_ns()) <= period_ns {
+    if oldest.starts_run() || now_ns().saturating_sub(oldest.t_ns()) <= period_ns {
         return Ok(Some(oldest));
     }
     Ok(Some(rx.latest()?.unwrap_or(oldest)))

@@ -59,35 +59,14 @@ pub struct RoleFaults {
     pub kick_nm: Option<Spread>,
     /// Force error growth (kick before subtracting the ringing already there), N m.
     pub error_growth_nm: Option<Spread>,
-    /// Survivors' messages missing from the record, in total.
+    /// Survivors' messages missing from the record within 0.5 s of each kill (outages excluded), in total.
     pub lost_messages: u64,
+    /// Which ones (the first few of each kill), e.g. "command 1234".
+    pub lost: Vec<String>,
     /// Commands published for cycles that were never sampled, in total.
     pub commands_without_state: u64,
     /// Trips found between kills (not caused by one), with their reasons; reset before the next kill.
     pub trips_between_kills: Vec<String>,
-}
-
-/// Messages of the processes that were not killed missing from the record:
-/// every drive-io run's states, and within each run the survivors' predictions,
-/// commands and heartbeats (each of them answers every state).
-fn lost_in_session(all: &[crate::faults::Run], killed: Role) -> u64 {
-    let mut lost = 0;
-    for run in all {
-        let (Some(&lo), Some(&hi)) = (run.states.keys().next(), run.states.keys().next_back()) else { continue };
-        let missing = |present: &dyn Fn(u64) -> bool| (lo + 1..hi).filter(|k| !present(*k)).count() as u64;
-        lost += missing(&|k| run.states.contains_key(&k));
-        if killed != Role::Observer && killed != Role::DriveIo {
-            lost += missing(&|k| run.predictions.contains_key(&k));
-        }
-        if killed != Role::Controller && killed != Role::DriveIo {
-            lost += missing(&|k| run.commands.contains_key(&k));
-        }
-        if killed != Role::Supervisor && killed != Role::DriveIo {
-            let beats: std::collections::BTreeSet<u64> = run.safeties.iter().map(|h| h.seq).collect();
-            lost += missing(&|k| beats.contains(&k));
-        }
-    }
-    lost
 }
 
 /// A small deterministic generator for the kill instants.
@@ -144,7 +123,8 @@ pub fn role(role: Role, kills: usize, sets: &[String], seed: u64, realtime_setup
         outage_ms: spread(&|r| r.outage_ms),
         kick_nm: spread(&|r| r.kick_nm),
         error_growth_nm: spread(&|r| r.error_growth_nm),
-        lost_messages: lost_in_session(&all, role),
+        lost_messages: reports.iter().map(|r| r.lost_messages).sum(),
+        lost: reports.iter().flat_map(|r| r.lost.iter().cloned()).collect(),
         commands_without_state: reports.iter().map(|r| r.commands_without_state).sum(),
         trips_between_kills,
     })

@@ -95,9 +95,10 @@ pub fn pipeline(
     duration_s: f64,
     realtime_setup: bool,
 ) -> anyhow::Result<Pipeline> {
-    let mut sets = sets.to_vec();
-    sets.push(format!("timing.sample_period_s={:e}", 1.0 / rate_hz));
-    let config = base.with_sets(&sets)?;
+    // The same timing in seconds at the new rate; the user's overrides win.
+    let mut all = base.at_rate(rate_hz);
+    all.extend_from_slice(sets);
+    let config = base.with_sets(&all)?;
     let floor = measure(rate_hz, duration_s, config.drive.deadline_fraction, &floor_threads(&config, realtime_setup));
     let rec = crate::recorded_run::run(&config, duration_s, realtime_setup, "bench")?;
     let exported = crate::export::export(&rec)?;

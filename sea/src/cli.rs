@@ -251,7 +251,7 @@ pub enum BenchKind {
     },
     /// The real stack in realtime mode: latency per hop and end to end, misses, jitter, CPU.
     Pipeline {
-        /// Cycle rate, Hz.
+        /// Cycle rate, Hz; budgets (`_cycles`) and waits (`stack.*_us`) keep their timing in seconds.
         #[arg(long, default_value_t = 2000.0)]
         rate: f64,
         /// Run length, s.
@@ -802,6 +802,9 @@ fn bench(args: &BenchArgs) -> anyhow::Result<()> {
                         r.lost_messages,
                         r.commands_without_state
                     );
+                    if !r.lost.is_empty() {
+                        println!("{:10} lost: {:?}", "", r.lost);
+                    }
                     if !r.trips_between_kills.is_empty() {
                         println!("{:10} trips between kills (reset before the next): {:?}", "", r.trips_between_kills);
                     }

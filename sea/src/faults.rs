@@ -189,9 +189,17 @@ impl Session {
                 Ok(op.status_of(kill.role)?.filter(|s| s.pid != kill.pid && s.pid != 0).map(|_| ()))
             })?;
         }
+        // Until every reaction to the fault within the role's budget could have
+        // happened, an enabling heartbeat says nothing (a trip may still come;
+        // an old one may still be queued from before the fault).
+        let settled_ns = kill.t_ns + self.reaction_ns(kill.role);
+        while sea_ipc::clock::now_ns() < settled_ns {
+            std::thread::sleep(Duration::from_millis(2));
+        }
         let end = Instant::now() + timeout;
         loop {
-            if self.op.safety(Duration::from_millis(100))?.is_some_and(|h| h.enable == 1) {
+            let fresh = self.op.safety(Duration::from_millis(100))?.filter(|h| h.t_ns > settled_ns);
+            if fresh.is_some_and(|h| h.enable == 1) {
                 return Ok(());
             }
             if let Answer::Done(h) = self.op.request(OperatorAction::Reset, Duration::from_millis(100))? {
@@ -204,6 +212,20 @@ impl Session {
             }
             std::thread::sleep(Duration::from_millis(2));
         }
+    }
+
+    /// How long after a fault of `role` every reaction of the stack to it
+    /// (within its budget and the detection) has happened, ns.
+    fn reaction_ns(&self, role: Role) -> u64 {
+        let (sv, dr) = (&self.config.supervisor, &self.config.drive);
+        let budget = match role {
+            Role::Controller => dr.command_budget_cycles,
+            Role::Observer => sv.observer_budget_cycles,
+            Role::Supervisor => sv.lease_cycles,
+            Role::DriveIo | Role::Tui => sv.drive_io_budget_cycles,
+        };
+        let cycles = u64::from(budget) + u64::from(sv.stale_cycles) + 10;
+        (cycles as f64 * self.config.timing.sample_period_s * 1e9) as u64
     }
 
     /// If the supervisor is tripped now, its reason, after resetting it
