@@ -98,19 +98,27 @@ pub fn binaries_built(explicit: Option<&Path>, always: bool) -> anyhow::Result<P
         if workspace.join("Cargo.toml").exists() {
             let release = dir.file_name().is_some_and(|n| n == "release");
             let mut cmd = Command::new(std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into()));
-            cmd.current_dir(&workspace).args([
-                "build",
-                "-p",
-                "drive-io",
-                "-p",
-                "observer",
-                "-p",
-                "controller",
-                "-p",
-                "supervisor",
-                "-p",
-                "tui",
-            ]);
+            cmd.current_dir(&workspace);
+            if always {
+                // For the tests: the feature set of `cargo test --workspace`
+                // (tests selected, dev-dependencies on), so the processes reuse
+                // everything that build compiled instead of building it again.
+                cmd.args(["build", "--workspace", "--bins", "--tests"]);
+            } else {
+                cmd.args([
+                    "build",
+                    "-p",
+                    "drive-io",
+                    "-p",
+                    "observer",
+                    "-p",
+                    "controller",
+                    "-p",
+                    "supervisor",
+                    "-p",
+                    "tui",
+                ]);
+            }
             if release {
                 cmd.arg("--release");
             }
