@@ -28,15 +28,19 @@ fn ip(args: &[&str]) -> bool {
     Command::new("ip").args(args).stdout(Stdio::null()).stderr(Stdio::null()).status().is_ok_and(|s| s.success())
 }
 
-/// Root, iproute2 and network namespaces are there (else the test says it is skipped).
-fn privileged() -> bool {
-    let root = Command::new("id").arg("-u").output().is_ok_and(|o| o.stdout.starts_with(b"0\n"));
-    let probe = format!("seaprobe{}", std::process::id());
-    let ok = root && ip(&["netns", "add", &probe]) && ip(&["netns", "del", &probe]);
-    if !ok {
-        eprintln!("skipped: needs root, iproute2 and network namespaces (veth)");
-    }
-    ok
+/// Why these tests are ignored by `cargo test --workspace` (`.ci/run` runs them with `--ignored`).
+const NEEDS_ROOT: &str = "needs root, iproute2 and network namespaces (veth); .ci/run runs it";
+
+/// Root, iproute2 and network namespaces are there: a test run without them fails, saying so.
+/// (Probed once per test binary: the tests run in parallel threads of one process.)
+fn require_privileges() {
+    static OK: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    let ok = *OK.get_or_init(|| {
+        let root = Command::new("id").arg("-u").output().is_ok_and(|o| o.stdout.starts_with(b"0\n"));
+        let probe = format!("seaprobe{}", std::process::id());
+        root && ip(&["netns", "add", &probe]) && ip(&["netns", "del", &probe])
+    });
+    assert!(ok, "{NEEDS_ROOT}");
 }
 
 impl Link {
@@ -154,13 +158,20 @@ fn state_msgs(r: &Record) -> Vec<StateMsg> {
     r.frames.iter().filter_map(|f| if let Frame::State(s) = f { Some(*s) } else { None }).collect()
 }
 
-/// `sea up --backend ethercat` on `link` for `duration` s, in the background (output discarded).
+/// `sea up --backend ethercat` on `link` for `duration` s, in the background
+/// (stdout discarded, stderr into `rec` with `.log` appended, for the failure messages).
 fn spawn_up(link: &Link, prefix: &str, rec: &Path, duration: &str) -> Child {
+    let log = std::fs::File::create(rec.with_extension("log")).expect("sea up log");
     link.up(&up_args(prefix, rec, &["--duration", duration, "--backend", "ethercat", "--interface", &link.master_if]))
         .stdout(Stdio::null())
-        .stderr(Stdio::null())
+        .stderr(log)
         .spawn()
         .expect("start sea up")
+}
+
+/// What `sea up` (started by [`spawn_up`] with `rec`) wrote to stderr.
+fn up_log(rec: &Path) -> String {
+    std::fs::read_to_string(rec.with_extension("log")).unwrap_or_default()
 }
 
 /// Wait for `child` to exit (at most 30 s, then it is killed and the test fails).
@@ -217,10 +228,9 @@ fn differing_keys(a: &Config, b: &Config) -> Vec<String> {
 }
 
 #[test]
+#[ignore = "needs root, iproute2 and network namespaces (veth); .ci/run runs it"]
 fn the_ethercat_stack_tracks_like_the_sim_backend_and_only_drive_io_config_differs() {
-    if !privileged() {
-        return;
-    }
+    require_privileges();
     let _one = serial();
     let link = Link::create("t");
     let dir = tempfile::tempdir().unwrap();
@@ -256,7 +266,7 @@ fn the_ethercat_stack_tracks_like_the_sim_backend_and_only_drive_io_config_diffe
 }
 
 /// Run 3 s on EtherCAT, `fault` after 1.5 s; the states from then on.
-fn run_and_break(tag: &str, fault: impl FnOnce(&Link, Child) -> Option<Child>) -> (Config, Vec<StateMsg>) {
+fn run_and_break(tag: &str, fault: impl FnOnce(&Link, Child) -> Option<Child>) -> (Config, Vec<StateMsg>, String) {
     let _one = serial();
     let link = Link::create(tag);
     let dir = tempfile::tempdir().unwrap();
@@ -270,17 +280,23 @@ fn run_and_break(tag: &str, fault: impl FnOnce(&Link, Child) -> Option<Child>) -
     if let Some(d) = device {
         stop(d);
     }
-    assert!(status.success(), "sea up exits cleanly after the fault (drive-io stays in the safe state)");
-    states(&rec)
+    let log = up_log(&rec);
+    assert!(status.success(), "sea up exits cleanly after the fault (drive-io stays in the safe state): {log}");
+    let (config, states) = states(&rec);
+    (config, states, log)
 }
 
-fn assert_safe_after_the_break(config: &Config, states: &[StateMsg]) {
+fn assert_safe_after_the_break(config: &Config, states: &[StateMsg], log: &str) {
     // The break: where the last run of lost exchanges begins (a single late
     // reply on this VM also counts as lost, and recovers at once).
     let lost = |s: &StateMsg| s.flags & STATE_FLAG_BUS_FAULT != 0;
     let first = states.iter().rposition(|s| !lost(s)).map_or(0, |i| i + 1);
     let ok_before = states[..first].iter().filter(|s| !lost(s)).count();
-    assert!(ok_before > 2000, "tracked before the break ({ok_before} good exchanges, break at cycle {first})");
+    assert!(
+        ok_before > 2000,
+        "tracked before the break ({ok_before} good exchanges of {} states, break at cycle {first}); sea up said: {log}",
+        states.len()
+    );
     let within = config.drive.command_budget_cycles as usize + 1;
     let safe_from = states[first..].iter().position(|s| s.flags & STATE_FLAG_SAFE != 0).expect("safe state");
     assert!(safe_from <= within, "safe state {safe_from} cycles after the first lost exchange (bound {within})");
@@ -290,35 +306,32 @@ fn assert_safe_after_the_break(config: &Config, states: &[StateMsg]) {
 }
 
 #[test]
+#[ignore = "needs root, iproute2 and network namespaces (veth); .ci/run runs it"]
 fn killing_the_device_puts_drive_io_in_the_safe_state() {
-    if !privileged() {
-        return;
-    }
-    let (config, states) = run_and_break("k", |_, mut device| {
+    require_privileges();
+    let (config, states, log) = run_and_break("k", |_, mut device| {
         device.kill().unwrap();
         device.wait().unwrap();
         None
     });
-    assert_safe_after_the_break(&config, &states);
+    assert_safe_after_the_break(&config, &states, &log);
 }
 
 #[test]
+#[ignore = "needs root, iproute2 and network namespaces (veth); .ci/run runs it"]
 fn cutting_the_link_puts_drive_io_in_the_safe_state() {
-    if !privileged() {
-        return;
-    }
-    let (config, states) = run_and_break("c", |link, device| {
+    require_privileges();
+    let (config, states, log) = run_and_break("c", |link, device| {
         link.cut();
         Some(device)
     });
-    assert_safe_after_the_break(&config, &states);
+    assert_safe_after_the_break(&config, &states, &log);
 }
 
 #[test]
+#[ignore = "needs root, iproute2 and network namespaces (veth); .ci/run runs it"]
 fn a_drive_fault_trips_with_its_code_and_one_reset_brings_torque_back() {
-    if !privileged() {
-        return;
-    }
+    require_privileges();
     let _one = serial();
     let link = Link::create("f");
     let dir = tempfile::tempdir().unwrap();
