@@ -596,6 +596,22 @@ impl Config {
         Config::load(Some(&text), sets)
     }
 
+    /// How many cycles `role` may be late or silent before it counts as hung:
+    /// the controller is covered by drive-io's horizon, the observer by the
+    /// controller's extrapolation, the supervisor by its lease; drive-io's
+    /// silence trips beyond its own. None for the dashboard (nobody waits for it).
+    pub fn budget_cycles(&self, role: crate::msg::Role) -> Option<u32> {
+        use crate::msg::Role;
+        let sv = &self.supervisor;
+        match role {
+            Role::Controller => Some(self.drive.command_budget_cycles),
+            Role::Observer => Some(sv.observer_budget_cycles),
+            Role::Supervisor => Some(sv.lease_cycles),
+            Role::DriveIo => Some(sv.drive_io_budget_cycles),
+            Role::Tui => None,
+        }
+    }
+
     /// The `--set` overrides that move this config to `rate_hz` with the same
     /// timing in seconds: the sample period, every `_cycles` budget and window
     /// scaled by the rate ratio (the command budget at most the horizon a

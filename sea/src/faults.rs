@@ -193,9 +193,7 @@ impl Session {
         // happened, an enabling heartbeat says nothing (a trip may still come;
         // an old one may still be queued from before the fault).
         let settled_ns = kill.t_ns + self.reaction_ns(kill.role);
-        while sea_ipc::clock::now_ns() < settled_ns {
-            std::thread::sleep(Duration::from_millis(2));
-        }
+        std::thread::sleep(Duration::from_nanos(settled_ns.saturating_sub(sea_ipc::clock::now_ns())));
         let end = Instant::now() + timeout;
         loop {
             let fresh = self.op.safety(Duration::from_millis(100))?.filter(|h| h.t_ns > settled_ns);
@@ -217,14 +215,8 @@ impl Session {
     /// How long after a fault of `role` every reaction of the stack to it
     /// (within its budget and the detection) has happened, ns.
     fn reaction_ns(&self, role: Role) -> u64 {
-        let (sv, dr) = (&self.config.supervisor, &self.config.drive);
-        let budget = match role {
-            Role::Controller => dr.command_budget_cycles,
-            Role::Observer => sv.observer_budget_cycles,
-            Role::Supervisor => sv.lease_cycles,
-            Role::DriveIo | Role::Tui => sv.drive_io_budget_cycles,
-        };
-        let cycles = u64::from(budget) + u64::from(sv.stale_cycles) + 10;
+        let budget = self.config.budget_cycles(role).unwrap_or(0);
+        let cycles = u64::from(budget) + u64::from(self.config.supervisor.stale_cycles) + 10;
         (cycles as f64 * self.config.timing.sample_period_s * 1e9) as u64
     }
 

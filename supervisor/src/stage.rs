@@ -120,11 +120,7 @@ impl SupervisorStage {
             estop: false,
             silent_cycles: 0,
             lease_seq: 0,
-            budgets: [
-                u64::from(config.supervisor.drive_io_budget_cycles),
-                u64::from(config.supervisor.observer_budget_cycles),
-                u64::from(config.drive.command_budget_cycles),
-            ],
+            budgets: WATCHED.map(|r| config.budget_cycles(r).map_or(0, u64::from)),
             stale_since: [0; 3],
             late_us: [0; 3],
             stalls: [None; 3],
