@@ -25,7 +25,7 @@ use sea_core::Config;
 
 use sea_core::State;
 
-use crate::{Applied, SimPlant};
+use plant::{Applied, SimPlant};
 
 /// One cycle's measurement from an [`Actuator`].
 #[derive(Debug, Clone, Copy, PartialEq)]

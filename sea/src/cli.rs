@@ -931,8 +931,8 @@ pub fn main() -> ExitCode {
 }
 
 fn ethercat_device(args: &EthercatDeviceArgs) -> anyhow::Result<()> {
-    use drive_io::ethercat::device_server::{serve, Schedule};
-    use drive_io::ethercat::soft_drive::Faults;
+    use ethercat_device::device_server::{serve, Schedule};
+    use ethercat_device::soft_drive::Faults;
     let config = args.config.load(&[])?;
     if args.rt_priority != 0 {
         let req = sea_ipc::rt::RtRequest { fifo_priority: Some(args.rt_priority), lock_memory: true, cpu: None };

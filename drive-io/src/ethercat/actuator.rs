@@ -17,7 +17,7 @@ use super::cia402::{self, Master, Request};
 use super::link::Transport;
 use super::objects::{Inputs, Outputs};
 use crate::stage::{Actuator, Sample};
-use crate::Applied;
+use plant::Applied;
 
 const TAU: f64 = 2.0 * std::f64::consts::PI;
 

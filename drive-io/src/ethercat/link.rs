@@ -10,7 +10,8 @@ use std::time::Duration;
 use pnet_datalink::{Channel, DataLinkReceiver, DataLinkSender};
 use thiserror::Error;
 
-use super::esc::ETHERTYPE;
+/// EtherCAT ethertype (IEEE 802.3, ETG.1000.4).
+pub const ETHERTYPE: u16 = 0x88A4;
 
 /// Why a frame could not be moved.
 #[derive(Debug, Error)]

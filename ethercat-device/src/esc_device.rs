@@ -1,5 +1,5 @@
 //! The register behaviour of the software EtherCAT device on top of the
-//! datagram engine ([`super::esc`]): the SII EEPROM (its content built from
+//! datagram engine ([`crate::esc`]): the SII EEPROM (its content built from
 //! a [`DeviceIdentity`], read through registers 0x0502-0x050F) and the AL
 //! state machine (control 0x0120, status 0x0130, status code 0x0134), with the
 //! sync-manager checks a transition needs, and the distributed-clocks
@@ -8,7 +8,7 @@
 //! Safe-Op to Op). Pure: the device-local time comes in from outside. Layouts
 //! as in `docs/ethercrab-init-notes.md` (sections 2.4, 2.5 and 4).
 
-use super::esc::Registers;
+use crate::esc::Registers;
 
 /// AL control register.
 pub const REG_AL_CONTROL: u16 = 0x0120;
@@ -439,7 +439,7 @@ impl DcClock {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::ethercat::esc::Esc;
+    use crate::esc::Esc;
 
     fn device(outputs: u16, inputs: u16) -> (Esc, DeviceRegisters) {
         let regs = DeviceRegisters::new(DeviceIdentity::default(), outputs, inputs);
@@ -580,7 +580,7 @@ mod tests {
 
     #[test]
     fn frmw_reads_the_reference_clock_through_the_engine() {
-        use crate::ethercat::esc::{process_frame, Registers};
+        use crate::esc::{process_frame, Registers};
         struct Clocked(DcClock);
         impl Registers for Clocked {
             fn before_read(&mut self, mem: &mut [u8], addr: u16, len: u16) {

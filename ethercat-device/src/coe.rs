@@ -8,8 +8,8 @@
 //! section 3; never sends an Emergency (ethercrab panics on one) and never
 //! needs a segmented upload (every object fits the read mailbox).
 
-use super::esc_device::{al, sync_manager};
-use super::objects::{image_bytes, index, Entry};
+use crate::esc_device::{al, sync_manager};
+use drive_io::ethercat::objects::{image_bytes, index, Entry};
 
 /// SDO abort codes (CiA 301 / ETG.1000.6).
 pub mod abort {
@@ -367,7 +367,7 @@ impl Dictionary {
             index::CONTROLWORD => v.controlword = x as u16,
             index::TARGET_TORQUE => v.target_torque = x as i16,
             index::MAX_TORQUE if x <= i64::from(i16::MAX) => v.max_torque = x as u16,
-            index::MODES_OF_OPERATION if x == i64::from(super::cia402::MODE_CST) => v.mode = x as i8,
+            index::MODES_OF_OPERATION if x == i64::from(drive_io::ethercat::cia402::MODE_CST) => v.mode = x as i8,
             index::QUICK_STOP_OPTION => v.quick_stop_option = x as i16,
             index::FAULT_REACTION_OPTION => v.fault_reaction_option = x as i16,
             _ => return Err(abort::VALUE_RANGE),
@@ -575,7 +575,7 @@ pub struct Mailbox {
 
 /// Status byte of sync manager `n`.
 fn status_register(n: u16) -> u16 {
-    super::esc_device::REG_SM0 + 8 * n + 5
+    crate::esc_device::REG_SM0 + 8 * n + 5
 }
 
 impl Mailbox {
@@ -597,7 +597,7 @@ impl Mailbox {
     /// Refresh the mailbox status bytes before a read; a read of the SM1
     /// buffer's last byte takes the response.
     pub fn before_read(&mut self, mem: &mut [u8], addr: u16, len: u16) {
-        use super::esc_device::overlaps;
+        use crate::esc_device::overlaps;
         let sm1 = sync_manager(mem, 1);
         if overlaps(addr, len, status_register(0), 1) {
             mem[status_register(0) as usize] = 0;
@@ -613,11 +613,11 @@ impl Mailbox {
     /// Serve a request once the master wrote the SM0 buffer's last byte.
     pub fn after_write(&mut self, mem: &mut [u8], addr: u16, len: u16, dict: &mut Dictionary) {
         let (sm0, sm1) = (sync_manager(mem, 0), sync_manager(mem, 1));
-        let state = mem[super::esc_device::REG_AL_STATUS as usize] & 0x0F;
+        let state = mem[crate::esc_device::REG_AL_STATUS as usize] & 0x0F;
         if !(sm0.enabled && sm1.enabled && sm0.covers_last_byte(addr, len)) || state == al::INIT {
             return;
         }
-        let area = |sm: super::esc_device::SyncManager| {
+        let area = |sm: crate::esc_device::SyncManager| {
             let start = usize::from(sm.start);
             start..(start + usize::from(sm.len)).min(mem.len())
         };
@@ -638,7 +638,7 @@ impl Mailbox {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::ethercat::objects::ProcessImage;
+    use drive_io::ethercat::objects::ProcessImage;
 
     fn dict() -> Dictionary {
         let link = Entry::new(index::ADDITIONAL_POSITION, 1, 32);
@@ -786,7 +786,7 @@ mod tests {
 
     #[test]
     fn the_mailbox_serves_through_the_sync_manager_buffers() {
-        use crate::ethercat::esc_device::REG_SM0;
+        use crate::esc_device::REG_SM0;
         let mut mem = vec![0u8; 0x1_0000];
         let mut d = dict();
         let mut mb = Mailbox::new(128);

@@ -10,8 +10,8 @@ use sea_core::Config;
 use sea_ipc::clock::now_ns;
 use sea_ipc::stop::StopFlag;
 
-use super::link::{Answer, LinkError, RawLink, Transport};
-use super::soft_drive::{Faults, SoftDevice};
+use crate::soft_drive::{Faults, SoftDevice};
+use drive_io::ethercat::link::{Answer, LinkError, RawLink, Transport};
 
 /// How long one receive waits before the stop flag is looked at again.
 const RECV_WAIT: Duration = Duration::from_millis(20);

@@ -10,9 +10,9 @@ use std::thread::{self, JoinHandle};
 use std::time::Duration;
 
 use drive_io::ethercat::cia402::{cw, State};
-use drive_io::ethercat::esc_device::al;
 use drive_io::ethercat::objects::{index, Entry, Inputs, Outputs, ProcessImage};
-use drive_io::ethercat::soft_drive::{SoftDevice, ERROR_WATCHDOG, WATCHDOG_NS};
+use ethercat_device::esc_device::al;
+use ethercat_device::soft_drive::{SoftDevice, ERROR_WATCHDOG, WATCHDOG_NS};
 use ethercrab::error::Error;
 use ethercrab::subdevice_group::{DcConfiguration, HasDc, Op};
 use ethercrab::{

@@ -15,8 +15,7 @@
 
 use thiserror::Error;
 
-/// EtherCAT ethertype.
-pub const ETHERTYPE: u16 = 0x88A4;
+pub use drive_io::ethercat::link::ETHERTYPE;
 /// Size of the ESC address space (registers and process RAM), bytes.
 pub const MEMORY_SIZE: usize = 0x1_0000;
 /// Configured station address register.

@@ -9,9 +9,9 @@ use drive_io::ethercat::actuator::EthercatActuator;
 use drive_io::ethercat::bus::{image_of, Bus, ExchangeFault};
 use drive_io::ethercat::cia402::{State, MODE_CST};
 use drive_io::ethercat::link::InProcess;
-use drive_io::ethercat::soft_drive::SoftDevice;
 use drive_io::stage::{Actuator, DriveStage, Finish};
-use drive_io::SimPlant;
+use ethercat_device::soft_drive::SoftDevice;
+use plant::SimPlant;
 use sea_core::msg::{
     HorizonMsg, SafetyMsg, StateMsg, HORIZON_CAPACITY, STATE_FLAG_BUS_FAULT, STATE_FLAG_DRIVE_FAULT,
     STATE_FLAG_HORIZON, STATE_FLAG_SAFE,

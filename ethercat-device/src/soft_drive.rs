@@ -1,10 +1,10 @@
 //! The software EtherCAT device: a CiA 402 servo drive in cyclic
 //! synchronous torque mode with the simulated SEA plant behind it, answering
 //! EtherCAT frames in place ([`SoftDevice::answer`]). It puts together the
-//! datagram engine ([`super::esc`]), the SII and AL state machine and the
-//! distributed clock ([`super::esc_device`]), the CoE mailbox and object
-//! dictionary ([`super::coe`]), the drive state machine
-//! ([`super::cia402::Drive`]) and [`SimPlant`], plus fault injection
+//! datagram engine ([`crate::esc`]), the SII and AL state machine and the
+//! distributed clock ([`crate::esc_device`]), the CoE mailbox and object
+//! dictionary ([`crate::coe`]), the drive state machine
+//! ([`crate::cia402_drive::Drive`]) and [`SimPlant`], plus fault injection
 //! ([`Faults`]). Pure: no clock, no I/O; the device-local time comes in with
 //! each frame.
 //!
@@ -23,12 +23,14 @@ use std::f64::consts::TAU;
 
 use sea_core::Config;
 
-use super::cia402::{self, Drive, State};
-use super::coe::{self, Dictionary, Direction, DriveObjects, Mailbox, Pdo};
-use super::esc::{self, Cmd, Esc, Registers};
-use super::esc_device::{al, overlaps, sync_manager, DcClock, DeviceIdentity, DeviceRegisters, REG_AL_CONTROL};
-use super::objects::{index, is_signed, pack, unpack, Entry, ProcessImage};
-use crate::plant::SimPlant;
+use drive_io::ethercat::cia402::{self, State};
+
+use crate::cia402_drive::Drive;
+use crate::coe::{self, Dictionary, Direction, DriveObjects, Mailbox, Pdo};
+use crate::esc::{self, Cmd, Esc, Registers};
+use crate::esc_device::{al, overlaps, sync_manager, DcClock, DeviceIdentity, DeviceRegisters, REG_AL_CONTROL};
+use drive_io::ethercat::objects::{index, is_signed, pack, unpack, Entry, ProcessImage};
+use plant::SimPlant;
 
 /// Sync-manager (process data) watchdog time, ns of device time.
 pub const WATCHDOG_NS: u64 = 100_000_000;
@@ -422,12 +424,12 @@ impl SoftDevice {
 
     /// AL status register 0x0130 (state and error indicator bit 4).
     pub fn al_status(&self) -> u16 {
-        self.ring[0].0.u16_at(super::esc_device::REG_AL_STATUS)
+        self.ring[0].0.u16_at(crate::esc_device::REG_AL_STATUS)
     }
 
     /// AL status code 0x0134 (0 = no error).
     pub fn al_status_code(&self) -> u16 {
-        self.ring[0].0.u16_at(super::esc_device::REG_AL_STATUS_CODE)
+        self.ring[0].0.u16_at(crate::esc_device::REG_AL_STATUS_CODE)
     }
 
     /// The CiA 402 state of the drive.
@@ -470,8 +472,8 @@ impl SoftDevice {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::ethercat::cia402::cw;
-    use crate::ethercat::objects::{Inputs, Outputs};
+    use drive_io::ethercat::cia402::cw;
+    use drive_io::ethercat::objects::{Inputs, Outputs};
 
     const STATION: u16 = 0x1000;
     const MS: u64 = 1_000_000;

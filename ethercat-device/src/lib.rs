@@ -1,0 +1,19 @@
+//! The software EtherCAT device: the other end of the wire from drive-io's
+//! EtherCAT master. A CiA 402 drive in cyclic synchronous torque mode with
+//! the simulated plant behind it: the ESC datagram engine ([`esc`]), the SII
+//! EEPROM, AL state machine and distributed clock ([`esc_device`]), the CoE
+//! mailbox, SDO server and object dictionary ([`coe`]), the drive side of
+//! CiA 402 ([`cia402_drive`]), the device with fault injection
+//! ([`soft_drive`]) and the server that answers frames on a network
+//! interface ([`device_server`], `sea ethercat-device`).
+//!
+//! It shares only the wire-level definitions with the master (drive-io's
+//! `ethercat::{objects, cia402, link}`: object indices, process image,
+//! controlword/statusword, frame transport).
+
+pub mod cia402_drive;
+pub mod coe;
+pub mod device_server;
+pub mod esc;
+pub mod esc_device;
+pub mod soft_drive;
