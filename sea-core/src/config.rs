@@ -89,6 +89,20 @@ pub struct RolePriorities {
     pub launcher: i32,
 }
 
+impl RolePriorities {
+    /// The priority of `role`'s process (0 for the dashboard: the default scheduler).
+    pub fn of(&self, role: crate::msg::Role) -> i32 {
+        use crate::msg::Role;
+        match role {
+            Role::DriveIo => self.drive_io,
+            Role::Observer => self.observer,
+            Role::Controller => self.controller,
+            Role::Supervisor => self.supervisor,
+            Role::Tui => 0,
+        }
+    }
+}
+
 /// A CPU for each process `sea up` starts (-1: let the scheduler choose).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -101,6 +115,21 @@ pub struct RoleCpus {
     pub controller: i32,
     /// The supervisor.
     pub supervisor: i32,
+}
+
+impl RoleCpus {
+    /// The CPU of `role`'s process, if pinned.
+    pub fn of(&self, role: crate::msg::Role) -> Option<usize> {
+        use crate::msg::Role;
+        let cpu = match role {
+            Role::DriveIo => self.drive_io,
+            Role::Observer => self.observer,
+            Role::Controller => self.controller,
+            Role::Supervisor => self.supervisor,
+            Role::Tui => -1,
+        };
+        usize::try_from(cpu).ok()
+    }
 }
 
 /// drive-io settings.

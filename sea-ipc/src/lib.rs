@@ -5,6 +5,7 @@
 
 pub mod clock;
 pub mod histogram;
+pub mod iox_log;
 pub mod operator;
 pub mod process;
 pub mod rt;

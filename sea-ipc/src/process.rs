@@ -1,4 +1,4 @@
-//! What every process's `main` does before its loop: parse the common
+//! What every role's process (`sea node ROLE`, `sea tui`) does before its loop: parse the common
 //! flags, load and validate the config, set up logging, real time and the
 //! stop flag.
 
@@ -70,6 +70,9 @@ impl ProcessArgs {
         };
         let config = Config::load(text.as_deref(), &self.sets).context("invalid configuration")?;
         init_tracing(self.log.as_ref())?;
+        crate::iox_log::route_to_tracing();
+        // `sea-drive-io`, ... in `ps` and `top` (every role runs the one `sea` executable).
+        crate::rt::set_process_name(&format!("sea-{}", role.name()));
         let rt = apply(&RtRequest {
             fifo_priority: (self.rt_priority > 0).then_some(self.rt_priority),
             lock_memory: self.lock_memory,
@@ -91,27 +94,6 @@ impl ProcessArgs {
             stop.request();
         }
         Ok(Setup { config, stop })
-    }
-}
-
-impl ProcessArgs {
-    /// A process's whole `main` after parsing: set up, `run`, and exit as [`exit`] says.
-    pub fn main(&self, role: Role, run: impl FnOnce(&Setup) -> anyhow::Result<()>) -> std::process::ExitCode {
-        exit(role, self.setup(role).and_then(|setup| run(&setup)))
-    }
-}
-
-/// A process's exit: 0, or one line `ROLE: error: ...` on stderr (the whole
-/// error chain, joined) and exit code 2 for an invalid configuration, 1 otherwise.
-pub fn exit(role: Role, result: anyhow::Result<()>) -> std::process::ExitCode {
-    match result {
-        Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(e) => {
-            let line = e.chain().map(|c| c.to_string()).collect::<Vec<_>>().join(": ").replace('\n', " ");
-            eprintln!("{}: error: {line}", role.name());
-            let config = e.chain().any(|c| c.is::<sea_core::ConfigError>());
-            std::process::ExitCode::from(if config { 2 } else { 1 })
-        }
     }
 }
 

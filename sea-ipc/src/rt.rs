@@ -82,3 +82,13 @@ pub fn apply(req: &RtRequest) -> RtReport {
     }
     RtReport { lines }
 }
+
+/// Name the calling process as `ps` and `top` show it (the kernel keeps
+/// 15 bytes, e.g. `sea-drive-io`). True if set.
+pub fn set_process_name(name: &str) -> bool {
+    let mut buf = [0u8; 16];
+    let n = name.len().min(15);
+    buf[..n].copy_from_slice(&name.as_bytes()[..n]);
+    // SAFETY: PR_SET_NAME reads a NUL-terminated string of at most 16 bytes; `buf` is 16 bytes, zero-padded.
+    unsafe { libc::prctl(libc::PR_SET_NAME, buf.as_ptr() as libc::c_ulong, 0, 0, 0) == 0 }
+}

@@ -89,7 +89,7 @@ pub fn role(role: Role, kills: usize, sets: &[String], seed: u64, realtime_setup
         sets: sets.to_vec(),
         duration_s: 2.0 + kills as f64 * 0.8,
         restart: vec![role],
-        bin_dir: None,
+        exe: crate::up::this_exe()?,
         realtime_setup,
     };
     let mut session = Session::start(&opts)?;

@@ -36,8 +36,8 @@ pub struct SessionOptions {
     pub duration_s: f64,
     /// Processes `sea up` restarts.
     pub restart: Vec<Role>,
-    /// Where the binaries are.
-    pub bin_dir: Option<PathBuf>,
+    /// The `sea` executable the roles run (see [`crate::up::UpOptions::exe`]).
+    pub exe: PathBuf,
     /// SCHED_FIFO and locked memory for the processes.
     pub realtime_setup: bool,
 }
@@ -106,7 +106,7 @@ impl Session {
             config_file: Some(config_file),
             sets: Vec::new(),
             realtime_setup: o.realtime_setup,
-            bin_dir: o.bin_dir.clone(),
+            exe: o.exe.clone(),
             restart: o.restart.clone(),
         };
         let stop = StopFlag::manual();

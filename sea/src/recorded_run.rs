@@ -27,7 +27,7 @@ pub fn run(config: &Config, duration_s: f64, realtime_setup: bool, prefix: &str)
         config_file: Some(config_file),
         sets: Vec::new(),
         realtime_setup,
-        bin_dir: None,
+        exe: crate::up::this_exe()?,
         restart: Vec::new(),
     };
     let outcome = up(&opts, config, &StopFlag::manual());

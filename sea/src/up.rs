@@ -12,8 +12,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command};
 use std::time::{Duration, Instant};
 
-use anyhow::{bail, Context};
-use sea_core::config::StackConfig;
+use anyhow::Context;
 use sea_core::msg::{
     AckMsg, CommandMsg, OperatorMsg, ParamsMsg, PredictionMsg, Role, SafetyMsg, SetpointMsg, StateMsg, StatusMsg,
 };
@@ -48,8 +47,9 @@ pub struct UpOptions {
     pub sets: Vec<String>,
     /// Ask for SCHED_FIFO and locked memory in the processes.
     pub realtime_setup: bool,
-    /// Where the process binaries are (default: next to `sea`).
-    pub bin_dir: Option<PathBuf>,
+    /// The `sea` executable each role re-executes ([`this_exe`] from the
+    /// command; the tests pass Cargo's `CARGO_BIN_EXE_sea`).
+    pub exe: PathBuf,
     /// Restart these processes when they die.
     pub restart: Vec<Role>,
 }
@@ -79,65 +79,9 @@ impl UpOutcome {
     }
 }
 
-/// The directory holding the process binaries, building them first when
-/// `sea` runs from a source checkout (so one command works on a fresh clone).
-pub fn binaries(explicit: Option<&Path>) -> anyhow::Result<PathBuf> {
-    binaries_built(explicit, false)
-}
-
-/// [`binaries`], but with `always` the checkout's processes are rebuilt even
-/// when present (a no-op when fresh; the tests never run stale binaries).
-pub fn binaries_built(explicit: Option<&Path>, always: bool) -> anyhow::Result<PathBuf> {
-    let dir = match explicit.map(Path::to_path_buf).or_else(|| std::env::var_os("SEA_BIN_DIR").map(PathBuf::from)) {
-        Some(d) => d,
-        None => std::env::current_exe()?.parent().context("sea has no parent directory")?.to_path_buf(),
-    };
-    let missing = |d: &Path| ROLES.iter().chain(&[Role::Tui]).any(|r| !d.join(r.name()).exists());
-    if always || missing(&dir) {
-        let workspace = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-        if workspace.join("Cargo.toml").exists() {
-            let release = dir.file_name().is_some_and(|n| n == "release");
-            let mut cmd = Command::new(std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into()));
-            cmd.current_dir(&workspace);
-            if always {
-                // For the tests: the feature set of `cargo test --workspace`
-                // (tests selected, dev-dependencies on), so the processes reuse
-                // everything that build compiled instead of building it again.
-                cmd.args(["build", "--workspace", "--bins", "--tests"]);
-            } else {
-                cmd.args([
-                    "build",
-                    "-p",
-                    "drive-io",
-                    "-p",
-                    "observer",
-                    "-p",
-                    "controller",
-                    "-p",
-                    "supervisor",
-                    "-p",
-                    "tui",
-                ]);
-            }
-            if release {
-                cmd.arg("--release");
-            }
-            if !always {
-                eprintln!("building the stack's processes ({})", if release { "release" } else { "debug" });
-            }
-            let status = cmd.status().context("running cargo to build the processes")?;
-            if !status.success() {
-                bail!("building the processes failed ({status})");
-            }
-        }
-    }
-    if missing(&dir) {
-        bail!(
-            "the process binaries (drive-io, observer, controller, supervisor, tui) are not in {}; build the workspace first",
-            dir.display()
-        );
-    }
-    Ok(dir)
+/// The executable every role runs (`sea node ROLE`, `sea tui`): this one.
+pub fn this_exe() -> anyhow::Result<PathBuf> {
+    std::env::current_exe().context("finding the sea executable (/proc/self/exe)")
 }
 
 struct Recorder {
@@ -169,6 +113,29 @@ fn drain_into<T: std::fmt::Debug + iceoryx2::prelude::ZeroCopySend + Copy + 'sta
 }
 
 impl Recorder {
+    /// Create the record (its header holds the config) and subscribe to every topic.
+    fn open(stack: &Stack, path: &Path, opts: &UpOptions, config: &Config) -> anyhow::Result<Self> {
+        let header = Header {
+            contract_version: sea_core::msg::CONTRACT_VERSION,
+            prefix: opts.prefix.clone(),
+            clock: format!("{:?}", opts.clock).to_lowercase(),
+            config_toml: config.to_toml(),
+        };
+        Ok(Recorder {
+            writer: RecordWriter::create(path, &header).with_context(|| format!("creating {}", path.display()))?,
+            state: stack.receiver(Topic::State, MAX_BUFFER)?,
+            prediction: stack.receiver(Topic::Prediction, MAX_BUFFER)?,
+            command: stack.receiver(Topic::Command, MAX_BUFFER)?,
+            params: stack.receiver(Topic::Params, MAX_BUFFER)?,
+            status: stack.receiver(Topic::Status, MAX_BUFFER)?,
+            safety: stack.receiver(Topic::Safety, MAX_BUFFER)?,
+            operator: stack.receiver(Topic::Operator, MAX_BUFFER)?,
+            setpoint: stack.receiver(Topic::Setpoint, MAX_BUFFER)?,
+            ack: stack.receiver(Topic::Ack, MAX_BUFFER)?,
+            frames: 0,
+        })
+    }
+
     fn drain(&mut self) -> anyhow::Result<()> {
         let w = &mut self.writer;
         self.frames += drain_into(&self.state, w, Frame::State)?
@@ -189,69 +156,29 @@ pub fn log_file(prefix: &str, role: Role) -> PathBuf {
     std::env::temp_dir().join(format!("sea-{prefix}-{}.log", role.name()))
 }
 
-fn spawn(dir: &Path, role: Role, opts: &UpOptions, stack: &StackConfig, extra: &[String]) -> anyhow::Result<Child> {
-    let mut cmd = Command::new(dir.join(role.name()));
-    cmd.arg("--prefix").arg(&opts.prefix);
-    if opts.dashboard() {
-        // The dashboard owns the terminal: every process logs to a file.
-        cmd.arg("--log").arg(log_file(&opts.prefix, role));
-    }
-    cmd.arg("--clock").arg(match opts.clock {
-        ClockMode::Realtime => "realtime",
-        ClockMode::Lockstep => "lockstep",
-    });
-    if let Some(f) = &opts.config_file {
-        cmd.arg("--config").arg(f);
-    }
-    for s in &opts.sets {
-        cmd.arg("--set").arg(s);
-    }
-    if opts.realtime_setup {
-        // `[stack.priority]` and `[stack.cpu]` (see config/default.toml).
-        let (prio, cpu) = match role {
-            Role::DriveIo => (stack.priority.drive_io, stack.cpu.drive_io),
-            Role::Observer => (stack.priority.observer, stack.cpu.observer),
-            Role::Controller => (stack.priority.controller, stack.cpu.controller),
-            Role::Supervisor => (stack.priority.supervisor, stack.cpu.supervisor),
-            Role::Tui => (0, -1),
-        };
-        if prio > 0 {
-            cmd.arg("--rt-priority").arg(prio.to_string()).arg("--lock-memory");
-        }
-        if cpu >= 0 {
-            cmd.arg("--cpu").arg(cpu.to_string());
-        }
-    }
-    cmd.args(extra);
-    cmd.spawn().with_context(|| format!("starting {}", role.name()))
-}
-
 /// Stop the processes: drive-io first (the clock: its last state says the
 /// run ends, and every state it published still gets its answers), then the
 /// others; SIGTERM, then SIGKILL after `grace`.
-fn terminate(children: &mut [(Role, Child, Option<i32>)], grace: Duration) {
-    let (clock, others): (Vec<_>, Vec<_>) = children.iter_mut().partition(|(r, _, _)| *r == Role::DriveIo);
+fn terminate(processes: &mut [Process], grace: Duration) {
+    let (clock, others): (Vec<_>, Vec<_>) = processes.iter_mut().partition(|p| p.role == Role::DriveIo);
     stop_all(clock, grace);
     std::thread::sleep(Duration::from_millis(20));
     stop_all(others, grace);
 }
 
-fn stop_all(children: Vec<&mut (Role, Child, Option<i32>)>, grace: Duration) {
-    let mut children = children;
-    for (_, child, exit) in children.iter_mut() {
-        if exit.is_none() {
-            signal(child.id(), libc::SIGTERM);
-        }
+fn stop_all(mut processes: Vec<&mut Process>, grace: Duration) {
+    for p in processes.iter_mut().filter(|p| p.exit.is_none()) {
+        signal(p.child.id(), libc::SIGTERM);
     }
     let until = Instant::now() + grace;
-    for (_, child, exit) in children.iter_mut() {
-        while exit.is_none() {
-            match child.try_wait() {
-                Ok(Some(s)) => *exit = s.code().or(Some(-1)),
+    for p in processes.iter_mut() {
+        while p.exit.is_none() {
+            match p.child.try_wait() {
+                Ok(Some(s)) => p.exit = s.code().or(Some(-1)),
                 Ok(None) if Instant::now() < until => std::thread::sleep(Duration::from_millis(5)),
                 _ => {
-                    let _ = child.kill();
-                    *exit = child.wait().ok().and_then(|s| s.code()).or(Some(-9));
+                    let _ = p.child.kill();
+                    p.exit = p.child.wait().ok().and_then(|s| s.code()).or(Some(-9));
                 }
             }
         }
@@ -282,203 +209,292 @@ pub fn remove_stack_files(prefix: &str) {
     }
 }
 
-/// Run the stack until its duration ends or `stop` is set.
-pub fn up(opts: &UpOptions, config: &Config, stop: &StopFlag) -> anyhow::Result<UpOutcome> {
-    let dir = binaries(opts.bin_dir.as_deref())?;
-    // Real-time scheduling only matters on the wall clock; lockstep runs as fast as it can.
-    let realtime = opts.realtime_setup && opts.clock == ClockMode::Realtime;
-    let opts = &UpOptions { realtime_setup: realtime, ..opts.clone() };
-    if realtime {
-        // The recorder must keep up with the stack, below it in priority.
-        let request =
-            sea_ipc::rt::RtRequest { fifo_priority: Some(config.stack.priority.launcher), ..Default::default() };
-        for line in sea_ipc::rt::apply(&request).lines {
-            if line.starts_with("not") {
-                eprintln!("sea up: {line}");
-            }
-        }
-    }
-    let stack = Stack::join(&opts.prefix, "launcher")?;
-    let mut recorder = match &opts.record {
-        Some(path) => {
-            let header = Header {
-                contract_version: sea_core::msg::CONTRACT_VERSION,
-                prefix: opts.prefix.clone(),
-                clock: format!("{:?}", opts.clock).to_lowercase(),
-                config_toml: config.to_toml(),
-            };
-            Some(Recorder {
-                writer: RecordWriter::create(path, &header).with_context(|| format!("creating {}", path.display()))?,
-                state: stack.receiver(Topic::State, MAX_BUFFER)?,
-                prediction: stack.receiver(Topic::Prediction, MAX_BUFFER)?,
-                command: stack.receiver(Topic::Command, MAX_BUFFER)?,
-                params: stack.receiver(Topic::Params, MAX_BUFFER)?,
-                status: stack.receiver(Topic::Status, MAX_BUFFER)?,
-                safety: stack.receiver(Topic::Safety, MAX_BUFFER)?,
-                operator: stack.receiver(Topic::Operator, MAX_BUFFER)?,
-                setpoint: stack.receiver(Topic::Setpoint, MAX_BUFFER)?,
-                ack: stack.receiver(Topic::Ack, MAX_BUFFER)?,
-                frames: 0,
-            })
-        }
-        None => None,
-    };
-    let status_rx: Receiver<StatusMsg> = stack.receiver(Topic::Status, 64)?;
-    let period_s = config.timing.sample_period_s;
-    let cycles = opts.duration_s.map(|d| (d / period_s).round() as u64).unwrap_or(0);
-    let mut children: Vec<(Role, Child, Option<i32>)> = Vec::new();
-    let mut restarts = Vec::new();
-    let mut clock_started: Option<Instant> = None;
-    let mut statuses: Vec<StatusMsg> = Vec::new();
-    for role in ROLES {
-        if role == Role::DriveIo {
-            // Start the clock only once the others report ready (every port open; bounded wait).
-            let until = Instant::now() + Duration::from_secs(10);
-            let mut ready: Vec<u32> = Vec::new();
-            while Instant::now() < until {
-                while let Some(s) = status_rx.try_next()? {
-                    ready.push(s.role);
-                    statuses.retain(|o| o.role != s.role);
-                    statuses.push(s);
+/// One process the launcher started.
+struct Process {
+    role: Role,
+    child: Child,
+    /// Its exit status once reaped (-N: signal N).
+    exit: Option<i32>,
+}
+
+/// `sea up`'s launcher: starts every role as its own process of the one
+/// `sea` executable, records, restarts by policy, and stops them in order.
+pub struct Launcher<'a> {
+    opts: UpOptions,
+    config: &'a Config,
+    stack: Stack,
+    recorder: Option<Recorder>,
+    status_rx: Receiver<StatusMsg>,
+    statuses: Vec<StatusMsg>,
+    processes: Vec<Process>,
+    restarts: Vec<(Role, Option<i32>)>,
+    dashboard: Option<Child>,
+    clock_started: Option<Instant>,
+    /// Cycles drive-io runs (0: until stopped).
+    cycles: u64,
+}
+
+impl<'a> Launcher<'a> {
+    /// Join the stack, open the record, start the roles (drive-io, the clock,
+    /// once the others report ready) and the dashboard.
+    pub fn start(opts: &UpOptions, config: &'a Config) -> anyhow::Result<Self> {
+        // Real-time scheduling only matters on the wall clock; lockstep runs as fast as it can.
+        let realtime = opts.realtime_setup && opts.clock == ClockMode::Realtime;
+        let opts = UpOptions { realtime_setup: realtime, ..opts.clone() };
+        if realtime {
+            // The recorder must keep up with the stack, below it in priority.
+            let request =
+                sea_ipc::rt::RtRequest { fifo_priority: Some(config.stack.priority.launcher), ..Default::default() };
+            for line in sea_ipc::rt::apply(&request).lines {
+                if line.starts_with("not") {
+                    eprintln!("sea up: {line}");
                 }
-                if ROLES.iter().filter(|r| **r != Role::DriveIo).all(|r| ready.contains(&(*r as u32))) {
-                    break;
+            }
+        }
+        let stack = Stack::join(&opts.prefix, "launcher")?;
+        let recorder = match &opts.record {
+            Some(path) => Some(Recorder::open(&stack, path, &opts, config)?),
+            None => None,
+        };
+        let status_rx: Receiver<StatusMsg> = stack.receiver(Topic::Status, 64)?;
+        let cycles = opts.duration_s.map(|d| (d / config.timing.sample_period_s).round() as u64).unwrap_or(0);
+        let mut launcher = Self {
+            opts,
+            config,
+            stack,
+            recorder,
+            status_rx,
+            statuses: Vec::new(),
+            processes: Vec::new(),
+            restarts: Vec::new(),
+            dashboard: None,
+            clock_started: None,
+            cycles,
+        };
+        for role in ROLES {
+            if role == Role::DriveIo {
+                launcher.wait_ready(Duration::from_secs(10))?;
+                launcher.clock_started = Some(Instant::now());
+            }
+            match launcher.role_command(role, cycles).spawn() {
+                Ok(child) => launcher.processes.push(Process { role, child, exit: None }),
+                Err(e) => {
+                    terminate(&mut launcher.processes, Duration::from_secs(2));
+                    return Err(e).with_context(|| format!("starting {}", role.name()));
                 }
-                std::thread::sleep(Duration::from_millis(5));
-            }
-            clock_started = Some(Instant::now());
-        }
-        match spawn(&dir, role, opts, &config.stack, &role_args(role, cycles)) {
-            Ok(c) => children.push((role, c, None)),
-            Err(e) => {
-                terminate(&mut children, Duration::from_secs(2));
-                return Err(e);
             }
         }
+        if launcher.opts.dashboard() {
+            // Its own process on this terminal; closing it leaves the stack running.
+            let mut cmd = launcher.sea_command("tui");
+            cmd.arg("--prefix").arg(&launcher.opts.prefix).arg("--log").arg(log_file(&launcher.opts.prefix, Role::Tui));
+            launcher.config_args(&mut cmd);
+            launcher.dashboard = Some(cmd.spawn().context("starting the dashboard")?);
+        }
+        Ok(launcher)
     }
-    // The dashboard: its own process on this terminal; closing it leaves the stack running.
-    let mut dashboard = if !opts.dashboard() {
-        None
-    } else {
-        let mut cmd = Command::new(dir.join(Role::Tui.name()));
-        cmd.arg("--prefix").arg(&opts.prefix).arg("--log").arg(log_file(&opts.prefix, Role::Tui));
-        if let Some(f) = &opts.config_file {
+
+    /// Supervise until the duration ends, drive-io finishes, everything is dead or `stop` is set; then stop in order.
+    pub fn run(mut self, stop: &StopFlag) -> anyhow::Result<UpOutcome> {
+        // A safety net for a dead clock: stop a while after the duration is over.
+        let wall_limit = self.opts.duration_s.map(|d| Duration::from_secs_f64(d + 2.0));
+        let mut last_print = Instant::now();
+        loop {
+            self.collect()?;
+            self.watch_dashboard();
+            if !self.opts.headless && self.dashboard.is_none() && last_print.elapsed() >= Duration::from_secs(1) {
+                last_print = Instant::now();
+                print_status(&self.statuses);
+            }
+            let drive_done = self.reap(stop);
+            let over = wall_limit.zip(self.clock_started).is_some_and(|(l, t)| t.elapsed() > l);
+            let all_dead = self.processes.iter().all(|p| p.exit.is_some());
+            if stop.requested() || drive_done || over || all_dead {
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(if self.recorder.is_some() { 1 } else { 20 }));
+        }
+        self.shut_down()
+    }
+
+    /// `sea` with the process name `sea-NAME` (argv\[0\], as `ps` shows it).
+    fn sea_command(&self, name: &str) -> Command {
+        let mut cmd = Command::new(&self.opts.exe);
+        std::os::unix::process::CommandExt::arg0(&mut cmd, format!("sea-{name}"));
+        cmd.arg(name);
+        cmd
+    }
+
+    /// The config file and overrides every process gets.
+    fn config_args(&self, cmd: &mut Command) {
+        if let Some(f) = &self.opts.config_file {
             cmd.arg("--config").arg(f);
         }
-        for s in &opts.sets {
+        for s in &self.opts.sets {
             cmd.arg("--set").arg(s);
         }
-        Some(cmd.spawn().context("starting the dashboard")?)
-    };
-    // A safety net for a dead clock: stop a while after the duration is over.
-    let wall_limit = opts.duration_s.map(|d| Duration::from_secs_f64(d + 2.0));
-    let mut last_print = Instant::now();
-    loop {
-        if let Some(r) = recorder.as_mut() {
+    }
+
+    /// `sea node ROLE ...` for `role`; drive-io runs `cycles` cycles (0: until stopped).
+    fn role_command(&self, role: Role, cycles: u64) -> Command {
+        let mut cmd = Command::new(&self.opts.exe);
+        std::os::unix::process::CommandExt::arg0(&mut cmd, format!("sea-{}", role.name()));
+        cmd.args(["node", role.name()]).arg("--prefix").arg(&self.opts.prefix);
+        if self.opts.dashboard() {
+            // The dashboard owns the terminal: every process logs to a file.
+            cmd.arg("--log").arg(log_file(&self.opts.prefix, role));
+        }
+        cmd.arg("--clock").arg(match self.opts.clock {
+            ClockMode::Realtime => "realtime",
+            ClockMode::Lockstep => "lockstep",
+        });
+        self.config_args(&mut cmd);
+        if self.opts.realtime_setup {
+            // `[stack.priority]` and `[stack.cpu]` (see config/default.toml).
+            let prio = self.config.stack.priority.of(role);
+            if prio > 0 {
+                cmd.arg("--rt-priority").arg(prio.to_string()).arg("--lock-memory");
+            }
+            if let Some(cpu) = self.config.stack.cpu.of(role) {
+                cmd.arg("--cpu").arg(cpu.to_string());
+            }
+        }
+        if role == Role::DriveIo {
+            cmd.arg("--cycles").arg(cycles.to_string());
+        }
+        cmd
+    }
+
+    /// Wait (bounded) until every role but drive-io reports ready (all ports open).
+    fn wait_ready(&mut self, timeout: Duration) -> anyhow::Result<()> {
+        let until = Instant::now() + timeout;
+        let mut ready: Vec<u32> = Vec::new();
+        while Instant::now() < until {
+            while let Some(s) = self.status_rx.try_next()? {
+                ready.push(s.role);
+                self.note_status(s);
+            }
+            if ROLES.iter().filter(|r| **r != Role::DriveIo).all(|r| ready.contains(&(*r as u32))) {
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        Ok(())
+    }
+
+    fn note_status(&mut self, s: StatusMsg) {
+        self.statuses.retain(|o| o.role != s.role);
+        self.statuses.push(s);
+    }
+
+    /// Record what arrived and keep the newest status of each role.
+    fn collect(&mut self) -> anyhow::Result<()> {
+        if let Some(r) = self.recorder.as_mut() {
             r.drain()?;
         }
-        while let Some(s) = status_rx.try_next()? {
-            statuses.retain(|o| o.role != s.role);
-            statuses.push(s);
+        while let Some(s) = self.status_rx.try_next()? {
+            self.note_status(s);
         }
-        if let Some(d) = dashboard.as_mut() {
+        Ok(())
+    }
+
+    fn watch_dashboard(&mut self) {
+        if let Some(d) = self.dashboard.as_mut() {
             if let Ok(Some(_)) = d.try_wait() {
-                dashboard = None;
+                self.dashboard = None;
                 println!(
                     "dashboard closed; the stack keeps running (reopen: sea tui --prefix {}; Ctrl-C stops; logs: {})",
-                    opts.prefix,
-                    log_file(&opts.prefix, Role::Supervisor)
-                        .with_file_name(format!("sea-{}-*.log", opts.prefix))
+                    self.opts.prefix,
+                    log_file(&self.opts.prefix, Role::Supervisor)
+                        .with_file_name(format!("sea-{}-*.log", self.opts.prefix))
                         .display()
                 );
             }
         }
-        if !opts.headless && dashboard.is_none() && last_print.elapsed() >= Duration::from_secs(1) {
-            last_print = Instant::now();
-            print_status(&statuses);
-        }
+    }
+
+    /// Reap the processes that ended and restart those the policy names; true once drive-io finished its run.
+    fn reap(&mut self, stop: &StopFlag) -> bool {
         let mut drive_done = false;
-        for (role, child, exit) in children.iter_mut() {
-            if exit.is_some() {
+        let quiet = self.dashboard.is_some();
+        for i in 0..self.processes.len() {
+            let p = &mut self.processes[i];
+            if p.exit.is_some() {
                 continue;
             }
-            let Ok(Some(s)) = child.try_wait() else { continue };
+            let Ok(Some(s)) = p.child.try_wait() else { continue };
             let code = s.code().or_else(|| std::os::unix::process::ExitStatusExt::signal(&s).map(|sig| -sig));
+            let role = p.role;
             if code != Some(0) {
                 // A death: remove its stale iceoryx2 resources now, here, off every cycle.
-                let _ = stack.live_nodes();
+                let _ = self.stack.live_nodes();
             }
-            let finished = *role == Role::DriveIo && code == Some(0);
-            let quiet = dashboard.is_some();
-            if finished || stop.requested() || !opts.restart.contains(role) {
+            let finished = role == Role::DriveIo && code == Some(0);
+            if finished || stop.requested() || !self.opts.restart.contains(&role) {
                 if !quiet {
                     eprintln!("sea up: {} exited ({})", role.name(), describe(code));
                 }
-                *exit = Some(code.unwrap_or(-1));
+                self.processes[i].exit = Some(code.unwrap_or(-1));
                 drive_done |= finished;
                 continue;
             }
             // Restart policy: start it again; a restarted drive-io runs the rest of the duration.
-            let left = match (clock_started, cycles) {
-                (Some(t), c) if c > 0 => c.saturating_sub((t.elapsed().as_secs_f64() / period_s) as u64).max(1),
+            let left = match (self.clock_started, self.cycles) {
+                (Some(t), c) if c > 0 => {
+                    c.saturating_sub((t.elapsed().as_secs_f64() / self.config.timing.sample_period_s) as u64).max(1)
+                }
                 _ => 0,
             };
             if !quiet {
                 eprintln!("sea up: {} died ({}), restarting", role.name(), describe(code));
             }
-            restarts.push((*role, code));
-            match spawn(&dir, *role, opts, &config.stack, &role_args(*role, left)) {
-                Ok(c) => *child = c,
+            self.restarts.push((role, code));
+            match self.role_command(role, left).spawn() {
+                Ok(c) => self.processes[i].child = c,
                 Err(e) => {
                     eprintln!("sea up: restarting {} failed: {e:#}", role.name());
-                    *exit = Some(code.unwrap_or(-1));
+                    self.processes[i].exit = Some(code.unwrap_or(-1));
                 }
             }
         }
-        let over = wall_limit.zip(clock_started).is_some_and(|(l, t)| t.elapsed() > l);
-        let all_dead = children.iter().all(|(_, _, e)| e.is_some());
-        if stop.requested() || drive_done || over || all_dead {
-            break;
-        }
-        std::thread::sleep(Duration::from_millis(if recorder.is_some() { 1 } else { 20 }));
+        drive_done
     }
-    // Let the last messages arrive, then stop the others.
-    std::thread::sleep(Duration::from_millis(50));
-    if let Some(r) = recorder.as_mut() {
-        r.drain()?;
-    }
-    if let Some(mut d) = dashboard.take() {
-        signal(d.id(), libc::SIGTERM);
-        let until = Instant::now() + Duration::from_secs(2);
-        while Instant::now() < until && matches!(d.try_wait(), Ok(None)) {
-            std::thread::sleep(Duration::from_millis(5));
-        }
-        let _ = d.kill();
-        let _ = d.wait();
-    }
-    terminate(&mut children, Duration::from_secs(3));
-    let frames = match recorder.as_mut() {
-        Some(r) => {
+
+    /// Let the last messages arrive, close the dashboard, stop the roles in order, flush the record, remove the stack's files.
+    fn shut_down(mut self) -> anyhow::Result<UpOutcome> {
+        std::thread::sleep(Duration::from_millis(50));
+        if let Some(r) = self.recorder.as_mut() {
             r.drain()?;
-            r.writer.flush()?;
-            r.frames
         }
-        None => 0,
-    };
-    drop(recorder);
-    drop(status_rx);
-    drop(stack);
-    remove_stack_files(&opts.prefix);
-    Ok(UpOutcome { exits: children.iter().map(|(r, _, e)| (*r, *e)).collect(), restarts, frames })
+        if let Some(mut d) = self.dashboard.take() {
+            signal(d.id(), libc::SIGTERM);
+            let until = Instant::now() + Duration::from_secs(2);
+            while Instant::now() < until && matches!(d.try_wait(), Ok(None)) {
+                std::thread::sleep(Duration::from_millis(5));
+            }
+            let _ = d.kill();
+            let _ = d.wait();
+        }
+        terminate(&mut self.processes, Duration::from_secs(3));
+        let frames = match self.recorder.as_mut() {
+            Some(r) => {
+                r.drain()?;
+                r.writer.flush()?;
+                r.frames
+            }
+            None => 0,
+        };
+        let exits = self.processes.iter().map(|p| (p.role, p.exit)).collect();
+        let (restarts, prefix) = (std::mem::take(&mut self.restarts), self.opts.prefix.clone());
+        drop(self);
+        remove_stack_files(&prefix);
+        Ok(UpOutcome { exits, restarts, frames })
+    }
 }
 
-/// Extra arguments of a role: drive-io gets the number of cycles to run.
-fn role_args(role: Role, cycles: u64) -> Vec<String> {
-    if role == Role::DriveIo {
-        vec!["--cycles".to_string(), cycles.to_string()]
-    } else {
-        vec![]
-    }
+/// Run the stack until its duration ends or `stop` is set.
+pub fn up(opts: &UpOptions, config: &Config, stop: &StopFlag) -> anyhow::Result<UpOutcome> {
+    Launcher::start(opts, config)?.run(stop)
 }
 
 /// An exit code for humans: `-N` is death by signal N.

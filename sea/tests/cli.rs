@@ -170,9 +170,26 @@ fn bad_config_files_are_refused_with_one_line() {
 
 #[test]
 fn default_config_file_in_the_repo_is_what_the_binary_uses() {
+    // Without --config, with the repo's file as --config, and with a copy of
+    // it changed in one key: the first two traces are byte-identical, the
+    // third differs (so the file is really read, and the built-in defaults are it).
     let dir = tempfile::tempdir().unwrap();
-    let o = dir.path().join("x");
     let repo = concat!(env!("CARGO_MANIFEST_DIR"), "/../config/default.toml");
-    let run = sea(&["sim", "--out", o.to_str().unwrap(), "--config", repo, "--duration", "0.1"]);
-    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let text = std::fs::read_to_string(repo).unwrap();
+    let changed = dir.path().join("changed.toml");
+    let g = text.lines().find(|l| l.starts_with("bandwidth_rad_s")).expect("observer.bandwidth_rad_s in the file");
+    std::fs::write(&changed, text.replace(g, "bandwidth_rad_s = 321.0")).unwrap();
+    let trace = |name: &str, config: Option<&str>| {
+        let o = dir.path().join(name);
+        let mut args = vec!["sim", "--out", o.to_str().unwrap(), "--duration", "0.1"];
+        if let Some(c) = config {
+            args.extend(["--config", c]);
+        }
+        let run = sea(&args);
+        assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+        std::fs::read(o.join("trace.csv")).unwrap()
+    };
+    let built_in = trace("builtin", None);
+    assert_eq!(built_in, trace("repo", Some(repo)), "the built-in defaults differ from config/default.toml");
+    assert_ne!(built_in, trace("changed", Some(changed.to_str().unwrap())), "--config was not read");
 }

@@ -275,26 +275,55 @@ mod tests {
     fn each_limit_trips_with_its_reason() {
         let l = limits();
         assert_eq!(check(&l, &ok_inputs()), None);
-        let cases: Vec<(Inputs, u16)> = vec![
-            (Inputs { u_nm: f64::NAN, ..ok_inputs() }, 1),
-            (Inputs { x: State { q2_rad: f64::INFINITY, ..ok_inputs().x }, ..ok_inputs() }, 1),
-            (Inputs { u_nm: -0.031, ..ok_inputs() }, 2),
-            (Inputs { x: State { q1_rad: 0.2, ..ok_inputs().x }, ..ok_inputs() }, 3),
-            (Inputs { x: State { dq2_rad_s: -250.0, ..ok_inputs().x }, ..ok_inputs() }, 4),
-            (Inputs { x: State { q1_rad: 10.5, q2_rad: 10.5, ..ok_inputs().x }, ..ok_inputs() }, 5),
-            (Inputs { disturbance: Some(DisturbanceTorques { d2_nm: 0.25, ..Default::default() }), ..ok_inputs() }, 6),
+        // (inputs, code, what the text must say: the quantity, and the value against the limit).
+        let cases: Vec<(Inputs, u16, String)> = vec![
+            (Inputs { u_nm: f64::NAN, ..ok_inputs() }, 1, "non-finite torque command".into()),
+            (
+                Inputs { x: State { q2_rad: f64::INFINITY, ..ok_inputs().x }, ..ok_inputs() },
+                1,
+                "non-finite state".into(),
+            ),
+            (
+                Inputs { u_nm: -0.031, ..ok_inputs() },
+                2,
+                format!("torque command -3.1000e-2 N m beyond ±{} N m", l.torque_max_nm),
+            ),
+            (
+                Inputs { x: State { q1_rad: 0.2, ..ok_inputs().x }, ..ok_inputs() },
+                3,
+                format!("spring deflection 1.9000e-1 rad beyond ±{} rad", l.deflection_max_rad),
+            ),
+            (
+                Inputs { x: State { dq2_rad_s: -250.0, ..ok_inputs().x }, ..ok_inputs() },
+                4,
+                format!("link speed -2.5000e2 rad/s beyond ±{} rad/s", l.link_speed_max_rad_s),
+            ),
+            (
+                Inputs { x: State { q1_rad: 10.5, q2_rad: 10.5, ..ok_inputs().x }, ..ok_inputs() },
+                5,
+                format!(
+                    "link angle 1.0500e1 rad outside [{}, {}] rad",
+                    l.link_position_min_rad, l.link_position_max_rad
+                ),
+            ),
+            (
+                Inputs { disturbance: Some(DisturbanceTorques { d2_nm: 0.25, ..Default::default() }), ..ok_inputs() },
+                6,
+                "disturbance estimate 2.5000e-1 N m beyond".into(),
+            ),
             (
                 Inputs {
                     disturbance: Some(DisturbanceTorques { d2_dot_nm_s: f64::NAN, ..Default::default() }),
                     ..ok_inputs()
                 },
                 1,
+                "non-finite disturbance estimate".into(),
             ),
         ];
-        for (inputs, code) in cases {
+        for (inputs, code, text) in cases {
             let t = check(&l, &inputs).expect("trip");
             assert_eq!(t.code(), code, "{t}");
-            assert!(!t.to_string().is_empty());
+            assert!(t.to_string().starts_with(&text), "{t:?} says {t}, expected it to start with {text:?}");
         }
     }
 

@@ -72,7 +72,12 @@ pub struct EthercatActuator<T: Transport> {
     quick_stop_after_cycles: u32,
     reset_requested: bool,
     last_fault: Option<ExchangeFault>,
+    /// The bring-up error of the cycles in a row that repeat it, and how many.
+    stuck: Option<(cia402::State, u64)>,
 }
+
+/// A repeated bring-up error is logged once, then once per this many cycles (1 s at 2 kHz).
+const REPEAT_LOG_CYCLES: u64 = 2000;
 
 impl<T: Transport> std::fmt::Debug for EthercatActuator<T> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -94,6 +99,7 @@ impl<T: Transport> EthercatActuator<T> {
             link_velocity: FilteredDifference::new(config.link_velocity_filter_hz, period_s),
             disabled_cycles: 0,
             quick_stop_after_cycles: config.quick_stop_after_cycles,
+            stuck: None,
             reset_requested: false,
             last_fault: None,
         }
@@ -117,6 +123,21 @@ impl<T: Transport> EthercatActuator<T> {
     /// The bus (e.g. to reach an in-process device).
     pub fn bus_mut(&mut self) -> &mut Bus<T> {
         &mut self.bus
+    }
+
+    /// Log a bring-up error once, then once per [`REPEAT_LOG_CYCLES`] while it repeats.
+    fn note_bring_up_error(&mut self, e: cia402::Cia402Error) {
+        let cia402::Cia402Error::Timeout { state, .. } = e;
+        let n = match self.stuck {
+            Some((s, n)) if s == state => n + 1,
+            _ => 1,
+        };
+        self.stuck = Some((state, n));
+        if n == 1 {
+            tracing::warn!("{e}");
+        } else if n % REPEAT_LOG_CYCLES == 0 {
+            tracing::warn!("{e} (repeated for {n} cycles)");
+        }
     }
 
     fn measured(&mut self, i: &Inputs) -> Sample {
@@ -172,9 +193,14 @@ impl<T: Transport> Actuator for EthercatActuator<T> {
             self.reset_requested = false;
         }
         let (controlword, allowed) = match self.master.step(self.inputs.statusword, request) {
-            Ok(out) => (out.controlword, out.torque_allowed),
+            Ok(out) => {
+                if let Some((state, n)) = self.stuck.take() {
+                    tracing::info!("CiA 402 bring-up left {state:?} after {n} cycles of timeouts");
+                }
+                (out.controlword, out.torque_allowed)
+            }
             Err(e) => {
-                tracing::warn!("{e}");
+                self.note_bring_up_error(e);
                 (cia402::cw::QUICK_STOP, false)
             }
         };

@@ -35,7 +35,8 @@ use std::time::Duration;
 use sea::faults::{analyse, degraded_after, runs, Kill, KillReport, Run, Session, SessionOptions};
 use sea_core::msg::{Role, StateMsg, STATE_FLAG_DISABLED, STATE_FLAG_SAFE};
 use sea_core::Config;
-use sea_tests::{bin_dir, serial};
+mod support;
+use support::{sea_exe, serial};
 
 const KICK_BOUND_NM: f64 = 0.5e-3;
 /// A hang: longer than every budget (12 ms) by far.
@@ -56,7 +57,7 @@ fn session(name: &str, restart: Vec<Role>, extra: &[&str]) -> Session {
         sets,
         duration_s: 4.0,
         restart,
-        bin_dir: Some(bin_dir()),
+        exe: sea_exe(),
         realtime_setup: false,
     };
     Session::start(&opts).expect("stack starts")

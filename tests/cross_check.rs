@@ -11,8 +11,8 @@ use sea_core::config::{ObserverConfig, StateHold};
 use sea_core::{NominalModel, State};
 
 fn reference() -> serde_json::Value {
-    let text =
-        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/data/reference.json")).expect("reference.json");
+    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../tests/data/reference.json"))
+        .expect("reference.json");
     serde_json::from_str(&text).expect("valid JSON")
 }
 

@@ -1,18 +1,14 @@
 //! Cross-process tests: the real binaries, one iceoryx2 prefix per test,
 //! every wait bounded, every process reaped (by `sea up`, which these tests drive).
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Output};
 
-use sea_tests::{bin_dir, serial};
-
-/// The workspace's binaries (built by `cargo test --workspace`) live next to the test's deps dir.
-fn bin(name: &str) -> PathBuf {
-    bin_dir().join(name)
-}
+mod support;
+use support::{sea_exe, serial};
 
 fn sea(args: &[&str]) -> Output {
-    let out = Command::new(bin("sea")).args(args).output().expect("run sea");
+    let out = Command::new(sea_exe()).args(args).output().expect("run sea");
     assert!(
         out.status.success(),
         "sea {args:?} failed: {}\n{}",
@@ -110,5 +106,57 @@ fn a_realtime_run_exits_cleanly_with_a_complete_record() {
     assert_eq!(last, 12_000, "every cycle ran, and the last state closes the run");
     let (n, rt) = rms_error(&csv);
     eprintln!("realtime RMS {rt:.3e} N m over {n} rows; {}", String::from_utf8_lossy(&out.stderr).trim());
+    no_files_left(&p);
+}
+
+/// The processes whose parent is `pid`, with their names as `ps` shows them (/proc/PID/comm).
+fn children_names(pid: u32) -> Vec<String> {
+    let mut names = Vec::new();
+    for e in std::fs::read_dir("/proc").unwrap().flatten() {
+        let Ok(stat) = std::fs::read_to_string(e.path().join("stat")) else { continue };
+        // pid (comm) state ppid ...: the comm may hold spaces, so split after the last ')'.
+        let Some((head, rest)) = stat.rsplit_once(')') else { continue };
+        let ppid: Option<u32> = rest.split_whitespace().nth(1).and_then(|p| p.parse().ok());
+        if ppid == Some(pid) {
+            names.push(head.split_once('(').map_or("", |(_, c)| c).to_string());
+        }
+    }
+    names.sort();
+    names
+}
+
+#[test]
+fn a_copied_sea_binary_alone_runs_the_whole_stack_with_named_processes() {
+    let _one_at_a_time = serial();
+    // An empty folder holding only a copy of the executable, run from there.
+    let dir = tempfile::tempdir().unwrap();
+    let exe = dir.path().join("sea");
+    std::fs::copy(sea_exe(), &exe).unwrap();
+    let p = prefix("copy");
+    let mut up = Command::new(&exe)
+        .current_dir(dir.path())
+        .env_remove("SEA_LOG")
+        .args(["up", "--headless", "--duration", "1", "--prefix", &p])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Every role is its own process of that one executable, named for `ps` and `top`.
+    let until = std::time::Instant::now() + std::time::Duration::from_secs(10);
+    let expected = ["sea-controller", "sea-drive-io", "sea-observer", "sea-supervisor"];
+    let mut seen = Vec::new();
+    while std::time::Instant::now() < until && seen != expected {
+        seen = children_names(up.id());
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let out = up.wait_with_output().unwrap();
+    assert_eq!(seen, expected, "the roles' process names");
+    assert!(out.status.success(), "{}\n{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    let entries: Vec<String> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .collect();
+    assert_eq!(entries, ["sea"], "nothing but the executable in its folder");
     no_files_left(&p);
 }

@@ -14,7 +14,8 @@ use std::time::{Duration, Instant};
 use sea::record::{read, Frame, Record};
 use sea_core::msg::{StateMsg, STATE_FLAG_BUS_FAULT, STATE_FLAG_DRIVE_FAULT, STATE_FLAG_SAFE};
 use sea_core::Config;
-use sea_tests::{bin_dir, serial};
+mod support;
+use support::{sea_exe, serial};
 
 /// Both ends of a veth pair, each in its own namespace; removed on drop.
 struct Link {
@@ -74,7 +75,7 @@ impl Link {
     fn device_with(&self, extra: &[&str]) -> Child {
         let mut child = Command::new("ip")
             .args(["netns", "exec", &self.device_ns])
-            .arg(bin_dir().join("sea"))
+            .arg(sea_exe())
             .args(["ethercat-device", "--interface", &self.device_if, "--rt-priority", "85"])
             .args(extra)
             .stdout(Stdio::null())
@@ -100,7 +101,7 @@ impl Link {
     /// `sea up` in the master namespace.
     fn up(&self, args: &[&str]) -> Command {
         let mut c = Command::new("ip");
-        c.args(["netns", "exec", &self.master_ns]).arg(bin_dir().join("sea")).arg("up").args(args);
+        c.args(["netns", "exec", &self.master_ns]).arg(sea_exe()).arg("up").args(args);
         c
     }
 
@@ -108,7 +109,7 @@ impl Link {
     fn reset(&self, prefix: &str) -> Output {
         Command::new("ip")
             .args(["netns", "exec", &self.master_ns])
-            .arg(bin_dir().join("sea"))
+            .arg(sea_exe())
             .args(["reset", "--prefix", prefix])
             .output()
             .expect("sea reset")
@@ -192,7 +193,7 @@ fn wait_bounded(mut child: Child) -> std::process::ExitStatus {
 /// RMS of F_des - F_meas after the first second (the measured spring torque:
 /// the EtherCAT backend has no simulated truth), N m.
 fn rms_error(rec: &Path, csv: &Path) -> f64 {
-    let out = Command::new(bin_dir().join("sea"))
+    let out = Command::new(sea_exe())
         .args(["export", rec.to_str().unwrap(), "--csv", csv.to_str().unwrap()])
         .output()
         .expect("sea export");

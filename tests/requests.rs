@@ -13,7 +13,8 @@ use sea_core::msg::{
     OperatorAction, ParamsMsg, PredictionMsg, Role, StateMsg, PREDICTION_FLAG_VALID, STATE_FLAG_DISABLED,
 };
 use sea_ipc::services::{IpcError, Stack, Topic};
-use sea_tests::{bin_dir, serial};
+mod support;
+use support::{sea_exe, serial};
 
 fn session(name: &str) -> Session {
     let opts = SessionOptions {
@@ -21,7 +22,7 @@ fn session(name: &str) -> Session {
         sets: vec!["scenario.name=\"sine-1hz\"".into()],
         duration_s: 3.0,
         restart: Vec::new(),
-        bin_dir: Some(bin_dir()),
+        exe: sea_exe(),
         realtime_setup: false,
     };
     Session::start(&opts).expect("stack starts")
@@ -113,7 +114,7 @@ fn a_nan_injected_into_a_prediction_trips_the_supervisor_until_reset() {
 }
 
 fn sea(args: &[&str]) -> std::process::Output {
-    Command::new(bin_dir().join("sea")).args(args).output().expect("run sea")
+    Command::new(sea_exe()).args(args).output().expect("run sea")
 }
 
 #[test]
@@ -138,8 +139,8 @@ fn estop_and_reset_from_the_sea_command() {
 #[test]
 fn an_invalid_config_refuses_to_start_with_one_line() {
     for role in ["drive-io", "observer", "controller", "supervisor"] {
-        let out = Command::new(bin_dir().join(role))
-            .args(["--prefix", "badcfg", "--set", "supervisor.torque_max_nm=-1"])
+        let out = Command::new(sea_exe())
+            .args(["node", role, "--prefix", "badcfg", "--set", "supervisor.torque_max_nm=-1"])
             .output()
             .expect("run");
         assert_eq!(out.status.code(), Some(2), "{role}");
@@ -162,7 +163,7 @@ fn a_binary_with_another_message_layout_is_refused_at_connect() {
         other => panic!("expected a layout refusal, got {:?}", other.map(|_| ())),
     }
     // The real observer refuses to start with one clear line.
-    let out = Command::new(bin_dir().join("observer")).args(["--prefix", &prefix]).output().expect("run observer");
+    let out = Command::new(sea_exe()).args(["node", "observer", "--prefix", &prefix]).output().expect("run observer");
     assert_eq!(out.status.code(), Some(1));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("another message layout") && err.lines().count() == 1, "{err}");

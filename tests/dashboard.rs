@@ -9,7 +9,8 @@ use std::time::{Duration, Instant};
 
 use portable_pty::{native_pty_system, CommandBuilder, PtySize};
 use sea::faults::runs;
-use sea_tests::bin_dir;
+mod support;
+use support::sea_exe;
 
 /// Wait until the screen (as a terminal emulator shows it) contains `text` (bounded).
 fn wait_for(screen: &Arc<Mutex<vt100::Parser>>, text: &str, timeout: Duration) -> bool {
@@ -29,13 +30,12 @@ fn the_dashboard_raises_the_bandwidth_without_a_kick_then_estops_and_resets() {
     let dir = tempfile::tempdir().unwrap();
     let record = dir.path().join("dash.rec");
     let pty = native_pty_system().openpty(PtySize { rows: 30, cols: 100, pixel_width: 0, pixel_height: 0 }).unwrap();
-    let mut cmd = CommandBuilder::new(bin_dir().join("sea"));
+    let mut cmd = CommandBuilder::new(sea_exe());
     for a in ["up", "--prefix", &prefix, "--duration", "7", "--no-rt", "--record"] {
         cmd.arg(a);
     }
     cmd.arg(&record);
     cmd.args(["--set", "scenario.name=\"sine-1hz\""]);
-    cmd.env("SEA_BIN_DIR", bin_dir());
     let mut child = pty.slave.spawn_command(cmd).unwrap();
     drop(pty.slave);
     let screen = Arc::new(Mutex::new(vt100::Parser::new(30, 100, 0)));

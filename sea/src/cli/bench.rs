@@ -1,0 +1,274 @@
+//! `sea bench`: the benchmarks (timing belongs in the README, never in tests).
+
+use clap::{Args, Subcommand};
+use sea_core::msg::Role;
+
+use super::args::{toml_value, ConfigArgs, LoopArgs, UsageError};
+
+/// `sea bench`.
+#[derive(Debug, Args)]
+pub struct BenchArgs {
+    /// What to time.
+    #[command(subcommand)]
+    pub which: BenchKind,
+    /// Print one JSON object instead of a table.
+    #[arg(long, global = true)]
+    pub json: bool,
+}
+
+/// The benchmarks.
+#[derive(Debug, Subcommand)]
+pub enum BenchKind {
+    /// Observer update and controller step, ns per call.
+    Core {
+        /// Loop settings (controller, g, ...).
+        #[command(flatten)]
+        run: LoopArgs,
+    },
+    /// Round trip over iceoryx2 (event-driven and polling) and a Unix socket pair.
+    Ipc {
+        /// Round trips per transport.
+        #[arg(long, default_value_t = 20_000)]
+        samples: u64,
+    },
+    /// The real stack in realtime mode: latency per hop and end to end, misses, jitter, CPU.
+    Pipeline {
+        /// Cycle rate, Hz; budgets (`_cycles`) and waits (`stack.*_us`) keep their timing in seconds.
+        #[arg(long, default_value_t = 2000.0)]
+        rate: f64,
+        /// Run length, s.
+        #[arg(long, default_value_t = 10.0)]
+        duration: f64,
+        /// Do not ask for SCHED_FIFO and locked memory.
+        #[arg(long)]
+        no_rt: bool,
+        /// Config file and overrides.
+        #[command(flatten)]
+        config: ConfigArgs,
+    },
+    /// The same scenario in-process and on the realtime stack: RMS force error of each, ratio, safe-state periods and causes.
+    Tracking {
+        /// Scenario: steps, sine-1hz, sine-5hz, chirp.
+        #[arg(long, default_value = "steps")]
+        scenario: String,
+        /// Run length, s.
+        #[arg(long, default_value_t = 60.0)]
+        duration: f64,
+        /// Do not ask for SCHED_FIFO and locked memory.
+        #[arg(long)]
+        no_rt: bool,
+        /// Config file and overrides.
+        #[command(flatten)]
+        config: ConfigArgs,
+    },
+    /// SIGKILL every process many times during a realtime run (restart, reset): detection, safe state, recovery, kick.
+    Faults {
+        /// Kills per process.
+        #[arg(long, default_value_t = 20)]
+        kills: usize,
+        /// Seed of the random kill instants.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Do not ask for SCHED_FIFO and locked memory.
+        #[arg(long)]
+        no_rt: bool,
+        /// Config overrides (e.g. `--set supervisor.observer_loss="continue"`).
+        #[command(flatten)]
+        config: ConfigArgs,
+    },
+    /// The dashboard's frame time (messages folded in + full draw, off screen).
+    Dashboard {
+        /// Terminal columns.
+        #[arg(long, default_value_t = 120)]
+        cols: u16,
+        /// Terminal rows.
+        #[arg(long, default_value_t = 40)]
+        rows: u16,
+    },
+    /// The whole in-process closed loop with plant substeps: real-time factor.
+    Sim {
+        /// Loop settings (scenario, substeps, ...).
+        #[command(flatten)]
+        run: LoopArgs,
+    },
+}
+
+/// Run one benchmark and print its table or JSON.
+pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
+    let cpu = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("model name"))
+                .map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string())
+        })
+        .unwrap_or_else(|| "unknown CPU".into());
+    match &args.which {
+        BenchKind::Core { run } => {
+            let b = crate::bench::core(&run.load()?, 15)?;
+            if args.json {
+                println!("{}", serde_json::to_string(&b)?);
+            } else {
+                println!(
+                    "machine: {cpu}, {} threads",
+                    std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
+                );
+                println!(
+                    "observer update          {:8.1} ns (median of {} batches of {})",
+                    b.observer_ns, b.batches, b.steps_per_batch
+                );
+                println!("controller step (dfdob)  {:8.1} ns", b.controller_ns);
+                println!("observer + controller    {:8.1} ns", b.observer_plus_controller_ns);
+            }
+        }
+        BenchKind::Pipeline { rate, duration, no_rt, config } => {
+            if !(rate.is_finite() && *rate >= 10.0 && *rate <= 50_000.0) {
+                return Err(UsageError(format!("--rate {rate}: must be between 10 and 50000 Hz")).into());
+            }
+            if !(duration.is_finite() && *duration > 0.0) {
+                return Err(UsageError(format!("--duration {duration}: must be > 0 s")).into());
+            }
+            let base = config.load(&[])?;
+            let p = crate::bench_pipeline::pipeline(&base, &config.sets, *rate, *duration, !no_rt)?;
+            if args.json {
+                println!("{}", serde_json::to_string(&p)?);
+            } else {
+                let f = &p.floor;
+                println!("machine: {cpu}; {} Hz, {} cycles", p.rate_hz, p.cycles);
+                println!(
+                    "floor ({} bare FIFO timer(s), {} wake-ups each) lateness us: p50 {:.1} p99 {:.1} p99.9 {:.1} max {:.1}; late (> {:.0} us) {:.2e} of cycles; stalls {:?}",
+                    f.threads, f.cycles, f.late_us[0], f.late_us[1], f.late_us[2], f.late_us[3], f.deadline_us, f.late_fraction, f.stalls
+                );
+                println!(
+                    "end to end (state -> command) us: p50 {:.1} p99 {:.1} p99.9 {:.1} max {:.1} (p99 {:.2}x, p99.9 {:.2}x the floor)",
+                    p.e2e_p50_us, p.e2e_p99_us, p.e2e_p999_us, p.e2e_max_us, p.e2e_p99_to_floor, p.e2e_p999_to_floor
+                );
+                println!(
+                    "misses {} ({:.2e}, {:.2}x the floor's late fraction); commands without a complete estimate {:.2e}; periods on the horizon {}, in the safe state {}",
+                    p.misses, p.miss_rate, p.misses_to_floor, p.estimate_late_fraction, p.horizon_periods, p.safe_periods
+                );
+                println!("drive-io wake-up lateness us (p50, p99, p99.9, max): {:?}", p.drive_late_us);
+                println!("observer: state k -> prediction k+1 us (p50, p99, p99.9, max): {:?}", p.observer_hop_us);
+                println!("CPU % of one core: {:?}, total {:.1}", p.cpu_percent, p.cpu_percent_total);
+                println!("RMS force error {:.4} mN m", p.rms_error_nm * 1e3);
+            }
+        }
+        BenchKind::Tracking { scenario, duration, no_rt, config } => {
+            if !(duration.is_finite() && *duration > 0.0 && *duration <= 3600.0) {
+                return Err(UsageError(format!("--duration {duration}: must be > 0 and <= 3600 s")).into());
+            }
+            let base = config.load(&[format!("scenario.name={}", toml_value(scenario.as_str()))])?;
+            let t = crate::bench_tracking::tracking(&base, *duration, !no_rt)?;
+            if args.json {
+                println!("{}", serde_json::to_string(&t)?);
+            } else {
+                println!("machine: {cpu}; {} for {} s, {} cycles", t.scenario, t.duration_s, t.cycles);
+                println!(
+                    "RMS force error: in-process {:.4} mN m, realtime stack {:.4} mN m: {:.2}x",
+                    t.in_process_rms_nm * 1e3,
+                    t.realtime_rms_nm * 1e3,
+                    t.rms_ratio
+                );
+                println!(
+                    "safe-state periods {} (start-up {}), on the horizon {}, misses {}, commands without a complete estimate {:.2e}",
+                    t.safe_periods, t.startup_periods, t.horizon_periods, t.misses, t.estimate_late_fraction
+                );
+                println!(
+                    "longest spell without a command {} cycles, longest gap between heartbeats {:.1} ms",
+                    t.longest_command_gap, t.longest_heartbeat_gap_ms
+                );
+                for (role, (ms, stalls)) in &t.lateness {
+                    println!("  {role}: woke at worst {ms:.1} ms late, {stalls} stalls (more than a period late)");
+                }
+                for (cause, n) in &t.safe_causes {
+                    println!("  {n} periods: {cause}");
+                }
+                for trip in &t.trips {
+                    println!("  trip: {trip}");
+                }
+            }
+        }
+        BenchKind::Ipc { samples } => {
+            let rows = crate::bench_ipc::ipc(*samples)?;
+            if args.json {
+                println!("{}", serde_json::to_string(&rows)?);
+            } else {
+                println!("machine: {cpu}; round trip, µs");
+                for r in rows {
+                    println!(
+                        "{:32} n={:6} p50 {:7.1} p99 {:7.1} p99.9 {:7.1} max {:8.1}",
+                        r.transport, r.samples, r.p50_us, r.p99_us, r.p999_us, r.max_us
+                    );
+                }
+            }
+        }
+        BenchKind::Faults { kills, seed, no_rt, config } => {
+            if config.config.is_some() {
+                return Err(UsageError("bench faults takes --set overrides only".into()).into());
+            }
+            config.load(&[])?;
+            let mut rows = Vec::new();
+            for role in [Role::Controller, Role::Supervisor, Role::Observer, Role::DriveIo] {
+                rows.push(crate::bench_faults::role(role, *kills, &config.sets, *seed, !no_rt)?);
+            }
+            if args.json {
+                println!("{}", serde_json::to_string(&rows)?);
+            } else {
+                println!("machine: {cpu}; {kills} kills per process (cycles of 0.5 ms; min / median / max)");
+                let f = |s: &Option<crate::bench_faults::Spread>, scale: f64| {
+                    s.map_or("-".to_string(), |s| {
+                        format!("{:.1} / {:.1} / {:.1}", s.min * scale, s.median * scale, s.max * scale)
+                    })
+                };
+                for r in rows {
+                    println!(
+                        "{:10} analysed {}/{} | detect {} | safe {} | max |u| after kill {:.2} mN m | |u| at resume mN m {} | recovery ms {} | outage ms {} | kick mN m {} | error growth mN m {} | lost {} | commands without state {}",
+                        r.role,
+                        r.analysed,
+                        r.kills,
+                        f(&r.detect_cycles, 1.0),
+                        f(&r.safe_cycles, 1.0),
+                        r.max_torque_after_kill_nm * 1e3,
+                        f(&r.max_torque_resume_nm, 1e3),
+                        f(&r.recovery_ms, 1.0),
+                        f(&r.outage_ms, 1.0),
+                        f(&r.kick_nm, 1e3),
+                        f(&r.error_growth_nm, 1e3),
+                        r.lost_messages,
+                        r.commands_without_state
+                    );
+                    if !r.lost.is_empty() {
+                        println!("{:10} lost: {:?}", "", r.lost);
+                    }
+                    if !r.trips_between_kills.is_empty() {
+                        println!("{:10} trips between kills (reset before the next): {:?}", "", r.trips_between_kills);
+                    }
+                }
+            }
+        }
+        BenchKind::Dashboard { cols, rows } => {
+            let b = crate::bench::dashboard(*cols, *rows, 300)?;
+            if args.json {
+                println!("{}", serde_json::to_string(&b)?);
+            } else {
+                println!(
+                    "machine: {cpu}; dashboard {}x{}: {:.2} ms per frame (median of 300, max {:.2}): {:.0} fps possible on one core (it runs at {})",
+                    b.size.0, b.size.1, b.frame_ms, b.max_frame_ms, b.fps_possible, tui::run::FPS
+                );
+            }
+        }
+        BenchKind::Sim { run } => {
+            let b = crate::bench::sim(&run.load()?, 15)?;
+            if args.json {
+                println!("{}", serde_json::to_string(&b)?);
+            } else {
+                println!("machine: {cpu}");
+                println!(
+                    "closed loop: {:.1} s simulated in {:.4} s wall (median of 15): {:.0}x real time (best {:.0}x), {:.0} ns per sample ({} RK4 substeps)",
+                    b.simulated_s, b.wall_s, b.realtime_factor, b.realtime_factor_best, b.ns_per_sample, b.substeps
+                );
+            }
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,68 @@
+//! `sea ethercat-device`: the software EtherCAT drive on a network interface.
+
+use clap::Args;
+
+use super::args::ConfigArgs;
+
+/// `sea ethercat-device`.
+#[derive(Debug, Args)]
+pub struct EthercatDeviceArgs {
+    /// Network interface to answer EtherCAT frames on.
+    #[arg(long, value_name = "IF")]
+    pub interface: String,
+    /// Drop every n-th frame (no reply).
+    #[arg(long, value_name = "N", default_value_t = 0)]
+    pub drop_every: u32,
+    /// Answer every n-th process-data frame with a wrong working counter.
+    #[arg(long, value_name = "N", default_value_t = 0)]
+    pub wkc_error_every: u32,
+    /// Raise a drive fault after this many process-data exchanges.
+    #[arg(long, value_name = "N")]
+    pub drive_fault_after: Option<u64>,
+    /// The fault's cause goes away after this many more exchanges (default: it stays).
+    #[arg(long, value_name = "N")]
+    pub drive_fault_for: Option<u64>,
+    /// Error code (0x603F) of that drive fault.
+    #[arg(long, value_name = "CODE", default_value = "0x2310", value_parser = parse_u16)]
+    pub drive_fault_code: u16,
+    /// SCHED_FIFO priority (0 = the default scheduler).
+    #[arg(long, value_name = "P", default_value_t = 0)]
+    pub rt_priority: i32,
+    /// Config file and overrides (the plant, the period and `[drive.ethercat]`).
+    #[command(flatten)]
+    pub config: ConfigArgs,
+}
+
+fn parse_u16(s: &str) -> Result<u16, String> {
+    let r = match s.strip_prefix("0x").or_else(|| s.strip_prefix("0X")) {
+        Some(hex) => u16::from_str_radix(hex, 16),
+        None => s.parse(),
+    };
+    r.map_err(|e| format!("{s:?}: {e} (a number 0..=65535, decimal or 0x hex)"))
+}
+
+/// Serve frames until Ctrl-C.
+pub fn run(args: &EthercatDeviceArgs) -> anyhow::Result<()> {
+    use ethercat_device::device_server::{serve, Schedule};
+    use ethercat_device::soft_drive::Faults;
+    let config = args.config.load(&[])?;
+    if args.rt_priority != 0 {
+        let req = sea_ipc::rt::RtRequest { fifo_priority: Some(args.rt_priority), lock_memory: true, cpu: None };
+        for line in sea_ipc::rt::apply(&req).lines.iter().filter(|l| l.starts_with("not")) {
+            tracing::warn!("{line}");
+        }
+    }
+    let schedule = Schedule {
+        faults: Faults { drop_every: args.drop_every, wkc_error_every: args.wkc_error_every, ..Faults::default() },
+        drive_fault_after: args.drive_fault_after.map(|n| (n, args.drive_fault_code)),
+        drive_fault_for: args.drive_fault_for,
+    };
+    let stop = sea_ipc::stop::StopFlag::install()?;
+    let ready = || eprintln!("software EtherCAT drive listening on {} (Ctrl-C stops)", args.interface);
+    let served = serve(&config, &args.interface, &schedule, &stop, ready)?;
+    eprintln!(
+        "{} frames answered, {} not, {} process-data exchanges",
+        served.answered, served.unanswered, served.exchanges
+    );
+    Ok(())
+}

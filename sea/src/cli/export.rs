@@ -1,0 +1,63 @@
+//! `sea export`: a record to trace.csv (the columns of `sea sim`).
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use clap::Args;
+
+/// `sea export`.
+#[derive(Debug, Args)]
+pub struct ExportArgs {
+    /// The record file.
+    pub record: PathBuf,
+    /// Write trace.csv here.
+    #[arg(long, value_name = "OUT")]
+    pub csv: PathBuf,
+}
+
+/// Export the record.
+pub fn run(args: &ExportArgs) -> anyhow::Result<()> {
+    let record = crate::record::read(&args.record).with_context(|| format!("reading {}", args.record.display()))?;
+    let ex = crate::export::export(&record)?;
+    for s in crate::export::last_statuses(&record) {
+        eprintln!(
+            "{}: {} cycles, {} misses, latency p50 {:.1} us, p99 {:.1} us, p99.9 {:.1} us, max {:.1} us",
+            crate::export::role_name(s.role),
+            s.cycles,
+            s.misses,
+            s.latency_ns[0] as f64 / 1e3,
+            s.latency_ns[1] as f64 / 1e3,
+            s.latency_ns[2] as f64 / 1e3,
+            s.latency_ns[3] as f64 / 1e3
+        );
+    }
+    let p = &ex.periods;
+    eprintln!(
+        "drive-io periods: {} normal, {} on the horizon, {} start-up, {} in the safe state after start-up",
+        p.normal, p.horizon, p.startup, p.safe
+    );
+    for (cause, n) in &p.safe_causes {
+        eprintln!("  {n} periods in the safe state: {cause}");
+    }
+    let file = std::fs::File::create(&args.csv).with_context(|| format!("creating {}", args.csv.display()))?;
+    crate::trace::write_csv(std::io::BufWriter::new(file), &ex.samples)?;
+    println!(
+        "{} cycles -> {}{}{}",
+        ex.samples.len(),
+        args.csv.display(),
+        if ex.missing.is_empty() {
+            String::new()
+        } else {
+            let [s, e, c] = ex.missing_by_kind;
+            let first: Vec<String> = ex.missing.iter().take(8).map(|k| k.to_string()).collect();
+            format!(
+                ", {} cycles incomplete (missing {s} states, {e} predictions, {c} commands; cycles {}{})",
+                ex.missing.len(),
+                first.join(" "),
+                if ex.missing.len() > 8 { " ..." } else { "" }
+            )
+        },
+        if record.torn { ", the record ends in a torn frame" } else { "" }
+    );
+    Ok(())
+}

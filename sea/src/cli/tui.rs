@@ -1,0 +1,42 @@
+//! `sea tui`: the live dashboard of a running stack, in this process (close
+//! and reopen it while the loop runs). Logs go to a file, never to the screen.
+
+use std::path::PathBuf;
+
+use clap::Args;
+use sea_core::msg::Role;
+use sea_ipc::process::{ClockMode, ProcessArgs};
+
+use super::args::ConfigArgs;
+
+/// `sea tui`.
+#[derive(Debug, Args)]
+pub struct TuiArgs {
+    /// Stack prefix.
+    #[arg(long, default_value = "default")]
+    pub prefix: String,
+    /// Write the dashboard's log here (default: `sea-tui-PREFIX.log` in the temp dir).
+    #[arg(long, value_name = "FILE")]
+    pub log: Option<PathBuf>,
+    /// The config the stack runs (for the limits the dashboard checks typed values against).
+    #[command(flatten)]
+    pub config: ConfigArgs,
+}
+
+/// Refuse a bad config with one line before the terminal is taken over, then run the dashboard.
+pub fn run(args: &TuiArgs) -> anyhow::Result<()> {
+    args.config.load(&[])?;
+    let log = args.log.clone().unwrap_or_else(|| std::env::temp_dir().join(format!("sea-tui-{}.log", args.prefix)));
+    let common = ProcessArgs {
+        prefix: args.prefix.clone(),
+        config: args.config.config.clone(),
+        sets: args.config.sets.clone(),
+        clock: ClockMode::Realtime,
+        rt_priority: 0,
+        cpu: None,
+        lock_memory: false,
+        log: Some(log),
+    };
+    let setup = common.setup(Role::Tui)?;
+    tui::run::run(&args.prefix, &setup.config, &setup.stop)
+}
