@@ -19,7 +19,7 @@ use std::time::{Duration, Instant};
 use sea_core::msg::StateMsg;
 use sea_core::Config;
 use sea_ipc::process::{ClockMode, Setup};
-use sea_ipc::services::{Stack, Topic};
+use sea_ipc::services::Stack;
 use sea_ipc::stop::StopFlag;
 
 struct Counting;
@@ -92,7 +92,7 @@ fn steady_state_allocates_only_what_iceoryx2_publishing_does() {
     let drive = spawn(|s, p| drive_io::process::run(s, p, ClockMode::Lockstep, 6000), setup(), prefix.clone());
 
     let probe = Stack::join(&prefix, "probe").unwrap();
-    let rx = probe.receiver::<StateMsg>(Topic::State, 1).unwrap();
+    let rx = probe.receiver::<StateMsg>(1).unwrap();
     assert!(wait_for_seq(&rx, 1000), "the stack did not reach cycle 1000");
     let before = ALLOCATIONS.load(Ordering::Relaxed);
     assert!(wait_for_seq(&rx, 5000), "the stack did not reach cycle 5000");

@@ -12,7 +12,7 @@ use sea::operator::Answer;
 use sea_core::msg::{
     OperatorAction, ParamsMsg, PredictionMsg, Role, StateMsg, PREDICTION_FLAG_VALID, STATE_FLAG_DISABLED,
 };
-use sea_ipc::services::{IpcError, Stack, Topic};
+use sea_ipc::services::{IpcError, Message, Stack, Topic};
 mod support;
 use support::{sea_exe, serial};
 
@@ -78,7 +78,7 @@ fn a_nan_injected_into_a_prediction_trips_the_supervisor_until_reset() {
     let mut s = session("nan");
     let prefix = format!("r{}nan", std::process::id());
     let injector = Stack::join(&prefix, "injector").unwrap();
-    let tx = injector.sender::<PredictionMsg>(Topic::Prediction).unwrap();
+    let tx = injector.sender::<PredictionMsg>().unwrap();
     let seq = s.operator().state(ANSWER).unwrap().expect("a state").seq;
     let poison = PredictionMsg {
         seq,
@@ -154,11 +154,21 @@ fn an_invalid_config_refuses_to_start_with_one_line() {
 #[test]
 fn a_binary_with_another_message_layout_is_refused_at_connect() {
     let prefix = format!("r{}layout", std::process::id());
-    // A service `sea/state` created with another type stands for an older binary.
+    // A service `sea/state` created with another layout stands for an older binary.
+    use iceoryx2::prelude::ZeroCopySend;
+    #[derive(Debug, Clone, Copy, ZeroCopySend)]
+    #[repr(C)]
+    struct OlderState {
+        seq: u64,
+        x: [f64; 2],
+    }
+    impl Message for OlderState {
+        const TOPIC: Topic = Topic::State;
+    }
     let other = Stack::join(&prefix, "older").unwrap();
-    let _wrong = other.sender::<PredictionMsg>(Topic::State).unwrap();
+    let _wrong = other.sender::<OlderState>().unwrap();
     let me = Stack::join(&prefix, "newer").unwrap();
-    match me.receiver::<StateMsg>(Topic::State, 4) {
+    match me.receiver::<StateMsg>(4) {
         Err(IpcError::Incompatible { topic, .. }) => assert_eq!(topic, "sea/state"),
         other => panic!("expected a layout refusal, got {:?}", other.map(|_| ())),
     }

@@ -133,7 +133,7 @@ fn a_copied_sea_binary_alone_runs_the_whole_stack_with_named_processes() {
     let exe = dir.path().join("sea");
     std::fs::copy(sea_exe(), &exe).unwrap();
     let p = prefix("copy");
-    let mut up = Command::new(&exe)
+    let up = Command::new(&exe)
         .current_dir(dir.path())
         .env_remove("SEA_LOG")
         .args(["up", "--headless", "--duration", "1", "--prefix", &p])

@@ -18,7 +18,7 @@
 use sea_core::msg::{AckMsg, CommandMsg, HorizonMsg, ParamsMsg, PredictionMsg, Role, SetpointMsg, StateMsg};
 use sea_ipc::clock::{now_ns, sleep_until};
 use sea_ipc::process::{ClockMode, Setup};
-use sea_ipc::services::{Receiver, Sender, Stack, Topic, STAGE_BUFFER};
+use sea_ipc::services::{Receiver, Sender, Stack, STAGE_BUFFER};
 use sea_ipc::status::{input_lateness, StatusReporter};
 use sea_ipc::wait::{next_message, BySeq};
 
@@ -100,13 +100,13 @@ pub fn run(setup: &Setup, prefix: &str, clock: ClockMode) -> anyhow::Result<()> 
     let mut stage = ControllerStage::new(&setup.config)?;
     let stack = Stack::join(prefix, Role::Controller.name())?;
     let mut ports = Ports {
-        state: stack.receiver(Topic::State, STAGE_BUFFER)?,
-        predictions: BySeq::new(stack.receiver(Topic::Prediction, STAGE_BUFFER)?),
-        command: stack.sender(Topic::Command)?,
-        horizon: stack.sender(Topic::Horizon)?,
-        params: stack.receiver(Topic::Params, 4)?,
-        setpoint: stack.receiver(Topic::Setpoint, 4)?,
-        ack: stack.sender(Topic::Ack)?,
+        state: stack.receiver(STAGE_BUFFER)?,
+        predictions: BySeq::new(stack.receiver(STAGE_BUFFER)?),
+        command: stack.sender()?,
+        horizon: stack.sender()?,
+        params: stack.receiver(4)?,
+        setpoint: stack.receiver(4)?,
+        ack: stack.sender()?,
     };
     let period_ns = (setup.config.timing.sample_period_s * 1e9).round() as u64;
     let mut status = StatusReporter::new(&stack, Role::Controller, period_ns)?;

@@ -27,7 +27,7 @@ use sea_core::msg::{
 };
 use sea_ipc::clock::{now_ns, sleep_until};
 use sea_ipc::process::{ClockMode, Setup};
-use sea_ipc::services::{Receiver, Stack, Topic, STAGE_BUFFER};
+use sea_ipc::services::{Receiver, Stack, STAGE_BUFFER};
 use sea_ipc::status::StatusReporter;
 use sea_ipc::wait::BySeq;
 
@@ -75,11 +75,11 @@ fn run_on<A: Actuator>(
     mut drive: DriveStage<A>,
 ) -> anyhow::Result<()> {
     let stack = Stack::join(prefix, Role::DriveIo.name())?;
-    let state_tx = stack.sender::<StateMsg>(Topic::State)?;
-    let mut commands = BySeq::new(stack.receiver::<CommandMsg>(Topic::Command, STAGE_BUFFER)?);
-    let horizon_rx = stack.receiver::<HorizonMsg>(Topic::Horizon, 4)?;
-    let mut safety = Heartbeats { rx: stack.receiver::<SafetyMsg>(Topic::Safety, STAGE_BUFFER)?, newest: None };
-    let operator_rx = stack.receiver::<OperatorMsg>(Topic::Operator, STAGE_BUFFER)?;
+    let state_tx = stack.sender::<StateMsg>()?;
+    let mut commands = BySeq::new(stack.receiver::<CommandMsg>(STAGE_BUFFER)?);
+    let horizon_rx = stack.receiver::<HorizonMsg>(4)?;
+    let mut safety = Heartbeats { rx: stack.receiver::<SafetyMsg>(STAGE_BUFFER)?, newest: None };
+    let operator_rx = stack.receiver::<OperatorMsg>(STAGE_BUFFER)?;
     let period_ns = (setup.config.timing.sample_period_s * 1e9).round() as u64;
     let mut status = StatusReporter::new(&stack, Role::DriveIo, period_ns)?;
     let deadline_ns = (setup.config.drive.deadline_fraction * period_ns as f64) as u64;

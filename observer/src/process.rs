@@ -17,7 +17,7 @@ use sea_core::config::WaitMode;
 use sea_core::msg::{AckMsg, CommandMsg, ParamsMsg, PredictionMsg, Role, StateMsg};
 use sea_ipc::clock::now_ns;
 use sea_ipc::process::{ClockMode, Setup};
-use sea_ipc::services::{Stack, Topic, STAGE_BUFFER};
+use sea_ipc::services::{Stack, STAGE_BUFFER};
 use sea_ipc::status::{input_lateness, StatusReporter};
 use sea_ipc::wait::{first_fresh, BySeq, FALLBACK_WAIT_MS};
 
@@ -31,11 +31,11 @@ pub fn run(setup: &Setup, prefix: &str, clock: ClockMode) -> anyhow::Result<()> 
     // Built before subscribing: states published meanwhile would queue up.
     let mut stage = ObserverStage::new(&setup.config)?;
     let stack = Stack::join(prefix, Role::Observer.name())?;
-    let state_rx = stack.receiver::<StateMsg>(Topic::State, STAGE_BUFFER)?;
-    let mut commands = BySeq::new(stack.receiver::<CommandMsg>(Topic::Command, STAGE_BUFFER)?);
-    let params_rx = stack.receiver::<ParamsMsg>(Topic::Params, 4)?;
-    let prediction_tx = stack.sender::<PredictionMsg>(Topic::Prediction)?;
-    let ack_tx = stack.sender::<AckMsg>(Topic::Ack)?;
+    let state_rx = stack.receiver::<StateMsg>(STAGE_BUFFER)?;
+    let mut commands = BySeq::new(stack.receiver::<CommandMsg>(STAGE_BUFFER)?);
+    let params_rx = stack.receiver::<ParamsMsg>(4)?;
+    let prediction_tx = stack.sender::<PredictionMsg>()?;
+    let ack_tx = stack.sender::<AckMsg>()?;
     let period_ns = (setup.config.timing.sample_period_s * 1e9).round() as u64;
     let mut status = StatusReporter::new(&stack, Role::Observer, period_ns)?;
     status.ready()?;

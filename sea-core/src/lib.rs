@@ -26,6 +26,7 @@ pub mod msg;
 pub mod poles;
 pub mod request;
 pub mod scenario;
+pub mod topic;
 
 pub use config::Config;
 pub use error::{ConfigError, ModelError};

@@ -8,7 +8,7 @@
 use std::time::{Duration, Instant};
 
 use crate::clock::now_ns;
-use crate::services::{Receiver, Sender, Stack, Topic};
+use crate::services::{Receiver, Sender, Stack};
 use anyhow::bail;
 use sea_core::msg::{
     AckMsg, OperatorAction, OperatorMsg, ParamsMsg, Role, SafetyMsg, SetpointMsg, StateMsg, StatusMsg, OPERATOR_REFUSED,
@@ -57,13 +57,13 @@ impl Operator {
     pub fn connect(prefix: &str, name: &str) -> anyhow::Result<Self> {
         let stack = Stack::join(prefix, name)?;
         Ok(Self {
-            operator: stack.sender(Topic::Operator)?,
-            params: stack.sender(Topic::Params)?,
-            setpoint: stack.sender(Topic::Setpoint)?,
-            safety: stack.receiver(Topic::Safety, 64)?,
-            ack: stack.receiver(Topic::Ack, 64)?,
-            state: stack.receiver(Topic::State, 1)?,
-            status: stack.receiver(Topic::Status, 64)?,
+            operator: stack.sender()?,
+            params: stack.sender()?,
+            setpoint: stack.sender()?,
+            safety: stack.receiver(64)?,
+            ack: stack.receiver(64)?,
+            state: stack.receiver(1)?,
+            status: stack.receiver(64)?,
             statuses: Vec::new(),
             _stack: stack,
             last_id: 0,

@@ -34,59 +34,19 @@ pub enum IpcError {
         version: u32,
     },
     /// Any other iceoryx2 failure.
-    #[error("iceoryx2 {what} `{topic}`: {detail}")]
+    #[error("iceoryx2 {what} `{topic}`")]
     Iceoryx {
         /// What was attempted.
         what: &'static str,
         /// Topic (or node) name.
         topic: String,
-        /// The error as iceoryx2 reports it.
-        detail: String,
+        /// The error iceoryx2 returned.
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync>,
     },
 }
 
-/// The topics of a stack.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Topic {
-    /// drive-io → all: the sampled state.
-    State,
-    /// observer → controller: the prediction of the next cycle's estimate.
-    Prediction,
-    /// controller → drive-io: the command.
-    Command,
-    /// controller → drive-io: the references of the next cycles (the fallback while commands are late).
-    Horizon,
-    /// tui → observer, controller: parameter requests.
-    Params,
-    /// every process → tui, launcher: status.
-    Status,
-    /// supervisor → drive-io, all: the safety heartbeat.
-    Safety,
-    /// tui, `sea estop|reset` → supervisor: operator requests.
-    Operator,
-    /// tui → controller: force reference changes.
-    Setpoint,
-    /// observer, controller → all: answers to parameter and setpoint requests.
-    Ack,
-}
-
-impl Topic {
-    /// Service name of the topic.
-    pub fn name(self) -> &'static str {
-        match self {
-            Topic::State => "sea/state",
-            Topic::Prediction => "sea/prediction",
-            Topic::Command => "sea/command",
-            Topic::Horizon => "sea/horizon",
-            Topic::Params => "sea/params",
-            Topic::Status => "sea/status",
-            Topic::Safety => "sea/safety",
-            Topic::Operator => "sea/operator",
-            Topic::Setpoint => "sea/setpoint",
-            Topic::Ack => "sea/ack",
-        }
-    }
-}
+pub use sea_core::topic::{Message, Topic};
 
 /// Largest queue a subscriber may ask for (the recorder's: 2 s at 2 kHz).
 pub const MAX_BUFFER: usize = 4096;
@@ -103,8 +63,8 @@ fn valid_prefix(prefix: &str) -> bool {
     (1..=32).contains(&prefix.len()) && prefix.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'-' || b == b'_')
 }
 
-fn ice(what: &'static str, topic: impl Into<String>, e: impl Debug) -> IpcError {
-    IpcError::Iceoryx { what, topic: topic.into(), detail: format!("{e:?}") }
+fn ice(what: &'static str, topic: impl Into<String>, e: impl std::error::Error + Send + Sync + 'static) -> IpcError {
+    IpcError::Iceoryx { what, topic: topic.into(), source: Box::new(e) }
 }
 
 /// One process's connection to a stack.
@@ -120,17 +80,15 @@ impl Debug for Stack {
 }
 
 /// Publisher side of a topic: publish, then wake the listeners.
-pub struct Sender<T: Debug + ZeroCopySend + Copy + 'static> {
+pub struct Sender<T: Message> {
     publisher: Publisher<ipc::Service, T, ()>,
     notifier: Notifier<ipc::Service>,
-    topic: Topic,
 }
 
 /// Subscriber side of a topic.
-pub struct Receiver<T: Debug + ZeroCopySend + Copy + 'static> {
+pub struct Receiver<T: Message> {
     subscriber: Subscriber<ipc::Service, T, ()>,
     listener: Listener<ipc::Service>,
-    topic: Topic,
 }
 
 impl Stack {
@@ -156,10 +114,10 @@ impl Stack {
         &self.prefix
     }
 
-    fn pubsub<T: Debug + ZeroCopySend + Copy + 'static>(
+    fn pubsub<T: Message>(
         &self,
-        topic: Topic,
     ) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>, IpcError> {
+        let topic = T::TOPIC;
         let name = ServiceName::new(topic.name()).map_err(|e| ice("service name", topic.name(), e))?;
         self.node
             .service_builder(&name)
@@ -195,28 +153,26 @@ impl Stack {
             .map_err(|e| ice("event", topic.name(), e))
     }
 
-    /// A sender on `topic`.
-    pub fn sender<T: Debug + ZeroCopySend + Copy + 'static>(&self, topic: Topic) -> Result<Sender<T>, IpcError> {
+    /// A sender on `T`'s topic.
+    pub fn sender<T: Message>(&self) -> Result<Sender<T>, IpcError> {
+        let topic = T::TOPIC;
         let publisher =
-            self.pubsub::<T>(topic)?.publisher_builder().create().map_err(|e| ice("publisher", topic.name(), e))?;
+            self.pubsub::<T>()?.publisher_builder().create().map_err(|e| ice("publisher", topic.name(), e))?;
         let notifier = self.event(topic)?.notifier_builder().create().map_err(|e| ice("notifier", topic.name(), e))?;
-        Ok(Sender { publisher, notifier, topic })
+        Ok(Sender { publisher, notifier })
     }
 
-    /// A receiver on `topic` keeping up to `buffer` unread messages (the oldest are dropped).
-    pub fn receiver<T: Debug + ZeroCopySend + Copy + 'static>(
-        &self,
-        topic: Topic,
-        buffer: usize,
-    ) -> Result<Receiver<T>, IpcError> {
+    /// A receiver on `T`'s topic keeping up to `buffer` unread messages (the oldest are dropped).
+    pub fn receiver<T: Message>(&self, buffer: usize) -> Result<Receiver<T>, IpcError> {
+        let topic = T::TOPIC;
         let subscriber = self
-            .pubsub::<T>(topic)?
+            .pubsub::<T>()?
             .subscriber_builder()
             .buffer_size(buffer.clamp(1, MAX_BUFFER))
             .create()
             .map_err(|e| ice("subscriber", topic.name(), e))?;
         let listener = self.event(topic)?.listener_builder().create().map_err(|e| ice("listener", topic.name(), e))?;
-        Ok(Receiver { subscriber, listener, topic })
+        Ok(Receiver { subscriber, listener })
     }
 
     /// Names of the live nodes of this stack (dead ones are cleaned up on the way).
@@ -240,7 +196,7 @@ impl Stack {
     }
 }
 
-impl<T: Debug + ZeroCopySend + Copy + 'static> Sender<T> {
+impl<T: Message> Sender<T> {
     /// Publish `msg` and wake the listeners. Never blocks (safe overflow).
     pub fn send(&self, msg: T) -> Result<(), IpcError> {
         self.publish(msg)?;
@@ -250,21 +206,21 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Sender<T> {
     /// Publish `msg` without waking anyone: pollers see it at once; call
     /// [`Self::notify`] later (off the critical path) for event waiters.
     pub fn publish(&self, msg: T) -> Result<(), IpcError> {
-        self.publisher.send_copy(msg).map_err(|e| ice("send", self.topic.name(), e))?;
+        self.publisher.send_copy(msg).map_err(|e| ice("send", T::TOPIC.name(), e))?;
         Ok(())
     }
 
     /// Wake the listeners of the topic.
     pub fn notify(&self) -> Result<(), IpcError> {
-        self.notifier.notify().map_err(|e| ice("notify", self.topic.name(), e))?;
+        self.notifier.notify().map_err(|e| ice("notify", T::TOPIC.name(), e))?;
         Ok(())
     }
 }
 
-impl<T: Debug + ZeroCopySend + Copy + 'static> Receiver<T> {
+impl<T: Message> Receiver<T> {
     /// The next unread message, if any.
     pub fn try_next(&self) -> Result<Option<T>, IpcError> {
-        Ok(self.subscriber.receive().map_err(|e| ice("receive", self.topic.name(), e))?.map(|s| *s))
+        Ok(self.subscriber.receive().map_err(|e| ice("receive", T::TOPIC.name(), e))?.map(|s| *s))
     }
 
     /// Drain the queue and return the newest message, if any.
@@ -283,7 +239,7 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Receiver<T> {
         match self.listener.timed_wait(|_| {}, timeout) {
             Ok(_) => Ok(()),
             Err(iceoryx2::port::listener::ListenerWaitError::InterruptSignal) => Ok(()),
-            Err(e) => Err(ice("wait", self.topic.name(), e)),
+            Err(e) => Err(ice("wait", T::TOPIC.name(), e)),
         }
     }
 }

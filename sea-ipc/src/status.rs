@@ -7,7 +7,7 @@ use sea_core::msg::{Role, StatusMsg};
 
 use crate::clock::{now_ns, process_cpu_ns};
 use crate::histogram::Histogram;
-use crate::services::{IpcError, Sender, Stack, Topic};
+use crate::services::{IpcError, Sender, Stack};
 
 /// Publishing interval, ns.
 const INTERVAL_NS: u64 = 100_000_000;
@@ -31,7 +31,7 @@ impl StatusReporter {
     pub fn new(stack: &Stack, role: Role, period_ns: u64) -> Result<Self, IpcError> {
         Ok(Self {
             role,
-            sender: stack.sender(Topic::Status)?,
+            sender: stack.sender()?,
             histogram: Histogram::default(),
             cycles: 0,
             misses: 0,

@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 use sea_core::msg::{CommandMsg, StateMsg};
 use sea_ipc::clock::now_ns;
 use sea_ipc::histogram::Histogram;
-use sea_ipc::services::{Stack, Topic};
+use sea_ipc::services::{Stack};
 use serde::Serialize;
 
 /// Percentiles of one transport, µs.
@@ -45,8 +45,8 @@ fn iceoryx(prefix: &str, n: u64, poll: bool) -> anyhow::Result<Histogram> {
     let p = prefix.to_string();
     let echo = std::thread::spawn(move || -> anyhow::Result<()> {
         let stack = Stack::join(&p, "bench-echo")?;
-        let rx = stack.receiver::<StateMsg>(Topic::State, 16)?;
-        let tx = stack.sender::<CommandMsg>(Topic::Command)?;
+        let rx = stack.receiver::<StateMsg>(16)?;
+        let tx = stack.sender::<CommandMsg>()?;
         let mut done = 0;
         let give_up = Instant::now() + Duration::from_secs(60);
         while done < n && Instant::now() < give_up {
@@ -62,8 +62,8 @@ fn iceoryx(prefix: &str, n: u64, poll: bool) -> anyhow::Result<Histogram> {
         Ok(())
     });
     let stack = Stack::join(prefix, "bench-ping")?;
-    let tx = stack.sender::<StateMsg>(Topic::State)?;
-    let rx = stack.receiver::<CommandMsg>(Topic::Command, 16)?;
+    let tx = stack.sender::<StateMsg>()?;
+    let rx = stack.receiver::<CommandMsg>(16)?;
     std::thread::sleep(Duration::from_millis(100));
     let mut h = Histogram::default();
     for k in 0..n {

@@ -113,7 +113,7 @@ pub fn cycles(record: &Record) -> Cycles {
             Frame::Safety(h) => {
                 c.safeties.insert(h.seq, *h);
             }
-            Frame::Params(_) | Frame::Status(_) | Frame::Operator(_) | Frame::Setpoint(_) | Frame::Ack(_) => {}
+            _ => {}
         }
     }
     c

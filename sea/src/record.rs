@@ -10,9 +10,6 @@ use std::fs::File;
 use std::io::{self, BufReader, BufWriter, Read, Write};
 use std::path::Path;
 
-use sea_core::msg::{
-    AckMsg, CommandMsg, OperatorMsg, ParamsMsg, PredictionMsg, SafetyMsg, SetpointMsg, StateMsg, StatusMsg,
-};
 use serde::{Deserialize, Serialize};
 
 /// File magic and format version.
@@ -31,28 +28,7 @@ pub struct Header {
     pub config_toml: String,
 }
 
-/// One recorded message.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub enum Frame {
-    /// drive-io state.
-    State(StateMsg),
-    /// observer prediction.
-    Prediction(PredictionMsg),
-    /// controller command.
-    Command(CommandMsg),
-    /// parameter request.
-    Params(ParamsMsg),
-    /// process status.
-    Status(StatusMsg),
-    /// supervisor heartbeat.
-    Safety(SafetyMsg),
-    /// operator request.
-    Operator(OperatorMsg),
-    /// setpoint request.
-    Setpoint(SetpointMsg),
-    /// answer to a request.
-    Ack(AckMsg),
-}
+pub use sea_core::topic::Frame;
 
 fn config() -> impl bincode::config::Config {
     bincode::config::standard().with_little_endian().with_fixed_int_encoding()
@@ -154,6 +130,7 @@ pub fn read(path: &Path) -> io::Result<Record> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use sea_core::msg::{CommandMsg, StateMsg};
 
     #[test]
     fn frames_round_trip_and_a_torn_tail_is_detected() {

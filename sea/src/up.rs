@@ -13,15 +13,14 @@ use std::process::{Child, Command};
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
-use sea_core::msg::{
-    AckMsg, CommandMsg, OperatorMsg, ParamsMsg, PredictionMsg, Role, SafetyMsg, SetpointMsg, StateMsg, StatusMsg,
-};
+use sea_core::msg::{Role, StatusMsg};
+use sea_core::topic::{visit_recorded, Frame, Message, VisitRecorded};
 use sea_core::Config;
 use sea_ipc::process::ClockMode;
-use sea_ipc::services::{file_prefix, Receiver, Stack, Topic, MAX_BUFFER};
+use sea_ipc::services::{file_prefix, Receiver, Stack, MAX_BUFFER};
 use sea_ipc::stop::StopFlag;
 
-use crate::record::{Frame, Header, RecordWriter};
+use crate::record::{Header, RecordWriter};
 
 /// The processes `sea up` starts, in start order (drive-io last: it owns the clock).
 pub const ROLES: [Role; 4] = [Role::Supervisor, Role::Observer, Role::Controller, Role::DriveIo];
@@ -84,36 +83,46 @@ pub fn this_exe() -> anyhow::Result<PathBuf> {
     std::env::current_exe().context("finding the sea executable (/proc/self/exe)")
 }
 
+/// A receiver on one recorded topic that writes what it drains as frames.
+trait Drain {
+    /// Write every pending message; returns how many.
+    fn drain(&self, writer: &mut RecordWriter) -> anyhow::Result<u64>;
+}
+
+impl<T: Message + Into<Frame>> Drain for Receiver<T> {
+    fn drain(&self, writer: &mut RecordWriter) -> anyhow::Result<u64> {
+        let mut n = 0;
+        while let Some(m) = self.try_next()? {
+            writer.frame(&m.into())?;
+            n += 1;
+        }
+        Ok(n)
+    }
+}
+
+/// Subscribes to every recorded topic of the table ([`visit_recorded`]).
+struct Subscribe<'s> {
+    stack: &'s Stack,
+    receivers: Vec<Box<dyn Drain>>,
+}
+
+impl VisitRecorded for Subscribe<'_> {
+    type Error = sea_ipc::IpcError;
+    fn visit<M: Message + Into<Frame>>(&mut self) -> Result<(), Self::Error> {
+        self.receivers.push(Box::new(self.stack.receiver::<M>(MAX_BUFFER)?));
+        Ok(())
+    }
+}
+
+/// The recorder: every message of every recorded topic, in arrival order per topic.
 struct Recorder {
     writer: RecordWriter,
-    state: Receiver<StateMsg>,
-    prediction: Receiver<PredictionMsg>,
-    command: Receiver<CommandMsg>,
-    params: Receiver<ParamsMsg>,
-    status: Receiver<StatusMsg>,
-    safety: Receiver<SafetyMsg>,
-    operator: Receiver<OperatorMsg>,
-    setpoint: Receiver<SetpointMsg>,
-    ack: Receiver<AckMsg>,
+    receivers: Vec<Box<dyn Drain>>,
     frames: u64,
 }
 
-/// Write every pending message of `rx` as a frame; returns how many.
-fn drain_into<T: std::fmt::Debug + iceoryx2::prelude::ZeroCopySend + Copy + 'static>(
-    rx: &Receiver<T>,
-    writer: &mut RecordWriter,
-    frame: fn(T) -> Frame,
-) -> anyhow::Result<u64> {
-    let mut n = 0;
-    while let Some(m) = rx.try_next()? {
-        writer.frame(&frame(m))?;
-        n += 1;
-    }
-    Ok(n)
-}
-
 impl Recorder {
-    /// Create the record (its header holds the config) and subscribe to every topic.
+    /// Create the record (its header holds the config) and subscribe to every recorded topic.
     fn open(stack: &Stack, path: &Path, opts: &UpOptions, config: &Config) -> anyhow::Result<Self> {
         let header = Header {
             contract_version: sea_core::msg::CONTRACT_VERSION,
@@ -121,32 +130,19 @@ impl Recorder {
             clock: format!("{:?}", opts.clock).to_lowercase(),
             config_toml: config.to_toml(),
         };
+        let mut subscribe = Subscribe { stack, receivers: Vec::new() };
+        visit_recorded(&mut subscribe)?;
         Ok(Recorder {
             writer: RecordWriter::create(path, &header).with_context(|| format!("creating {}", path.display()))?,
-            state: stack.receiver(Topic::State, MAX_BUFFER)?,
-            prediction: stack.receiver(Topic::Prediction, MAX_BUFFER)?,
-            command: stack.receiver(Topic::Command, MAX_BUFFER)?,
-            params: stack.receiver(Topic::Params, MAX_BUFFER)?,
-            status: stack.receiver(Topic::Status, MAX_BUFFER)?,
-            safety: stack.receiver(Topic::Safety, MAX_BUFFER)?,
-            operator: stack.receiver(Topic::Operator, MAX_BUFFER)?,
-            setpoint: stack.receiver(Topic::Setpoint, MAX_BUFFER)?,
-            ack: stack.receiver(Topic::Ack, MAX_BUFFER)?,
+            receivers: subscribe.receivers,
             frames: 0,
         })
     }
 
     fn drain(&mut self) -> anyhow::Result<()> {
-        let w = &mut self.writer;
-        self.frames += drain_into(&self.state, w, Frame::State)?
-            + drain_into(&self.prediction, w, Frame::Prediction)?
-            + drain_into(&self.command, w, Frame::Command)?
-            + drain_into(&self.params, w, Frame::Params)?
-            + drain_into(&self.status, w, Frame::Status)?
-            + drain_into(&self.safety, w, Frame::Safety)?
-            + drain_into(&self.operator, w, Frame::Operator)?
-            + drain_into(&self.setpoint, w, Frame::Setpoint)?
-            + drain_into(&self.ack, w, Frame::Ack)?;
+        for r in &self.receivers {
+            self.frames += r.drain(&mut self.writer)?;
+        }
         Ok(())
     }
 }
@@ -256,7 +252,7 @@ impl<'a> Launcher<'a> {
             Some(path) => Some(Recorder::open(&stack, path, &opts, config)?),
             None => None,
         };
-        let status_rx: Receiver<StatusMsg> = stack.receiver(Topic::Status, 64)?;
+        let status_rx: Receiver<StatusMsg> = stack.receiver(64)?;
         let cycles = opts.duration_s.map(|d| (d / config.timing.sample_period_s).round() as u64).unwrap_or(0);
         let mut launcher = Self {
             opts,

@@ -17,7 +17,7 @@
 use sea_core::msg::{CommandMsg, OperatorMsg, PredictionMsg, Role, SafetyMsg, StateMsg, StatusMsg};
 use sea_ipc::clock::{now_ns, sleep_until};
 use sea_ipc::process::{ClockMode, Setup};
-use sea_ipc::services::{Receiver, Sender, Stack, Topic, STAGE_BUFFER};
+use sea_ipc::services::{Receiver, Sender, Stack, STAGE_BUFFER};
 use sea_ipc::status::StatusReporter;
 
 use crate::stage::SupervisorStage;
@@ -53,12 +53,12 @@ impl Ports {
 pub fn run(setup: &Setup, prefix: &str, clock: ClockMode) -> anyhow::Result<()> {
     let stack = Stack::join(prefix, Role::Supervisor.name())?;
     let ports = Ports {
-        state: stack.receiver(Topic::State, STAGE_BUFFER)?,
-        prediction: stack.receiver(Topic::Prediction, STAGE_BUFFER)?,
-        command: stack.receiver(Topic::Command, STAGE_BUFFER)?,
-        operator: stack.receiver(Topic::Operator, 16)?,
-        status: stack.receiver(Topic::Status, 64)?,
-        safety: stack.sender(Topic::Safety)?,
+        state: stack.receiver(STAGE_BUFFER)?,
+        prediction: stack.receiver(STAGE_BUFFER)?,
+        command: stack.receiver(STAGE_BUFFER)?,
+        operator: stack.receiver(16)?,
+        status: stack.receiver(64)?,
+        safety: stack.sender()?,
     };
     let period_ns = (setup.config.timing.sample_period_s * 1e9).round() as u64;
     let mut status = StatusReporter::new(&stack, Role::Supervisor, period_ns)?;

@@ -10,7 +10,7 @@ use sea_core::msg::{CommandMsg, PredictionMsg, StateMsg};
 use sea_core::Config;
 use sea_ipc::clock::now_ns;
 use sea_ipc::operator::Operator;
-use sea_ipc::services::{Receiver, Stack, Topic, MAX_BUFFER};
+use sea_ipc::services::{Receiver, Stack, MAX_BUFFER};
 use sea_ipc::stop::StopFlag;
 
 use crate::app::{Action, App};
@@ -31,9 +31,9 @@ impl Feed {
     fn connect(prefix: &str, name: &str) -> anyhow::Result<Self> {
         let stack = Stack::join(prefix, name)?;
         Ok(Self {
-            state: stack.receiver(Topic::State, MAX_BUFFER)?,
-            prediction: stack.receiver(Topic::Prediction, MAX_BUFFER)?,
-            command: stack.receiver(Topic::Command, MAX_BUFFER)?,
+            state: stack.receiver(MAX_BUFFER)?,
+            prediction: stack.receiver(MAX_BUFFER)?,
+            command: stack.receiver(MAX_BUFFER)?,
             _stack: stack,
         })
     }
