@@ -72,23 +72,18 @@ impl Ports {
     /// Apply and answer the pending requests; they take effect in cycle `seq`.
     fn requests(&self, stage: &mut ControllerStage, seq: u64) -> anyhow::Result<()> {
         while let Some(p) = self.params.try_next()? {
-            let result = stage.apply(&p).map_err(|e| e.to_string());
-            self.answer(stage, p.request_id, seq, result)?;
+            self.send_answer(stage.on_params(&p, seq, now_ns()))?;
         }
         while let Some(s) = self.setpoint.try_next()? {
-            let result = stage.set_reference(&s, seq).map_err(|e| e.to_string());
-            self.answer(stage, s.request_id, seq, result)?;
+            self.send_answer(stage.on_setpoint(&s, seq, now_ns()))?;
         }
         Ok(())
     }
 
-    fn answer(&self, stage: &ControllerStage, id: u64, seq: u64, result: Result<(), String>) -> anyhow::Result<()> {
-        if let Err(e) = &result {
-            tracing::warn!("request {id} refused: {e}");
+    fn send_answer(&self, ack: AckMsg) -> anyhow::Result<()> {
+        if ack.accepted == 0 {
+            tracing::warn!("request {} refused: {}", ack.request_id, ack.text.as_string());
         }
-        let mut ack = AckMsg::answer(Role::Controller, id, seq, now_ns(), result);
-        ack.poles_rad_s = stage.poles_rad_s();
-        ack.controller = stage.controller_index();
         self.ack.send(ack)?;
         Ok(())
     }

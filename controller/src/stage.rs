@@ -35,9 +35,10 @@
 use observer::{Completion, DisturbanceObserver, Prediction};
 use sea_core::config::ControllerKind;
 use sea_core::model::DisturbanceTorques;
+use sea_core::msg::Role;
 use sea_core::msg::{
-    CommandMsg, ControllerMode, HorizonMsg, ParamsMsg, PredictionMsg, SetpointMsg, StateMsg, COMMAND_FLAG_NO_ESTIMATE,
-    HORIZON_CAPACITY, STATE_FLAG_SAFE,
+    AckMsg, CommandMsg, ControllerMode, HorizonMsg, ParamsMsg, PredictionMsg, SetpointMsg, StateMsg,
+    COMMAND_FLAG_NO_ESTIMATE, HORIZON_CAPACITY, STATE_FLAG_SAFE,
 };
 use sea_core::request::{validate_params, validate_setpoint, RequestError};
 use sea_core::{Config, Estimate, ModelError, NominalModel, State};
@@ -249,6 +250,26 @@ impl ControllerStage {
         validate_setpoint(&self.config, setpoint)?;
         self.reference.set(setpoint, seq);
         Ok(())
+    }
+
+    /// Apply a parameter request that takes effect in cycle `seq` and answer
+    /// it (stamped `t_ns`): accepted, or refused with the reason (nothing changed).
+    pub fn on_params(&mut self, params: &ParamsMsg, seq: u64, t_ns: u64) -> AckMsg {
+        let result = self.apply(params).map_err(|e| e.to_string());
+        self.answer(params.request_id, seq, t_ns, result)
+    }
+
+    /// Apply a setpoint request from cycle `seq` on and answer it (stamped `t_ns`).
+    pub fn on_setpoint(&mut self, setpoint: &SetpointMsg, seq: u64, t_ns: u64) -> AckMsg {
+        let result = self.set_reference(setpoint, seq).map_err(|e| e.to_string());
+        self.answer(setpoint.request_id, seq, t_ns, result)
+    }
+
+    fn answer(&self, id: u64, seq: u64, t_ns: u64, result: Result<(), String>) -> AckMsg {
+        let mut ack = AckMsg::answer(Role::Controller, id, seq, t_ns, result);
+        ack.poles_rad_s = self.poles_rad_s;
+        ack.controller = self.controller_index();
+        ack
     }
 
     /// The complete estimate of cycle `state.seq` from its prediction, if valid.

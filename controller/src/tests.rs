@@ -101,6 +101,15 @@ fn pole_requests_change_the_gain_and_bad_ones_are_refused() {
     assert!(stage.apply(&bad).is_err());
     // The accepted poles stay in force: re-applying them is a no-op success.
     assert!(stage.apply(&ok).is_ok());
+    // The request -> answer step: a refusal names the field and changes nothing,
+    // an acceptance reports the poles and the cycle it applies from.
+    let refused = stage.on_params(&ParamsMsg { request_id: 7, ..bad }, 40, 123);
+    assert_eq!((refused.request_id, refused.accepted, refused.seq, refused.t_ns), (7, 0, 40, 123));
+    assert!(refused.text.as_string().contains("poles_rad_s"), "{}", refused.text.as_string());
+    assert_eq!(refused.poles_rad_s, ok.poles_rad_s);
+    let accepted = stage.on_params(&ParamsMsg { request_id: 8, ..ok }, 41, 124);
+    assert_eq!((accepted.request_id, accepted.accepted, accepted.seq), (8, 1, 41));
+    assert_eq!(accepted.poles_rad_s, ok.poles_rad_s);
 }
 
 /// The horizon's linear deflection law is the controller's own degraded step

@@ -60,13 +60,10 @@ pub fn run(setup: &Setup, prefix: &str, clock: ClockMode) -> anyhow::Result<()> 
             prediction_tx.send(seed)?;
         }
         while let Some(p) = params_rx.try_next()? {
-            let result = stage.apply(&p).map_err(|e| e.to_string());
-            if let Err(e) = &result {
-                tracing::warn!("parameter request {} refused: {e}", p.request_id);
+            let ack = stage.on_params(&p, state.seq, now_ns());
+            if ack.accepted == 0 {
+                tracing::warn!("parameter request {} refused: {}", p.request_id, ack.text.as_string());
             }
-            // The change takes effect in the prediction of the next cycle.
-            let mut ack = AckMsg::answer(Role::Observer, p.request_id, state.seq + 1, now_ns(), result);
-            ack.dob_bandwidth_rad_s = stage.observer().bandwidth_rad_s();
             ack_tx.send(ack)?;
         }
         let mut command = commands.take(state.seq)?;

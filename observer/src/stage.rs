@@ -17,7 +17,9 @@
 //! the auxiliary state at x(k) (bumpless) and the next prediction carries
 //! the new bandwidth, so the controller switches at the same cycle.
 
-use sea_core::msg::{CommandMsg, ParamsMsg, PredictionMsg, StateMsg, PREDICTION_FLAG_SEED, PREDICTION_FLAG_VALID};
+use sea_core::msg::{
+    AckMsg, CommandMsg, ParamsMsg, PredictionMsg, Role, StateMsg, PREDICTION_FLAG_SEED, PREDICTION_FLAG_VALID,
+};
 use sea_core::request::{validate_params, RequestError};
 use sea_core::{Config, Estimate};
 
@@ -80,6 +82,16 @@ impl ObserverStage {
             })?;
         }
         Ok(())
+    }
+
+    /// Apply a parameter request between the two phases of cycle `seq` and
+    /// answer it (stamped `t_ns`); the change takes effect in the prediction
+    /// of cycle `seq + 1`.
+    pub fn on_params(&mut self, params: &ParamsMsg, seq: u64, t_ns: u64) -> AckMsg {
+        let result = self.apply(params).map_err(|e| e.to_string());
+        let mut ack = AckMsg::answer(Role::Observer, params.request_id, seq + 1, t_ns, result);
+        ack.dob_bandwidth_rad_s = self.dob.bandwidth_rad_s();
+        ack
     }
 
     /// Phase one: take the state of cycle `state.seq`. Returns the seed

@@ -404,3 +404,17 @@ fn a_prediction_completes_exactly_whatever_torque_it_assumed() {
     assert!(split_error(&ea, &eb, &scale) < 1e-12);
     assert!(dob.predict(f64::NAN).is_err());
 }
+
+/// The request -> answer step of the stage: the change applies from the
+/// next cycle's prediction, a refusal names the field and changes nothing.
+#[test]
+fn the_stage_answers_parameter_requests() {
+    let c = Config::default();
+    let mut stage = crate::stage::ObserverStage::new(&c).unwrap();
+    let ok = sea_core::msg::ParamsMsg::from_config(&c);
+    let ack = stage.on_params(&sea_core::msg::ParamsMsg { request_id: 3, dob_bandwidth_rad_s: 300.0, ..ok }, 10, 99);
+    assert_eq!((ack.request_id, ack.accepted, ack.seq, ack.t_ns, ack.dob_bandwidth_rad_s), (3, 1, 11, 99, 300.0));
+    let ack = stage.on_params(&sea_core::msg::ParamsMsg { request_id: 4, dob_bandwidth_rad_s: -1.0, ..ok }, 11, 100);
+    assert_eq!((ack.accepted, ack.dob_bandwidth_rad_s), (0, 300.0));
+    assert!(ack.text.as_string().contains("dob_bandwidth_rad_s"), "{}", ack.text.as_string());
+}

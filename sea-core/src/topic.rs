@@ -10,8 +10,7 @@ use iceoryx2::prelude::ZeroCopySend;
 use serde::{Deserialize, Serialize};
 
 use crate::msg::{
-    AckMsg, CommandMsg, HorizonMsg, OperatorMsg, ParamsMsg, PredictionMsg, SafetyMsg, SetpointMsg, StateMsg,
-    StatusMsg,
+    AckMsg, CommandMsg, HorizonMsg, OperatorMsg, ParamsMsg, PredictionMsg, SafetyMsg, SetpointMsg, StateMsg, StatusMsg,
 };
 
 /// A message of the contract: its type names its topic.

@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 use sea_core::msg::{CommandMsg, StateMsg};
 use sea_ipc::clock::now_ns;
 use sea_ipc::histogram::Histogram;
-use sea_ipc::services::{Stack};
+use sea_ipc::services::Stack;
 use serde::Serialize;
 
 /// Percentiles of one transport, µs.
