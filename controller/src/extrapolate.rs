@@ -12,7 +12,7 @@
 //! Why `fit`: with 16-bit encoders and noise, the DOb's derivative
 //! estimates are dominated by noise (at g = 500 rad/s, sd of d2^'' about
 //! 30 N m/s^2), and `(iT)^2/2 d''` amplifies it. Measured against the true
-//! contact torque, 12 cycles ahead (`tests/tests/degradation.rs`): RMS error
+//! contact torque, 12 cycles ahead (`tests/degradation.rs`): RMS error
 //! of `derivatives` 1.9 / 1.9 / 1.2 mN m on sine-1hz / sine-5hz / steps, of
 //! a 32-cycle `fit` 0.06 / 0.18 / 0.04 mN m (16 cycles: 0.17 / 0.20 / 0.11).
 

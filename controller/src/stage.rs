@@ -413,7 +413,7 @@ impl ControllerStage {
     ///
     /// Why not continue the flat output with extrapolated estimates: the flat
     /// output integrates an extrapolation's error twice. Measured in-process
-    /// (`tests/tests/degradation.rs`), 24 cycles without commands on sine-5hz
+    /// (`tests/degradation.rs`), 24 cycles without commands on sine-5hz
     /// cost a worst force error of 0.43 mN m that way, 0.07 mN m on the
     /// deflection law (0.02 mN m without the outage).
     pub fn horizon(&self, seq: u64, t_ns: u64, out: &mut HorizonMsg) {

@@ -1,5 +1,6 @@
 //! The `sea` command's library: the in-process harness, metrics, traces,
-//! figures, experiments, tuning and benchmarks. `main.rs` only parses the
+//! figures, experiments, tuning, benchmarks, the launcher and every role as
+//! a subcommand (`cli`). `main.rs` only parses the
 //! command line and dispatches here.
 
 pub mod bench;
