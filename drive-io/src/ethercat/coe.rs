@@ -465,7 +465,12 @@ impl Reply<'_> {
 
     /// An SDO response: `cmd`, `index:sub` and the payload after the SDO header.
     fn sdo(&mut self, cmd: u8, idx: u16, sub: u8, payload: &[u8]) -> Option<usize> {
-        let total = self.header(MAILBOX_COE, 6 + payload.len().max(4), SERVICE_SDO_RESPONSE)?;
+        self.sdo_service(SERVICE_SDO_RESPONSE, cmd, idx, sub, payload)
+    }
+
+    /// An SDO frame of CoE `service`: `cmd`, `index:sub` and the payload after the SDO header.
+    fn sdo_service(&mut self, service: u16, cmd: u8, idx: u16, sub: u8, payload: &[u8]) -> Option<usize> {
+        let total = self.header(MAILBOX_COE, 6 + payload.len().max(4), service)?;
         self.buf[8] = cmd;
         self.buf[9..11].copy_from_slice(&idx.to_le_bytes());
         self.buf[11] = sub;
@@ -473,8 +478,11 @@ impl Reply<'_> {
         Some(total)
     }
 
+    /// Abort SDO Transfer: CoE service SDO request (2), not response
+    /// (ETG.1000.6 5.6.2.7.1, Table 40). SOEM takes an abort with service 3
+    /// for an upload response (and the abort code for its length).
     fn abort(&mut self, idx: u16, sub: u8, code: u32) -> Option<usize> {
-        self.sdo(0x80, idx, sub, &code.to_le_bytes())
+        self.sdo_service(SERVICE_SDO_REQUEST, 0x80, idx, sub, &code.to_le_bytes())
     }
 }
 
@@ -723,6 +731,9 @@ mod tests {
     #[test]
     fn bad_requests_are_aborted_with_the_standard_codes() {
         let mut d = dict();
+        // Abort SDO Transfer is CoE service 2 (SDO request), command 0x80, the request's index:sub.
+        let r = upload(&mut d, 0x2000, 3);
+        assert_eq!(r, [0x0a, 0, 0, 0, 0, 0x03, 0x00, 0x20, 0x80, 0x00, 0x20, 3, 0x00, 0x00, 0x02, 0x06]);
         assert_eq!(abort_code(&upload(&mut d, 0x2000, 0)), Some(abort::NOT_FOUND));
         assert_eq!(abort_code(&upload(&mut d, 0x1018, 9)), Some(abort::SUB_NOT_FOUND));
         assert_eq!(abort_code(&upload(&mut d, 0x60E4, 2)), Some(abort::SUB_NOT_FOUND));
