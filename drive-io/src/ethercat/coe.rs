@@ -3,10 +3,11 @@
 //! 0x080D while a response waits), an SDO server (expedited download and
 //! upload, normal upload for objects longer than 4 bytes, aborts) and the
 //! object dictionary of a CiA 402 drive in cyclic synchronous torque mode,
-//! including the PDO mapping (0x16xx / 0x1Axx) and assignment (0x1C12 /
-//! 0x1C13) objects. Pure. Byte layouts as in `docs/ethercrab-init-notes.md`
-//! section 3; never sends an Emergency (ethercrab panics on one) and never
-//! needs a segmented upload (every object fits the read mailbox).
+//! including the sync-manager communication types (0x1C00) and the PDO
+//! mapping (0x16xx / 0x1Axx) and assignment (0x1C12 / 0x1C13) objects.
+//! Pure. Byte layouts as in `docs/ethercrab-init-notes.md` section 3; never
+//! sends an Emergency (ethercrab panics on one) and never needs a segmented
+//! upload (every object fits the read mailbox).
 
 use super::esc_device::{al, sync_manager};
 use super::objects::{image_bytes, index, Entry};
@@ -53,6 +54,10 @@ pub const MAX_PDO_ENTRIES: usize = 16;
 pub const MAX_PDO_BYTES: usize = 64;
 /// CiA 402 device type (0x1000): servo drive profile 402.
 pub const DEVICE_TYPE: u32 = 0x0002_0192;
+/// Sync manager communication types (0x1C00:1-4, ETG.1000.6), in the
+/// order of the SII SyncManager category: SM0 mailbox receive (1), SM1
+/// mailbox send (2), SM2 process data outputs (3), SM3 process data inputs (4).
+pub const SM_COMM_TYPES: [u8; 4] = [1, 2, 3, 4];
 
 /// The values of the drive objects that change at run time (what the
 /// process data and the SDOs read and write).
@@ -274,6 +279,8 @@ impl Dictionary {
                 1..=4 => Ok(obj(Ty::U32, ReadOnly)),
                 _ => Err(abort::SUB_NOT_FOUND),
             },
+            index::SM_COMM_TYPE if usize::from(sub) <= SM_COMM_TYPES.len() => Ok(obj(Ty::U8, ReadOnly)),
+            index::SM_COMM_TYPE => Err(abort::SUB_NOT_FOUND),
             index::ERROR_CODE => only0(obj(Ty::U16, ReadOnly)),
             index::CONTROLWORD => only0(obj(Ty::U16, ReadWrite)),
             index::STATUSWORD => only0(obj(Ty::U16, ReadOnly)),
@@ -317,6 +324,10 @@ impl Dictionary {
                 2 => id.product_code.into(),
                 3 => id.revision.into(),
                 _ => id.serial.into(),
+            }),
+            index::SM_COMM_TYPE => int(match sub {
+                0 => SM_COMM_TYPES.len() as i64,
+                s => SM_COMM_TYPES[usize::from(s) - 1].into(),
             }),
             index::ERROR_CODE => int(v.error_code.into()),
             index::CONTROLWORD => int(v.controlword.into()),
@@ -708,6 +719,10 @@ mod tests {
         assert_eq!(&upload(&mut d, 0x1600, 2)[8..16], &[0x43, 0x00, 0x16, 0x02, 0x10, 0x00, 0x71, 0x60]);
         assert_eq!(&upload(&mut d, 0x1A00, 0)[12..13], &[6]);
         assert_eq!(&upload(&mut d, 0x1018, 4)[12..16], &7u32.to_le_bytes());
+        // Sync manager communication types: 4 sync managers, mailbox out/in, outputs, inputs.
+        assert_eq!(&upload(&mut d, 0x1C00, 0)[8..13], &[0x4f, 0x00, 0x1c, 0x00, 4]);
+        let types: Vec<u8> = (1..=4).map(|s| upload(&mut d, 0x1C00, s)[12]).collect();
+        assert_eq!(types, [1, 2, 3, 4]);
         // Normal upload of the name: mailbox length 10 + n, complete size, data.
         let r = upload(&mut d, 0x1008, 0);
         assert_eq!(r, [0x0e, 0, 0, 0, 0, 0x03, 0x00, 0x30, 0x41, 0x08, 0x10, 0x00, 4, 0, 0, 0, b'E', b'M', b'U', b'1']);
@@ -735,6 +750,8 @@ mod tests {
         let r = upload(&mut d, 0x2000, 3);
         assert_eq!(r, [0x0a, 0, 0, 0, 0, 0x03, 0x00, 0x20, 0x80, 0x00, 0x20, 3, 0x00, 0x00, 0x02, 0x06]);
         assert_eq!(abort_code(&upload(&mut d, 0x2000, 0)), Some(abort::NOT_FOUND));
+        assert_eq!(abort_code(&upload(&mut d, 0x1C00, 5)), Some(abort::SUB_NOT_FOUND));
+        assert_eq!(write(&mut d, al::PRE_OP, 0x1C00, 3, &[0]), Err(abort::READ_ONLY));
         assert_eq!(abort_code(&upload(&mut d, 0x1018, 9)), Some(abort::SUB_NOT_FOUND));
         assert_eq!(abort_code(&upload(&mut d, 0x60E4, 2)), Some(abort::SUB_NOT_FOUND));
         assert_eq!(write(&mut d, al::PRE_OP, index::STATUSWORD, 0, &[0, 0]), Err(abort::READ_ONLY));

@@ -17,6 +17,8 @@ pub mod index {
     pub const RX_PDO: u16 = 0x1600;
     /// TxPDO (inputs) mapping, first.
     pub const TX_PDO: u16 = 0x1A00;
+    /// Sync manager communication types (ETG.1000.6; sub n = the type of SM n - 1).
+    pub const SM_COMM_TYPE: u16 = 0x1C00;
     /// Sync manager 2 (outputs) PDO assignment.
     pub const SM2_ASSIGN: u16 = 0x1C12;
     /// Sync manager 3 (inputs) PDO assignment.
