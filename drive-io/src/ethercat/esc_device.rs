@@ -264,14 +264,17 @@ impl DeviceRegisters {
         mem[REG_AL_STATUS as usize] & al::ERROR != 0
     }
 
-    /// Set the power-up register values into `mem` (ESC type, counts, AL state Init, link on port 0).
+    /// Set the power-up register values into `mem` (ESC type, counts, AL state Init, port 0 linked and open).
     pub fn power_up(&self, mem: &mut [u8]) {
         mem[0x0000] = 0x11; // ESC type
         mem[0x0004] = 8; // FMMUs
         mem[0x0005] = 8; // sync managers
         mem[0x0006] = 60; // process RAM, KiB
-        mem[0x0110] = 0x10; // DL status: link on port 0
         mem[REG_AL_STATUS as usize] = al::INIT;
+        // DL status: link on port 0, port 0 open with communication
+        // established, ports 1-3 closed (the end of the line). Bit 9 is what
+        // SOEM counts as an active port (its topology and DC entry port).
+        mem[0x0110..0x0112].copy_from_slice(&0x5610u16.to_le_bytes());
     }
 
     /// The current AL state (low nibble of the status).
@@ -504,6 +507,15 @@ mod tests {
         write(d, REG_AL_CONTROL, &[state, 0]);
         let m = d.0.memory();
         (m[0x130], u16::from_le_bytes([m[0x134], m[0x135]]))
+    }
+
+    #[test]
+    fn the_dl_status_shows_port_0_open_with_communication_and_the_others_closed() {
+        let d = device(8, 16);
+        let status = d.0.u16_at(0x0110);
+        assert_eq!(status & 0x00F0, 0x0010, "physical link on port 0 only");
+        assert_eq!(status & 0x0300, 0x0200, "port 0 open, communication established");
+        assert_eq!(status & 0xFC00, 0x5400, "ports 1-3 closed, no communication");
     }
 
     #[test]
