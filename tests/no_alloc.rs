@@ -7,8 +7,11 @@
 //! Our loop code allocates nothing per cycle. iceoryx2 0.10's publish path
 //! (`send_copy` and `loan_uninit` + `send` alike) allocates exactly once per
 //! message, measured in isolation; the three loops publish four messages
-//! per cycle (state, prediction, command, horizon), so the test pins the
-//! count to exactly that: anything our code added would show.
+//! per cycle (state, prediction, command, horizon), plus one per status
+//! message (each loop publishes its status on the wall clock, so their
+//! number depends on how fast the machine runs the cycles: the test counts
+//! them and takes them off), so the test pins the count to exactly that:
+//! anything our code added would show.
 #![allow(unsafe_code)]
 
 use std::alloc::{GlobalAlloc, Layout, System};
@@ -16,10 +19,10 @@ use std::cell::Cell;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
-use sea_core::msg::StateMsg;
+use sea_core::msg::{StateMsg, StatusMsg};
 use sea_core::Config;
 use sea_ipc::process::{ClockMode, Setup};
-use sea_ipc::services::Stack;
+use sea_ipc::services::{Stack, MAX_BUFFER};
 use sea_ipc::stop::StopFlag;
 
 struct Counting;
@@ -93,10 +96,16 @@ fn steady_state_allocates_only_what_iceoryx2_publishing_does() {
 
     let probe = Stack::join(&prefix, "probe").unwrap();
     let rx = probe.receiver::<StateMsg>(1).unwrap();
+    let statuses = probe.receiver::<StatusMsg>(MAX_BUFFER).unwrap();
     assert!(wait_for_seq(&rx, 1000), "the stack did not reach cycle 1000");
     let before = ALLOCATIONS.load(Ordering::Relaxed);
+    while statuses.try_next().unwrap().is_some() {}
     assert!(wait_for_seq(&rx, 5000), "the stack did not reach cycle 5000");
     let after = ALLOCATIONS.load(Ordering::Relaxed);
+    let mut status_messages = 0u64;
+    while statuses.try_next().unwrap().is_some() {
+        status_messages += 1;
+    }
     stop.request();
     for t in [drive, observer, controller, supervisor] {
         t.join().expect("loop thread").expect("loop result");
@@ -104,7 +113,11 @@ fn steady_state_allocates_only_what_iceoryx2_publishing_does() {
     drop(rx);
     drop(probe);
     sea::up::remove_stack_files(&prefix);
-    // 4000 cycles x 4 publishes (state, prediction, command, horizon) plus a few status messages.
-    let per_cycle = (after - before) as f64 / 4000.0;
-    assert!(per_cycle <= 4.02, "allocations per cycle between cycles 1000 and 5000: {per_cycle}");
+    // 4000 cycles x 4 publishes (state, prediction, command, horizon), the status
+    // messages taken off (a couple may straddle the two snapshots).
+    let per_cycle = (after - before).saturating_sub(status_messages) as f64 / 4000.0;
+    assert!(
+        per_cycle <= 4.002,
+        "allocations per cycle between cycles 1000 and 5000: {per_cycle} ({status_messages} status messages taken off)"
+    );
 }
