@@ -364,3 +364,57 @@ fn a_drive_fault_trips_with_its_code_and_one_reset_brings_torque_back() {
     assert!(cleared - first > 1000, "the drive stayed in Fault until the reset ({} cycles)", cleared - first);
     assert!(states[cleared..].iter().any(|s| s.u_applied_nm != 0.0), "torque back after the one reset");
 }
+
+/// A Python with pysoem (SOEM, the most used open-source EtherCAT master,
+/// compiled into pysoem's wheel), in a venv this test makes once under
+/// Cargo's target tmp dir: `python3 -m venv` and `pip install pysoem`.
+fn soem_python() -> std::path::PathBuf {
+    let venv = Path::new(env!("CARGO_TARGET_TMPDIR")).join("soem-venv");
+    let python = venv.join("bin/python");
+    let has_pysoem = |p: &Path| Command::new(p).args(["-c", "import pysoem"]).output().is_ok_and(|o| o.status.success());
+    if !has_pysoem(&python) {
+        let made = Command::new("python3").arg("-m").arg("venv").arg(&venv).output().expect("python3 -m venv");
+        check(&made, "python3 -m venv");
+        let pip = Command::new(venv.join("bin/pip")).args(["install", "--quiet", "pysoem"]).output().expect("pip");
+        check(&pip, "pip install pysoem");
+    }
+    assert!(has_pysoem(&python), "pysoem does not import in {}", venv.display());
+    python
+}
+
+/// A second, independent master: SOEM (through pysoem) brings the software
+/// device up as it would any CoE drive: config_init (one device, its SII
+/// identity), SDOs (0x1000, 0x6060, 0x1C00, the PDO assignment and mapping,
+/// an abort for a missing object), config_dc, config_map, SAFE-OP, SYNC0, OP,
+/// 500 cycles of process data each with the working counter SOEM expects
+/// (outputs x 2 + inputs = 3), CiA 402 to Operation enabled, back to INIT
+/// (`tests/soem/bringup.py`).
+#[test]
+#[ignore = "needs root, network namespaces (veth) and PyPI for pysoem (SOEM); .ci/run runs it"]
+fn soem_brings_the_software_device_up_to_op_with_process_data() {
+    require_privileges();
+    let _one_at_a_time = serial();
+    let python = soem_python();
+    let link = Link::create("so");
+    let device = link.device();
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/../tests/soem/bringup.py");
+    let out = Command::new("ip")
+        .args(["netns", "exec", &link.master_ns])
+        .arg(&python)
+        .arg(script)
+        .arg(&link.master_if)
+        .output()
+        .expect("run the SOEM bring-up");
+    stop(device);
+    check(&out, "the SOEM bring-up");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let line = stdout.lines().rev().find(|l| l.starts_with('{')).expect("a JSON summary line");
+    let summary: serde_json::Value = serde_json::from_str(line).expect("JSON");
+    assert_eq!(summary["passed"], true, "{line}");
+    assert_eq!(summary["found"], 1, "{line}");
+    assert_eq!(summary["identity"]["name"], "sea software CiA 402 drive", "{line}");
+    assert_eq!(summary["expected_wkc"], 3, "{line}");
+    assert_eq!(summary["wkc_counts"], serde_json::json!({ "3": 500 }), "every cycle with the expected working counter");
+    assert_eq!(summary["sdo"]["0x1C00"], serde_json::json!([1, 2, 3, 4]), "sync manager communication types");
+    assert_eq!(summary["cia402"], "operation enabled", "{line}");
+}
