@@ -103,6 +103,27 @@ fn a_supervisor_stall_within_the_lease_costs_nothing_and_beyond_it_the_safe_stat
 /// 10-30x closer than the observer's own derivatives (whose noise the
 /// quadratic term amplifies) with this sensing.
 #[test]
+fn late_heartbeats_within_the_lease_cost_nothing_and_beyond_it_the_safe_state() {
+    let c = config("sine-1hz");
+    let lease = u64::from(c.supervisor.lease_cycles);
+    let clean = run(&c, Drops::default(), 2200);
+    // Each heartbeat of 200 cycles arrives lease - 1 cycles late: the newest one
+    // drive-io holds still leases the cycle, so nothing changes.
+    let t = run(&c, Drops::heartbeats_late(FROM..FROM + 200, lease - 1), 2200);
+    let same = clean.iter().zip(&t).all(|(a, b)| a.u_nm.to_bits() == b.u_nm.to_bits());
+    assert!(same, "late heartbeats within the lease change nothing");
+    // Later than the lease: from the first cycle its lease no longer covers, the safe state.
+    let t = run(&c, Drops::heartbeats_late(FROM..FROM + 200, lease + 10), 2200);
+    let safe_from =
+        FROM + t[FROM as usize..].iter().position(|s| s.period_flags & STATE_FLAG_SAFE != 0).unwrap() as u64;
+    assert_eq!(safe_from, FROM + lease, "the heartbeat of FROM - 1 leases up to FROM - 1 + lease");
+    assert!(t[safe_from as usize..(FROM + lease + 10) as usize].iter().all(|s| s.period_flags & STATE_FLAG_SAFE != 0));
+    // The heartbeats after the delayed ones queue behind them; once they are
+    // through (FROM + 199 + lease + 10), the leases cover the cycles again: torque comes back.
+    assert!(t[(FROM + 300) as usize..].iter().all(|s| s.period_flags & STATE_FLAG_SAFE == 0), "torque back");
+}
+
+#[test]
 fn the_fit_extrapolates_the_disturbance_far_better_than_the_derivatives() {
     for scenario in ["sine-1hz", "sine-5hz", "steps"] {
         let c = config(scenario);

@@ -371,7 +371,8 @@ fn a_drive_fault_trips_with_its_code_and_one_reset_brings_torque_back() {
 fn soem_python() -> std::path::PathBuf {
     let venv = Path::new(env!("CARGO_TARGET_TMPDIR")).join("soem-venv");
     let python = venv.join("bin/python");
-    let has_pysoem = |p: &Path| Command::new(p).args(["-c", "import pysoem"]).output().is_ok_and(|o| o.status.success());
+    let has_pysoem =
+        |p: &Path| Command::new(p).args(["-c", "import pysoem"]).output().is_ok_and(|o| o.status.success());
     if !has_pysoem(&python) {
         let made = Command::new("python3").arg("-m").arg("venv").arg(&venv).output().expect("python3 -m venv");
         check(&made, "python3 -m venv");

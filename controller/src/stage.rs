@@ -95,6 +95,47 @@ impl std::fmt::Display for Episode {
     }
 }
 
+/// The compensation's mode with the state that mode needs (one value: no
+/// counters that mean something only in some modes). [`Phase::mode`] is
+/// what the command reports.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Phase {
+    /// The complete estimate of the cycle.
+    Normal,
+    /// Estimates extrapolated from the recent complete ones.
+    Extrapolating,
+    /// A deflection controller, d1^ fading from its value at the loss.
+    Degraded {
+        /// The d1^ compensated when the estimates were lost, N m.
+        d1_at_loss_nm: f64,
+        /// Cycles degraded so far in this spell.
+        cycles: u64,
+    },
+    /// Estimates back after a degraded spell: blending to them.
+    BlendingBack {
+        /// Cycles left of the blend.
+        left: u64,
+    },
+    /// drive-io in its safe state: re-seeding every cycle (a blend under way goes on after it).
+    Reseeding {
+        /// Cycles left of a blend that was under way.
+        blend_left: u64,
+    },
+}
+
+impl Phase {
+    /// The mode a command reports.
+    fn mode(self) -> ControllerMode {
+        match self {
+            Phase::Normal => ControllerMode::Normal,
+            Phase::Extrapolating => ControllerMode::Extrapolating,
+            Phase::Degraded { .. } => ControllerMode::Degraded,
+            Phase::BlendingBack { .. } => ControllerMode::BlendingBack,
+            Phase::Reseeding { .. } => ControllerMode::Reseeding,
+        }
+    }
+}
+
 /// The split-phase completions the controller has built, by bandwidth (the
 /// configured one and the latest requested, so a change never waits for a
 /// discretisation on the critical path).
@@ -138,15 +179,9 @@ pub struct ControllerStage {
     seeded: bool,
     poles_rad_s: [f64; 4],
     design: sea_core::config::GainDesign,
-    mode: ControllerMode,
+    phase: Phase,
     /// The recent complete estimates.
     history: DisturbanceHistory,
-    /// The d1^ compensated when the controller degraded, N m.
-    d1_at_loss_nm: f64,
-    /// Cycles degraded so far in this spell.
-    degraded_cycles: u64,
-    /// Cycles left of the blend back to the estimates.
-    blend_left: u64,
     fade_cycles: u64,
     budget_cycles: u64,
     /// Consecutive cycles drive-io reported its safe state.
@@ -172,15 +207,12 @@ impl ControllerStage {
             seeded: false,
             poles_rad_s: config.controller.poles_rad_s,
             design: config.controller.gain_design,
-            mode: ControllerMode::Normal,
+            phase: Phase::Normal,
             history: DisturbanceHistory::new(
                 config.controller.extrapolation,
                 config.controller.fit_window_cycles as usize,
                 period,
             ),
-            d1_at_loss_nm: 0.0,
-            degraded_cycles: 0,
-            blend_left: 0,
             fade_cycles: (config.controller.observer_loss_fade_s / period).round() as u64,
             budget_cycles: u64::from(config.controller.extrapolation_cycles),
             safe_streak: 0,
@@ -200,7 +232,7 @@ impl ControllerStage {
 
     /// The mode of the last cycle.
     pub fn mode(&self) -> ControllerMode {
-        self.mode
+        self.phase.mode()
     }
 
     /// The closed-loop poles in effect, rad/s.
@@ -287,14 +319,10 @@ impl ControllerStage {
         e.is_finite().then_some(e)
     }
 
-    /// The disturbance to compensate in cycle `k` at measured state `x`, and the mode.
-    fn disturbance(&mut self, k: u64, fresh: Option<Estimate>, x: &State) -> (DisturbanceTorques, ControllerMode) {
+    /// The disturbance to compensate in cycle `k` at measured state `x`, and the phase it puts the controller in.
+    fn disturbance(&self, k: u64, fresh: Option<Estimate>, x: &State) -> (DisturbanceTorques, Phase) {
         let estimate = match fresh {
-            Some(e) => {
-                let d = e.torques(&self.model);
-                self.history.push(k, d);
-                Some((d, true))
-            }
+            Some(e) => Some((e.torques(&self.model), true)),
             None => self
                 .history
                 .newest_seq()
@@ -304,32 +332,32 @@ impl ControllerStage {
         };
         let d2_static = self.model.spring_torque_nm(x) - self.model.b2_nms_per_rad * x.dq2_rad_s;
         let fade = self.fade_cycles.max(1);
-        let Some((e, fresh)) = estimate else {
-            if self.mode != ControllerMode::Degraded {
-                self.d1_at_loss_nm = self.last_disturbance.d1_nm;
-                self.degraded_cycles = 0;
-            }
-            self.degraded_cycles += 1;
-            let left = (1.0 - self.degraded_cycles as f64 / fade as f64).max(0.0);
-            let d = DisturbanceTorques { d1_nm: self.d1_at_loss_nm * left, d2_nm: d2_static, ..Default::default() };
-            return (d, ControllerMode::Degraded);
+        let Some((d, fresh)) = estimate else {
+            let (d1_at_loss_nm, cycles) = match self.phase {
+                Phase::Degraded { d1_at_loss_nm, cycles } => (d1_at_loss_nm, cycles + 1),
+                _ => (self.last_disturbance.d1_nm, 1),
+            };
+            let left = (1.0 - cycles as f64 / fade as f64).max(0.0);
+            let d = DisturbanceTorques { d1_nm: d1_at_loss_nm * left, d2_nm: d2_static, ..Default::default() };
+            return (d, Phase::Degraded { d1_at_loss_nm, cycles });
         };
-        if self.mode == ControllerMode::Degraded {
-            self.blend_left = self.fade_cycles;
-        }
-        let d = e;
-        if self.blend_left > 0 {
-            self.blend_left -= 1;
-            let w = 1.0 - self.blend_left as f64 / fade as f64;
+        let blend_left = match self.phase {
+            Phase::Degraded { .. } => self.fade_cycles,
+            Phase::BlendingBack { left } | Phase::Reseeding { blend_left: left } => left,
+            Phase::Normal | Phase::Extrapolating => 0,
+        };
+        if blend_left > 0 {
+            let left = blend_left - 1;
+            let w = 1.0 - left as f64 / fade as f64;
             let blended = DisturbanceTorques {
                 d1_nm: w * d.d1_nm,
                 d2_nm: w * d.d2_nm + (1.0 - w) * d2_static,
                 d2_dot_nm_s: w * d.d2_dot_nm_s,
                 d2_ddot_nm_s2: w * d.d2_ddot_nm_s2,
             };
-            return (blended, ControllerMode::BlendingBack);
+            return (blended, Phase::BlendingBack { left });
         }
-        (d, if fresh { ControllerMode::Normal } else { ControllerMode::Extrapolating })
+        (d, if fresh { Phase::Normal } else { Phase::Extrapolating })
     }
 
     /// Count the cycle into the current episode; close it when back to normal.
@@ -375,13 +403,21 @@ impl ControllerStage {
         let reference = self.reference.sample(k);
         let fresh = self.complete(state, prediction);
         let invalid = fresh.is_none() && prediction.is_some_and(|p| p.seq == k && p.estimate().is_none());
-        let (d, mode) = self.disturbance(k, fresh, &x);
-        if mode == ControllerMode::Degraded && x.is_finite() {
+        if let Some(e) = fresh {
+            self.history.push(k, e.torques(&self.model));
+        }
+        let (d, phase) = self.disturbance(k, fresh, &x);
+        if matches!(phase, Phase::Degraded { .. }) && x.is_finite() {
             self.controller.reset(&x);
         }
-        let mode = if reseeding { ControllerMode::Reseeding } else { mode };
+        let phase = match phase {
+            _ if !reseeding => phase,
+            Phase::BlendingBack { left } => Phase::Reseeding { blend_left: left },
+            _ => Phase::Reseeding { blend_left: 0 },
+        };
+        let mode = phase.mode();
         self.note_episode(k, mode, invalid);
-        self.mode = mode;
+        self.phase = phase;
         self.last_disturbance = d;
         let out = self.controller.step(&ControlInput { x, reference, disturbance: Some(d) });
         let (u_nm, y_rad, x_ref, saturated, fault) = match out {
@@ -421,7 +457,7 @@ impl ControllerStage {
         out.seq = seq;
         out.t_ns = t_ns;
         out.len = len as u32;
-        let estimating = matches!(self.mode, ControllerMode::Normal | ControllerMode::Extrapolating);
+        let estimating = matches!(self.phase, Phase::Normal | Phase::Extrapolating);
         let d1 = |i: usize| {
             let ahead = if estimating { self.history.at(seq + 1 + i as u64) } else { None };
             ahead.map_or(self.last_disturbance.d1_nm, |d| d.d1_nm)

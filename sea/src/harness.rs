@@ -71,13 +71,18 @@ pub struct Harness {
     horizon: HorizonMsg,
     /// The newest heartbeat drive-io received.
     heartbeat: Option<SafetyMsg>,
+    /// Heartbeats on their way (delayed), with the cycle they arrive in, in sending order.
+    in_flight: std::collections::VecDeque<(u64, SafetyMsg)>,
     drops: Drops,
 }
 
-/// Messages the harness loses on their way, by cycle: a stalled or dead
-/// process seen from the others, in-process and deterministic. The stages
-/// themselves run on (a stalled process catches up on its queued inputs,
-/// and answers too late to count).
+/// Messages the harness loses or delays on their way, by cycle: a stalled
+/// or dead process seen from the others, in-process and deterministic. The
+/// stages themselves run on (a stalled process catches up on its queued
+/// inputs, and answers too late to count). A late command or prediction is
+/// a lost one (drive-io and the controller use only those of their own
+/// cycle), so only heartbeats have delays: drive-io runs on the newest
+/// heartbeat it holds, whose lease may still cover the cycle.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Drops {
     /// Commands (and their horizons) drive-io does not get.
@@ -86,6 +91,8 @@ pub struct Drops {
     pub predictions: Vec<std::ops::Range<u64>>,
     /// Heartbeats drive-io does not get.
     pub heartbeats: Vec<std::ops::Range<u64>>,
+    /// Heartbeats of these cycles reach drive-io this many cycles late (a slow supervisor), in order.
+    pub heartbeat_delays: Vec<(std::ops::Range<u64>, u64)>,
 }
 
 impl Drops {
@@ -102,6 +109,16 @@ impl Drops {
     /// Lose the heartbeats of these cycles.
     pub fn heartbeats_in(cycles: std::ops::Range<u64>) -> Self {
         Self { heartbeats: vec![cycles], ..Self::default() }
+    }
+
+    /// Deliver the heartbeats of these cycles `late` cycles late.
+    pub fn heartbeats_late(cycles: std::ops::Range<u64>, late: u64) -> Self {
+        Self { heartbeat_delays: vec![(cycles, late)], ..Self::default() }
+    }
+
+    /// How many cycles late the heartbeat of cycle `k` arrives.
+    fn heartbeat_delay(&self, k: u64) -> u64 {
+        self.heartbeat_delays.iter().find(|(r, _)| r.contains(&k)).map_or(0, |(_, late)| *late)
     }
 }
 
@@ -167,6 +184,7 @@ impl Harness {
             prediction: None,
             horizon: HorizonMsg::default(),
             heartbeat: None,
+            in_flight: std::collections::VecDeque::with_capacity(64),
             drops: Drops::default(),
         })
     }
@@ -211,7 +229,11 @@ impl Harness {
         let (state, safety, command) = self.exchange();
         let k = state.seq;
         if !dropped(&self.drops.heartbeats, k) {
-            self.heartbeat = Some(safety);
+            self.in_flight.push_back((k + self.drops.heartbeat_delay(k), safety));
+        }
+        // Messages arrive in the order they were sent: a late one holds back those after it.
+        while self.in_flight.front().is_some_and(|(at, _)| *at <= k) {
+            self.heartbeat = self.in_flight.pop_front().map(|(_, h)| h);
         }
         let delivered = (!dropped(&self.drops.commands, k)).then_some((command.u_nm, 0.0));
         let finish = self.drive.decide(delivered, self.heartbeat.as_ref());
