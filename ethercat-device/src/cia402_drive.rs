@@ -92,24 +92,13 @@ mod tests {
     use drive_io::ethercat::cia402::{Cia402Error, Master, Output, Request};
     use State::*;
 
-    const ALL: [State; 8] = [
-        NotReadyToSwitchOn,
-        SwitchOnDisabled,
-        ReadyToSwitchOn,
-        SwitchedOn,
-        OperationEnabled,
-        QuickStopActive,
-        FaultReactionActive,
-        Fault,
-    ];
-
     fn drive_in(state: State, qs_option: i16) -> Drive {
         Drive { state, last_controlword: 0, quick_stop_option: qs_option }
     }
 
     #[test]
     fn statuswords_round_trip_through_the_standard_masks() {
-        for s in ALL {
+        for s in State::ALL {
             assert_eq!(State::from_statusword(s.statusword()), s, "{s:?}");
         }
         // Manufacturer bits (warning, target reached, internal limit) do not change the state.
@@ -162,7 +151,7 @@ mod tests {
             assert_eq!(State::from_statusword(sw), to);
         }
         // Torque only in Operation enabled.
-        for s in ALL {
+        for s in State::ALL {
             assert_eq!(drive_in(s, 2).torque_enabled(), s == OperationEnabled);
         }
     }

@@ -72,12 +72,41 @@ pub struct EthercatActuator<T: Transport> {
     quick_stop_after_cycles: u32,
     reset_requested: bool,
     last_fault: Option<ExchangeFault>,
-    /// The bring-up error of the cycles in a row that repeat it, and how many.
-    stuck: Option<(cia402::State, u64)>,
+    /// The bring-up error repeated in the cycles before this one.
+    stuck: Repeats<cia402::State>,
 }
 
 /// A repeated bring-up error is logged once, then once per this many cycles (1 s at 2 kHz).
 const REPEAT_LOG_CYCLES: u64 = 2000;
+
+/// Counts a condition that repeats cycle after cycle, so that it is logged
+/// once when it starts and then once per [`REPEAT_LOG_CYCLES`], not every cycle.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Repeats<K: PartialEq> {
+    current: Option<(K, u64)>,
+}
+
+impl<K: PartialEq + Copy> Repeats<K> {
+    const fn new() -> Self {
+        Self { current: None }
+    }
+
+    /// This cycle has condition `key`; returns how many cycles in a row it has
+    /// held when it should be logged now (1: it just started).
+    fn note(&mut self, key: K) -> Option<u64> {
+        let n = match self.current {
+            Some((k, n)) if k == key => n + 1,
+            _ => 1,
+        };
+        self.current = Some((key, n));
+        (n == 1 || n % REPEAT_LOG_CYCLES == 0).then_some(n)
+    }
+
+    /// The condition is gone: how long it held, if it did.
+    fn clear(&mut self) -> Option<(K, u64)> {
+        self.current.take()
+    }
+}
 
 impl<T: Transport> std::fmt::Debug for EthercatActuator<T> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -99,7 +128,7 @@ impl<T: Transport> EthercatActuator<T> {
             link_velocity: FilteredDifference::new(config.link_velocity_filter_hz, period_s),
             disabled_cycles: 0,
             quick_stop_after_cycles: config.quick_stop_after_cycles,
-            stuck: None,
+            stuck: Repeats::new(),
             reset_requested: false,
             last_fault: None,
         }
@@ -128,15 +157,10 @@ impl<T: Transport> EthercatActuator<T> {
     /// Log a bring-up error once, then once per [`REPEAT_LOG_CYCLES`] while it repeats.
     fn note_bring_up_error(&mut self, e: cia402::Cia402Error) {
         let cia402::Cia402Error::Timeout { state, .. } = e;
-        let n = match self.stuck {
-            Some((s, n)) if s == state => n + 1,
-            _ => 1,
-        };
-        self.stuck = Some((state, n));
-        if n == 1 {
-            tracing::warn!("{e}");
-        } else if n % REPEAT_LOG_CYCLES == 0 {
-            tracing::warn!("{e} (repeated for {n} cycles)");
+        match self.stuck.note(state) {
+            Some(1) => tracing::warn!("{e}"),
+            Some(n) => tracing::warn!("{e} (repeated for {n} cycles)"),
+            None => {}
         }
     }
 
@@ -194,7 +218,7 @@ impl<T: Transport> Actuator for EthercatActuator<T> {
         }
         let (controlword, allowed) = match self.master.step(self.inputs.statusword, request) {
             Ok(out) => {
-                if let Some((state, n)) = self.stuck.take() {
+                if let Some((state, n)) = self.stuck.clear() {
                     tracing::info!("CiA 402 bring-up left {state:?} after {n} cycles of timeouts");
                 }
                 (out.controlword, out.torque_allowed)
@@ -217,5 +241,20 @@ impl<T: Transport> Actuator for EthercatActuator<T> {
     /// One fault-reset edge if the drive is in Fault (no automatic reset).
     fn operator_reset(&mut self) {
         self.reset_requested = true;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_repeated_condition_is_logged_once_then_once_per_second_and_again_when_it_changes() {
+        let mut r = Repeats::new();
+        let logged: Vec<u64> = (0..5000).filter_map(|_| r.note(cia402::State::SwitchOnDisabled)).collect();
+        assert_eq!(logged, [1, REPEAT_LOG_CYCLES, 2 * REPEAT_LOG_CYCLES]);
+        assert_eq!(r.note(cia402::State::Fault), Some(1), "another condition starts a new count");
+        assert_eq!(r.clear(), Some((cia402::State::Fault, 1)));
+        assert_eq!(r.note(cia402::State::Fault), Some(1));
     }
 }

@@ -53,6 +53,18 @@ pub enum State {
 }
 
 impl State {
+    /// Every state, in the order of the standard's state diagram.
+    pub const ALL: [State; 8] = [
+        State::NotReadyToSwitchOn,
+        State::SwitchOnDisabled,
+        State::ReadyToSwitchOn,
+        State::SwitchedOn,
+        State::OperationEnabled,
+        State::QuickStopActive,
+        State::FaultReactionActive,
+        State::Fault,
+    ];
+
     /// Decode a statusword (0x6041) with the standard masks.
     pub fn from_statusword(sw: u16) -> State {
         match (sw & 0x4F, sw & 0x6F) {
