@@ -17,10 +17,11 @@
 //! a 32-cycle `fit` 0.06 / 0.18 / 0.04 mN m (16 cycles: 0.17 / 0.20 / 0.11).
 
 use sea_core::config::Extrapolation;
+use sea_core::limits::{FIT_WINDOW_MAX_CYCLES, FIT_WINDOW_MIN_CYCLES};
 use sea_core::model::DisturbanceTorques;
 
 /// Estimates a fit can hold, cycles.
-pub const FIT_CAPACITY: usize = sea_core::config::FIT_WINDOW_MAX_CYCLES as usize;
+pub const FIT_CAPACITY: usize = FIT_WINDOW_MAX_CYCLES as usize;
 
 /// The recent complete estimates and what they say about the next cycles.
 #[derive(Debug, Clone)]
@@ -37,11 +38,11 @@ pub struct DisturbanceHistory {
 }
 
 impl DisturbanceHistory {
-    /// An empty history; `window` estimates (2..=FIT_CAPACITY) for the fit.
+    /// An empty history; `window` estimates (`FIT_WINDOW_MIN_CYCLES..=FIT_CAPACITY`) for the fit.
     pub fn new(how: Extrapolation, window: usize, period_s: f64) -> Self {
         Self {
             how,
-            window: window.clamp(2, FIT_CAPACITY),
+            window: window.clamp(FIT_WINDOW_MIN_CYCLES as usize, FIT_CAPACITY),
             period_s,
             ring: [(0, 0.0, 0.0); FIT_CAPACITY],
             head: 0,

@@ -224,7 +224,7 @@ impl DisturbanceObserver {
     /// Change the bandwidth bumplessly: the estimates `dis^, dis^', dis^''` are
     /// kept and the auxiliary state re-seeded with the new gains.
     pub fn set_bandwidth(&mut self, g: f64) -> Result<(), ObserverError> {
-        if !(g.is_finite() && g > 0.0 && g <= self.max_bandwidth_rad_s) {
+        if !sea_core::limits::dob_bandwidth_ok(g, self.max_bandwidth_rad_s) {
             return Err(ObserverError::Bandwidth { value: g, max: self.max_bandwidth_rad_s });
         }
         self.g = g;

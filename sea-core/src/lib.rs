@@ -21,6 +21,7 @@ pub mod config;
 pub mod discretize;
 pub mod error;
 pub mod filter;
+pub mod limits;
 pub mod model;
 pub mod msg;
 pub mod poles;

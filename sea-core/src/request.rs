@@ -6,6 +6,7 @@
 use thiserror::Error;
 
 use crate::config::{Config, ControllerKind, ScenarioName};
+use crate::limits::{self, BLEND_MAX_S, RATE_T_MAX};
 use crate::msg::{AckMsg, ParamsMsg, Role, SetpointMsg, Text, SETPOINT_CONSTANT};
 
 /// Why a request was refused (the previous values stay).
@@ -34,14 +35,19 @@ pub fn validate_params(config: &Config, p: &ParamsMsg) -> Result<(), RequestErro
     let t = config.timing.sample_period_s;
     let gmax = config.observer.max_bandwidth_rad_s(t);
     let g = p.dob_bandwidth_rad_s;
-    refuse("dob_bandwidth_rad_s", g, g > 0.0 && g <= gmax, format!("> 0 and <= {gmax} rad/s (observer.max_gt / T)"))?;
-    let pmax = 1.0 / t;
+    refuse(
+        "dob_bandwidth_rad_s",
+        g,
+        limits::dob_bandwidth_ok(g, gmax),
+        format!("> 0 and <= {gmax} rad/s (observer.max_gt / T)"),
+    )?;
+    let pmax = limits::rate_max_rad_s(t);
     for (i, &pole) in p.poles_rad_s.iter().enumerate() {
         refuse(
             &format!("poles_rad_s[{i}]"),
             pole,
-            pole < 0.0 && pole >= -pmax,
-            format!("< 0 (stable) and >= -{pmax} rad/s (|p| T <= 1)"),
+            limits::pole_ok(pole, t),
+            format!("< 0 (stable) and >= -{pmax} rad/s (|p| T <= {RATE_T_MAX})"),
         )?;
     }
     let n = ControllerKind::ALL.len();
@@ -80,7 +86,7 @@ pub fn validate_setpoint(config: &Config, s: &SetpointMsg) -> Result<(), Request
     }
     let fmax = config.supervisor.torque_max_nm;
     refuse("f_nm", s.f_nm, s.f_nm.abs() <= fmax, format!("within ±{fmax} N m (supervisor.torque_max_nm)"))?;
-    refuse("blend_s", s.blend_s, (0.0..=10.0).contains(&s.blend_s), ">= 0 and <= 10 s".into())
+    refuse("blend_s", s.blend_s, limits::blend_ok(s.blend_s), format!(">= 0 and <= {BLEND_MAX_S} s"))
 }
 
 impl AckMsg {

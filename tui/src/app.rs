@@ -6,6 +6,7 @@ use std::collections::VecDeque;
 
 use crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
 use sea_core::config::{ControllerKind, ScenarioName};
+use sea_core::limits;
 use sea_core::msg::{
     AckMsg, CommandMsg, OperatorAction, ParamsMsg, PredictionMsg, Role, SafetyMsg, SetpointMsg, StateMsg, StatusMsg,
     OPERATOR_REFUSED, SAFETY_FLAG_DEGRADED,
@@ -454,8 +455,8 @@ impl App {
         let values = values.map_err(|_| format!("`{text}` is not four numbers separated by commas"))?;
         let poles: [f64; 4] =
             values.try_into().map_err(|_| format!("`{text}`: four poles are needed, e.g. -75,-75,-100,-100"))?;
-        let pmax = 1.0 / self.period_s;
-        if let Some(p) = poles.iter().find(|p| !(p.is_finite() && **p < 0.0 && **p >= -pmax)) {
+        let pmax = limits::rate_max_rad_s(self.period_s);
+        if let Some(p) = poles.iter().find(|p| !limits::pole_ok(**p, self.period_s)) {
             return Err(format!("pole {p} rad/s is out of range: must be < 0 and >= -{pmax} rad/s"));
         }
         Ok(ParamsMsg { request_id: 0, t_ns: 0, poles_rad_s: poles, ..self.params })

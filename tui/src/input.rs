@@ -35,7 +35,7 @@ pub fn step_bandwidth(g: f64, steps: i32, max_rad_s: f64) -> f64 {
 pub fn parse_bandwidth(text: &str, max_rad_s: f64) -> Result<f64, InputError> {
     let t = text.trim();
     let value: f64 = t.parse().map_err(|_| InputError::NotANumber(t.to_string()))?;
-    if value.is_finite() && value > 0.0 && value <= max_rad_s {
+    if sea_core::limits::dob_bandwidth_ok(value, max_rad_s) {
         Ok(value)
     } else {
         Err(InputError::OutOfRange { value, max: max_rad_s })

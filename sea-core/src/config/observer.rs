@@ -1,0 +1,58 @@
+//! `[observer]`: the disturbance observer's bandwidth, its ceiling `g T`
+//! and the state hold of its discretisation.
+
+use serde::{Deserialize, Serialize};
+
+use super::checks::check;
+use crate::limits::{self, MAX_GT_CEILING};
+use crate::ConfigError;
+
+/// How the measured state enters the exact discretisation of the observer.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum StateHold {
+    /// Held constant at the start-of-sample value.
+    Zoh,
+    /// Linear between consecutive samples.
+    Foh,
+    /// The nominal model, driven by the held torque and the current
+    /// disturbance estimates, reconstructs x between samples; a linear
+    /// correction makes it end on the measured sample. Exact when the model
+    /// and the estimates are.
+    Model,
+}
+
+/// Disturbance-observer settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ObserverConfig {
+    /// DOb bandwidth g, rad/s (triple pole at -g).
+    pub bandwidth_rad_s: f64,
+    /// Largest allowed `g T`.
+    pub max_gt: f64,
+    /// State hold used in the discretisation.
+    pub state_hold: StateHold,
+}
+
+impl ObserverConfig {
+    /// Largest bandwidth allowed at sample period `period_s`, rad/s
+    /// ([`limits::dob_bandwidth_max_rad_s`] of `max_gt`).
+    pub fn max_bandwidth_rad_s(&self, period_s: f64) -> f64 {
+        limits::dob_bandwidth_max_rad_s(self.max_gt, period_s)
+    }
+
+    /// Check the `observer.*` keys at sample period `period_s`, s: `max_gt`
+    /// in (0, [`MAX_GT_CEILING`]], the bandwidth in (0, max_gt / T] rad/s.
+    pub fn validate(&self, period_s: f64) -> Result<(), ConfigError> {
+        let gt = self.max_gt;
+        check("observer.max_gt", gt, gt > 0.0 && gt <= MAX_GT_CEILING, &format!("> 0 and <= {MAX_GT_CEILING}"))?;
+        let gmax = self.max_bandwidth_rad_s(period_s);
+        let g = self.bandwidth_rad_s;
+        check(
+            "observer.bandwidth_rad_s",
+            g,
+            limits::dob_bandwidth_ok(g, gmax),
+            &format!("> 0 and <= {gmax} rad/s (observer.max_gt / T)"),
+        )
+    }
+}

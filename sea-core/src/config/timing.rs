@@ -1,0 +1,22 @@
+//! `[timing]`: the control sample period every period-dependent range derives from.
+
+use serde::{Deserialize, Serialize};
+
+use super::checks::check;
+use crate::ConfigError;
+
+/// Sampling.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TimingConfig {
+    /// Control sample period T, s.
+    pub sample_period_s: f64,
+}
+
+impl TimingConfig {
+    /// Check `timing.sample_period_s`: > 0 and <= 0.1 s.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let t = self.sample_period_s;
+        check("timing.sample_period_s", t, t > 0.0 && t <= 0.1, "> 0 and <= 0.1 s")
+    }
+}
