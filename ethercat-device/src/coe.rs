@@ -9,36 +9,74 @@
 //! sends an Emergency (ethercrab panics on one) and never needs a segmented
 //! upload (every object fits the read mailbox).
 
-use crate::esc_device::{al, sync_manager};
+use crate::esc_device::{sync_manager, AlState};
 use drive_io::ethercat::objects::{image_bytes, index, Entry};
 
-/// SDO abort codes (CiA 301 / ETG.1000.6).
-pub mod abort {
-    /// Client/server command specifier not valid or unknown.
-    pub const COMMAND: u32 = 0x0504_0001;
-    /// Unsupported access to an object (e.g. complete access).
-    pub const UNSUPPORTED_ACCESS: u32 = 0x0601_0000;
-    /// Attempt to write a read-only object.
-    pub const READ_ONLY: u32 = 0x0601_0002;
-    /// Subindex cannot be written, subindex 0 must be 0 for write access.
-    pub const SUB0_NOT_ZERO: u32 = 0x0601_0003;
-    /// The object does not exist in the object dictionary.
-    pub const NOT_FOUND: u32 = 0x0602_0000;
-    /// The object cannot be mapped to the PDO.
-    pub const NOT_MAPPABLE: u32 = 0x0604_0041;
-    /// The number and length of the objects to be mapped would exceed the PDO length.
-    pub const PDO_TOO_LONG: u32 = 0x0604_0042;
-    /// Data type does not match, length of service parameter does not match.
-    pub const LENGTH: u32 = 0x0607_0010;
-    /// Subindex does not exist.
-    pub const SUB_NOT_FOUND: u32 = 0x0609_0011;
-    /// Value range of parameter exceeded.
-    pub const VALUE_RANGE: u32 = 0x0609_0030;
-    /// Value of parameter written too high.
-    pub const VALUE_TOO_HIGH: u32 = 0x0609_0031;
-    /// Data cannot be transferred or stored because of the present device state.
-    pub const STATE: u32 = 0x0800_0022;
+/// SDO abort codes (CiA 301; 0x0601_0003 from ETG.1000.6) the server answers with.
+#[repr(u32)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum SdoAbort {
+    /// Client/server command specifier not valid or unknown (0x0504_0001).
+    InvalidCommand = 0x0504_0001,
+    /// Out of memory (0x0504_0005): the response does not fit the read mailbox.
+    OutOfMemory = 0x0504_0005,
+    /// Unsupported access to an object (0x0601_0000), e.g. complete access.
+    UnsupportedAccess = 0x0601_0000,
+    /// Attempt to write a read-only object (0x0601_0002).
+    ReadOnly = 0x0601_0002,
+    /// Subindex cannot be written, subindex 0 must be 0 for write access (0x0601_0003).
+    Subindex0NotZero = 0x0601_0003,
+    /// Object does not exist in the object dictionary (0x0602_0000).
+    ObjectNotFound = 0x0602_0000,
+    /// Object cannot be mapped to the PDO (0x0604_0041).
+    NotMappable = 0x0604_0041,
+    /// The number and length of the objects to be mapped would exceed the PDO length (0x0604_0042).
+    PdoLengthExceeded = 0x0604_0042,
+    /// Data type does not match, length of service parameter does not match (0x0607_0010).
+    LengthMismatch = 0x0607_0010,
+    /// Subindex does not exist (0x0609_0011).
+    SubindexNotFound = 0x0609_0011,
+    /// Value range of parameter exceeded (0x0609_0030).
+    ValueRangeExceeded = 0x0609_0030,
+    /// Value of parameter written too high (0x0609_0031).
+    ValueTooHigh = 0x0609_0031,
+    /// Data cannot be transferred or stored because of the present device state (0x0800_0022).
+    DeviceState = 0x0800_0022,
 }
+
+impl SdoAbort {
+    /// The abort code as it goes on the wire (little endian).
+    pub const fn code(self) -> u32 {
+        self as u32
+    }
+
+    /// What the code means (the CiA 301 wording, shortened).
+    const fn meaning(self) -> &'static str {
+        match self {
+            SdoAbort::InvalidCommand => "client/server command specifier not valid or unknown",
+            SdoAbort::OutOfMemory => "out of memory",
+            SdoAbort::UnsupportedAccess => "unsupported access to an object",
+            SdoAbort::ReadOnly => "attempt to write a read-only object",
+            SdoAbort::Subindex0NotZero => "subindex cannot be written, subindex 0 must be 0",
+            SdoAbort::ObjectNotFound => "object does not exist in the object dictionary",
+            SdoAbort::NotMappable => "object cannot be mapped to the PDO",
+            SdoAbort::PdoLengthExceeded => "mapped objects would exceed the PDO length",
+            SdoAbort::LengthMismatch => "data type or length of service parameter does not match",
+            SdoAbort::SubindexNotFound => "subindex does not exist",
+            SdoAbort::ValueRangeExceeded => "value range of parameter exceeded",
+            SdoAbort::ValueTooHigh => "value of parameter written too high",
+            SdoAbort::DeviceState => "data cannot be transferred or stored in the present device state",
+        }
+    }
+}
+
+impl std::fmt::Display for SdoAbort {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "SDO abort {:#010x}: {}", self.code(), self.meaning())
+    }
+}
+
+impl std::error::Error for SdoAbort {}
 
 /// Mailbox header length, bytes.
 pub const MAILBOX_HEADER: usize = 6;
@@ -244,15 +282,15 @@ impl Dictionary {
     }
 
     /// The description of `index:sub`, or the abort code.
-    fn describe(&self, idx: u16, sub: u8) -> Result<Object, u32> {
+    fn describe(&self, idx: u16, sub: u8) -> Result<Object, SdoAbort> {
         use Access::*;
-        let only0 = |o: Object| if sub == 0 { Ok(o) } else { Err(abort::SUB_NOT_FOUND) };
+        let only0 = |o: Object| if sub == 0 { Ok(o) } else { Err(SdoAbort::SubindexNotFound) };
         let (li, ls) = self.identity.link;
         if idx == li {
             return match sub {
                 _ if sub == ls => Ok(obj(Ty::I32, ReadOnly)),
                 0 => Ok(obj(Ty::U8, ReadOnly)),
-                _ => Err(abort::SUB_NOT_FOUND),
+                _ => Err(SdoAbort::SubindexNotFound),
             };
         }
         for pdo in [&self.rx, &self.tx] {
@@ -260,14 +298,14 @@ impl Dictionary {
                 return match usize::from(sub) {
                     0 => Ok(obj(Ty::U8, PreOp)),
                     s if s <= MAX_PDO_ENTRIES => Ok(obj(Ty::U32, PreOp)),
-                    _ => Err(abort::SUB_NOT_FOUND),
+                    _ => Err(SdoAbort::SubindexNotFound),
                 };
             }
             if idx == pdo.assign_index() {
                 return match sub {
                     0 => Ok(obj(Ty::U8, PreOp)),
                     1 => Ok(obj(Ty::U16, PreOp)),
-                    _ => Err(abort::SUB_NOT_FOUND),
+                    _ => Err(SdoAbort::SubindexNotFound),
                 };
             }
         }
@@ -277,10 +315,10 @@ impl Dictionary {
             index::IDENTITY => match sub {
                 0 => Ok(obj(Ty::U8, ReadOnly)),
                 1..=4 => Ok(obj(Ty::U32, ReadOnly)),
-                _ => Err(abort::SUB_NOT_FOUND),
+                _ => Err(SdoAbort::SubindexNotFound),
             },
             index::SM_COMM_TYPE if usize::from(sub) <= SM_COMM_TYPES.len() => Ok(obj(Ty::U8, ReadOnly)),
-            index::SM_COMM_TYPE => Err(abort::SUB_NOT_FOUND),
+            index::SM_COMM_TYPE => Err(SdoAbort::SubindexNotFound),
             index::ERROR_CODE => only0(obj(Ty::U16, ReadOnly)),
             index::CONTROLWORD => only0(obj(Ty::U16, ReadWrite)),
             index::STATUSWORD => only0(obj(Ty::U16, ReadOnly)),
@@ -292,11 +330,11 @@ impl Dictionary {
             index::MAX_TORQUE => only0(obj(Ty::U16, ReadWrite)),
             index::RATED_TORQUE => only0(obj(Ty::U32, ReadOnly)),
             index::TORQUE_ACTUAL => only0(obj(Ty::I16, ReadOnly)),
-            _ => Err(abort::NOT_FOUND),
+            _ => Err(SdoAbort::ObjectNotFound),
         }
     }
 
-    fn read(&self, idx: u16, sub: u8) -> Result<(Ty, Value<'_>), u32> {
+    fn read(&self, idx: u16, sub: u8) -> Result<(Ty, Value<'_>), SdoAbort> {
         let o = self.describe(idx, sub)?;
         let v = &self.values;
         let id = &self.identity;
@@ -344,17 +382,17 @@ impl Dictionary {
         }
     }
 
-    /// SDO download of `data` to `idx:sub` in AL state `al_state`.
-    fn write(&mut self, idx: u16, sub: u8, data: &[u8], al_state: u8) -> Result<(), u32> {
+    /// SDO download of `data` to `idx:sub` in AL state `al_state` (None: the status codes no state).
+    fn write(&mut self, idx: u16, sub: u8, data: &[u8], al_state: Option<AlState>) -> Result<(), SdoAbort> {
         let o = self.describe(idx, sub)?;
         match o.access {
-            Access::ReadOnly => return Err(abort::READ_ONLY),
-            Access::PreOp if al_state != al::PRE_OP => return Err(abort::STATE),
+            Access::ReadOnly => return Err(SdoAbort::ReadOnly),
+            Access::PreOp if al_state != Some(AlState::PreOp) => return Err(SdoAbort::DeviceState),
             _ => {}
         }
         let n = o.ty.bytes();
         if data.len() != n {
-            return Err(abort::LENGTH);
+            return Err(SdoAbort::LengthMismatch);
         }
         let mut raw = [0u8; 8];
         raw[..n].copy_from_slice(data);
@@ -372,7 +410,7 @@ impl Dictionary {
         self.write_value(idx, x)
     }
 
-    fn write_value(&mut self, idx: u16, x: i64) -> Result<(), u32> {
+    fn write_value(&mut self, idx: u16, x: i64) -> Result<(), SdoAbort> {
         let v = &mut self.values;
         match idx {
             index::CONTROLWORD => v.controlword = x as u16,
@@ -381,7 +419,7 @@ impl Dictionary {
             index::MODES_OF_OPERATION if x == i64::from(drive_io::ethercat::cia402::MODE_CST) => v.mode = x as i8,
             index::QUICK_STOP_OPTION => v.quick_stop_option = x as i16,
             index::FAULT_REACTION_OPTION => v.fault_reaction_option = x as i16,
-            _ => return Err(abort::VALUE_RANGE),
+            _ => return Err(SdoAbort::ValueRangeExceeded),
         }
         Ok(())
     }
@@ -418,41 +456,38 @@ pub fn mappable(link: (u16, u8), e: Entry, direction: Direction) -> bool {
 
 /// A download to a PDO mapping or assignment object (the standard
 /// protocol: subindex 0 to 0, the subindices, subindex 0 to the count).
-fn write_pdo(pdo: &mut Pdo, idx: u16, sub: u8, x: i64, link: (u16, u8)) -> Result<(), u32> {
+fn write_pdo(pdo: &mut Pdo, idx: u16, sub: u8, x: i64, link: (u16, u8)) -> Result<(), SdoAbort> {
     if idx == pdo.assign_index() {
         match sub {
-            0 if x > 1 => return Err(abort::VALUE_TOO_HIGH),
+            0 if x > 1 => return Err(SdoAbort::ValueTooHigh),
             0 => pdo.assigned = x as u8,
-            _ if pdo.assigned != 0 => return Err(abort::SUB0_NOT_ZERO),
-            _ if x != i64::from(pdo.index) => return Err(abort::VALUE_RANGE),
+            _ if pdo.assigned != 0 => return Err(SdoAbort::Subindex0NotZero),
+            _ if x != i64::from(pdo.index) => return Err(SdoAbort::ValueRangeExceeded),
             _ => {}
         }
     } else if sub == 0 {
         let n = x as usize;
         if n > MAX_PDO_ENTRIES {
-            return Err(abort::VALUE_TOO_HIGH);
+            return Err(SdoAbort::ValueTooHigh);
         }
         let entries = pdo.raw[..n].iter().map(|v| Entry::from_mapping(*v));
         if entries.clone().any(|e| !mappable(link, e, pdo.direction)) {
-            return Err(abort::NOT_MAPPABLE);
+            return Err(SdoAbort::NotMappable);
         }
         if entries.map(|e| e.bytes()).sum::<usize>() > MAX_PDO_BYTES {
-            return Err(abort::PDO_TOO_LONG);
+            return Err(SdoAbort::PdoLengthExceeded);
         }
         pdo.count = n as u8;
     } else if pdo.count != 0 {
-        return Err(abort::SUB0_NOT_ZERO);
+        return Err(SdoAbort::Subindex0NotZero);
     } else if !mappable(link, Entry::from_mapping(x as u32), pdo.direction) {
-        return Err(abort::NOT_MAPPABLE);
+        return Err(SdoAbort::NotMappable);
     } else {
         pdo.raw[usize::from(sub) - 1] = x as u32;
     }
     pdo.rebuild();
     Ok(())
 }
-
-/// Abort code: out of memory (the response does not fit the read mailbox).
-const ABORT_OUT_OF_MEMORY: u32 = 0x0504_0005;
 
 /// Writes one mailbox response into the read-mailbox buffer.
 struct Reply<'a> {
@@ -492,17 +527,18 @@ impl Reply<'_> {
     /// Abort SDO Transfer: CoE service SDO request (2), not response
     /// (ETG.1000.6 5.6.2.7.1, Table 40). SOEM takes an abort with service 3
     /// for an upload response (and the abort code for its length).
-    fn abort(&mut self, idx: u16, sub: u8, code: u32) -> Option<usize> {
-        self.sdo_service(SERVICE_SDO_REQUEST, 0x80, idx, sub, &code.to_le_bytes())
+    fn abort(&mut self, idx: u16, sub: u8, code: SdoAbort) -> Option<usize> {
+        self.sdo_service(SERVICE_SDO_REQUEST, 0x80, idx, sub, &code.code().to_le_bytes())
     }
 }
 
 impl Dictionary {
     /// Answer the mailbox request `req` (the write-mailbox buffer) into
-    /// `resp` (the read-mailbox buffer) in AL state `al_state`, with mailbox
+    /// `resp` (the read-mailbox buffer) in AL state `al_state` (None: the AL
+    /// status codes no state; objects writable in Pre-Op only refuse), with mailbox
     /// counter `counter` (1-7). Returns the response length, bytes (None: no
     /// response, e.g. an abort from the master or a malformed request).
-    pub fn serve(&mut self, req: &[u8], resp: &mut [u8], al_state: u8, counter: u8) -> Option<usize> {
+    pub fn serve(&mut self, req: &[u8], resp: &mut [u8], al_state: Option<AlState>, counter: u8) -> Option<usize> {
         let mut reply = Reply { buf: resp, counter };
         let len = usize::from(u16::from_le_bytes([*req.first()?, *req.get(1)?]));
         let body = req.get(MAILBOX_HEADER..MAILBOX_HEADER + len)?;
@@ -517,7 +553,7 @@ impl Dictionary {
             // SDO information error request (opcode 7): not supported.
             let total = reply.header(MAILBOX_COE, 10, SERVICE_SDO_INFO)?;
             reply.buf[8] = 0x07;
-            reply.buf[12..16].copy_from_slice(&abort::UNSUPPORTED_ACCESS.to_le_bytes());
+            reply.buf[12..16].copy_from_slice(&SdoAbort::UnsupportedAccess.code().to_le_bytes());
             return Some(total);
         }
         if service != SERVICE_SDO_REQUEST || body.len() < 6 {
@@ -526,7 +562,7 @@ impl Dictionary {
         let (cmd, idx, sub) = (body[2], u16::from_le_bytes([body[3], body[4]]), body[5]);
         let data = &body[6..];
         if cmd & 0x10 != 0 {
-            return reply.abort(idx, sub, abort::UNSUPPORTED_ACCESS);
+            return reply.abort(idx, sub, SdoAbort::UnsupportedAccess);
         }
         match cmd >> 5 {
             1 => match self.download(cmd, idx, sub, data, al_state) {
@@ -535,12 +571,12 @@ impl Dictionary {
             },
             2 => self.upload(&mut reply, idx, sub),
             4 => None,
-            _ => reply.abort(idx, sub, abort::COMMAND),
+            _ => reply.abort(idx, sub, SdoAbort::InvalidCommand),
         }
     }
 
     /// The data of an initiate-download request (expedited or normal), stored.
-    fn download(&mut self, cmd: u8, idx: u16, sub: u8, data: &[u8], al_state: u8) -> Result<(), u32> {
+    fn download(&mut self, cmd: u8, idx: u16, sub: u8, data: &[u8], al_state: Option<AlState>) -> Result<(), SdoAbort> {
         let value = if cmd & 0x02 != 0 {
             let n = if cmd & 0x01 != 0 {
                 4 - usize::from((cmd >> 2) & 0x03)
@@ -552,7 +588,7 @@ impl Dictionary {
             let size = data.get(..4).map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as usize);
             size.and_then(|n| data.get(4..4 + n))
         };
-        let value = value.ok_or(abort::LENGTH)?;
+        let value = value.ok_or(SdoAbort::LengthMismatch)?;
         self.write(idx, sub, value, al_state)
     }
 
@@ -569,7 +605,7 @@ impl Dictionary {
             }
             Ok((_, Value::Str(s))) => {
                 if 16 + s.len() > reply.buf.len() {
-                    return reply.abort(idx, sub, ABORT_OUT_OF_MEMORY);
+                    return reply.abort(idx, sub, SdoAbort::OutOfMemory);
                 }
                 let total = reply.sdo(0x41, idx, sub, &(s.len() as u32).to_le_bytes())?;
                 let total = total.max(16 + s.len());
@@ -632,8 +668,8 @@ impl Mailbox {
     /// Serve a request once the master wrote the SM0 buffer's last byte.
     pub fn after_write(&mut self, mem: &mut [u8], addr: u16, len: u16, dict: &mut Dictionary) {
         let (sm0, sm1) = (sync_manager(mem, 0), sync_manager(mem, 1));
-        let state = mem[crate::esc_device::REG_AL_STATUS as usize] & 0x0F;
-        if !(sm0.enabled && sm1.enabled && sm0.covers_last_byte(addr, len)) || state == al::INIT {
+        let state = crate::esc_device::DeviceRegisters::al_state(mem);
+        if !(sm0.enabled && sm1.enabled && sm0.covers_last_byte(addr, len)) || state == Some(AlState::Init) {
             return;
         }
         let area = |sm: crate::esc_device::SyncManager| {
@@ -678,22 +714,22 @@ mod tests {
     }
 
     /// An SDO request as ethercrab sends it (counter 0), answered in `state`.
-    fn sdo(d: &mut Dictionary, state: u8, cmd: u8, idx: u16, sub: u8, data: [u8; 4]) -> Vec<u8> {
+    fn sdo(d: &mut Dictionary, state: AlState, cmd: u8, idx: u16, sub: u8, data: [u8; 4]) -> Vec<u8> {
         let mut req = vec![0x0a, 0, 0, 0, 0, 0x03, 0x00, 0x20, cmd];
         req.extend_from_slice(&idx.to_le_bytes());
         req.push(sub);
         req.extend_from_slice(&data);
         req.resize(128, 0);
         let mut resp = [0xAAu8; 128];
-        let n = d.serve(&req, &mut resp, state, 0).expect("a response");
+        let n = d.serve(&req, &mut resp, Some(state), 0).expect("a response");
         resp[..n].to_vec()
     }
 
     fn upload(d: &mut Dictionary, idx: u16, sub: u8) -> Vec<u8> {
-        sdo(d, al::PRE_OP, 0x40, idx, sub, [0; 4])
+        sdo(d, AlState::PreOp, 0x40, idx, sub, [0; 4])
     }
 
-    fn write(d: &mut Dictionary, state: u8, idx: u16, sub: u8, v: &[u8]) -> Result<(), u32> {
+    fn write(d: &mut Dictionary, state: AlState, idx: u16, sub: u8, v: &[u8]) -> Result<(), u32> {
         let mut data = [0u8; 4];
         data[..v.len()].copy_from_slice(v);
         let cmd = 0x23 | ((4 - v.len() as u8) << 2);
@@ -734,12 +770,12 @@ mod tests {
     #[test]
     fn downloads_store_values_and_answer_with_0x60() {
         let mut d = dict();
-        let r = sdo(&mut d, al::PRE_OP, 0x2F, index::MODES_OF_OPERATION, 0, [10, 0, 0, 0]);
+        let r = sdo(&mut d, AlState::PreOp, 0x2F, index::MODES_OF_OPERATION, 0, [10, 0, 0, 0]);
         assert_eq!(r, [0x0a, 0, 0, 0, 0, 0x03, 0x00, 0x30, 0x60, 0x60, 0x60, 0, 0, 0, 0, 0]);
         assert_eq!(upload(&mut d, index::MODES_DISPLAY, 0)[12], 10);
-        assert_eq!(write(&mut d, al::OP, index::MAX_TORQUE, 0, &500u16.to_le_bytes()), Ok(()));
+        assert_eq!(write(&mut d, AlState::Op, index::MAX_TORQUE, 0, &500u16.to_le_bytes()), Ok(()));
         assert_eq!(d.values.max_torque, 500);
-        assert_eq!(write(&mut d, al::OP, index::QUICK_STOP_OPTION, 0, &(-1i16).to_le_bytes()), Ok(()));
+        assert_eq!(write(&mut d, AlState::Op, index::QUICK_STOP_OPTION, 0, &(-1i16).to_le_bytes()), Ok(()));
         assert_eq!(d.values.quick_stop_option, -1);
     }
 
@@ -749,23 +785,60 @@ mod tests {
         // Abort SDO Transfer is CoE service 2 (SDO request), command 0x80, the request's index:sub.
         let r = upload(&mut d, 0x2000, 3);
         assert_eq!(r, [0x0a, 0, 0, 0, 0, 0x03, 0x00, 0x20, 0x80, 0x00, 0x20, 3, 0x00, 0x00, 0x02, 0x06]);
-        assert_eq!(abort_code(&upload(&mut d, 0x2000, 0)), Some(abort::NOT_FOUND));
-        assert_eq!(abort_code(&upload(&mut d, 0x1C00, 5)), Some(abort::SUB_NOT_FOUND));
-        assert_eq!(write(&mut d, al::PRE_OP, 0x1C00, 3, &[0]), Err(abort::READ_ONLY));
-        assert_eq!(abort_code(&upload(&mut d, 0x1018, 9)), Some(abort::SUB_NOT_FOUND));
-        assert_eq!(abort_code(&upload(&mut d, 0x60E4, 2)), Some(abort::SUB_NOT_FOUND));
-        assert_eq!(write(&mut d, al::PRE_OP, index::STATUSWORD, 0, &[0, 0]), Err(abort::READ_ONLY));
-        assert_eq!(write(&mut d, al::PRE_OP, index::MODES_OF_OPERATION, 0, &[10, 0]), Err(abort::LENGTH));
-        assert_eq!(write(&mut d, al::PRE_OP, index::MODES_OF_OPERATION, 0, &[8]), Err(abort::VALUE_RANGE));
-        assert_eq!(write(&mut d, al::SAFE_OP, index::SM2_ASSIGN, 0, &[0]), Err(abort::STATE));
-        assert_eq!(write(&mut d, al::OP, index::RX_PDO, 0, &[0]), Err(abort::STATE));
+        assert_eq!(abort_code(&upload(&mut d, 0x2000, 0)), Some(SdoAbort::ObjectNotFound.code()));
+        assert_eq!(abort_code(&upload(&mut d, 0x1C00, 5)), Some(SdoAbort::SubindexNotFound.code()));
+        assert_eq!(write(&mut d, AlState::PreOp, 0x1C00, 3, &[0]), Err(SdoAbort::ReadOnly.code()));
+        assert_eq!(abort_code(&upload(&mut d, 0x1018, 9)), Some(SdoAbort::SubindexNotFound.code()));
+        assert_eq!(abort_code(&upload(&mut d, 0x60E4, 2)), Some(SdoAbort::SubindexNotFound.code()));
+        assert_eq!(write(&mut d, AlState::PreOp, index::STATUSWORD, 0, &[0, 0]), Err(SdoAbort::ReadOnly.code()));
+        assert_eq!(
+            write(&mut d, AlState::PreOp, index::MODES_OF_OPERATION, 0, &[10, 0]),
+            Err(SdoAbort::LengthMismatch.code())
+        );
+        assert_eq!(
+            write(&mut d, AlState::PreOp, index::MODES_OF_OPERATION, 0, &[8]),
+            Err(SdoAbort::ValueRangeExceeded.code())
+        );
+        assert_eq!(write(&mut d, AlState::SafeOp, index::SM2_ASSIGN, 0, &[0]), Err(SdoAbort::DeviceState.code()));
+        assert_eq!(write(&mut d, AlState::Op, index::RX_PDO, 0, &[0]), Err(SdoAbort::DeviceState.code()));
         // Complete access and unknown commands.
-        assert_eq!(abort_code(&sdo(&mut d, al::PRE_OP, 0x50, 0x1C12, 1, [0; 4])), Some(abort::UNSUPPORTED_ACCESS));
-        assert_eq!(abort_code(&sdo(&mut d, al::PRE_OP, 0x60, 0x1C12, 0, [0; 4])), Some(abort::COMMAND));
+        assert_eq!(
+            abort_code(&sdo(&mut d, AlState::PreOp, 0x50, 0x1C12, 1, [0; 4])),
+            Some(SdoAbort::UnsupportedAccess.code())
+        );
+        assert_eq!(
+            abort_code(&sdo(&mut d, AlState::PreOp, 0x60, 0x1C12, 0, [0; 4])),
+            Some(SdoAbort::InvalidCommand.code())
+        );
         // An abort from the master gets no answer.
         let mut req = [0u8; 16];
         req[..9].copy_from_slice(&[0x0a, 0, 0, 0, 0, 0x03, 0x00, 0x20, 0x80]);
-        assert_eq!(d.serve(&req, &mut [0; 128], al::PRE_OP, 1), None);
+        assert_eq!(d.serve(&req, &mut [0; 128], Some(AlState::PreOp), 1), None);
+    }
+
+    #[test]
+    fn the_abort_codes_are_the_cia_301_values() {
+        use SdoAbort::*;
+        let codes = [
+            (InvalidCommand, 0x0504_0001),
+            (OutOfMemory, 0x0504_0005),
+            (UnsupportedAccess, 0x0601_0000),
+            (ReadOnly, 0x0601_0002),
+            (Subindex0NotZero, 0x0601_0003),
+            (ObjectNotFound, 0x0602_0000),
+            (NotMappable, 0x0604_0041),
+            (PdoLengthExceeded, 0x0604_0042),
+            (LengthMismatch, 0x0607_0010),
+            (SubindexNotFound, 0x0609_0011),
+            (ValueRangeExceeded, 0x0609_0030),
+            (ValueTooHigh, 0x0609_0031),
+            (DeviceState, 0x0800_0022),
+        ];
+        for (abort, code) in codes {
+            assert_eq!(abort.code(), code);
+            assert!(abort.to_string().starts_with(&format!("SDO abort {code:#010x}: ")), "{abort}");
+        }
+        assert_eq!(ObjectNotFound.to_string(), "SDO abort 0x06020000: object does not exist in the object dictionary");
     }
 
     #[test]
@@ -774,40 +847,47 @@ mod tests {
         let map = |e: Entry| e.mapping().to_le_bytes();
         let cw = Entry::new(index::CONTROLWORD, 0, 16);
         // Subindices only with subindex 0 at 0.
-        assert_eq!(write(&mut d, al::PRE_OP, index::RX_PDO, 1, &map(cw)), Err(abort::SUB0_NOT_ZERO));
-        assert_eq!(write(&mut d, al::PRE_OP, index::RX_PDO, 0, &[0]), Ok(()));
+        assert_eq!(write(&mut d, AlState::PreOp, index::RX_PDO, 1, &map(cw)), Err(SdoAbort::Subindex0NotZero.code()));
+        assert_eq!(write(&mut d, AlState::PreOp, index::RX_PDO, 0, &[0]), Ok(()));
         assert!(d.rx.entries().is_empty());
         // Only existing objects, in their direction, at their width.
         let sw = Entry::new(index::STATUSWORD, 0, 16);
-        assert_eq!(write(&mut d, al::PRE_OP, index::RX_PDO, 1, &map(sw)), Err(abort::NOT_MAPPABLE));
+        assert_eq!(write(&mut d, AlState::PreOp, index::RX_PDO, 1, &map(sw)), Err(SdoAbort::NotMappable.code()));
         let narrow = Entry::new(index::CONTROLWORD, 0, 8);
-        assert_eq!(write(&mut d, al::PRE_OP, index::RX_PDO, 1, &map(narrow)), Err(abort::NOT_MAPPABLE));
+        assert_eq!(write(&mut d, AlState::PreOp, index::RX_PDO, 1, &map(narrow)), Err(SdoAbort::NotMappable.code()));
         let missing = Entry::new(0x2345, 0, 16);
-        assert_eq!(write(&mut d, al::PRE_OP, index::RX_PDO, 1, &map(missing)), Err(abort::NOT_MAPPABLE));
+        assert_eq!(write(&mut d, AlState::PreOp, index::RX_PDO, 1, &map(missing)), Err(SdoAbort::NotMappable.code()));
         let link = Entry::new(index::ADDITIONAL_POSITION, 1, 32);
-        assert_eq!(write(&mut d, al::PRE_OP, index::TX_PDO, 0, &[0]), Ok(()));
-        assert_eq!(write(&mut d, al::PRE_OP, index::TX_PDO, 1, &map(link)), Ok(()));
-        assert_eq!(write(&mut d, al::PRE_OP, index::RX_PDO, 1, &map(cw)), Ok(()));
+        assert_eq!(write(&mut d, AlState::PreOp, index::TX_PDO, 0, &[0]), Ok(()));
+        assert_eq!(write(&mut d, AlState::PreOp, index::TX_PDO, 1, &map(link)), Ok(()));
+        assert_eq!(write(&mut d, AlState::PreOp, index::RX_PDO, 1, &map(cw)), Ok(()));
         let mode = Entry::new(index::MODES_OF_OPERATION, 0, 8);
-        assert_eq!(write(&mut d, al::PRE_OP, index::RX_PDO, 2, &map(mode)), Ok(()));
-        assert_eq!(write(&mut d, al::PRE_OP, index::RX_PDO, 0, &[3]), Err(abort::NOT_MAPPABLE), "sub 3 is empty");
-        assert_eq!(write(&mut d, al::PRE_OP, index::RX_PDO, 0, &[17]), Err(abort::VALUE_TOO_HIGH));
-        assert_eq!(write(&mut d, al::PRE_OP, index::RX_PDO, 0, &[2]), Ok(()));
+        assert_eq!(write(&mut d, AlState::PreOp, index::RX_PDO, 2, &map(mode)), Ok(()));
+        assert_eq!(
+            write(&mut d, AlState::PreOp, index::RX_PDO, 0, &[3]),
+            Err(SdoAbort::NotMappable.code()),
+            "sub 3 is empty"
+        );
+        assert_eq!(write(&mut d, AlState::PreOp, index::RX_PDO, 0, &[17]), Err(SdoAbort::ValueTooHigh.code()));
+        assert_eq!(write(&mut d, AlState::PreOp, index::RX_PDO, 0, &[2]), Ok(()));
         assert_eq!(d.rx.entries(), &[cw, mode]);
         assert_eq!(d.rx.bytes(), 3);
-        assert_eq!(write(&mut d, al::PRE_OP, index::TX_PDO, 0, &[1]), Ok(()));
+        assert_eq!(write(&mut d, AlState::PreOp, index::TX_PDO, 0, &[1]), Ok(()));
         assert_eq!(d.tx.entries(), &[link]);
         // Assignment: sub 1 only with sub 0 at 0, only the PDO this device has.
         assert_eq!(
-            write(&mut d, al::PRE_OP, index::SM2_ASSIGN, 1, &0x1600u16.to_le_bytes()),
-            Err(abort::SUB0_NOT_ZERO)
+            write(&mut d, AlState::PreOp, index::SM2_ASSIGN, 1, &0x1600u16.to_le_bytes()),
+            Err(SdoAbort::Subindex0NotZero.code())
         );
-        assert_eq!(write(&mut d, al::PRE_OP, index::SM2_ASSIGN, 0, &[0]), Ok(()));
+        assert_eq!(write(&mut d, AlState::PreOp, index::SM2_ASSIGN, 0, &[0]), Ok(()));
         assert!(d.rx.entries().is_empty(), "unassigned: nothing travels");
-        assert_eq!(write(&mut d, al::PRE_OP, index::SM2_ASSIGN, 1, &0x1601u16.to_le_bytes()), Err(abort::VALUE_RANGE));
-        assert_eq!(write(&mut d, al::PRE_OP, index::SM2_ASSIGN, 1, &0x1600u16.to_le_bytes()), Ok(()));
-        assert_eq!(write(&mut d, al::PRE_OP, index::SM2_ASSIGN, 0, &[2]), Err(abort::VALUE_TOO_HIGH));
-        assert_eq!(write(&mut d, al::PRE_OP, index::SM2_ASSIGN, 0, &[1]), Ok(()));
+        assert_eq!(
+            write(&mut d, AlState::PreOp, index::SM2_ASSIGN, 1, &0x1601u16.to_le_bytes()),
+            Err(SdoAbort::ValueRangeExceeded.code())
+        );
+        assert_eq!(write(&mut d, AlState::PreOp, index::SM2_ASSIGN, 1, &0x1600u16.to_le_bytes()), Ok(()));
+        assert_eq!(write(&mut d, AlState::PreOp, index::SM2_ASSIGN, 0, &[2]), Err(SdoAbort::ValueTooHigh.code()));
+        assert_eq!(write(&mut d, AlState::PreOp, index::SM2_ASSIGN, 0, &[1]), Ok(()));
         assert_eq!(d.rx.entries(), &[cw, mode]);
         assert_eq!(upload(&mut d, index::RX_PDO, 2)[12..16], mode.mapping().to_le_bytes());
     }
@@ -824,7 +904,7 @@ mod tests {
             mem[b + 2..b + 4].copy_from_slice(&128u16.to_le_bytes());
             mem[b + 6] = 1;
         }
-        mem[0x0130] = al::PRE_OP;
+        mem[0x0130] = AlState::PreOp.bits();
         let status = |mb: &mut Mailbox, mem: &mut Vec<u8>, reg: u16| {
             mb.before_read(mem, reg, 1);
             mem[usize::from(reg)]
@@ -851,11 +931,11 @@ mod tests {
         let mut resp = [0u8; 128];
         let mut req = [0u8; 128];
         req[..8].copy_from_slice(&[0x0a, 0, 0, 0, 0, 0x04, 0x00, 0x00]); // FoE
-        let n = d.serve(&req, &mut resp, al::PRE_OP, 1).expect("mailbox error");
+        let n = d.serve(&req, &mut resp, Some(AlState::PreOp), 1).expect("mailbox error");
         assert_eq!(&resp[..n], &[0x04, 0, 0, 0, 0, 0x10, 0x01, 0x00, 0x02, 0x00]);
         req[5] = 0x03;
         req[7] = 0x80; // SDO information
-        let n = d.serve(&req, &mut resp, al::PRE_OP, 1).expect("SDO info error");
+        let n = d.serve(&req, &mut resp, Some(AlState::PreOp), 1).expect("SDO info error");
         assert_eq!(resp[7] >> 4, 8);
         assert_eq!(resp[8], 0x07);
         assert_ne!(resp[7] >> 4, 1, "never an Emergency");
@@ -867,7 +947,7 @@ mod tests {
         fn random_mailbox_requests_never_panic(req in proptest::collection::vec(proptest::prelude::any::<u8>(), 0..160), state in 0u8..16) {
             let mut d = dict();
             let mut resp = [0u8; 128];
-            if let Some(n) = d.serve(&req, &mut resp, state, 1) {
+            if let Some(n) = d.serve(&req, &mut resp, AlState::from_bits(state), 1) {
                 proptest::prop_assert!(n <= resp.len());
                 proptest::prop_assert_ne!(resp[7] >> 4, 1);
             }
@@ -879,7 +959,7 @@ mod tests {
             let mut req = vec![0x0a, 0, 0, 0, 0, 0x03, 0x00, 0x20];
             req.extend_from_slice(&body);
             let mut resp = [0u8; 128];
-            if let Some(n) = d.serve(&req, &mut resp, state, 1) {
+            if let Some(n) = d.serve(&req, &mut resp, AlState::from_bits(state), 1) {
                 proptest::prop_assert!(n <= resp.len());
                 proptest::prop_assert!(matches!(resp[8] >> 5, 2..=4));
             }

@@ -25,30 +25,82 @@ pub const REG_SII_DATA: u16 = 0x0508;
 /// First sync-manager register block (8 bytes each).
 pub const REG_SM0: u16 = 0x0800;
 
-/// AL states (low nibble of 0x0120/0x0130).
-pub mod al {
-    /// Init.
-    pub const INIT: u8 = 1;
-    /// Pre-operational (mailbox).
-    pub const PRE_OP: u8 = 2;
-    /// Safe-operational (inputs).
-    pub const SAFE_OP: u8 = 4;
-    /// Operational (inputs and outputs).
-    pub const OP: u8 = 8;
-    /// Error indicator / acknowledge bit.
-    pub const ERROR: u8 = 0x10;
-    /// Status code: invalid requested state change.
-    pub const CODE_INVALID_CHANGE: u16 = 0x0011;
-    /// Status code: invalid mailbox configuration.
-    pub const CODE_INVALID_MAILBOX: u16 = 0x0016;
-    /// Status code: invalid output sync-manager configuration (SM2).
-    pub const CODE_INVALID_PD_SM: u16 = 0x001D;
-    /// Status code: invalid input sync-manager configuration (SM3).
-    pub const CODE_INVALID_INPUT_SM: u16 = 0x001E;
-    /// Status code: sync-manager (process data) watchdog.
-    pub const CODE_SM_WATCHDOG: u16 = 0x001B;
-    /// Status code: invalid DC SYNC configuration.
-    pub const CODE_INVALID_DC_SYNC: u16 = 0x0030;
+/// Low nibble of the AL control/status registers: the state.
+pub const AL_STATE_MASK: u8 = 0x0F;
+/// Error indicator (AL status) / error acknowledge (AL control), bit 4.
+pub const AL_ERROR_FLAG: u8 = 0x10;
+
+/// AL states (ETG.1000.6), as coded in the low nibble of 0x0120/0x0130.
+#[repr(u8)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum AlState {
+    /// Init (1).
+    Init = 1,
+    /// Pre-operational: mailbox (2).
+    PreOp = 2,
+    /// Bootstrap: firmware update (3); not supported, a request is refused.
+    Bootstrap = 3,
+    /// Safe-operational: inputs (4).
+    SafeOp = 4,
+    /// Operational: inputs and outputs (8).
+    Op = 8,
+}
+
+impl AlState {
+    /// The state in the low nibble of an AL control/status byte (the error
+    /// bit and bits 5-7 ignored); None if the nibble codes no state.
+    pub const fn from_bits(bits: u8) -> Option<AlState> {
+        match bits & AL_STATE_MASK {
+            1 => Some(AlState::Init),
+            2 => Some(AlState::PreOp),
+            3 => Some(AlState::Bootstrap),
+            4 => Some(AlState::SafeOp),
+            8 => Some(AlState::Op),
+            _ => None,
+        }
+    }
+
+    /// The register coding (low nibble).
+    pub const fn bits(self) -> u8 {
+        self as u8
+    }
+
+    /// Position on the way up Init (0) → Pre-Op → Safe-Op → Op (3); None
+    /// for Bootstrap, which is not on it.
+    pub const fn rank(self) -> Option<u8> {
+        match self {
+            AlState::Init => Some(0),
+            AlState::PreOp => Some(1),
+            AlState::SafeOp => Some(2),
+            AlState::Op => Some(3),
+            AlState::Bootstrap => None,
+        }
+    }
+}
+
+/// AL status codes (register 0x0134, ETG.1000.6 table "AL Status Codes") the device raises.
+#[repr(u16)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum AlStatusCode {
+    /// Invalid requested state change (0x0011).
+    InvalidStateChange = 0x0011,
+    /// Invalid mailbox configuration (0x0016).
+    InvalidMailboxConfig = 0x0016,
+    /// Sync manager watchdog (0x001B).
+    SmWatchdog = 0x001B,
+    /// Invalid output configuration: the SM2 process-data sync manager (0x001D).
+    InvalidOutputConfig = 0x001D,
+    /// Invalid input configuration: the SM3 process-data sync manager (0x001E).
+    InvalidInputConfig = 0x001E,
+    /// Invalid DC SYNC configuration (0x0030).
+    InvalidDcSyncConfig = 0x0030,
+}
+
+impl AlStatusCode {
+    /// The register value.
+    pub const fn code(self) -> u16 {
+        self as u16
+    }
 }
 
 /// Distributed-clocks registers.
@@ -255,13 +307,13 @@ impl DeviceRegisters {
     }
 
     /// Drop to `state` with the error indicator and AL status code `code` (a local error).
-    pub fn raise(mem: &mut [u8], state: u8, code: u16) {
-        Self::set_status(mem, state, Some(code));
+    pub fn raise(mem: &mut [u8], state: AlState, code: AlStatusCode) {
+        Self::set_status(mem, state.bits(), Some(code));
     }
 
     /// Whether the AL status error indicator is set.
     pub fn in_error(mem: &[u8]) -> bool {
-        mem[REG_AL_STATUS as usize] & al::ERROR != 0
+        mem[REG_AL_STATUS as usize] & AL_ERROR_FLAG != 0
     }
 
     /// Set the power-up register values into `mem` (ESC type, counts, AL state Init, port 0 linked and open).
@@ -270,59 +322,63 @@ impl DeviceRegisters {
         mem[0x0004] = 8; // FMMUs
         mem[0x0005] = 8; // sync managers
         mem[0x0006] = 60; // process RAM, KiB
-        mem[REG_AL_STATUS as usize] = al::INIT;
+        mem[REG_AL_STATUS as usize] = AlState::Init.bits();
         // DL status: link on port 0, port 0 open with communication
         // established, ports 1-3 closed (the end of the line). Bit 9 is what
         // SOEM counts as an active port (its topology and DC entry port).
         mem[0x0110..0x0112].copy_from_slice(&0x5610u16.to_le_bytes());
     }
 
-    /// The current AL state (low nibble of the status).
-    pub fn al_state(mem: &[u8]) -> u8 {
-        mem[REG_AL_STATUS as usize] & 0x0F
+    /// The current AL state (low nibble of the status); None if the nibble
+    /// codes no state (only a master writing the status register makes one).
+    pub fn al_state(mem: &[u8]) -> Option<AlState> {
+        AlState::from_bits(mem[REG_AL_STATUS as usize])
     }
 
-    fn set_status(mem: &mut [u8], state: u8, error: Option<u16>) {
-        let code = error.unwrap_or(0);
-        mem[REG_AL_STATUS as usize] = state | if error.is_some() { al::ERROR } else { 0 };
+    /// Set the AL status to the state nibble `state` (raw: a nibble that
+    /// codes no state is kept as it is), with the error indicator and `error`
+    /// as the status code, or without (code 0).
+    fn set_status(mem: &mut [u8], state: u8, error: Option<AlStatusCode>) {
+        let code = error.map_or(0, AlStatusCode::code);
+        mem[REG_AL_STATUS as usize] = state | if error.is_some() { AL_ERROR_FLAG } else { 0 };
         mem[REG_AL_STATUS_CODE as usize..REG_AL_STATUS_CODE as usize + 2].copy_from_slice(&code.to_le_bytes());
     }
 
     /// Why the device refuses to go from `from` to `to`, if it does: one
     /// step up at a time (down is always allowed), the mailbox sync managers
     /// for Pre-Op and above, the process-data ones for Safe-Op and above.
-    fn refuse(&self, mem: &[u8], from: u8, to: u8) -> Option<u16> {
-        let order = |s: u8| [al::INIT, al::PRE_OP, al::SAFE_OP, al::OP].iter().position(|x| *x == s);
-        let (Some(f), Some(t)) = (order(from), order(to)) else { return Some(al::CODE_INVALID_CHANGE) };
+    /// Bootstrap (no rank) is refused as an invalid state change.
+    fn refuse(&self, mem: &[u8], from: AlState, to: AlState) -> Option<AlStatusCode> {
+        let (Some(f), Some(t)) = (from.rank(), to.rank()) else { return Some(AlStatusCode::InvalidStateChange) };
         if t <= f {
             return None;
         }
         if t > f + 1 {
-            return Some(al::CODE_INVALID_CHANGE);
+            return Some(AlStatusCode::InvalidStateChange);
         }
         let id = &self.identity;
         let (out, inp) = (sync_manager(mem, 0), sync_manager(mem, 1));
         if !(out.enabled && inp.enabled && out.start == id.mailbox_out.0 && inp.start == id.mailbox_in.0) {
-            return Some(al::CODE_INVALID_MAILBOX);
+            return Some(AlStatusCode::InvalidMailboxConfig);
         }
-        if to >= al::SAFE_OP {
+        if matches!(to, AlState::SafeOp | AlState::Op) {
             let (o, i) = (sync_manager(mem, 2), sync_manager(mem, 3));
             let (no, ni) = self.pd_sizes;
             let ok = |sm: SyncManager, n: u16, at: u16| n == 0 || (sm.enabled && sm.len == n && sm.start == at);
             if !ok(o, no, id.outputs_at) {
-                return Some(al::CODE_INVALID_PD_SM);
+                return Some(AlStatusCode::InvalidOutputConfig);
             }
             if !ok(i, ni, id.inputs_at) {
-                return Some(al::CODE_INVALID_INPUT_SM);
+                return Some(AlStatusCode::InvalidInputConfig);
             }
         }
-        if to == al::OP {
+        if to == AlState::Op {
             if let Some(cycle) = self.sync0_ns {
                 let active = mem[dc::REG_ACTIVATION as usize] & 0x03 == 0x03;
                 let c = dc::REG_SYNC0_CYCLE as usize;
                 let period = u32::from_le_bytes([mem[c], mem[c + 1], mem[c + 2], mem[c + 3]]);
                 if !active || period != cycle {
-                    return Some(al::CODE_INVALID_DC_SYNC);
+                    return Some(AlStatusCode::InvalidDcSyncConfig);
                 }
             }
         }
@@ -340,14 +396,18 @@ impl Registers for DeviceRegisters {
     fn after_write(&mut self, mem: &mut [u8], addr: u16, len: u16) {
         if touches(addr, len, REG_AL_CONTROL) {
             let control = mem[REG_AL_CONTROL as usize];
-            let requested = control & 0x0F;
-            let current = Self::al_state(mem);
-            let in_error = mem[REG_AL_STATUS as usize] & al::ERROR != 0;
-            if in_error && control & al::ERROR == 0 && requested > current {
+            let requested = control & AL_STATE_MASK;
+            let current = mem[REG_AL_STATUS as usize] & AL_STATE_MASK;
+            // The nibbles compare by value (Bootstrap 3 and nibbles that code no state included).
+            if Self::in_error(mem) && control & AL_ERROR_FLAG == 0 && requested > current {
                 // An error must be acknowledged before going up again.
                 return;
             }
-            match self.refuse(mem, current, requested) {
+            let refused = match (AlState::from_bits(current), AlState::from_bits(requested)) {
+                (Some(from), Some(to)) => self.refuse(mem, from, to),
+                _ => Some(AlStatusCode::InvalidStateChange),
+            };
+            match refused {
                 Some(code) => Self::set_status(mem, current, Some(code)),
                 None => Self::set_status(mem, requested, None),
             }
@@ -503,10 +563,47 @@ mod tests {
         write(d, REG_SM0 + 8 * n, &b);
     }
 
-    fn request(d: &mut (Esc, DeviceRegisters), state: u8) -> (u8, u16) {
-        write(d, REG_AL_CONTROL, &[state, 0]);
+    /// Write the AL control byte `control`: the AL status byte and status code after.
+    fn control(d: &mut (Esc, DeviceRegisters), control: u8) -> (u8, u16) {
+        write(d, REG_AL_CONTROL, &[control, 0]);
         let m = d.0.memory();
         (m[0x130], u16::from_le_bytes([m[0x134], m[0x135]]))
+    }
+
+    /// Request `state`, with the error acknowledge if `ack`.
+    fn request(d: &mut (Esc, DeviceRegisters), state: AlState, ack: bool) -> (u8, u16) {
+        control(d, state.bits() | if ack { AL_ERROR_FLAG } else { 0 })
+    }
+
+    /// The AL status byte and status code of `state` with the error `code` (None: no error).
+    fn status(state: AlState, code: Option<AlStatusCode>) -> (u8, u16) {
+        (state.bits() | if code.is_some() { AL_ERROR_FLAG } else { 0 }, code.map_or(0, AlStatusCode::code))
+    }
+
+    #[test]
+    fn the_al_enums_have_the_register_codings() {
+        use AlState::*;
+        let states = [(Init, 1), (PreOp, 2), (Bootstrap, 3), (SafeOp, 4), (Op, 8)];
+        for (state, bits) in states {
+            assert_eq!(state.bits(), bits);
+            assert_eq!(AlState::from_bits(bits), Some(state));
+            assert_eq!(AlState::from_bits(bits | AL_ERROR_FLAG | 0xE0), Some(state), "low nibble only");
+        }
+        for bits in [0, 5, 6, 7, 9, 0x0F] {
+            assert_eq!(AlState::from_bits(bits), None);
+        }
+        assert_eq!(AL_ERROR_FLAG, 0x10);
+        let codes = [
+            (AlStatusCode::InvalidStateChange, 0x0011),
+            (AlStatusCode::InvalidMailboxConfig, 0x0016),
+            (AlStatusCode::SmWatchdog, 0x001B),
+            (AlStatusCode::InvalidOutputConfig, 0x001D),
+            (AlStatusCode::InvalidInputConfig, 0x001E),
+            (AlStatusCode::InvalidDcSyncConfig, 0x0030),
+        ];
+        for (code, value) in codes {
+            assert_eq!(code.code(), value);
+        }
     }
 
     #[test]
@@ -520,51 +617,74 @@ mod tests {
 
     #[test]
     fn the_al_state_machine_checks_the_sync_managers_on_the_way_up() {
+        use AlState::*;
+        use AlStatusCode::*;
         let mut d = device(8, 16);
-        assert_eq!(DeviceRegisters::al_state(d.0.memory()), al::INIT);
+        assert_eq!(DeviceRegisters::al_state(d.0.memory()), Some(Init));
         // No mailbox configured: Pre-Op refused with the mailbox code and the error bit.
-        assert_eq!(request(&mut d, al::PRE_OP), (al::INIT | al::ERROR, al::CODE_INVALID_MAILBOX));
+        assert_eq!(request(&mut d, PreOp, false), status(Init, Some(InvalidMailboxConfig)));
+        assert_eq!(status(Init, Some(InvalidMailboxConfig)), (0x11, 0x0016), "the register bytes");
         set_sm(&mut d, 0, 0x1000, 128);
         set_sm(&mut d, 1, 0x1080, 128);
         // Still in error until acknowledged.
-        assert_eq!(request(&mut d, al::PRE_OP).0, al::INIT | al::ERROR);
-        assert_eq!(request(&mut d, al::PRE_OP | al::ERROR), (al::PRE_OP, 0));
+        assert_eq!(request(&mut d, PreOp, false).0, Init.bits() | AL_ERROR_FLAG);
+        assert_eq!(request(&mut d, PreOp, true), status(PreOp, None));
         // Skipping Safe-Op is refused.
-        assert_eq!(request(&mut d, al::OP).1, al::CODE_INVALID_CHANGE);
-        request(&mut d, al::PRE_OP | al::ERROR);
+        assert_eq!(request(&mut d, Op, false).1, InvalidStateChange.code());
+        request(&mut d, PreOp, true);
         // Process-data sync managers must match the sizes.
-        assert_eq!(request(&mut d, al::SAFE_OP | al::ERROR).1, al::CODE_INVALID_PD_SM);
+        assert_eq!(request(&mut d, SafeOp, true).1, InvalidOutputConfig.code());
         set_sm(&mut d, 2, 0x1100, 8);
         set_sm(&mut d, 3, 0x1180, 16);
-        assert_eq!(request(&mut d, al::SAFE_OP | al::ERROR), (al::SAFE_OP, 0));
-        assert_eq!(request(&mut d, al::OP), (al::OP, 0));
+        assert_eq!(request(&mut d, SafeOp, true), status(SafeOp, None));
+        assert_eq!(request(&mut d, Op, false), (0x08, 0));
         // Down is always allowed.
-        assert_eq!(request(&mut d, al::INIT), (al::INIT, 0));
+        assert_eq!(request(&mut d, Init, false), status(Init, None));
+    }
+
+    #[test]
+    fn bootstrap_and_nibbles_that_code_no_state_are_invalid_state_changes() {
+        use AlState::*;
+        let mut d = device(8, 16);
+        assert_eq!(request(&mut d, Bootstrap, false), (0x11, 0x0011));
+        assert_eq!(control(&mut d, 0x10), (0x11, 0x0011), "acknowledge with nibble 0");
+        set_sm(&mut d, 0, 0x1000, 128);
+        set_sm(&mut d, 1, 0x1080, 128);
+        assert_eq!(request(&mut d, PreOp, true), (0x02, 0));
+        for nibble in [3, 5, 0x0F] {
+            assert_eq!(control(&mut d, nibble | AL_ERROR_FLAG), (0x12, 0x0011), "nibble {nibble}");
+        }
+        // In error, an unacknowledged request above the current nibble is ignored, one below refused.
+        DeviceRegisters::raise(d.0.memory_mut(), PreOp, AlStatusCode::SmWatchdog);
+        assert_eq!(request(&mut d, Bootstrap, false), (0x12, 0x001B));
+        assert_eq!(control(&mut d, 0), (0x12, 0x0011));
     }
 
     #[test]
     fn the_process_data_sizes_and_the_dc_sync_are_checked_with_their_own_codes() {
+        use AlState::*;
+        use AlStatusCode::*;
         let mut d = device(4, 18);
         d.1.require_sync0(Some(500_000));
         set_sm(&mut d, 0, 0x1000, 128);
         set_sm(&mut d, 1, 0x1080, 128);
-        assert_eq!(request(&mut d, al::PRE_OP), (al::PRE_OP, 0));
+        assert_eq!(request(&mut d, PreOp, false), status(PreOp, None));
         set_sm(&mut d, 2, 0x1100, 4);
         set_sm(&mut d, 3, 0x1180, 16);
-        assert_eq!(request(&mut d, al::SAFE_OP).1, al::CODE_INVALID_INPUT_SM);
+        assert_eq!(request(&mut d, SafeOp, false).1, InvalidInputConfig.code());
         d.1.set_pd_sizes(4, 16);
-        assert_eq!(request(&mut d, al::SAFE_OP | al::ERROR), (al::SAFE_OP, 0));
+        assert_eq!(request(&mut d, SafeOp, true), status(SafeOp, None));
         // Op needs SYNC0 active at the configured cycle time.
-        assert_eq!(request(&mut d, al::OP), (al::SAFE_OP | al::ERROR, al::CODE_INVALID_DC_SYNC));
+        assert_eq!(request(&mut d, Op, false), status(SafeOp, Some(InvalidDcSyncConfig)));
         write(&mut d, dc::REG_SYNC0_CYCLE, &1_000_000u64.to_le_bytes());
         write(&mut d, dc::REG_ACTIVATION, &[0x03]);
-        assert_eq!(request(&mut d, al::OP | al::ERROR).1, al::CODE_INVALID_DC_SYNC);
+        assert_eq!(request(&mut d, Op, true).1, InvalidDcSyncConfig.code());
         write(&mut d, dc::REG_SYNC0_CYCLE, &500_000u64.to_le_bytes());
-        assert_eq!(request(&mut d, al::OP | al::ERROR), (al::OP, 0));
+        assert_eq!(request(&mut d, Op, true), status(Op, None));
         // A local error (the watchdog) drops to Safe-Op with the code until acknowledged.
-        DeviceRegisters::raise(d.0.memory_mut(), al::SAFE_OP, al::CODE_SM_WATCHDOG);
-        assert_eq!(request(&mut d, al::OP), (al::SAFE_OP | al::ERROR, al::CODE_SM_WATCHDOG));
-        assert_eq!(request(&mut d, al::SAFE_OP | al::ERROR), (al::SAFE_OP, 0));
+        DeviceRegisters::raise(d.0.memory_mut(), SafeOp, SmWatchdog);
+        assert_eq!(request(&mut d, Op, false), (0x14, 0x001B));
+        assert_eq!(request(&mut d, SafeOp, true), status(SafeOp, None));
     }
 
     #[test]

@@ -28,7 +28,10 @@ use drive_io::ethercat::cia402::{self, State};
 use crate::cia402_drive::Drive;
 use crate::coe::{self, Dictionary, Direction, DriveObjects, Mailbox, Pdo};
 use crate::esc::{self, Cmd, Esc, Registers};
-use crate::esc_device::{al, overlaps, sync_manager, DcClock, DeviceIdentity, DeviceRegisters, REG_AL_CONTROL};
+use crate::esc_device::{
+    overlaps, sync_manager, AlState, AlStatusCode, DcClock, DeviceIdentity, DeviceRegisters, AL_STATE_MASK,
+    REG_AL_CONTROL, REG_AL_STATUS,
+};
 use drive_io::ethercat::objects::{index, is_signed, pack, unpack, Entry, ProcessImage};
 use plant::SimPlant;
 
@@ -125,7 +128,7 @@ fn set_output(v: &mut DriveObjects, e: Entry, x: i64) {
 }
 
 impl Behaviour {
-    fn al_state(mem: &[u8]) -> u8 {
+    fn al_state(mem: &[u8]) -> Option<AlState> {
         DeviceRegisters::al_state(mem)
     }
 
@@ -215,25 +218,25 @@ impl Behaviour {
     /// Start of a frame: trip the watchdog if the outputs are overdue in Op.
     fn check_watchdog(&mut self, mem: &mut [u8]) {
         let overdue = self.dc.local_time().saturating_sub(self.last_output_ns) > WATCHDOG_NS;
-        if Self::al_state(mem) == al::OP && self.dict.rx.bytes() > 0 && overdue {
-            DeviceRegisters::raise(mem, al::SAFE_OP, al::CODE_SM_WATCHDOG);
+        if Self::al_state(mem) == Some(AlState::Op) && self.dict.rx.bytes() > 0 && overdue {
+            DeviceRegisters::raise(mem, AlState::SafeOp, AlStatusCode::SmWatchdog);
             self.watchdog_tripped = true;
-            self.on_al_change(mem, al::OP, al::SAFE_OP);
+            self.on_al_change(mem, AlState::Op, AlState::SafeOp);
         }
     }
 
-    fn on_al_change(&mut self, mem: &mut [u8], from: u8, to: u8) {
-        if to == al::INIT {
+    fn on_al_change(&mut self, mem: &mut [u8], from: AlState, to: AlState) {
+        if to == AlState::Init {
             self.mailbox.reset();
         }
-        if from == al::PRE_OP && to == al::SAFE_OP {
+        if from == AlState::PreOp && to == AlState::SafeOp {
             self.measure();
             self.pack_inputs(mem);
         }
-        if to == al::OP {
+        if to == AlState::Op {
             self.last_output_ns = self.dc.local_time();
         }
-        if from == al::OP {
+        if from == AlState::Op {
             // Out of Op the outputs are gone: disable (or fault) at once.
             self.step_drive(mem, 0);
             self.pack_inputs(mem);
@@ -253,8 +256,11 @@ impl Registers for Behaviour {
             self.regs.set_pd_sizes(self.dict.rx.bytes() as u16, self.dict.tx.bytes() as u16);
             self.regs.after_write(mem, addr, len);
             let after = Self::al_state(mem);
-            if before != after {
-                self.on_al_change(mem, before, after);
+            // A status nibble that codes no state stays (every request from it is refused).
+            if let (Some(from), Some(to)) = (before, after) {
+                if from != to {
+                    self.on_al_change(mem, from, to);
+                }
             }
         } else {
             self.regs.after_write(mem, addr, len);
@@ -269,9 +275,11 @@ impl Registers for Behaviour {
     }
 
     fn after_logical(&mut self, mem: &mut [u8], read_hit: bool, write_hit: bool) {
-        let state = Self::al_state(mem);
-        if (read_hit || write_hit) && state >= al::SAFE_OP {
-            self.exchange(mem, state == al::OP);
+        // Safe-Op and Op exchange process data; a status nibble that codes
+        // no state (only the master writing it makes one) counts by its value.
+        let nibble = mem[REG_AL_STATUS as usize] & AL_STATE_MASK;
+        if (read_hit || write_hit) && nibble >= AlState::SafeOp.bits() {
+            self.exchange(mem, Self::al_state(mem) == Some(AlState::Op));
         }
         self.outputs_written = false;
     }
@@ -417,14 +425,14 @@ impl SoftDevice {
         &self.faults
     }
 
-    /// AL state (1 Init, 2 Pre-Op, 4 Safe-Op, 8 Op).
-    pub fn al_state(&self) -> u8 {
+    /// AL state (None: the status register codes no state).
+    pub fn al_state(&self) -> Option<AlState> {
         DeviceRegisters::al_state(self.ring[0].0.memory())
     }
 
     /// AL status register 0x0130 (state and error indicator bit 4).
     pub fn al_status(&self) -> u16 {
-        self.ring[0].0.u16_at(crate::esc_device::REG_AL_STATUS)
+        self.ring[0].0.u16_at(REG_AL_STATUS)
     }
 
     /// AL status code 0x0134 (0 = no error).
@@ -472,6 +480,7 @@ impl SoftDevice {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::esc_device::AL_ERROR_FLAG;
     use drive_io::ethercat::cia402::cw;
     use drive_io::ethercat::objects::{Inputs, Outputs};
 
@@ -548,20 +557,20 @@ mod tests {
         send(&mut d, 0x02, 0x0010 << 16, &STATION.to_le_bytes(), 0);
         fpwr(&mut d, 0x0800, &sm(0x1000, 128, 0x26), 0);
         fpwr(&mut d, 0x0808, &sm(0x1080, 128, 0x22), 0);
-        fpwr(&mut d, 0x0120, &[al::PRE_OP, 0], 0);
-        assert_eq!(d.al_state(), al::PRE_OP);
+        fpwr(&mut d, 0x0120, &[AlState::PreOp.bits(), 0], 0);
+        assert_eq!(d.al_state(), Some(AlState::PreOp));
         assert_eq!(sdo_write(&mut d, index::MODES_OF_OPERATION, 0, &[10])[8], 0x60);
         fpwr(&mut d, 0x0810, &sm(0x1100, 4, 0x64), 0);
         fpwr(&mut d, 0x0818, &sm(0x1180, 18, 0x20), 0);
         fpwr(&mut d, 0x0600, &fmmu(0, 18, 0x1180, 1), 0);
         fpwr(&mut d, 0x0610, &fmmu(18, 4, 0x1100, 2), 0);
-        fpwr(&mut d, 0x0120, &[al::SAFE_OP, 0], 0);
-        assert_eq!((d.al_state(), d.al_status_code()), (al::SAFE_OP, 0));
+        fpwr(&mut d, 0x0120, &[AlState::SafeOp.bits(), 0], 0);
+        assert_eq!((d.al_state(), d.al_status_code()), (Some(AlState::SafeOp), 0));
         if dc {
             fpwr(&mut d, 0x09A0, &500_000u64.to_le_bytes(), 0);
             fpwr(&mut d, 0x0981, &[0x03], 0);
-            fpwr(&mut d, 0x0120, &[al::OP, 0], 0);
-            assert_eq!((d.al_state(), d.al_status_code()), (al::OP, 0));
+            fpwr(&mut d, 0x0120, &[AlState::Op.bits(), 0], 0);
+            assert_eq!((d.al_state(), d.al_status_code()), (Some(AlState::Op), 0));
         }
         d
     }
@@ -598,7 +607,7 @@ mod tests {
         assert!(d.answer(&mut f, 0));
         assert_eq!((f[6], u16::from_le_bytes([f[27], f[28]])), (0x12, 1), "marked, counted");
         assert!(!d.answer(&mut f, 0), "an already processed frame");
-        assert_eq!(d.al_state(), al::INIT);
+        assert_eq!(d.al_state(), Some(AlState::Init));
     }
 
     #[test]
@@ -623,9 +632,9 @@ mod tests {
     #[test]
     fn op_needs_sync0_at_the_cycle_time() {
         let mut d = device(false);
-        fpwr(&mut d, 0x0120, &[al::OP, 0], 0);
-        assert_eq!(d.al_status(), u16::from(al::SAFE_OP | al::ERROR));
-        assert_eq!(d.al_status_code(), al::CODE_INVALID_DC_SYNC);
+        fpwr(&mut d, 0x0120, &[AlState::Op.bits(), 0], 0);
+        assert_eq!(d.al_status(), 0x14, "Safe-Op with the error indicator");
+        assert_eq!(d.al_status_code(), AlStatusCode::InvalidDcSyncConfig.code());
     }
 
     #[test]
@@ -647,20 +656,20 @@ mod tests {
         enable(&mut d, 0);
         run(&mut d, cw::ENABLE_OPERATION, 100, 50 * MS);
         run(&mut d, cw::ENABLE_OPERATION, 100, 149 * MS);
-        assert_eq!(d.al_state(), al::OP, "99 ms since the last outputs");
+        assert_eq!(d.al_state(), Some(AlState::Op), "99 ms since the last outputs");
         let i = run(&mut d, cw::ENABLE_OPERATION, 100, 250 * MS);
-        assert_eq!(d.al_status(), u16::from(al::SAFE_OP | al::ERROR));
-        assert_eq!(d.al_status_code(), al::CODE_SM_WATCHDOG);
+        assert_eq!(d.al_status(), 0x14, "Safe-Op with the error indicator");
+        assert_eq!(d.al_status_code(), AlStatusCode::SmWatchdog.code());
         assert_eq!(State::from_statusword(i.statusword), State::FaultReactionActive);
         let i = run(&mut d, cw::ENABLE_OPERATION, 100, 251 * MS);
         assert_eq!((State::from_statusword(i.statusword), i.error_code), (State::Fault, ERROR_WATCHDOG));
         assert_eq!(d.applied_torque_nm(), 0.0);
         // Not back up without the acknowledge; then Op, and the fault reset edge.
-        fpwr(&mut d, 0x0120, &[al::OP, 0], 252 * MS);
-        assert_eq!(d.al_state(), al::SAFE_OP);
-        fpwr(&mut d, 0x0120, &[al::SAFE_OP | al::ERROR, 0], 252 * MS);
-        fpwr(&mut d, 0x0120, &[al::OP, 0], 252 * MS);
-        assert_eq!(d.al_status(), u16::from(al::OP));
+        fpwr(&mut d, 0x0120, &[AlState::Op.bits(), 0], 252 * MS);
+        assert_eq!(d.al_state(), Some(AlState::SafeOp));
+        fpwr(&mut d, 0x0120, &[AlState::SafeOp.bits() | AL_ERROR_FLAG, 0], 252 * MS);
+        fpwr(&mut d, 0x0120, &[AlState::Op.bits(), 0], 252 * MS);
+        assert_eq!(d.al_status(), 0x08);
         run(&mut d, 0, 0, 253 * MS);
         let i = run(&mut d, cw::FAULT_RESET, 0, 253 * MS);
         assert_eq!(State::from_statusword(i.statusword), State::Fault, "reported before this exchange");

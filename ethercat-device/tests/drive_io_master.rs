@@ -10,6 +10,7 @@ use drive_io::ethercat::bus::{image_of, Bus, ExchangeFault};
 use drive_io::ethercat::cia402::{State, MODE_CST};
 use drive_io::ethercat::link::InProcess;
 use drive_io::stage::{Actuator, DriveStage, Finish};
+use ethercat_device::esc_device::AlState;
 use ethercat_device::soft_drive::SoftDevice;
 use plant::SimPlant;
 use sea_core::msg::{
@@ -55,7 +56,7 @@ fn bring_up_maps_the_pdos_sets_cst_and_reaches_op() {
     let mut s = stage(&c);
     let image = image_of(&c.drive.ethercat);
     let d = device(&mut s);
-    assert_eq!(d.al_state(), 8, "OP");
+    assert_eq!(d.al_state().map(AlState::bits), Some(8), "OP");
     let (rx, tx) = d.mapping();
     assert_eq!((rx, tx), (&image.rx[..], &image.tx[..]));
     assert_eq!(d.objects().mode, MODE_CST);

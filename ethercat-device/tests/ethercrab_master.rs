@@ -11,7 +11,7 @@ use std::time::Duration;
 
 use drive_io::ethercat::cia402::{cw, State};
 use drive_io::ethercat::objects::{index, Entry, Inputs, Outputs, ProcessImage};
-use ethercat_device::esc_device::al;
+use ethercat_device::esc_device::{AlState, AlStatusCode, AL_ERROR_FLAG};
 use ethercat_device::soft_drive::{SoftDevice, ERROR_WATCHDOG, WATCHDOG_NS};
 use ethercrab::error::Error;
 use ethercrab::subdevice_group::{DcConfiguration, HasDc, Op};
@@ -125,7 +125,7 @@ async fn bring_up(md: &MainDevice<'static>, bench: &Bench) -> Result<Group, Erro
     let clock = bench.clock;
     let mut group = md.init_single_group::<2, PDI_LEN>(move || clock.load(Ordering::SeqCst)).await?;
     assert_eq!(group.len(), 1);
-    assert_eq!(bench.device().al_state(), al::PRE_OP);
+    assert_eq!(bench.device().al_state(), Some(AlState::PreOp));
     let img = &bench.image;
     {
         let sd = group.subdevice(md, 0)?;
@@ -165,7 +165,7 @@ async fn bring_up(md: &MainDevice<'static>, bench: &Bench) -> Result<Group, Erro
         )
         .await?;
     let group = group.into_op(md).await?;
-    assert_eq!(bench.device().al_state(), al::OP);
+    assert_eq!(bench.device().al_state(), Some(AlState::Op));
     Ok(group)
 }
 
@@ -303,8 +303,9 @@ fn missing_outputs_trip_the_sync_manager_watchdog() {
         let (i, _) = cycle(&md, &group, img, run).await.expect("cycle");
         let status = bench.device().al_status();
         let code = bench.device().al_status_code();
-        assert_eq!(status, u16::from(al::SAFE_OP | al::ERROR));
-        assert_eq!(code, al::CODE_SM_WATCHDOG);
+        assert_eq!(status, u16::from(AlState::SafeOp.bits() | AL_ERROR_FLAG));
+        assert_eq!((status, code), (0x14, 0x001B), "the register values");
+        assert_eq!(code, AlStatusCode::SmWatchdog.code());
         // The inputs of the tripping exchange already show the drive fault.
         assert!(matches!(State::from_statusword(i.statusword), State::FaultReactionActive | State::Fault));
         let (i, _) = cycle(&md, &group, img, run).await.expect("cycle");
