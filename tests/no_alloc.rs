@@ -1,46 +1,73 @@
 //! Steady-state allocations per cycle of drive-io, observer and controller:
 //! their real process loops run in threads of this test (lockstep, one
 //! stack, with the supervisor's loop in an uncounted thread: drive-io needs
-//! its heartbeat), under a global allocator that counts the allocations
-//! those three threads make.
+//! its heartbeat), under a global allocator that sees every allocation
+//! those three threads make between cycles 1000 and 5000.
 //!
 //! Our loop code allocates nothing per cycle. iceoryx2 0.10's publish path
-//! (`send_copy` and `loan_uninit` + `send` alike) allocates exactly once per
-//! message, measured in isolation; the three loops publish four messages
-//! per cycle (state, prediction, command, horizon), plus one per status
-//! message (each loop publishes its status on the wall clock, so their
-//! number depends on how fast the machine runs the cycles: the test counts
-//! them and takes them off), so the test pins the count to exactly that:
-//! anything our code added would show.
+//! (`send_copy`) allocates, about once per message (state, prediction,
+//! command, horizon each cycle, and a status message per process every
+//! 100 ms). Each allocation in the window is classified by its backtrace:
+//! inside iceoryx2's `send_copy`, or anywhere else. The test asserts that
+//! nothing else allocates, whatever the timing of the run.
 #![allow(unsafe_code)]
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
-use sea_core::msg::{StateMsg, StatusMsg};
+use sea_core::msg::StateMsg;
 use sea_core::Config;
 use sea_ipc::process::{ClockMode, Setup};
-use sea_ipc::services::{Stack, MAX_BUFFER};
+use sea_ipc::services::Stack;
 use sea_ipc::stop::StopFlag;
 
 struct Counting;
 
-static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
+/// Allocations in the window made inside iceoryx2's publish path.
+static IN_PUBLISH: AtomicU64 = AtomicU64::new(0);
+/// Allocations in the window made anywhere else.
+static ELSEWHERE: AtomicU64 = AtomicU64::new(0);
+/// The first few backtraces of those made elsewhere.
+static ELSEWHERE_TRACES: Mutex<Vec<String>> = Mutex::new(Vec::new());
+/// Between cycles 1000 and 5000.
+static WINDOW: AtomicBool = AtomicBool::new(false);
 
 thread_local! {
+    /// A thread of the three counted loops.
     static COUNTED: Cell<bool> = const { Cell::new(false) };
+    /// Inside the classification (its own allocations are not counted).
+    static CLASSIFYING: Cell<bool> = const { Cell::new(false) };
+}
+
+/// Count one allocation of a counted thread in the window, by where it comes from.
+fn classify() {
+    if !WINDOW.load(Ordering::Relaxed) || !COUNTED.with(Cell::get) || CLASSIFYING.with(Cell::get) {
+        return;
+    }
+    CLASSIFYING.with(|c| c.set(true));
+    let trace = std::backtrace::Backtrace::force_capture().to_string();
+    if trace.contains("send_copy") {
+        IN_PUBLISH.fetch_add(1, Ordering::Relaxed);
+    } else {
+        ELSEWHERE.fetch_add(1, Ordering::Relaxed);
+        let mut kept = ELSEWHERE_TRACES.lock().unwrap_or_else(|e| e.into_inner());
+        if kept.len() < 3 {
+            kept.push(trace);
+        }
+    }
+    CLASSIFYING.with(|c| c.set(false));
 }
 
 // SAFETY: every call is forwarded unchanged to the system allocator; the
-// counter is an atomic and the thread-local flag is const-initialised, so
-// neither allocates.
+// counters are atomics and the thread-local flags are const-initialised, so
+// neither allocates; the classification's own allocations re-enter with
+// CLASSIFYING set and are only forwarded.
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if COUNTED.with(Cell::get) {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
+        classify();
         // SAFETY: same contract as ours.
         unsafe { System.alloc(layout) }
     }
@@ -51,9 +78,7 @@ unsafe impl GlobalAlloc for Counting {
     }
 
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        if COUNTED.with(Cell::get) {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
+        classify();
         // SAFETY: same contract as ours.
         unsafe { System.realloc(ptr, layout, new_size) }
     }
@@ -63,7 +88,7 @@ unsafe impl GlobalAlloc for Counting {
 static GLOBAL: Counting = Counting;
 
 fn wait_for_seq(rx: &sea_ipc::services::Receiver<StateMsg>, seq: u64) -> bool {
-    let until = Instant::now() + Duration::from_secs(60);
+    let until = Instant::now() + Duration::from_secs(120);
     while Instant::now() < until {
         if let Ok(Some(s)) = rx.latest() {
             if s.seq >= seq {
@@ -96,16 +121,10 @@ fn steady_state_allocates_only_what_iceoryx2_publishing_does() {
 
     let probe = Stack::join(&prefix, "probe").unwrap();
     let rx = probe.receiver::<StateMsg>(1).unwrap();
-    let statuses = probe.receiver::<StatusMsg>(MAX_BUFFER).unwrap();
     assert!(wait_for_seq(&rx, 1000), "the stack did not reach cycle 1000");
-    let before = ALLOCATIONS.load(Ordering::Relaxed);
-    while statuses.try_next().unwrap().is_some() {}
+    WINDOW.store(true, Ordering::Relaxed);
     assert!(wait_for_seq(&rx, 5000), "the stack did not reach cycle 5000");
-    let after = ALLOCATIONS.load(Ordering::Relaxed);
-    let mut status_messages = 0u64;
-    while statuses.try_next().unwrap().is_some() {
-        status_messages += 1;
-    }
+    WINDOW.store(false, Ordering::Relaxed);
     stop.request();
     for t in [drive, observer, controller, supervisor] {
         t.join().expect("loop thread").expect("loop result");
@@ -113,11 +132,11 @@ fn steady_state_allocates_only_what_iceoryx2_publishing_does() {
     drop(rx);
     drop(probe);
     sea::up::remove_stack_files(&prefix);
-    // 4000 cycles x 4 publishes (state, prediction, command, horizon), the status
-    // messages taken off (a couple may straddle the two snapshots).
-    let per_cycle = (after - before).saturating_sub(status_messages) as f64 / 4000.0;
-    assert!(
-        per_cycle <= 4.002,
-        "allocations per cycle between cycles 1000 and 5000: {per_cycle} ({status_messages} status messages taken off)"
-    );
+    let (publish, elsewhere) = (IN_PUBLISH.load(Ordering::Relaxed), ELSEWHERE.load(Ordering::Relaxed));
+    let traces = ELSEWHERE_TRACES.lock().unwrap_or_else(|e| e.into_inner()).join("\n-----\n");
+    assert_eq!(elsewhere, 0, "allocations outside iceoryx2's publish ({publish} inside it):\n{traces}");
+    // The loops did run and publish: about 4 messages per cycle over 4000 cycles.
+    let per_cycle = publish as f64 / 4000.0;
+    eprintln!("allocations per cycle, all inside iceoryx2's send_copy: {per_cycle:.4}");
+    assert!(per_cycle >= 4.0, "{per_cycle} allocations per cycle in publish: the loops did not run?");
 }
