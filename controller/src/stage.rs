@@ -366,6 +366,11 @@ impl ControllerStage {
             self.ended = self.episode.take().or(self.ended);
             return;
         }
+        if mode == ControllerMode::Reseeding && self.episode.is_none() {
+            // drive-io in its safe state (start-up, a trip): the supervisor
+            // reports that; nothing degraded on the controller's side.
+            return;
+        }
         let e =
             self.episode.get_or_insert(Episode { from_seq: k, extrapolated: 0, degraded: 0, blended: 0, invalid: 0 });
         match mode {
