@@ -74,6 +74,7 @@ impl Scenario {
         match c.name {
             ScenarioName::Sine1Hz => sine(1.0),
             ScenarioName::Sine5Hz => sine(5.0),
+            ScenarioName::Sine => sine(c.sine_hz),
             ScenarioName::Chirp => Scenario::Chirp(Chirp {
                 offset_nm: c.offset_nm,
                 amplitude_nm: c.amplitude_nm,

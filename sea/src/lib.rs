@@ -9,6 +9,7 @@ pub mod bench_floor;
 pub mod bench_ipc;
 pub mod bench_pipeline;
 pub mod bench_tracking;
+pub mod bode;
 pub mod cli;
 pub mod experiment;
 pub mod export;

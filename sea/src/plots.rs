@@ -98,3 +98,65 @@ pub fn line_chart(path: &Path, title: &str, x_label: &str, y_label: &str, series
     root.present()?;
     Ok(())
 }
+
+/// A Bode plot to `path` (PNG, 1200 x 800): magnitude (dB) over phase
+/// (degrees), both against frequency on a log axis (Hz); one line per series
+/// in each panel (`mag[i]` and `phase[i]` share label and colour).
+pub fn bode_chart(path: &Path, title: &str, mag: &[Series], phase: &[Series]) -> anyhow::Result<()> {
+    register_fonts();
+    let finite = |s: &[Series]| -> Vec<(f64, f64)> {
+        s.iter()
+            .flat_map(|s| s.points.iter().copied())
+            .filter(|(x, y)| x.is_finite() && y.is_finite() && *x > 0.0)
+            .collect()
+    };
+    let bounds = |pts: &[(f64, f64)]| {
+        let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+        for &(x, y) in pts {
+            (x0, x1, y0, y1) = (x0.min(x), x1.max(x), y0.min(y), y1.max(y));
+        }
+        if !x0.is_finite() {
+            (x0, x1, y0, y1) = (1.0, 10.0, -1.0, 1.0);
+        }
+        if x1 <= x0 {
+            (x0, x1) = (x0 / 2.0, x1 * 2.0);
+        }
+        if y1 <= y0 {
+            (y0, y1) = (y0 - 1.0, y1 + 1.0);
+        }
+        let pad = 0.05 * (y1 - y0);
+        (x0, x1, y0 - pad, y1 + pad)
+    };
+    let root = BitMapBackend::new(path, (1200, 800)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let root = root.titled(title, ("sans-serif", 22))?;
+    let (top, bottom) = root.split_vertically(390);
+    for (area, series, y_label) in [(top, mag, "magnitude (dB)"), (bottom, phase, "phase (deg)")] {
+        let (x0, x1, y0, y1) = bounds(&finite(series));
+        let mut chart = ChartBuilder::on(&area)
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(80)
+            .build_cartesian_2d((x0..x1).log_scale(), y0..y1)?;
+        chart.configure_mesh().x_desc("frequency (Hz)").y_desc(y_label).label_style(("sans-serif", 14)).draw()?;
+        for s in series {
+            let color = s.color;
+            chart
+                .draw_series(LineSeries::new(
+                    s.points.iter().copied().filter(|(x, y)| x.is_finite() && y.is_finite() && *x > 0.0),
+                    color.stroke_width(2),
+                ))?
+                .label(s.label)
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 14))
+            .position(SeriesLabelPosition::LowerLeft)
+            .draw()?;
+    }
+    root.present()?;
+    Ok(())
+}

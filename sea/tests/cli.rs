@@ -193,3 +193,108 @@ fn default_config_file_in_the_repo_is_what_the_binary_uses() {
     assert_eq!(built_in, trace("repo", Some(repo)), "the built-in defaults differ from config/default.toml");
     assert_ne!(built_in, trace("changed", Some(changed.to_str().unwrap())), "--config was not read");
 }
+
+/// Least-squares amplitude of the `hz` component of `y(t)`.
+fn amplitude_at(t: &[f64], y: &[f64], hz: f64) -> f64 {
+    // The mean removed, the in-phase and quadrature sums over whole periods.
+    let mean = y.iter().sum::<f64>() / y.len() as f64;
+    let w = 2.0 * std::f64::consts::PI * hz;
+    let (mut s, mut c) = (0.0, 0.0);
+    for (&ti, &yi) in t.iter().zip(y) {
+        s += (yi - mean) * (w * ti).sin();
+        c += (yi - mean) * (w * ti).cos();
+    }
+    2.0 * s.hypot(c) / y.len() as f64
+}
+
+#[test]
+fn bode_at_5hz_agrees_with_the_sine_5hz_run_to_a_tenth_of_a_db() {
+    let dir = tempfile::tempdir().unwrap();
+    let bode = dir.path().join("bode");
+    let o = sea(&[
+        "bode",
+        "--from",
+        "5",
+        "--to",
+        "6",
+        "--points",
+        "1",
+        "--amplitude",
+        "0.003",
+        "--out",
+        bode.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let csv = std::fs::read_to_string(bode.join("bode.csv")).unwrap();
+    let mut lines = csv.lines();
+    assert_eq!(lines.next(), Some("controller,g_rad_s,freq_hz,mag_db,phase_deg"));
+    let row: Vec<&str> = lines.next().unwrap().split(',').collect();
+    assert_eq!((row[0], row[1], row[2]), ("dfdob", "500", "5"));
+    let bode_db: f64 = row[3].parse().unwrap();
+    // The same sine through `sea sim`: its amplitude ratio from the trace, over
+    // the 10 whole periods after the metrics start (1 s), by correlation.
+    let sim = dir.path().join("sim");
+    let o = sea(&["sim", "--scenario", "sine-5hz", "--out", sim.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let trace = std::fs::read_to_string(sim.join("trace.csv")).unwrap();
+    let (mut t, mut f) = (Vec::new(), Vec::new());
+    for line in trace.lines().skip(1) {
+        let v: Vec<f64> = line.split(',').take(3).map(|x| x.parse().unwrap()).collect();
+        if v[0] >= 1.0 && v[0] < 3.0 {
+            t.push(v[0]);
+            f.push(v[2]);
+        }
+    }
+    let sim_db = 20.0 * (amplitude_at(&t, &f, 5.0) / 0.003).log10();
+    assert!((bode_db - sim_db).abs() < 0.1, "bode {bode_db:.4} dB vs sea sim {sim_db:.4} dB");
+}
+
+#[test]
+fn bode_writes_csv_figure_and_bandwidths_per_controller_and_g() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("bode");
+    let o = sea(&[
+        "bode",
+        "--controller",
+        "dfdob",
+        "--controller",
+        "pid",
+        "--dob-bandwidth",
+        "200",
+        "--dob-bandwidth",
+        "500",
+        "--points",
+        "8",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let csv = std::fs::read_to_string(out.join("bode.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 1 + 4 * 8, "4 curves of 8 points");
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let curves = s["curves"].as_array().unwrap();
+    assert_eq!(curves.len(), 4);
+    for c in curves {
+        assert!(c.get("bandwidth_hz").is_some() && c.get("phase_lag_90_hz").is_some(), "{c}");
+    }
+    // The bandwidth is a frequency within the range, or null: beyond it.
+    for c in curves {
+        let bw = &c["bandwidth_hz"];
+        assert!(bw.is_null() || bw.as_f64().is_some_and(|f| (0.5..=200.0).contains(&f)), "{c}");
+    }
+    // At 0.5 Hz every loop tracks (0 dB to a few hundredths); g changes only the DF+DOb curve.
+    let rows: Vec<Vec<&str>> = csv.lines().skip(1).map(|l| l.split(',').collect()).collect();
+    for r in rows.iter().filter(|r| r[2] == "0.5") {
+        let db: f64 = r[3].parse().unwrap();
+        assert!(db.abs() < 0.05, "{r:?}");
+    }
+    let curve =
+        |c: &str, g: &str| -> Vec<&str> { rows.iter().filter(|r| r[0] == c && r[1] == g).map(|r| r[3]).collect() };
+    assert_eq!(curve("pid", "200"), curve("pid", "500"), "g does not touch the PID");
+    assert_ne!(curve("dfdob", "200"), curve("dfdob", "500"), "g shapes the DF+DOb response");
+    let png = std::fs::read(out.join("bode.png")).unwrap();
+    assert_eq!(&png[1..4], b"PNG");
+    refused(&["bode", "--from", "10", "--to", "5", "--out", out.to_str().unwrap()], "--from 10 --to 5");
+    refused(&["bode", "--amplitude", "0", "--out", out.to_str().unwrap()], "--amplitude");
+}

@@ -20,11 +20,14 @@ pub enum ScenarioName {
     /// Linear chirp around the offset.
     #[serde(rename = "chirp")]
     Chirp,
+    /// offset + amplitude sin(2 pi `sine_hz` t): any frequency (`sea bode` steps it).
+    #[serde(rename = "sine")]
+    Sine,
 }
 
 impl ScenarioName {
     /// Every scenario.
-    pub const ALL: [ScenarioName; 4] = [Self::Steps, Self::Sine1Hz, Self::Sine5Hz, Self::Chirp];
+    pub const ALL: [ScenarioName; 5] = [Self::Steps, Self::Sine1Hz, Self::Sine5Hz, Self::Chirp, Self::Sine];
 
     /// The name used in config files and on the command line.
     pub fn name(self) -> &'static str {
@@ -33,6 +36,7 @@ impl ScenarioName {
             Self::Sine1Hz => "sine-1hz",
             Self::Sine5Hz => "sine-5hz",
             Self::Chirp => "chirp",
+            Self::Sine => "sine",
         }
     }
 }
@@ -63,11 +67,14 @@ pub struct ScenarioConfig {
     pub chirp_f1_hz: f64,
     /// Chirp sweep time, s.
     pub chirp_sweep_s: f64,
+    /// Frequency of the `sine` scenario, Hz.
+    pub sine_hz: f64,
 }
 
 impl ScenarioConfig {
     /// Check the `scenario.*` keys at sample period `period_s`, s: the length
-    /// at most a day, at least one finite level, the chirp ordered and below Nyquist.
+    /// at most a day, at least one finite level, the chirp ordered and below Nyquist,
+    /// the sine's frequency below Nyquist.
     pub fn validate(&self, period_s: f64) -> Result<(), ConfigError> {
         let d = self.duration_s;
         check("scenario.duration_s", d, (0.0..=86_400.0).contains(&d), ">= 0 and <= 86400 s (0 = natural length)")?;
@@ -83,6 +90,8 @@ impl ScenarioConfig {
         positive("scenario.chirp_f0_hz", self.chirp_f0_hz)?;
         below_nyquist("scenario.chirp_f1_hz", self.chirp_f1_hz, period_s)?;
         ordered("scenario.chirp_f0_hz", self.chirp_f0_hz, "scenario.chirp_f1_hz", self.chirp_f1_hz, false)?;
-        positive("scenario.chirp_sweep_s", self.chirp_sweep_s)
+        positive("scenario.chirp_sweep_s", self.chirp_sweep_s)?;
+        positive("scenario.sine_hz", self.sine_hz)?;
+        below_nyquist("scenario.sine_hz", self.sine_hz, period_s)
     }
 }

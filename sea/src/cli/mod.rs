@@ -7,6 +7,7 @@
 
 pub mod args;
 pub mod bench;
+pub mod bode;
 pub mod ethercat_device;
 pub mod experiment;
 pub mod export;
@@ -45,6 +46,8 @@ pub enum Command {
     Tune(tune::TuneArgs),
     /// Run a set of experiments and write a report.
     Experiment(experiment::ExperimentArgs),
+    /// Closed-loop force frequency response F/F_des (Bode plot, -3 dB bandwidth) per controller and DOb bandwidth.
+    Bode(bode::BodeArgs),
     /// Benchmarks (timing; results belong in the README, never in tests).
     Bench(bench::BenchArgs),
     /// Start the whole stack (supervisor, observer, controller, drive-io; each its own process).
@@ -107,6 +110,7 @@ pub fn main() -> ExitCode {
         Command::Tune(a) => tune::run(a),
         Command::Experiment(a) => experiment::run(a),
         Command::Bench(a) => bench::run(a),
+        Command::Bode(a) => bode::run(a),
         Command::Up(a) => up::run(a),
         Command::Export(a) => export::run(a),
         Command::Estop(a) => operator::run(a, sea_core::msg::OperatorAction::EStop),
