@@ -1,6 +1,7 @@
 //! The real dashboard in a pseudo-terminal: `sea up` opens it on the stack;
 //! keys raise the DOb bandwidth (the record shows the observer applied it,
-//! with the force continuous across each change), then e-stop and reset.
+//! with the force continuous across each change; the trade-off figures next
+//! to g change), then e-stop and reset.
 //! One iceoryx2 prefix, bounded waits, every process reaped by `sea up`.
 
 use std::io::{Read, Write};
@@ -11,6 +12,14 @@ use portable_pty::{native_pty_system, CommandBuilder, PtySize};
 use sea::faults::runs;
 mod support;
 use support::sea_exe;
+
+/// The u noise the trade-off line shows (`err E noise N d^ D mNm rms 2s`), mN m.
+fn u_noise_on(screen: &Arc<Mutex<vt100::Parser>>) -> Option<f64> {
+    let contents = screen.lock().unwrap().screen().contents();
+    let line = contents.lines().find(|l| l.contains("mNm rms 2s"))?;
+    let after = line.split("noise ").nth(1)?;
+    after.split_whitespace().next()?.parse().ok()
+}
 
 /// Wait until the screen (as a terminal emulator shows it) contains `text` (bounded).
 fn wait_for(screen: &Arc<Mutex<vt100::Parser>>, text: &str, timeout: Duration) -> bool {
@@ -58,12 +67,23 @@ fn the_dashboard_raises_the_bandwidth_without_a_kick_then_estops_and_resets() {
     };
     assert!(wait_for(&screen, "ENABLED", Duration::from_secs(60)), "the dashboard shows the running stack");
     std::thread::sleep(Duration::from_millis(700));
+    // Next to g: the RMS error, u noise and disturbance size of the last 2 s.
+    assert!(wait_for(&screen, "mNm rms 2s", Duration::from_secs(5)), "{}", screen.lock().unwrap().screen().contents());
+    let noise_before = u_noise_on(&screen).expect("a u noise figure on screen");
     for _ in 0..3 {
         press("k");
         std::thread::sleep(Duration::from_millis(400));
     }
     let applied = wait_for(&screen, "applied at cycle", Duration::from_secs(5));
     assert!(applied, "the panel shows the change applied:\n{}", screen.lock().unwrap().screen().contents());
+    // A higher g costs u noise: the figure moves (bounded wait: the window is 2 s).
+    let end = Instant::now() + Duration::from_secs(3);
+    let mut noise_after = noise_before;
+    while Instant::now() < end && noise_after == noise_before {
+        std::thread::sleep(Duration::from_millis(100));
+        noise_after = u_noise_on(&screen).unwrap_or(noise_before);
+    }
+    assert!(noise_after != noise_before, "u noise {noise_before} mN m did not change with g");
     press("e");
     assert!(wait_for(&screen, "TRIPPED", Duration::from_secs(5)), "e-stop shown");
     std::thread::sleep(Duration::from_millis(300));

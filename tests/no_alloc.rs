@@ -135,8 +135,9 @@ fn steady_state_allocates_only_what_iceoryx2_publishing_does() {
     let (publish, elsewhere) = (IN_PUBLISH.load(Ordering::Relaxed), ELSEWHERE.load(Ordering::Relaxed));
     let traces = ELSEWHERE_TRACES.lock().unwrap_or_else(|e| e.into_inner()).join("\n-----\n");
     assert_eq!(elsewhere, 0, "allocations outside iceoryx2's publish ({publish} inside it):\n{traces}");
-    // The loops did run and publish: about 4 messages per cycle over 4000 cycles.
+    // The loops did run and publish: about 4 messages per cycle over about
+    // 4000 cycles (the window's edges are where the probe saw cycles 1000 and 5000).
     let per_cycle = publish as f64 / 4000.0;
     eprintln!("allocations per cycle, all inside iceoryx2's send_copy: {per_cycle:.4}");
-    assert!(per_cycle >= 4.0, "{per_cycle} allocations per cycle in publish: the loops did not run?");
+    assert!(per_cycle > 3.5, "{per_cycle} allocations per cycle in publish: the loops did not run?");
 }

@@ -37,6 +37,40 @@ impl LowPass {
     }
 }
 
+/// Corner of the high-pass that extracts the "noise" part of the torque
+/// command u, Hz (three cascaded first-order sections: a 5 Hz signal leaks
+/// through at 1.3e-4). The metrics of a run and the dashboard both use it.
+pub const U_NOISE_CUTOFF_HZ: f64 = 100.0;
+
+/// Third-order high-pass: the input minus three cascaded [`LowPass`]
+/// sections, each taking the previous section's remainder; seeded with
+/// the first sample (no start-up transient from zero).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HighPass3 {
+    sections: [LowPass; 3],
+    seeded: bool,
+}
+
+impl HighPass3 {
+    /// A high-pass with corner `cutoff_hz` at sample period `period_s`.
+    pub fn new(cutoff_hz: f64, period_s: f64) -> Self {
+        Self { sections: [LowPass::new(cutoff_hz, period_s); 3], seeded: false }
+    }
+
+    /// Feed one sample and return the high-passed output.
+    pub fn step(&mut self, x: f64) -> f64 {
+        let mut v = x;
+        for lp in self.sections.iter_mut() {
+            if !self.seeded {
+                lp.reset(v);
+            }
+            v -= lp.step(v);
+        }
+        self.seeded = true;
+        v
+    }
+}
+
 /// A velocity from consecutive position samples: the backward difference
 /// over the sample period, low-passed (the first sample gives zero).
 #[derive(Debug, Clone, Copy, PartialEq)]

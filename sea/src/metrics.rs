@@ -1,14 +1,12 @@
 //! Tracking metrics of a run (what `summary.json` and the report hold).
 
-use sea_core::filter::LowPass;
+use sea_core::filter::HighPass3;
 use sea_core::scenario::Scenario;
 use serde::Serialize;
 
 use crate::harness::Sample;
 
-/// Corner of the high-pass that extracts the "noise" part of u, Hz (three
-/// cascaded first-order sections: a 5 Hz signal leaks through at 1.3e-4).
-pub const U_NOISE_CUTOFF_HZ: f64 = 100.0;
+pub use sea_core::filter::U_NOISE_CUTOFF_HZ;
 /// Settling band: the larger of this fraction of the step and [`SETTLE_FLOOR_NM`].
 pub const SETTLE_FRACTION: f64 = 0.05;
 /// Absolute floor of the settling band, N m (about two encoder counts of deflection).
@@ -115,21 +113,8 @@ pub fn summarize(trace: &[Sample], scenario: &Scenario, period_s: f64, k_nominal
 
 /// Third-order high-pass (three cascaded first-order sections) of a signal.
 fn high_pass(signal: impl Iterator<Item = f64>, period_s: f64) -> Vec<f64> {
-    let mut lps = [LowPass::new(U_NOISE_CUTOFF_HZ, period_s); 3];
-    let mut first = true;
-    signal
-        .map(|x| {
-            let mut v = x;
-            for lp in lps.iter_mut() {
-                if first {
-                    lp.reset(v);
-                }
-                v -= lp.step(v);
-            }
-            first = false;
-            v
-        })
-        .collect()
+    let mut hp = HighPass3::new(U_NOISE_CUTOFF_HZ, period_s);
+    signal.map(|x| hp.step(x)).collect()
 }
 
 fn step_metrics(trace: &[Sample], scenario: &Scenario) -> Vec<StepMetrics> {

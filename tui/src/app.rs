@@ -140,6 +140,8 @@ pub struct App {
     pub safety: Option<SafetyMsg>,
     /// Chart data.
     pub history: History,
+    /// What the bandwidth costs over the last 2 s (error, u noise, disturbance size).
+    pub trade_off: crate::trade_off::TradeOff,
     /// The newest state's cycle.
     pub seq: u64,
     /// Text being typed, if any.
@@ -177,6 +179,7 @@ impl App {
             processes: [ProcessRow::default(); 4],
             safety: None,
             history: History::default(),
+            trade_off: crate::trade_off::TradeOff::new(t),
             seq: 0,
             typing: None,
             help: false,
@@ -206,12 +209,15 @@ impl App {
     pub fn on_state(&mut self, s: &StateMsg) {
         if s.seq < self.seq && self.seq - s.seq > 10 {
             self.history.clear();
+            self.trade_off.clear();
             self.event(format!("drive-io restarted (cycle {})", s.seq));
         }
         self.seq = s.seq;
+        let f_meas = self.model.spring_torque_nm(&s.state());
+        self.trade_off.on_state(s.seq, f_meas);
         if s.seq.is_multiple_of(DECIMATE) {
             let t = self.t(s.seq);
-            History::push(&mut self.history.f_meas, t, self.model.spring_torque_nm(&s.state()));
+            History::push(&mut self.history.f_meas, t, f_meas);
         }
     }
 
@@ -222,6 +228,8 @@ impl App {
 
     /// A command arrived (with the disturbance it compensated).
     pub fn on_command(&mut self, c: &CommandMsg) {
+        let d = c.torques();
+        self.trade_off.on_command(c.seq, c.f_des[0], c.u_nm, d.d1_nm, d.d2_nm);
         if c.seq.is_multiple_of(DECIMATE) {
             let t = self.t(c.seq);
             let d = c.torques();

@@ -9,4 +9,5 @@ pub mod app;
 pub mod demo;
 pub mod input;
 pub mod run;
+pub mod trade_off;
 pub mod ui;

@@ -180,6 +180,7 @@ fn draw_params(f: &mut Frame, app: &App, area: Rect) {
     let g_effect = app.bandwidth_in_effect_rad_s.map_or("-".into(), |g| format!("{g:.0}"));
     let mut lines = vec![
         Line::from(format!("DOb g {:.0} rad/s (in effect {g_effect}) [Up/Down g]", p.dob_bandwidth_rad_s)),
+        Line::from(trade_off_line(app)),
         Line::from(format!("poles {:?} [p]", p.poles_rad_s.map(|v| v.round() as i64))),
         Line::from(format!(
             "controller {} [c]  scenario {} [s]",
@@ -203,6 +204,13 @@ fn draw_params(f: &mut Frame, app: &App, area: Rect) {
     }
     let w = Paragraph::new(lines).wrap(Wrap { trim: true }).block(Block::bordered().title(" parameters "));
     f.render_widget(w, area);
+}
+
+/// What g costs, over the last 2 s (RMS, mN m): force error, u noise, disturbance estimate.
+pub fn trade_off_line(app: &App) -> String {
+    let t = &app.trade_off;
+    let mnm = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{:.3}", v * 1e3));
+    format!("err {} noise {} d^ {} mNm rms 2s", mnm(t.rms_error_nm()), mnm(t.u_noise_nm()), mnm(t.disturbance_nm()))
 }
 
 fn draw_log(f: &mut Frame, app: &App, area: Rect) {
