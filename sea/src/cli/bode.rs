@@ -91,7 +91,11 @@ pub fn run(args: &BodeArgs) -> anyhow::Result<()> {
     });
     std::fs::write(args.out.join("summary.json"), serde_json::to_string_pretty(&summary)?)?;
     let palette = [colors::A, colors::B, colors::C, colors::REFERENCE];
-    let labels: Vec<String> = curves.iter().map(|c| format!("{} g = {}", c.controller, c.g_rad_s)).collect();
+    // g is the DF+DOb's; the baselines do not use it.
+    let labels: Vec<String> = curves
+        .iter()
+        .map(|c| if c.controller == "dfdob" { format!("dfdob g = {}", c.g_rad_s) } else { c.controller.clone() })
+        .collect();
     let series = |f: fn(&crate::bode::BodePoint) -> f64| -> Vec<Series> {
         curves
             .iter()
