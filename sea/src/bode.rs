@@ -1,12 +1,16 @@
 //! The closed-loop force frequency response F/F_des: stepped sines about an
-//! offset, each run in process (the same stages as the stack), and the
+//! offset, each run in process (the same stages as the stack) or on the
+//! stack, and the
 //! response at each frequency from a least-squares fit of
 //! `c + a sin(w t) + b cos(w t)` to the true spring torque over whole
 //! periods after the loop has settled. Gives the magnitude and phase, the
 //! -3 dB bandwidth and the frequency where the phase lag reaches 90 degrees.
+//! The same sines run on the process stack too ([`Runner::Stack`]: each one
+//! a recorded `sea up`), where the stack's own latencies are in the response.
 
 use std::f64::consts::PI;
 
+use anyhow::Context;
 use nalgebra::{Matrix3, Vector3};
 use sea_core::Config;
 use serde::Serialize;
@@ -39,6 +43,20 @@ pub struct BodeCurve {
     pub phase_lag_90_hz: Option<f64>,
 }
 
+/// Where each sine runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Runner {
+    /// The in-process harness (the same stages, no IPC).
+    InProcess,
+    /// The process stack (`sea up`, recorded) on this cycle clock; SCHED_FIFO if `realtime_setup`.
+    Stack {
+        /// Realtime (the stack's own latencies count) or lockstep.
+        clock: sea_ipc::process::ClockMode,
+        /// SCHED_FIFO priorities and locked memory.
+        realtime_setup: bool,
+    },
+}
+
 /// How the response is measured.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct BodeOptions {
@@ -50,6 +68,8 @@ pub struct BodeOptions {
     pub points: usize,
     /// Sine amplitude about the config's `scenario.offset_nm`, N m.
     pub amplitude_nm: f64,
+    /// Where the sines run.
+    pub runner: Runner,
 }
 
 /// `n` log-spaced frequencies from `from` to `to`, Hz (one: `from`).
@@ -85,9 +105,35 @@ const PERIODS: f64 = 4.0;
 /// Shortest fit window, s.
 const MIN_WINDOW_S: f64 = 0.2;
 
+/// The trace of `config` run by `runner` (the stack's from its record).
+fn trace_of(config: &Config, runner: Runner) -> anyhow::Result<Vec<crate::harness::Sample>> {
+    match runner {
+        Runner::InProcess => {
+            let mut harness = Harness::new(config)?;
+            let trace = harness.run();
+            if let Some((t, trip)) = harness.trip() {
+                anyhow::bail!(
+                    "the supervisor tripped at t = {t:.3} s ({trip}); a smaller --amplitude stays within the limits"
+                );
+            }
+            Ok(trace)
+        }
+        Runner::Stack { clock, realtime_setup } => {
+            let duration_s = config.scenario.duration_s;
+            let record = crate::recorded_run::run_clocked(config, clock, duration_s, realtime_setup, "bode")?;
+            let exported = crate::export::export(&record)?;
+            if exported.samples.iter().any(|s| s.tripped) {
+                anyhow::bail!("the supervisor tripped on the stack; a smaller --amplitude stays within the limits");
+            }
+            Ok(exported.samples)
+        }
+    }
+}
+
 /// The response at `f_hz`: the `sine` scenario at that frequency on `config`
-/// (its offset, `amplitude_nm`), fitted over whole periods. Returns (|H|, phase rad).
-pub fn response_at(config: &Config, f_hz: f64, amplitude_nm: f64) -> anyhow::Result<(f64, f64)> {
+/// (its offset, `amplitude_nm`) run by `runner`, fitted over whole periods.
+/// Returns (|H|, phase rad).
+pub fn response_at(config: &Config, f_hz: f64, amplitude_nm: f64, runner: Runner) -> anyhow::Result<(f64, f64)> {
     let period_s = 1.0 / f_hz;
     let periods = PERIODS.max((MIN_WINDOW_S / period_s).ceil());
     let window_s = periods * period_s;
@@ -98,13 +144,7 @@ pub fn response_at(config: &Config, f_hz: f64, amplitude_nm: f64) -> anyhow::Res
     c.scenario.amplitude_nm = amplitude_nm;
     c.scenario.duration_s = start_s + window_s;
     c.validate()?;
-    let mut harness = Harness::new(&c)?;
-    let trace = harness.run();
-    if let Some((t, trip)) = harness.trip() {
-        anyhow::bail!(
-            "the supervisor tripped at t = {t:.3} s of the {f_hz:.3} Hz sine ({trip}); a smaller --amplitude stays within the limits"
-        );
-    }
+    let trace = trace_of(&c, runner).with_context(|| format!("the {f_hz:.3} Hz sine"))?;
     let (t, y): (Vec<f64>, Vec<f64>) = trace
         .iter()
         .filter(|s| s.t_s >= start_s && s.t_s < start_s + window_s - 0.5 * c.timing.sample_period_s)
@@ -131,7 +171,7 @@ pub fn measure(config: &Config, o: &BodeOptions) -> anyhow::Result<BodeCurve> {
     let mut points = Vec::with_capacity(freqs.len());
     let mut last_phase: Option<f64> = None;
     for &f in &freqs {
-        let (mag, mut phase) = response_at(config, f, o.amplitude_nm)?;
+        let (mag, mut phase) = response_at(config, f, o.amplitude_nm, o.runner)?;
         if let Some(p) = last_phase {
             // Unwrap: the phase moves less than half a turn between neighbours.
             phase += (2.0 * PI) * ((p - phase) / (2.0 * PI)).round();

@@ -12,6 +12,17 @@ use crate::up::{up, UpOptions};
 /// Run the stack on `config` for `duration_s` (realtime, SCHED_FIFO and
 /// pinning if `realtime_setup`) under the stack prefix `prefix`; the record.
 pub fn run(config: &Config, duration_s: f64, realtime_setup: bool, prefix: &str) -> anyhow::Result<Record> {
+    run_clocked(config, ClockMode::Realtime, duration_s, realtime_setup, prefix)
+}
+
+/// [`run`] with the cycle clock `clock` (lockstep: deterministic, as fast as the stack goes).
+pub fn run_clocked(
+    config: &Config,
+    clock: ClockMode,
+    duration_s: f64,
+    realtime_setup: bool,
+    prefix: &str,
+) -> anyhow::Result<Record> {
     let dir = std::env::temp_dir().join(format!("sea-{prefix}-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
     let record = dir.join("run.rec");
@@ -19,7 +30,7 @@ pub fn run(config: &Config, duration_s: f64, realtime_setup: bool, prefix: &str)
     std::fs::write(&config_file, config.to_toml())?;
     let opts = UpOptions {
         prefix: format!("{prefix}{}", std::process::id()),
-        clock: ClockMode::Realtime,
+        clock,
         headless: true,
         no_tui: true,
         duration_s: Some(duration_s),

@@ -298,3 +298,21 @@ fn bode_writes_csv_figure_and_bandwidths_per_controller_and_g() {
     refused(&["bode", "--from", "10", "--to", "5", "--out", out.to_str().unwrap()], "--from 10 --to 5");
     refused(&["bode", "--amplitude", "0", "--out", out.to_str().unwrap()], "--amplitude");
 }
+
+#[test]
+fn bode_on_the_lockstep_stack_is_the_in_process_response_bit_for_bit() {
+    // The same sine as a recorded `sea up` (lockstep: deterministic) and in process.
+    let dir = tempfile::tempdir().unwrap();
+    let row = |name: &str, extra: &[&str]| {
+        let out = dir.path().join(name);
+        let mut args = vec!["bode", "--from", "20", "--to", "30", "--points", "1", "--out", out.to_str().unwrap()];
+        args.extend_from_slice(extra);
+        let o = sea(&args);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        std::fs::read_to_string(out.join("bode.csv")).unwrap().lines().nth(1).unwrap().to_string()
+    };
+    let in_process = row("in-process", &[]);
+    let stack = row("stack", &["--stack", "--clock", "lockstep", "--no-rt"]);
+    assert_eq!(stack, in_process);
+    refused(&["bode", "--clock", "lockstep", "--out", dir.path().to_str().unwrap()], "--stack");
+}

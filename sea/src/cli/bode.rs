@@ -1,5 +1,6 @@
 //! `sea bode`: the closed-loop force frequency response F/F_des per
-//! controller and DOb bandwidth, in process: bode.csv, bode.png, summary.json.
+//! controller and DOb bandwidth, in process or on the stack (`--stack`):
+//! bode.csv, bode.png, summary.json.
 
 use std::path::PathBuf;
 
@@ -8,7 +9,7 @@ use clap::Args;
 use serde_json::json;
 
 use super::args::{toml_value, ConfigArgs, UsageError};
-use crate::bode::{measure, BodeOptions};
+use crate::bode::{measure, BodeOptions, Runner};
 use crate::plots::{bode_chart, colors, Series};
 
 /// `sea bode`.
@@ -32,6 +33,15 @@ pub struct BodeArgs {
     /// Sine amplitude about `scenario.offset_nm` (7 mN m by default), N m.
     #[arg(long, value_name = "NM", default_value_t = 0.001, allow_hyphen_values = true)]
     pub amplitude: f64,
+    /// Run each sine on the process stack (a recorded `sea up`) instead of in process.
+    #[arg(long)]
+    pub stack: bool,
+    /// With `--stack`: the cycle clock (realtime: the stack's latencies count; lockstep: deterministic).
+    #[arg(long, value_enum, default_value = "realtime", requires = "stack")]
+    pub clock: sea_ipc::process::ClockMode,
+    /// With `--stack`: no SCHED_FIFO priorities or locked memory.
+    #[arg(long, requires = "stack")]
+    pub no_rt: bool,
     /// Config file and overrides (plant, sensing, gains).
     #[command(flatten)]
     pub config: ConfigArgs,
@@ -64,7 +74,10 @@ pub fn run(args: &BodeArgs) -> anyhow::Result<()> {
     };
     let bandwidths =
         if args.bandwidths.is_empty() { vec![base.observer.bandwidth_rad_s] } else { args.bandwidths.clone() };
-    let options = BodeOptions { from_hz: args.from, to_hz: args.to, points: args.points, amplitude_nm: args.amplitude };
+    let runner =
+        if args.stack { Runner::Stack { clock: args.clock, realtime_setup: !args.no_rt } } else { Runner::InProcess };
+    let options =
+        BodeOptions { from_hz: args.from, to_hz: args.to, points: args.points, amplitude_nm: args.amplitude, runner };
     let mut curves = Vec::new();
     for c in &controllers {
         for &g in &bandwidths {
@@ -78,6 +91,7 @@ pub fn run(args: &BodeArgs) -> anyhow::Result<()> {
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
     std::fs::write(args.out.join("bode.csv"), crate::bode::csv(&curves))?;
     let summary = json!({
+        "runner": if args.stack { format!("stack ({:?})", args.clock).to_lowercase() } else { "in-process".to_string() },
         "amplitude_nm": args.amplitude,
         "offset_nm": base.scenario.offset_nm,
         "from_hz": args.from,
