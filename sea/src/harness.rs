@@ -74,6 +74,10 @@ pub struct Harness {
     /// Heartbeats on their way (delayed), with the cycle they arrive in, in sending order.
     in_flight: std::collections::VecDeque<(u64, SafetyMsg)>,
     drops: Drops,
+    /// Torques on their way to the plant (a transport delay, [`Harness::set_command_delay`]), oldest first.
+    torque_delay: std::collections::VecDeque<f64>,
+    /// Cycles between a command and the plant applying it (0: the same cycle).
+    command_delay_cycles: usize,
 }
 
 /// Messages the harness loses or delays on their way, by cycle: a stalled
@@ -186,6 +190,8 @@ impl Harness {
             heartbeat: None,
             in_flight: std::collections::VecDeque::with_capacity(64),
             drops: Drops::default(),
+            torque_delay: std::collections::VecDeque::new(),
+            command_delay_cycles: 0,
         })
     }
 
@@ -219,6 +225,14 @@ impl Harness {
         &self.horizon
     }
 
+    /// Delay every command by `cycles` on its way to the plant (a pure
+    /// transport delay: the plant applies u(k - cycles) in cycle k, zero before
+    /// the first arrives), to find the delay that destabilises the loop.
+    pub fn set_command_delay(&mut self, cycles: usize) {
+        self.command_delay_cycles = cycles;
+        self.torque_delay = std::iter::repeat_n(0.0, cycles).collect();
+    }
+
     /// Lose these messages from now on (see [`Drops`]).
     pub fn set_drops(&mut self, drops: Drops) {
         self.drops = drops;
@@ -235,7 +249,13 @@ impl Harness {
         while self.in_flight.front().is_some_and(|(at, _)| *at <= k) {
             self.heartbeat = self.in_flight.pop_front().map(|(_, h)| h);
         }
-        let delivered = (!dropped(&self.drops.commands, k)).then_some((command.u_nm, 0.0));
+        let u_nm = if self.command_delay_cycles == 0 {
+            command.u_nm
+        } else {
+            self.torque_delay.push_back(command.u_nm);
+            self.torque_delay.pop_front().unwrap_or(0.0)
+        };
+        let delivered = (!dropped(&self.drops.commands, k)).then_some((u_nm, 0.0));
         let finish = self.drive.decide(delivered, self.heartbeat.as_ref());
         let applied = self.drive.finish(finish);
         let tripped = safety.enable == 0;

@@ -21,6 +21,7 @@ pub mod plots;
 pub mod record;
 pub mod recorded_run;
 pub mod run;
+pub mod sweep;
 pub mod trace;
 pub mod tune;
 pub mod up;

@@ -316,3 +316,37 @@ fn bode_on_the_lockstep_stack_is_the_in_process_response_bit_for_bit() {
     assert_eq!(stack, in_process);
     refused(&["bode", "--clock", "lockstep", "--out", dir.path().to_str().unwrap()], "--stack");
 }
+
+#[test]
+fn sweep_dob_bandwidth_writes_the_trade_off_and_suggests_a_g_with_its_rule() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("sweep");
+    let o = sea(&[
+        "sweep",
+        "dob-bandwidth",
+        "--from",
+        "300",
+        "--to",
+        "700",
+        "--points",
+        "2",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let csv = std::fs::read_to_string(out.join("sweep.csv")).unwrap();
+    let mut lines = csv.lines();
+    assert_eq!(
+        lines.next(),
+        Some("g_rad_s,rms_nominal_nm,rms_friction_inertia_nm,rms_combined_sensed_nm,u_noise_nm,bandwidth_hz,delay_margin_cycles")
+    );
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows.iter().map(|r| r[0]).collect::<Vec<_>>(), ["300", "700"]);
+    // More g, more u noise: the cost the sweep is there to show.
+    let noise = |r: &Vec<&str>| r[4].parse::<f64>().unwrap();
+    assert!(noise(&rows[1]) > noise(&rows[0]), "{rows:?}");
+    assert_eq!(&std::fs::read(out.join("sweep.png")).unwrap()[1..4], b"PNG");
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(stdout.contains("suggested g = ") || stdout.contains("no g of the sweep meets the rule"), "{stdout}");
+    refused(&["sweep", "dob-bandwidth", "--from", "0", "--out", out.to_str().unwrap()], "--from 0");
+}

@@ -15,6 +15,7 @@ pub mod gains;
 pub mod node;
 pub mod operator;
 pub mod sim;
+pub mod sweep;
 pub mod tui;
 pub mod tune;
 pub mod up;
@@ -48,6 +49,8 @@ pub enum Command {
     Experiment(experiment::ExperimentArgs),
     /// Closed-loop force frequency response F/F_des (Bode plot, -3 dB bandwidth) per controller and DOb bandwidth.
     Bode(bode::BodeArgs),
+    /// Sweep a tuning parameter and plot what it costs and buys (`sea sweep dob-bandwidth`).
+    Sweep(sweep::SweepArgs),
     /// Benchmarks (timing; results belong in the README, never in tests).
     Bench(bench::BenchArgs),
     /// Start the whole stack (supervisor, observer, controller, drive-io; each its own process).
@@ -111,6 +114,7 @@ pub fn main() -> ExitCode {
         Command::Experiment(a) => experiment::run(a),
         Command::Bench(a) => bench::run(a),
         Command::Bode(a) => bode::run(a),
+        Command::Sweep(a) => sweep::run(a),
         Command::Up(a) => up::run(a),
         Command::Export(a) => export::run(a),
         Command::Estop(a) => operator::run(a, sea_core::msg::OperatorAction::EStop),
