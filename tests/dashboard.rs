@@ -84,6 +84,11 @@ fn the_dashboard_raises_the_bandwidth_without_a_kick_then_estops_and_resets() {
         noise_after = u_noise_on(&screen).unwrap_or(noise_before);
     }
     assert!(noise_after != noise_before, "u noise {noise_before} mN m did not change with g");
+    // `l` turns the scenario repeat off; the controller answers.
+    press("l");
+    let answered = wait_for(&screen, "repeat off: applied", Duration::from_secs(5));
+    assert!(answered, "repeat toggled:\n{}", screen.lock().unwrap().screen().contents());
+    assert!(wait_for(&screen, "once [l]", Duration::from_secs(1)), "{}", screen.lock().unwrap().screen().contents());
     press("e");
     assert!(wait_for(&screen, "TRIPPED", Duration::from_secs(5)), "e-stop shown");
     std::thread::sleep(Duration::from_millis(300));

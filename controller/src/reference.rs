@@ -5,7 +5,7 @@
 
 use sea_core::config::{ScenarioConfig, ScenarioName};
 use sea_core::filter::smoothstep5;
-use sea_core::msg::{SetpointMsg, SETPOINT_CONSTANT};
+use sea_core::msg::{SetpointMsg, REPEAT_OFF, REPEAT_ON, SETPOINT_CONSTANT, SETPOINT_KEEP};
 use sea_core::scenario::Scenario;
 use sea_core::ForceRef;
 
@@ -29,6 +29,9 @@ impl Source {
     }
 }
 
+/// A scenario that finishes restarts blended over this long, s.
+pub const REPEAT_BLEND_S: f64 = 0.25;
+
 /// The force reference of every cycle.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Reference {
@@ -37,6 +40,8 @@ pub struct Reference {
     /// The previous source, the first cycle of the blend and its length in cycles.
     blend: Option<(Source, u64, u64)>,
     period_s: f64,
+    /// Restart a scenario that finishes.
+    repeat: bool,
 }
 
 impl Reference {
@@ -47,11 +52,25 @@ impl Reference {
             current: Source::Scenario { scenario: Scenario::from_config(config), start_seq: 0 },
             blend: None,
             period_s,
+            repeat: config.repeat,
         }
+    }
+
+    /// Whether a scenario that finishes restarts.
+    pub fn repeats(&self) -> bool {
+        self.repeat
     }
 
     /// Switch to what `s` asks for (validated by `sea_core::request`) from cycle `seq` on.
     pub fn set(&mut self, s: &SetpointMsg, seq: u64) {
+        match s.repeat {
+            REPEAT_ON => self.repeat = true,
+            REPEAT_OFF => self.repeat = false,
+            _ => {}
+        }
+        if s.scenario == SETPOINT_KEEP {
+            return;
+        }
         let next = if s.scenario == SETPOINT_CONSTANT {
             Source::Constant(s.f_nm)
         } else {
@@ -71,8 +90,17 @@ impl Reference {
         self.blend = (cycles > 0 && f_nm.is_finite()).then_some((Source::Constant(f_nm), seq, cycles));
     }
 
-    /// F_des, F_des', F_des'' of cycle `seq` (a blend that is over is dropped).
+    /// F_des, F_des', F_des'' of cycle `seq` (a blend that is over is dropped;
+    /// with repeat on, a scenario that finished restarts, blended over [`REPEAT_BLEND_S`]).
     pub fn sample(&mut self, seq: u64) -> ForceRef {
+        if let Source::Scenario { scenario, start_seq } = &self.current {
+            let elapsed_s = seq.saturating_sub(*start_seq) as f64 * self.period_s;
+            if self.repeat && scenario.finishes() && elapsed_s >= scenario.natural_duration_s() {
+                let next = Source::Scenario { scenario: scenario.clone(), start_seq: seq };
+                let previous = std::mem::replace(&mut self.current, next);
+                self.blend = Some((previous, seq, (REPEAT_BLEND_S / self.period_s).round() as u64));
+            }
+        }
         if self.blend.as_ref().is_some_and(|(_, start, cycles)| seq.saturating_sub(*start) >= *cycles) {
             self.blend = None;
         }
@@ -108,6 +136,7 @@ impl Reference {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use sea_core::msg::REPEAT_OFF;
     use sea_core::Config;
 
     #[test]
@@ -154,6 +183,32 @@ mod tests {
                 "k {k}: {curvature} vs {}",
                 b.ddf_nm_s2
             );
+        }
+    }
+
+    #[test]
+    fn a_finished_scenario_restarts_smoothly_when_repeating_and_holds_when_not() {
+        let c = Config::default();
+        let t = c.timing.sample_period_s;
+        let natural = Scenario::from_config(&c.scenario).natural_duration_s();
+        let n = (natural / t).round() as u64;
+        let mut on = Reference::new(&c.scenario, t);
+        let mut off = Reference::new(&c.scenario, t);
+        off.set(&SetpointMsg { scenario: SETPOINT_KEEP, repeat: REPEAT_OFF, ..Default::default() }, 0);
+        assert!(on.repeats() && !off.repeats());
+        let on_samples: Vec<ForceRef> = (0..2 * n + 10).map(|k| on.sample(k)).collect();
+        let off_samples: Vec<ForceRef> = (0..2 * n + 10).map(|k| off.sample(k)).collect();
+        // The first run is the same; then the repeat starts the steps again, the other holds the end.
+        assert_eq!(on_samples[..n as usize], off_samples[..n as usize]);
+        let first_level = c.scenario.levels_nm[0];
+        let again = on_samples[(n + (c.scenario.hold_s / t) as u64 - 1) as usize].f_nm;
+        assert!((again - first_level).abs() < 0.05 * first_level, "{again} vs {first_level}");
+        assert!(off_samples[(2 * n) as usize].f_nm.abs() < 1e-9, "held at the last level (0)");
+        // Smooth across the restart: F_des' follows the differences of F_des.
+        for k in n as usize - 5..n as usize + 600 {
+            let (a, b, m) = (on_samples[k - 1], on_samples[k], on_samples[k + 1]);
+            let slope = (m.f_nm - a.f_nm) / (2.0 * t);
+            assert!((slope - b.df_nm_s).abs() < 1e-3 * (1.0 + b.df_nm_s.abs()), "k {k}: {slope} vs {}", b.df_nm_s);
         }
     }
 }

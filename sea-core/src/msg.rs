@@ -358,10 +358,10 @@ pub struct SetpointMsg {
     pub request_id: u64,
     /// Request instant, monotonic ns.
     pub t_ns: u64,
-    /// Index into `ScenarioName::ALL`, or [`SETPOINT_CONSTANT`].
+    /// Index into `ScenarioName::ALL`, [`SETPOINT_CONSTANT`] or [`SETPOINT_KEEP`].
     pub scenario: u32,
-    /// Padding.
-    pub reserved: u32,
+    /// Repeat the scenario when it finishes: [`REPEAT_UNCHANGED`] (0), [`REPEAT_ON`] or [`REPEAT_OFF`].
+    pub repeat: u32,
     /// The constant force, N m (with [`SETPOINT_CONSTANT`]).
     pub f_nm: f64,
     /// Blend time from the old reference, s.
@@ -370,6 +370,14 @@ pub struct SetpointMsg {
 
 /// [`SetpointMsg::scenario`]: hold a constant force.
 pub const SETPOINT_CONSTANT: u32 = u32::MAX;
+/// [`SetpointMsg::scenario`]: keep the reference as it is (a request that only changes [`SetpointMsg::repeat`]).
+pub const SETPOINT_KEEP: u32 = u32::MAX - 1;
+/// [`SetpointMsg::repeat`]: leave the repeat as it is.
+pub const REPEAT_UNCHANGED: u32 = 0;
+/// [`SetpointMsg::repeat`]: restart the scenario when it finishes.
+pub const REPEAT_ON: u32 = 1;
+/// [`SetpointMsg::repeat`]: hold the scenario's end when it finishes.
+pub const REPEAT_OFF: u32 = 2;
 
 /// observer, controller → everyone: the answer to a parameter or setpoint request.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]

@@ -7,7 +7,10 @@ use thiserror::Error;
 
 use crate::config::{Config, ControllerKind, ScenarioName};
 use crate::limits::{self, BLEND_MAX_S, RATE_T_MAX};
-use crate::msg::{AckMsg, ParamsMsg, Role, SetpointMsg, Text, SETPOINT_CONSTANT};
+use crate::msg::{
+    AckMsg, ParamsMsg, Role, SetpointMsg, Text, REPEAT_OFF, REPEAT_ON, REPEAT_UNCHANGED, SETPOINT_CONSTANT,
+    SETPOINT_KEEP,
+};
 
 /// Why a request was refused (the previous values stay).
 #[derive(Debug, Clone, PartialEq, Error)]
@@ -77,11 +80,20 @@ impl ParamsMsg {
 /// Check a setpoint request.
 pub fn validate_setpoint(config: &Config, s: &SetpointMsg) -> Result<(), RequestError> {
     let n = ScenarioName::ALL.len();
-    if s.scenario != SETPOINT_CONSTANT && s.scenario as usize >= n {
+    if s.scenario != SETPOINT_CONSTANT && s.scenario != SETPOINT_KEEP && s.scenario as usize >= n {
         return Err(RequestError {
             field: "scenario".into(),
             value: s.scenario.to_string(),
-            allowed: format!("0..{n} (a scenario) or {SETPOINT_CONSTANT} (a constant force)"),
+            allowed: format!(
+                "0..{n} (a scenario), {SETPOINT_CONSTANT} (a constant force) or {SETPOINT_KEEP} (keep the reference)"
+            ),
+        });
+    }
+    if s.repeat > REPEAT_OFF {
+        return Err(RequestError {
+            field: "repeat".into(),
+            value: s.repeat.to_string(),
+            allowed: format!("{REPEAT_UNCHANGED} (unchanged), {REPEAT_ON} (on) or {REPEAT_OFF} (off)"),
         });
     }
     let fmax = config.supervisor.torque_max_nm;
@@ -146,5 +158,7 @@ mod tests {
         assert_eq!(validate_setpoint(&c, &SetpointMsg { scenario: 7, ..s }).unwrap_err().field, "scenario");
         assert_eq!(validate_setpoint(&c, &SetpointMsg { f_nm: 0.5, ..s }).unwrap_err().field, "f_nm");
         assert_eq!(validate_setpoint(&c, &SetpointMsg { blend_s: -1.0, ..s }).unwrap_err().field, "blend_s");
+        assert!(validate_setpoint(&c, &SetpointMsg { scenario: SETPOINT_KEEP, repeat: REPEAT_OFF, ..s }).is_ok());
+        assert_eq!(validate_setpoint(&c, &SetpointMsg { repeat: 3, ..s }).unwrap_err().field, "repeat");
     }
 }

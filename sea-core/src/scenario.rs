@@ -91,6 +91,11 @@ impl Scenario {
         }
     }
 
+    /// Whether it ever finishes (steps and chirp do; a sine runs on).
+    pub fn finishes(&self) -> bool {
+        !matches!(self, Scenario::Sine(_))
+    }
+
     /// Natural length of the scenario, s.
     pub fn natural_duration_s(&self) -> f64 {
         match self {

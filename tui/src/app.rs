@@ -9,7 +9,7 @@ use sea_core::config::{ControllerKind, ScenarioName};
 use sea_core::limits;
 use sea_core::msg::{
     AckMsg, CommandMsg, OperatorAction, ParamsMsg, PredictionMsg, Role, SafetyMsg, SetpointMsg, StateMsg, StatusMsg,
-    OPERATOR_REFUSED, SAFETY_FLAG_DEGRADED,
+    OPERATOR_REFUSED, REPEAT_OFF, REPEAT_ON, SAFETY_FLAG_DEGRADED, SETPOINT_KEEP,
 };
 use sea_core::Config;
 
@@ -134,6 +134,8 @@ pub struct App {
     pub bandwidth_in_effect_rad_s: Option<f64>,
     /// The selected scenario (index into `ScenarioName::ALL`).
     pub scenario: usize,
+    /// The scenario restarts when it finishes (as last requested; from the config at start).
+    pub repeat: bool,
     /// Rows in `Role` order: drive-io, observer, controller, supervisor.
     pub processes: [ProcessRow; 4],
     /// The newest heartbeat.
@@ -176,6 +178,7 @@ impl App {
             params: ParamsMsg::from_config(config),
             bandwidth_in_effect_rad_s: None,
             scenario: ScenarioName::ALL.iter().position(|s| *s == config.scenario.name).unwrap_or(0),
+            repeat: config.scenario.repeat,
             processes: [ProcessRow::default(); 4],
             safety: None,
             history: History::default(),
@@ -409,6 +412,11 @@ impl App {
                 self.scenario = (self.scenario + 1) % ScenarioName::ALL.len();
                 Action::Setpoint(SetpointMsg { scenario: self.scenario as u32, blend_s: 0.5, ..Default::default() })
             }
+            KeyCode::Char('l') => {
+                self.repeat = !self.repeat;
+                let repeat = if self.repeat { REPEAT_ON } else { REPEAT_OFF };
+                Action::Setpoint(SetpointMsg { scenario: SETPOINT_KEEP, repeat, ..Default::default() })
+            }
             KeyCode::Char('e') | KeyCode::Char(' ') => Action::Operator(OperatorAction::EStop),
             KeyCode::Char('r') => Action::Operator(OperatorAction::Reset),
             _ => Action::None,
@@ -477,9 +485,10 @@ pub fn controller_name(i: u32) -> &'static str {
 }
 
 fn describe_setpoint(s: &SetpointMsg) -> String {
-    match ScenarioName::ALL.get(s.scenario as usize) {
-        Some(n) => format!("scenario {}", n.name()),
-        None => format!("constant {:.2} mN m", s.f_nm * 1e3),
+    match (s.scenario, ScenarioName::ALL.get(s.scenario as usize)) {
+        (SETPOINT_KEEP, _) => format!("repeat {}", if s.repeat == REPEAT_ON { "on" } else { "off" }),
+        (_, Some(n)) => format!("scenario {}", n.name()),
+        (_, None) => format!("constant {:.2} mN m", s.f_nm * 1e3),
     }
 }
 
@@ -519,6 +528,11 @@ mod tests {
         assert_eq!(controller_name(c.controller), "pid");
         let Action::Setpoint(s) = a.on_key(key(KeyCode::Char('s'))) else { panic!("setpoint") };
         assert_eq!(ScenarioName::ALL[s.scenario as usize], ScenarioName::Sine1Hz);
+        // `l` toggles the repeat (on by default) without touching the reference.
+        let Action::Setpoint(s) = a.on_key(key(KeyCode::Char('l'))) else { panic!("setpoint") };
+        assert_eq!((s.scenario, s.repeat, a.repeat), (SETPOINT_KEEP, REPEAT_OFF, false));
+        let Action::Setpoint(s) = a.on_key(key(KeyCode::Char('l'))) else { panic!("setpoint") };
+        assert_eq!((s.repeat, a.repeat), (REPEAT_ON, true));
         assert_eq!(a.on_key(key(KeyCode::Char('?'))), Action::None);
         assert!(a.help);
         assert_eq!(a.on_key(key(KeyCode::Char('x'))), Action::None, "any key closes the help");

@@ -21,6 +21,7 @@ pub const HELP: &[(&str, &str)] = &[
     ("p", "type four poles (rad/s), e.g. -75,-75,-100,-100"),
     ("c", "next controller (dfdob, pid, cascade, vdob)"),
     ("s", "next scenario (blended in over 0.5 s)"),
+    ("l", "repeat the scenario when it finishes: on / off"),
     ("e / Space", "E-STOP: trip the supervisor (latched)"),
     ("r", "reset: clear the trip if every condition is clear"),
     ("?", "this help (any key closes it)"),
@@ -183,9 +184,10 @@ fn draw_params(f: &mut Frame, app: &App, area: Rect) {
         Line::from(trade_off_line(app)),
         Line::from(format!("poles {:?} [p]", p.poles_rad_s.map(|v| v.round() as i64))),
         Line::from(format!(
-            "controller {} [c]  scenario {} [s]",
+            "ctrl {} [c]  {} [s]  {}[l]",
             controller_name(p.controller),
-            ScenarioName::ALL.get(app.scenario).map_or("?", |s| s.name())
+            ScenarioName::ALL.get(app.scenario).map_or("?", |s| s.name()),
+            if app.repeat { "repeat " } else { "once " }
         )),
     ];
     match &app.typing {

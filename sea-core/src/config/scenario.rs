@@ -69,6 +69,9 @@ pub struct ScenarioConfig {
     pub chirp_sweep_s: f64,
     /// Frequency of the `sine` scenario, Hz.
     pub sine_hz: f64,
+    /// Restart the scenario (blended) when it finishes, so a live stack never
+    /// goes flat; sines never finish. The dashboard toggles it.
+    pub repeat: bool,
 }
 
 impl ScenarioConfig {
