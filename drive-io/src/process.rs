@@ -49,8 +49,8 @@ const MIN_WINDOW_NS: u64 = 25_000;
 pub fn run(setup: &Setup, prefix: &str, clock: ClockMode, cycles: u64) -> anyhow::Result<()> {
     let config = &setup.config;
     match config.drive.backend {
-        DriveBackend::Sim => run_on(setup, prefix, clock, cycles, DriveStage::new(config)),
-        DriveBackend::Ethercat => {
+        DriveBackend::Sim => run_on(setup, prefix, clock, cycles, || Ok(DriveStage::new(config))),
+        DriveBackend::Ethercat => run_on(setup, prefix, clock, cycles, || {
             let e = &config.drive.ethercat;
             let link = RawLink::open(&e.interface, std::time::Duration::ZERO)?;
             let bus = Bus::bring_up(e, config.timing.sample_period_s, link)
@@ -61,18 +61,21 @@ pub fn run(setup: &Setup, prefix: &str, clock: ClockMode, cycles: u64) -> anyhow
                 // No wall-clock cycle to keep: wait for the reply as long as the drive's watchdog allows.
                 actuator.bus_mut().set_exchange_timeout_ns(LOCKSTEP_EXCHANGE_TIMEOUT_NS);
             }
-            run_on(setup, prefix, clock, cycles, DriveStage::with_actuator(config, actuator))
-        }
+            Ok(DriveStage::with_actuator(config, actuator))
+        }),
     }
 }
 
-/// The cycle loop around `drive`.
+/// The cycle loop around the drive `make_drive` builds. The stack is joined
+/// and every port opened first (joining removes dead nodes' files, which
+/// can take a few hundred ms), so a drive brought up to OP gets its first
+/// exchange within the clock's start lead, well inside its watchdog.
 fn run_on<A: Actuator>(
     setup: &Setup,
     prefix: &str,
     clock: ClockMode,
     cycles: u64,
-    mut drive: DriveStage<A>,
+    make_drive: impl FnOnce() -> anyhow::Result<DriveStage<A>>,
 ) -> anyhow::Result<()> {
     let stack = Stack::join(prefix, Role::DriveIo.name())?;
     let state_tx = stack.sender::<StateMsg>()?;
@@ -82,6 +85,7 @@ fn run_on<A: Actuator>(
     let operator_rx = stack.receiver::<OperatorMsg>(STAGE_BUFFER)?;
     let period_ns = (setup.config.timing.sample_period_s * 1e9).round() as u64;
     let mut status = StatusReporter::new(&stack, Role::DriveIo, period_ns)?;
+    let mut drive = make_drive()?;
     let deadline_ns = (setup.config.drive.deadline_fraction * period_ns as f64) as u64;
     let spin_ns = ((setup.config.stack.drive_spin_us * 1e3) as u64).min(deadline_ns);
     // Waiters on the state event: in lockstep and with an event-driven
