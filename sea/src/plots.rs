@@ -3,6 +3,7 @@
 use std::path::Path;
 use std::sync::Once;
 
+use plotters::coord::ranged1d::Ranged;
 use plotters::prelude::*;
 use plotters::style::FontStyle;
 
@@ -78,13 +79,28 @@ pub fn line_chart(path: &Path, title: &str, x_label: &str, y_label: &str, series
         .y_label_area_size(80)
         .build_cartesian_2d(x0..x1, (y0 - pad)..(y1 + pad))?;
     chart.configure_mesh().x_desc(x_label).y_desc(y_label).label_style(("sans-serif", 14)).draw()?;
+    draw_lines(&mut chart, series, |_| true, SeriesLabelPosition::UpperRight)?;
+    root.present()?;
+    Ok(())
+}
+
+/// Draw `series` as lines (the points `keep` accepts, finite ones only) with a legend at `position`.
+fn draw_lines<'a, 'b, X, Y>(
+    chart: &mut ChartContext<'a, BitMapBackend<'b>, Cartesian2d<X, Y>>,
+    series: &[Series],
+    keep: impl Fn(&(f64, f64)) -> bool,
+    position: SeriesLabelPosition,
+) -> anyhow::Result<()>
+where
+    'b: 'a,
+    X: Ranged<ValueType = f64>,
+    Y: Ranged<ValueType = f64>,
+{
     for s in series {
         let color = s.color;
+        let points = s.points.iter().copied().filter(|p| p.0.is_finite() && p.1.is_finite() && keep(p));
         chart
-            .draw_series(LineSeries::new(
-                s.points.iter().copied().filter(|(x, y)| x.is_finite() && y.is_finite()),
-                color.stroke_width(2),
-            ))?
+            .draw_series(LineSeries::new(points, color.stroke_width(2)))?
             .label(s.label)
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
     }
@@ -93,9 +109,8 @@ pub fn line_chart(path: &Path, title: &str, x_label: &str, y_label: &str, series
         .background_style(WHITE.mix(0.85))
         .border_style(BLACK)
         .label_font(("sans-serif", 14))
-        .position(SeriesLabelPosition::UpperRight)
+        .position(position)
         .draw()?;
-    root.present()?;
     Ok(())
 }
 
@@ -139,23 +154,7 @@ pub fn bode_chart(path: &Path, title: &str, mag: &[Series], phase: &[Series]) ->
             .y_label_area_size(80)
             .build_cartesian_2d((x0..x1).log_scale(), y0..y1)?;
         chart.configure_mesh().x_desc("frequency (Hz)").y_desc(y_label).label_style(("sans-serif", 14)).draw()?;
-        for s in series {
-            let color = s.color;
-            chart
-                .draw_series(LineSeries::new(
-                    s.points.iter().copied().filter(|(x, y)| x.is_finite() && y.is_finite() && *x > 0.0),
-                    color.stroke_width(2),
-                ))?
-                .label(s.label)
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
-        }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .label_font(("sans-serif", 14))
-            .position(SeriesLabelPosition::LowerLeft)
-            .draw()?;
+        draw_lines(&mut chart, series, |p| p.0 > 0.0, SeriesLabelPosition::LowerLeft)?;
     }
     root.present()?;
     Ok(())
