@@ -4,7 +4,7 @@
 //! purpose, racing their owners' own cleanup; the warnings those races
 //! cause are expected and logged at `debug`. Errors stay errors.
 
-use iceoryx2_log::{set_log_level, set_logger, Log, LogLevel};
+use iceoryx2_log::{set_log_level_from_env_or, set_logger, Log, LogLevel};
 
 /// Warnings of the dead-node cleanup the stack does on purpose.
 const EXPECTED_CLEANUP_RACES: [&str; 4] =
@@ -36,13 +36,6 @@ impl Log for ToTracing {
 pub fn route_to_tracing() {
     static LOGGER: ToTracing = ToTracing;
     if set_logger(&LOGGER) {
-        let level = match std::env::var("IOX2_LOG_LEVEL").map(|s| s.to_lowercase()) {
-            Ok(s) if s == "trace" => LogLevel::Trace,
-            Ok(s) if s == "debug" => LogLevel::Debug,
-            Ok(s) if s == "info" => LogLevel::Info,
-            Ok(s) if s == "error" => LogLevel::Error,
-            _ => LogLevel::Warn,
-        };
-        set_log_level(level);
+        set_log_level_from_env_or(LogLevel::Warn);
     }
 }

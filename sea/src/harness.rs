@@ -74,10 +74,9 @@ pub struct Harness {
     /// Heartbeats on their way (delayed), with the cycle they arrive in, in sending order.
     in_flight: std::collections::VecDeque<(u64, SafetyMsg)>,
     drops: Drops,
-    /// Torques on their way to the plant (a transport delay, [`Harness::set_command_delay`]), oldest first.
+    /// Torques on their way to the plant (a transport delay of as many cycles
+    /// as it holds, [`Harness::set_command_delay`]), oldest first; empty: none.
     torque_delay: std::collections::VecDeque<f64>,
-    /// Cycles between a command and the plant applying it (0: the same cycle).
-    command_delay_cycles: usize,
 }
 
 /// Messages the harness loses or delays on their way, by cycle: a stalled
@@ -191,7 +190,6 @@ impl Harness {
             in_flight: std::collections::VecDeque::with_capacity(64),
             drops: Drops::default(),
             torque_delay: std::collections::VecDeque::new(),
-            command_delay_cycles: 0,
         })
     }
 
@@ -229,7 +227,6 @@ impl Harness {
     /// transport delay: the plant applies u(k - cycles) in cycle k, zero before
     /// the first arrives), to find the delay that destabilises the loop.
     pub fn set_command_delay(&mut self, cycles: usize) {
-        self.command_delay_cycles = cycles;
         self.torque_delay = std::iter::repeat_n(0.0, cycles).collect();
     }
 
@@ -249,7 +246,7 @@ impl Harness {
         while self.in_flight.front().is_some_and(|(at, _)| *at <= k) {
             self.heartbeat = self.in_flight.pop_front().map(|(_, h)| h);
         }
-        let u_nm = if self.command_delay_cycles == 0 {
+        let u_nm = if self.torque_delay.is_empty() {
             command.u_nm
         } else {
             self.torque_delay.push_back(command.u_nm);

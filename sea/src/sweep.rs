@@ -68,13 +68,23 @@ fn delay_margin(config: &Config, rms_0: f64) -> anyhow::Result<Option<usize>> {
     Ok(None)
 }
 
-/// Measure `g` on `base` (its controller must be dfdob).
-pub fn row(base: &Config, g_rad_s: f64) -> anyhow::Result<SweepRow> {
-    let config = base.with_sets(&[
+/// `base` with DF+DOb at bandwidth `g_rad_s` on the 5 Hz sine.
+fn at_bandwidth(base: &Config, g_rad_s: f64) -> anyhow::Result<Config> {
+    Ok(base.with_sets(&[
         format!("observer.bandwidth_rad_s={g_rad_s:?}"),
         "controller.kind=\"dfdob\"".to_string(),
         "scenario.name=\"sine-5hz\"".to_string(),
-    ])?;
+    ])?)
+}
+
+/// The u noise of DF+DOb at `g_rad_s` on the nominal plant, N m (what [`suggest`] compares against).
+pub fn u_noise_nm(base: &Config, g_rad_s: f64) -> anyhow::Result<f64> {
+    Ok(sine_run(&at_bandwidth(base, g_rad_s)?, &[], 0)?.2)
+}
+
+/// Measure `g` on `base` (run as DF+DOb on the 5 Hz sine).
+pub fn row(base: &Config, g_rad_s: f64) -> anyhow::Result<SweepRow> {
+    let config = at_bandwidth(base, g_rad_s)?;
     let (rms_nominal_nm, _, u_noise_nm, _) = sine_run(&config, &[], 0)?;
     let (rms_friction_inertia_nm, _, _, _) = sine_run(&config, FRICTION_INERTIA, 0)?;
     let (_, rms_combined_sensed_nm, _, _) = sine_run(&config, COMBINED, 0)?;

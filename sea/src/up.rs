@@ -282,7 +282,7 @@ impl<'a> Launcher<'a> {
         }
         if launcher.opts.dashboard() {
             // Its own process on this terminal; closing it leaves the stack running.
-            let mut cmd = launcher.sea_command("tui");
+            let mut cmd = launcher.sea_command("tui", &["tui"]);
             cmd.arg("--prefix").arg(&launcher.opts.prefix).arg("--log").arg(log_file(&launcher.opts.prefix, Role::Tui));
             launcher.config_args(&mut cmd);
             launcher.dashboard = Some(cmd.spawn().context("starting the dashboard")?);
@@ -313,11 +313,11 @@ impl<'a> Launcher<'a> {
         self.shut_down()
     }
 
-    /// `sea` with the process name `sea-NAME` (argv\[0\], as `ps` shows it).
-    fn sea_command(&self, name: &str) -> Command {
+    /// `sea ARGS...` with the process name `sea-NAME` (argv\[0\], as `ps` shows it).
+    fn sea_command(&self, name: &str, args: &[&str]) -> Command {
         let mut cmd = Command::new(&self.opts.exe);
         std::os::unix::process::CommandExt::arg0(&mut cmd, format!("sea-{name}"));
-        cmd.arg(name);
+        cmd.args(args);
         cmd
     }
 
@@ -333,9 +333,8 @@ impl<'a> Launcher<'a> {
 
     /// `sea node ROLE ...` for `role`; drive-io runs `cycles` cycles (0: until stopped).
     fn role_command(&self, role: Role, cycles: u64) -> Command {
-        let mut cmd = Command::new(&self.opts.exe);
-        std::os::unix::process::CommandExt::arg0(&mut cmd, format!("sea-{}", role.name()));
-        cmd.args(["node", role.name()]).arg("--prefix").arg(&self.opts.prefix);
+        let mut cmd = self.sea_command(role.name(), &["node", role.name()]);
+        cmd.arg("--prefix").arg(&self.opts.prefix);
         if self.opts.dashboard() {
             // The dashboard owns the terminal: every process logs to a file.
             cmd.arg("--log").arg(log_file(&self.opts.prefix, role));

@@ -53,7 +53,7 @@ pub struct BodeArgs {
 /// Measure every controller x bandwidth, write the outputs, print one line per curve.
 pub fn run(args: &BodeArgs) -> anyhow::Result<()> {
     let base = args.config.load(&[])?;
-    let nyquist = 0.5 / base.timing.sample_period_s;
+    let nyquist = sea_core::limits::nyquist_hz(base.timing.sample_period_s);
     if !(args.from.is_finite() && args.from > 0.0 && args.to.is_finite() && args.to > args.from && args.to < nyquist) {
         return Err(UsageError(format!(
             "--from {} --to {}: need 0 < from < to < {nyquist} Hz (Nyquist)",

@@ -8,7 +8,7 @@ use clap::{Args, Subcommand};
 
 use super::args::{ConfigArgs, UsageError};
 use crate::plots::{colors, line_chart, Series};
-use crate::sweep::{csv, row, suggest, RULE};
+use crate::sweep::{csv, row, suggest, u_noise_nm, RULE};
 
 /// `sea sweep`.
 #[derive(Debug, Args)]
@@ -57,7 +57,7 @@ pub fn run(args: &SweepArgs) -> anyhow::Result<()> {
     for g in gs {
         rows.push(row(&base, (g * 10.0).round() / 10.0)?);
     }
-    let reference = row(&base, base.observer.bandwidth_rad_s)?;
+    let reference_noise_nm = u_noise_nm(&base, base.observer.bandwidth_rad_s)?;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     std::fs::write(out.join("sweep.csv"), csv(&rows))?;
     let mnm = |f: fn(&crate::sweep::SweepRow) -> f64| -> Vec<(f64, f64)> {
@@ -92,7 +92,7 @@ pub fn run(args: &SweepArgs) -> anyhow::Result<()> {
             r.delay_margin_cycles.map_or("> 40".into(), |d| d.to_string())
         );
     }
-    match suggest(&rows, reference.u_noise_nm) {
+    match suggest(&rows, reference_noise_nm) {
         Some(g) => println!("suggested g = {g} rad/s: {RULE} (configured g = {})", base.observer.bandwidth_rad_s),
         None => println!("no g of the sweep meets the rule: {RULE}"),
     }
