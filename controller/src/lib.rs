@@ -6,6 +6,7 @@
 
 mod baselines;
 mod dfdob;
+mod excite;
 pub mod extrapolate;
 pub mod process;
 pub mod reference;
@@ -13,6 +14,7 @@ pub mod stage;
 
 pub use baselines::{Cascade, Pid, VelocityDob};
 pub use dfdob::DfDob;
+pub use excite::Excitation;
 
 use sea_core::config::ControllerKind;
 use sea_core::model::DisturbanceTorques;
@@ -70,6 +72,8 @@ pub enum AnyController {
     Cascade(Cascade),
     /// Cascade with a DOb on the motor-velocity loop.
     VelocityDob(VelocityDob),
+    /// Torque excitation with a centring PD (`sea identify`).
+    Excitation(Excitation),
 }
 
 impl AnyController {
@@ -85,6 +89,7 @@ impl AnyController {
             ControllerKind::Pid => Self::Pid(Pid::new(m, t, c.pid, c.u_max_nm)),
             ControllerKind::Cascade => Self::Cascade(Cascade::new(m, t, c.cascade, c.u_max_nm)),
             ControllerKind::Vdob => Self::VelocityDob(VelocityDob::new(m, t, c.vdob, c.u_max_nm)),
+            ControllerKind::Excite => Self::Excitation(Excitation::new(m, c.excite, c.u_max_nm)),
         })
     }
 
@@ -94,6 +99,7 @@ impl AnyController {
             Self::Pid(c) => c,
             Self::Cascade(c) => c,
             Self::VelocityDob(c) => c,
+            Self::Excitation(c) => c,
         }
     }
 }

@@ -53,12 +53,17 @@ pub fn validate_params(config: &Config, p: &ParamsMsg) -> Result<(), RequestErro
             format!("< 0 (stable) and >= -{pmax} rad/s (|p| T <= {RATE_T_MAX})"),
         )?;
     }
-    let n = ControllerKind::ALL.len();
-    if p.controller as usize >= n {
+    // A request switches among the force controllers; `excite` (identification) only starts from a config.
+    let n = ControllerKind::FORCE.len();
+    let current = ControllerKind::ALL.iter().position(|k| *k == config.controller.kind);
+    if p.controller as usize >= n && current != Some(p.controller as usize) {
         return Err(RequestError {
             field: "controller".into(),
             value: p.controller.to_string(),
-            allowed: format!("0..{n} (dfdob, pid, cascade, vdob)"),
+            allowed: format!(
+                "0..{n} ({})",
+                ControllerKind::FORCE.iter().map(|k| k.name()).collect::<Vec<_>>().join(", ")
+            ),
         });
     }
     Ok(())
@@ -144,9 +149,13 @@ mod tests {
     #[test]
     fn an_unknown_controller_is_refused() {
         let c = Config::default();
-        let p = ParamsMsg { controller: 4, ..ParamsMsg::from_config(&c) };
+        let p = ParamsMsg { controller: 5, ..ParamsMsg::from_config(&c) };
         assert_eq!(validate_params(&c, &p).unwrap_err().field, "controller");
         assert!(validate_params(&c, &ParamsMsg { controller: 3, ..p }).is_ok());
+        // The excitation is not a live switch, but a stack running it may keep it.
+        assert_eq!(validate_params(&c, &ParamsMsg { controller: 4, ..p }).unwrap_err().field, "controller");
+        let excite = Config::load(None, &["controller.kind=\"excite\"".into()]).unwrap();
+        assert!(validate_params(&excite, &ParamsMsg::from_config(&excite)).is_ok());
     }
 
     #[test]

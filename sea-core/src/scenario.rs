@@ -17,6 +17,8 @@ pub enum Scenario {
     Sine(Sine),
     /// A linear-frequency sweep around an offset, with a smooth onset.
     Chirp(Chirp),
+    /// A periodic sum of sines around an offset, with a smooth onset.
+    Multisine(Multisine),
 }
 
 /// Step sequence: level `i` is commanded from `i * hold_s` on.
@@ -60,6 +62,80 @@ pub struct Chirp {
     pub onset_s: f64,
 }
 
+/// One tone of a [`Multisine`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Tone {
+    /// Harmonic of the multisine's fundamental `1 / period_s`.
+    pub harmonic: u32,
+    /// Phase, rad.
+    pub phase_rad: f64,
+}
+
+/// `offset + amplitude * scale * Σ sin(2 pi h_i t / period + phase_i)`, faded
+/// in over `onset_s`: equal tone amplitudes, Schroeder phases (a low crest
+/// factor), `scale` making the peak over a period exactly `amplitude_nm`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Multisine {
+    /// Offset, N m.
+    pub offset_nm: f64,
+    /// Peak of the periodic part, N m.
+    pub amplitude_nm: f64,
+    /// Period, s.
+    pub period_s: f64,
+    /// The tones, by increasing harmonic.
+    pub tones: Vec<Tone>,
+    /// 1 / the peak of the unit-amplitude sum.
+    pub scale: f64,
+    /// Duration of the quintic fade-in, s.
+    pub onset_s: f64,
+}
+
+impl Multisine {
+    /// `n` tones log-spaced over the harmonics of `1 / period_s` from `f0_hz`
+    /// (rounded up) to `f1_hz` (rounded down), merged where they round to
+    /// the same harmonic.
+    pub fn new(offset_nm: f64, amplitude_nm: f64, f0_hz: f64, f1_hz: f64, n: u32, period_s: f64, onset_s: f64) -> Self {
+        let lo = (f0_hz * period_s - 1e-9).ceil().max(1.0);
+        let hi = (f1_hz * period_s + 1e-9).floor().max(lo);
+        let mut harmonics: Vec<u32> = (0..n.max(1))
+            .map(|i| {
+                let w = if n > 1 { f64::from(i) / f64::from(n - 1) } else { 0.0 };
+                (lo.ln() + w * (hi.ln() - lo.ln())).exp().round() as u32
+            })
+            .collect();
+        harmonics.dedup();
+        let m = harmonics.len() as f64;
+        let tones: Vec<Tone> = harmonics
+            .iter()
+            .enumerate()
+            .map(|(i, &harmonic)| Tone { harmonic, phase_rad: -PI * (i as f64) * (i as f64 + 1.0) / m })
+            .collect();
+        let mut ms = Self { offset_nm, amplitude_nm, period_s, tones, scale: 1.0, onset_s };
+        // The peak of the unit sum over one period, on a grid 16 times finer than its highest tone.
+        let grid = (16 * harmonics.last().copied().unwrap_or(1)).max(4096);
+        let peak = (0..grid).map(|j| ms.unit(period_s * j as f64 / grid as f64).0.abs()).fold(0.0, f64::max);
+        ms.scale = if peak > 0.0 { 1.0 / peak } else { 1.0 };
+        ms
+    }
+
+    /// Tone frequencies, Hz.
+    pub fn frequencies_hz(&self) -> impl Iterator<Item = f64> + '_ {
+        self.tones.iter().map(|t| f64::from(t.harmonic) / self.period_s)
+    }
+
+    /// The unit-amplitude sum and its first two derivatives at `t`.
+    fn unit(&self, t: f64) -> (f64, f64, f64) {
+        let w0 = 2.0 * PI / self.period_s;
+        let mut v = (0.0, 0.0, 0.0);
+        for tone in &self.tones {
+            let w = w0 * f64::from(tone.harmonic);
+            let (sn, cs) = (w * t + tone.phase_rad).sin_cos();
+            v = (v.0 + sn, v.1 + w * cs, v.2 - w * w * sn);
+        }
+        v
+    }
+}
+
 impl Scenario {
     /// Build the scenario a validated config names.
     pub fn from_config(c: &ScenarioConfig) -> Self {
@@ -83,6 +159,15 @@ impl Scenario {
                 sweep_s: c.chirp_sweep_s,
                 onset_s: c.onset_s,
             }),
+            ScenarioName::Multisine => Scenario::Multisine(Multisine::new(
+                c.offset_nm,
+                c.amplitude_nm,
+                c.multisine_f0_hz,
+                c.multisine_f1_hz,
+                c.multisine_tones,
+                c.multisine_period_s,
+                c.onset_s,
+            )),
             ScenarioName::Steps => Scenario::Steps(Steps {
                 levels_nm: c.levels_nm.clone(),
                 hold_s: c.hold_s,
@@ -91,9 +176,9 @@ impl Scenario {
         }
     }
 
-    /// Whether it ever finishes (steps and chirp do; a sine runs on).
+    /// Whether it ever finishes (steps and chirp do; sines and multisines run on).
     pub fn finishes(&self) -> bool {
-        !matches!(self, Scenario::Sine(_))
+        !matches!(self, Scenario::Sine(_) | Scenario::Multisine(_))
     }
 
     /// Natural length of the scenario, s.
@@ -102,6 +187,7 @@ impl Scenario {
             Scenario::Steps(s) => s.hold_s * s.levels_nm.len() as f64,
             Scenario::Sine(s) => s.onset_s + 0.5 + (5.0 / s.frequency_hz).max(2.0),
             Scenario::Chirp(c) => c.onset_s + c.sweep_s,
+            Scenario::Multisine(m) => m.onset_s + 11.0 * m.period_s,
         }
     }
 
@@ -111,6 +197,7 @@ impl Scenario {
             Scenario::Steps(_) => 0.0,
             Scenario::Sine(s) => s.onset_s + 0.5,
             Scenario::Chirp(c) => c.onset_s + 0.5,
+            Scenario::Multisine(m) => m.onset_s + 0.5,
         }
     }
 
@@ -143,6 +230,10 @@ impl Scenario {
                 let (sn, cs) = phase.sin_cos();
                 let wave = (sn, cs * dphase, -sn * dphase * dphase + cs * ddphase);
                 faded(c.onset_s, t, c.offset_nm, c.amplitude_nm, wave)
+            }
+            Scenario::Multisine(m) => {
+                let (v, dv, ddv) = m.unit(t);
+                faded(m.onset_s, t, m.offset_nm, m.amplitude_nm * m.scale, (v, dv, ddv))
             }
         }
     }
@@ -216,6 +307,23 @@ mod tests {
             let s = Scenario::from_config(&ScenarioConfig { name, ..c.clone() });
             check_derivatives(&s, &[0.1, 0.27, 0.61, 1.02, 2.5, 3.7]);
         }
+    }
+
+    #[test]
+    fn the_multisine_peaks_at_its_amplitude_on_its_harmonics() {
+        let c = ScenarioConfig { name: ScenarioName::Multisine, onset_s: 0.0, ..crate::Config::default().scenario };
+        let Scenario::Multisine(m) = Scenario::from_config(&c) else { unreachable!() };
+        let f: Vec<f64> = m.frequencies_hz().collect();
+        assert!(f.len() > 20 && f.len() <= c.multisine_tones as usize, "{} tones", f.len());
+        assert_eq!((f[0], *f.last().unwrap()), (c.multisine_f0_hz, c.multisine_f1_hz));
+        assert!(f.windows(2).all(|w| w[1] > w[0]));
+        let s = Scenario::Multisine(m.clone());
+        let n = (c.multisine_period_s / 5e-4) as usize;
+        let peak = (0..n).map(|i| (s.sample(i as f64 * 5e-4).f_nm - c.offset_nm).abs()).fold(0.0, f64::max);
+        assert!(peak <= c.amplitude_nm * (1.0 + 1e-12) && peak > 0.97 * c.amplitude_nm, "peak {peak}");
+        // periodic
+        let (a, b) = (s.sample(0.123).f_nm, s.sample(0.123 + 3.0 * c.multisine_period_s).f_nm);
+        assert!((a - b).abs() < 1e-12);
     }
 
     #[test]

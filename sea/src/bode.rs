@@ -15,7 +15,8 @@ use nalgebra::{Matrix3, Vector3};
 use sea_core::Config;
 use serde::Serialize;
 
-use crate::harness::Harness;
+use crate::recorded_run::trace_of;
+pub use crate::recorded_run::Runner;
 
 /// One frequency of a response.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -41,20 +42,6 @@ pub struct BodeCurve {
     pub bandwidth_hz: Option<f64>,
     /// First frequency where the phase lag reaches 90 degrees, Hz (None: not within the range).
     pub phase_lag_90_hz: Option<f64>,
-}
-
-/// Where each sine runs.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Runner {
-    /// The in-process harness (the same stages, no IPC).
-    InProcess,
-    /// The process stack (`sea up`, recorded) on this cycle clock; SCHED_FIFO if `realtime_setup`.
-    Stack {
-        /// Realtime (the stack's own latencies count) or lockstep.
-        clock: sea_ipc::process::ClockMode,
-        /// SCHED_FIFO priorities and locked memory.
-        realtime_setup: bool,
-    },
 }
 
 /// How the response is measured.
@@ -104,31 +91,6 @@ const SETTLE_S: f64 = 0.3;
 const PERIODS: f64 = 4.0;
 /// Shortest fit window, s.
 const MIN_WINDOW_S: f64 = 0.2;
-
-/// The trace of `config` run by `runner` (the stack's from its record).
-fn trace_of(config: &Config, runner: Runner) -> anyhow::Result<Vec<crate::harness::Sample>> {
-    match runner {
-        Runner::InProcess => {
-            let mut harness = Harness::new(config)?;
-            let trace = harness.run();
-            if let Some((t, trip)) = harness.trip() {
-                anyhow::bail!(
-                    "the supervisor tripped at t = {t:.3} s ({trip}); a smaller --amplitude stays within the limits"
-                );
-            }
-            Ok(trace)
-        }
-        Runner::Stack { clock, realtime_setup } => {
-            let duration_s = config.scenario.duration_s;
-            let record = crate::recorded_run::run_clocked(config, clock, duration_s, realtime_setup, "bode")?;
-            let exported = crate::export::export(&record)?;
-            if exported.samples.iter().any(|s| s.tripped) {
-                anyhow::bail!("the supervisor tripped on the stack; a smaller --amplitude stays within the limits");
-            }
-            Ok(exported.samples)
-        }
-    }
-}
 
 /// The response at `f_hz`: the `sine` scenario at that frequency on `config`
 /// (its offset, `amplitude_nm`) run by `runner`, fitted over whole periods.

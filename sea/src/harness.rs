@@ -54,6 +54,10 @@ pub struct Sample {
     /// How drive-io ended the period (`STATE_FLAG_*`: horizon, safe state, ...);
     /// not part of trace.csv.
     pub period_flags: u32,
+    /// Measured motor angle (the sensor's, what a real drive reports), rad; not part of trace.csv.
+    pub q1_meas_rad: f64,
+    /// Measured link angle, rad; not part of trace.csv.
+    pub q2_meas_rad: f64,
 }
 
 /// The closed loop assembled from a validated config: the four process
@@ -171,6 +175,8 @@ pub fn sample_of(
         fault: command.fault != 0,
         tripped,
         period_flags,
+        q1_meas_rad: state.x[0],
+        q2_meas_rad: state.x[2],
     }
 }
 

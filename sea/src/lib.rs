@@ -15,6 +15,8 @@ pub mod experiment;
 pub mod export;
 pub mod faults;
 pub mod harness;
+pub mod identify;
+pub mod identify_run;
 pub mod metrics;
 pub use sea_ipc::operator;
 pub mod plots;

@@ -1,11 +1,13 @@
-//! One headless realtime run of the real stack with the recorder on, for
-//! the benchmarks: the processes get exactly the given config (written to a
-//! file they read), the record is read back and the files removed.
+//! One headless run of the real stack with the recorder on, for the
+//! benchmarks and the measuring commands: the processes get exactly the
+//! given config (written to a file they read), the record is read back and
+//! the files removed. [`trace_of`] runs a config in process or on the stack.
 
 use sea_core::Config;
 use sea_ipc::process::ClockMode;
 use sea_ipc::stop::StopFlag;
 
+use crate::harness::{Harness, Sample};
 use crate::record::{read, Record};
 use crate::up::{up, UpOptions};
 
@@ -50,4 +52,44 @@ pub fn run_clocked(
     });
     let _ = std::fs::remove_dir_all(&dir);
     rec
+}
+
+/// Where a run happens.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Runner {
+    /// The in-process harness (the same stages, no IPC).
+    InProcess,
+    /// The process stack (`sea up`, recorded) on this cycle clock; SCHED_FIFO if `realtime_setup`.
+    Stack {
+        /// Realtime (the stack's own latencies count) or lockstep.
+        clock: sea_ipc::process::ClockMode,
+        /// SCHED_FIFO priorities and locked memory.
+        realtime_setup: bool,
+    },
+}
+
+/// The trace of `config` run by `runner` (the stack's from its record); a
+/// supervisor trip is an error (the measuring commands need the whole run).
+pub fn trace_of(config: &Config, runner: Runner) -> anyhow::Result<Vec<Sample>> {
+    match runner {
+        Runner::InProcess => {
+            let mut harness = Harness::new(config)?;
+            let trace = harness.run();
+            if let Some((t, trip)) = harness.trip() {
+                anyhow::bail!(
+                    "the supervisor tripped at t = {t:.3} s ({trip}); a smaller --amplitude stays within the limits"
+                );
+            }
+            Ok(trace)
+        }
+        Runner::Stack { clock, realtime_setup } => {
+            let duration_s = config.scenario.duration_s;
+            let record = run_clocked(config, clock, duration_s, realtime_setup, "run")?;
+            let exported = crate::export::export(&record)?;
+            if exported.samples.iter().any(|s| s.tripped) {
+                anyhow::bail!("the supervisor tripped on the stack; a smaller --amplitude stays within the limits");
+            }
+            Ok(exported.samples)
+        }
+    }
 }

@@ -76,6 +76,8 @@ pub fn read_csv(input: impl BufRead) -> io::Result<Vec<Sample>> {
             fault: v[14] != 0.0,
             tripped: v[15] != 0.0,
             period_flags: 0,
+            q1_meas_rad: f64::NAN,
+            q2_meas_rad: f64::NAN,
         });
     }
     Ok(out)

@@ -40,7 +40,7 @@ pub fn param_names(kind: ControllerKind) -> &'static [&'static str] {
         ControllerKind::Vdob => {
             &["force_kp_rad_per_nms", "force_ki_rad_per_nms2", "velocity_bandwidth_rad_s", "dob_bandwidth_rad_s"]
         }
-        ControllerKind::Dfdob => &[],
+        ControllerKind::Dfdob | ControllerKind::Excite => &[],
     }
 }
 
@@ -50,7 +50,7 @@ fn ranges(kind: ControllerKind) -> Vec<(f64, f64)> {
         ControllerKind::Pid => vec![(0.05, 50.0), (1.0, 1e4), (1e-5, 1e-1)],
         ControllerKind::Cascade => vec![(10.0, 3e4), (1e2, 3e7), (1e-5, 3e-2), (1e-4, 30.0)],
         ControllerKind::Vdob => vec![(10.0, 3e4), (1e2, 3e7), (20.0, 1999.0), (20.0, 1999.0)],
-        ControllerKind::Dfdob => vec![],
+        ControllerKind::Dfdob | ControllerKind::Excite => vec![],
     }
 }
 
@@ -78,7 +78,7 @@ pub fn with_gains(config: &Config, kind: ControllerKind, p: &[f64]) -> Config {
                 dob_bandwidth_rad_s: p[3],
             };
         }
-        ControllerKind::Dfdob => {}
+        ControllerKind::Dfdob | ControllerKind::Excite => {}
     }
     c
 }

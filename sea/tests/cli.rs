@@ -350,3 +350,60 @@ fn sweep_dob_bandwidth_writes_the_trade_off_and_suggests_a_g_with_its_rule() {
     assert!(stdout.contains("suggested g = ") || stdout.contains("no g of the sweep meets the rule"), "{stdout}");
     refused(&["sweep", "dob-bandwidth", "--from", "0", "--out", out.to_str().unwrap()], "--from 0");
 }
+
+#[test]
+fn identify_on_the_lockstep_stack_finds_the_plant_from_a_wrong_nominal_model() {
+    // The plant differs from [nominal] as the tuning issue asks (m2 +40 %, k -15 %, b1 and b2 x2), and
+    // the nominal model the run starts from is wrong in every parameter as well.
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("identify");
+    let truth = [
+        ("m1_kgm2", 2.2e-6),
+        ("m2_kgm2", 5.6e-6),
+        ("k_nm_per_rad", 0.119),
+        ("b1_nms_per_rad", 2.36e-4),
+        ("b2_nms_per_rad", 1.97e-4),
+    ];
+    let mut args = vec!["identify", "--clock", "lockstep", "--no-rt", "--link", "free", "--out", out.to_str().unwrap()];
+    let sets = [
+        "plant.environment.kind=\"free\"",
+        "plant.model.m2_kgm2=5.6e-6",
+        "plant.model.k_nm_per_rad=0.119",
+        "plant.model.b1_nms_per_rad=2.36e-4",
+        "plant.model.b2_nms_per_rad=1.97e-4",
+        "nominal.m1_kgm2=4e-6",
+        "nominal.m2_kgm2=2e-6",
+        "nominal.k_nm_per_rad=0.2",
+        "nominal.b1_nms_per_rad=5e-5",
+        "nominal.b2_nms_per_rad=4e-4",
+    ];
+    for s in &sets {
+        args.extend_from_slice(&["--set", s]);
+    }
+    let o = sea(&args);
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(stdout.contains("assumption: the link is free"), "{stdout}");
+    // identified.toml is a config file as it is, and holds the plant.
+    let toml = std::fs::read_to_string(out.join("identified.toml")).unwrap();
+    let config = sea_core::Config::load(Some(&toml), &[]).expect("identified.toml loads as --config");
+    let n = &config.nominal;
+    let got = [n.m1_kgm2, n.m2_kgm2, n.k_nm_per_rad, n.b1_nms_per_rad, n.b2_nms_per_rad];
+    for ((name, want), got) in truth.iter().zip(got) {
+        let bound = if name.starts_with('b') { 0.20 } else { 0.03 };
+        assert!((got / want - 1.0).abs() <= bound, "{name}: {got} vs {want}");
+    }
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let params = summary["parameters"].as_array().unwrap();
+    assert_eq!(params.len(), 5);
+    assert!(params.iter().all(|p| p["rel_std_percent"].as_f64().is_some_and(|s| s > 0.0 && s < 5.0)), "{params:?}");
+    assert!(summary["fit"]["fit_percent_q1_over_u"].as_f64().unwrap() > 95.0);
+    assert_eq!(&std::fs::read(out.join("fit.png")).unwrap()[1..4], b"PNG");
+    // The identified model is one `sea sim --config` takes.
+    let sim = dir.path().join("sim");
+    let o = sea(&["sim", "--config", out.join("identified.toml").to_str().unwrap(), "--out", sim.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // An assumption the simulated environment contradicts is refused, and says what to do.
+    refused(&["identify", "--link", "free", "--in-process", "--out", out.to_str().unwrap()], "--link contact");
+}

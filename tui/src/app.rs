@@ -405,7 +405,7 @@ impl App {
                 Action::None
             }
             KeyCode::Char('c') => {
-                let next = (self.params.controller + 1) % ControllerKind::ALL.len() as u32;
+                let next = (self.params.controller + 1) % ControllerKind::FORCE.len() as u32;
                 with(ParamsMsg { controller: next, ..self.params })
             }
             KeyCode::Char('s') => {

@@ -19,11 +19,17 @@ pub enum ControllerKind {
     Cascade,
     /// Cascade with a disturbance observer on the motor-velocity loop.
     Vdob,
+    /// Not a force controller: the scenario's value applied as motor torque
+    /// (open loop), with a weak collocated PD that keeps the motor near where
+    /// it started (`[controller.excite]`). The excitation of `sea identify`.
+    Excite,
 }
 
 impl ControllerKind {
-    /// Every kind, in report order.
-    pub const ALL: [ControllerKind; 4] = [Self::Dfdob, Self::Pid, Self::Cascade, Self::Vdob];
+    /// Every kind, in report order (the index of a parameter request).
+    pub const ALL: [ControllerKind; 5] = [Self::Dfdob, Self::Pid, Self::Cascade, Self::Vdob, Self::Excite];
+    /// The force controllers (the dashboard cycles through these): every kind but `excite`.
+    pub const FORCE: [ControllerKind; 4] = [Self::Dfdob, Self::Pid, Self::Cascade, Self::Vdob];
 
     /// The name used in config files and on the command line.
     pub fn name(self) -> &'static str {
@@ -32,6 +38,7 @@ impl ControllerKind {
             Self::Pid => "pid",
             Self::Cascade => "cascade",
             Self::Vdob => "vdob",
+            Self::Excite => "excite",
         }
     }
 }
@@ -88,6 +95,8 @@ pub struct ControllerConfig {
     pub cascade: CascadeGains,
     /// Velocity-loop DOb baseline gains.
     pub vdob: VdobGains,
+    /// The excitation's centring loop.
+    pub excite: ExciteGains,
 }
 
 impl ControllerConfig {
@@ -118,7 +127,28 @@ impl ControllerConfig {
         }
         self.pid.validate(period_s)?;
         self.cascade.validate()?;
-        self.vdob.validate(period_s)
+        self.vdob.validate(period_s)?;
+        self.excite.validate(period_s)
+    }
+}
+
+/// The centring PD of the `excite` controller: `u = r - kp (q1 - q1_start) - kd q1'`
+/// with `kp = J w^2`, `kd = 2 J w` (critically damped on the nominal
+/// `J = m1 + m2`). Collocated on the motor, so stable for any positive gains
+/// whatever the true model: it needs no model to be right.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ExciteGains {
+    /// Bandwidth w of the centring loop, Hz (0 = none: open loop; keep it below the excitation's band).
+    pub centering_hz: f64,
+}
+
+impl ExciteGains {
+    /// Check `controller.excite.*` at sample period `period_s`, s: the bandwidth >= 0, below a tenth of Nyquist.
+    pub fn validate(&self, period_s: f64) -> Result<(), ConfigError> {
+        let max = 0.1 * limits::nyquist_hz(period_s);
+        let w = self.centering_hz;
+        check("controller.excite.centering_hz", w, (0.0..=max).contains(&w), &format!(">= 0 and <= {max} Hz"))
     }
 }
 

@@ -28,7 +28,9 @@ mod stack;
 mod supervisor;
 mod timing;
 
-pub use controller::{CascadeGains, ControllerConfig, ControllerKind, Extrapolation, GainDesign, PidGains, VdobGains};
+pub use controller::{
+    CascadeGains, ControllerConfig, ControllerKind, ExciteGains, Extrapolation, GainDesign, PidGains, VdobGains,
+};
 pub use drive::{DriveBackend, DriveConfig, EthercatConfig, SafeState};
 pub use observer::{ObserverConfig, StateHold};
 pub use plant::{EncoderConfig, EnvironmentConfig, EnvironmentKind, PlantConfig, VelocitySource};

@@ -127,6 +127,16 @@ pub enum EnvironmentKind {
     SpongeMetal,
 }
 
+impl EnvironmentKind {
+    /// The name used in config files.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Free => "free",
+            Self::SpongeMetal => "sponge-metal",
+        }
+    }
+}
+
 /// Link-side contact model: unilateral spring-dampers that push back on `q2`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]

@@ -23,11 +23,18 @@ pub enum ScenarioName {
     /// offset + amplitude sin(2 pi `sine_hz` t): any frequency (`sea bode` steps it).
     #[serde(rename = "sine")]
     Sine,
+    /// A periodic multisine of `multisine_tones` tones from `multisine_f0_hz`
+    /// to `multisine_f1_hz` on the harmonics of `1 / multisine_period_s`
+    /// (Schroeder phases), peak `amplitude_nm` about `offset_nm`: the
+    /// excitation of `sea identify`.
+    #[serde(rename = "multisine")]
+    Multisine,
 }
 
 impl ScenarioName {
     /// Every scenario.
-    pub const ALL: [ScenarioName; 5] = [Self::Steps, Self::Sine1Hz, Self::Sine5Hz, Self::Chirp, Self::Sine];
+    pub const ALL: [ScenarioName; 6] =
+        [Self::Steps, Self::Sine1Hz, Self::Sine5Hz, Self::Chirp, Self::Sine, Self::Multisine];
 
     /// The name used in config files and on the command line.
     pub fn name(self) -> &'static str {
@@ -37,6 +44,7 @@ impl ScenarioName {
             Self::Sine5Hz => "sine-5hz",
             Self::Chirp => "chirp",
             Self::Sine => "sine",
+            Self::Multisine => "multisine",
         }
     }
 }
@@ -69,6 +77,14 @@ pub struct ScenarioConfig {
     pub chirp_sweep_s: f64,
     /// Frequency of the `sine` scenario, Hz.
     pub sine_hz: f64,
+    /// Lowest tone of the multisine, Hz (rounded up to a harmonic of `1 / multisine_period_s`).
+    pub multisine_f0_hz: f64,
+    /// Highest tone of the multisine, Hz (below Nyquist).
+    pub multisine_f1_hz: f64,
+    /// Tones of the multisine, log-spaced over the harmonics between f0 and f1 (fewer where they are dense).
+    pub multisine_tones: u32,
+    /// Period of the multisine, s: a whole number of samples; its tones are harmonics of `1 / period`.
+    pub multisine_period_s: f64,
     /// Restart the scenario (blended) when it finishes, so a live stack never
     /// goes flat; sines never finish. The dashboard toggles it.
     pub repeat: bool,
@@ -95,6 +111,37 @@ impl ScenarioConfig {
         ordered("scenario.chirp_f0_hz", self.chirp_f0_hz, "scenario.chirp_f1_hz", self.chirp_f1_hz, false)?;
         positive("scenario.chirp_sweep_s", self.chirp_sweep_s)?;
         positive("scenario.sine_hz", self.sine_hz)?;
-        below_nyquist("scenario.sine_hz", self.sine_hz, period_s)
+        below_nyquist("scenario.sine_hz", self.sine_hz, period_s)?;
+        self.validate_multisine(period_s)
+    }
+
+    /// The multisine's keys: a period of a whole number of samples (at most
+    /// 60 s), the tones ordered, below Nyquist and at least one harmonic of
+    /// the period apart at f0.
+    fn validate_multisine(&self, period_s: f64) -> Result<(), ConfigError> {
+        let p = self.multisine_period_s;
+        let samples = p / period_s;
+        check(
+            "scenario.multisine_period_s",
+            p,
+            p > 0.0 && p <= 60.0 && (samples - samples.round()).abs() < 1e-6 && samples.round() >= 4.0,
+            &format!("> 0 and <= 60 s, a whole number (>= 4) of sample periods ({period_s} s)"),
+        )?;
+        check(
+            "scenario.multisine_f0_hz",
+            self.multisine_f0_hz,
+            self.multisine_f0_hz >= 1.0 / p,
+            &format!(">= 1 / multisine_period_s = {} Hz", 1.0 / p),
+        )?;
+        below_nyquist("scenario.multisine_f1_hz", self.multisine_f1_hz, period_s)?;
+        ordered(
+            "scenario.multisine_f0_hz",
+            self.multisine_f0_hz,
+            "scenario.multisine_f1_hz",
+            self.multisine_f1_hz,
+            false,
+        )?;
+        let t = f64::from(self.multisine_tones);
+        check("scenario.multisine_tones", t, (1.0..=1000.0).contains(&t), "1..=1000")
     }
 }

@@ -57,6 +57,44 @@ pub fn poles_set(poles: &[f64]) -> String {
     format!("controller.poles_rad_s={}", toml_value(arr))
 }
 
+/// drive-io's backend on the command line (`sea up`, `sea identify`).
+#[derive(Debug, Clone, Default, Args)]
+pub struct BackendArgs {
+    /// drive-io's backend (sets `drive.backend`): the simulated plant or an EtherCAT drive.
+    #[arg(long, value_enum, value_name = "BACKEND")]
+    pub backend: Option<Backend>,
+    /// The EtherCAT interface (sets `drive.ethercat.interface`).
+    #[arg(long, value_name = "IF")]
+    pub interface: Option<String>,
+}
+
+/// A drive-io backend.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Backend {
+    /// The simulated plant.
+    Sim,
+    /// A CiA 402 drive on EtherCAT (`[drive.ethercat]`).
+    Ethercat,
+}
+
+impl BackendArgs {
+    /// The `--set`s the flags stand for.
+    pub fn sets(&self) -> Vec<String> {
+        let mut sets = Vec::new();
+        if let Some(b) = self.backend {
+            let backend = match b {
+                Backend::Sim => sea_core::config::DriveBackend::Sim,
+                Backend::Ethercat => sea_core::config::DriveBackend::Ethercat,
+            };
+            sets.push(format!("drive.backend={}", toml_value(backend.name())));
+        }
+        if let Some(i) = &self.interface {
+            sets.push(format!("drive.ethercat.interface={}", toml_value(i.as_str())));
+        }
+        sets
+    }
+}
+
 impl ConfigArgs {
     /// Load the defaults, the file and the overrides (plus `extra` overrides) into a validated config.
     pub fn load(&self, extra: &[String]) -> anyhow::Result<Config> {

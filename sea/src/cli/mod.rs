@@ -12,6 +12,7 @@ pub mod ethercat_device;
 pub mod experiment;
 pub mod export;
 pub mod gains;
+pub mod identify;
 pub mod node;
 pub mod operator;
 pub mod sim;
@@ -49,6 +50,8 @@ pub enum Command {
     Experiment(experiment::ExperimentArgs),
     /// Closed-loop force frequency response F/F_des (Bode plot, -3 dB bandwidth) per controller and DOb bandwidth.
     Bode(bode::BodeArgs),
+    /// Identify the actuator's two-mass model (m1, b1, k, m2, b2) from a torque excitation on the stack.
+    Identify(identify::IdentifyArgs),
     /// Sweep a tuning parameter and plot what it costs and buys (`sea sweep dob-bandwidth`).
     Sweep(sweep::SweepArgs),
     /// Benchmarks (timing; results belong in the README, never in tests).
@@ -73,7 +76,12 @@ pub enum Command {
 
 /// Whether an error is the user's input (exit 2) rather than a failure (exit 1).
 fn is_usage(e: &anyhow::Error) -> bool {
-    e.chain().any(|c| c.is::<UsageError>() || c.is::<ConfigError>() || c.is::<sea_core::ModelError>())
+    e.chain().any(|c| {
+        c.is::<UsageError>()
+            || c.is::<ConfigError>()
+            || c.is::<sea_core::ModelError>()
+            || c.is::<crate::identify_run::Refused>()
+    })
 }
 
 /// Parse, run, and map every outcome to an exit code.
@@ -115,6 +123,7 @@ pub fn main() -> ExitCode {
         Command::Bench(a) => bench::run(a),
         Command::Bode(a) => bode::run(a),
         Command::Sweep(a) => sweep::run(a),
+        Command::Identify(a) => identify::run(a),
         Command::Up(a) => up::run(a),
         Command::Export(a) => export::run(a),
         Command::Estop(a) => operator::run(a, sea_core::msg::OperatorAction::EStop),

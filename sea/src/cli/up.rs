@@ -5,7 +5,7 @@ use std::path::PathBuf;
 
 use sea_core::msg::Role;
 
-use super::args::{toml_value, ConfigArgs, UsageError};
+use super::args::{BackendArgs, ConfigArgs, UsageError};
 use clap::Args;
 
 /// `sea up`.
@@ -35,40 +35,19 @@ pub struct UpArgs {
     /// Restart this process when it dies (repeatable; `all` for every one).
     #[arg(long, value_enum, value_name = "PROCESS")]
     pub restart: Vec<RestartPolicy>,
-    /// drive-io's backend (sets `drive.backend`): the simulated plant or an EtherCAT drive.
-    #[arg(long, value_enum, value_name = "BACKEND")]
-    pub backend: Option<Backend>,
-    /// The EtherCAT interface (sets `drive.ethercat.interface`).
-    #[arg(long, value_name = "IF")]
-    pub interface: Option<String>,
+    /// drive-io's backend and interface.
+    #[command(flatten)]
+    pub backend: BackendArgs,
     /// Config file and overrides (passed to every process).
     #[command(flatten)]
     pub config: ConfigArgs,
-}
-
-/// drive-io's backend on the command line.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum Backend {
-    /// The simulated plant.
-    Sim,
-    /// A CiA 402 drive on EtherCAT (`[drive.ethercat]`).
-    Ethercat,
 }
 
 impl UpArgs {
     /// The config overrides the flags stand for, after `--set`'s own.
     pub fn sets(&self) -> Vec<String> {
         let mut sets = self.config.sets.clone();
-        if let Some(b) = self.backend {
-            let backend = match b {
-                Backend::Sim => sea_core::config::DriveBackend::Sim,
-                Backend::Ethercat => sea_core::config::DriveBackend::Ethercat,
-            };
-            sets.push(format!("drive.backend={}", toml_value(backend.name())));
-        }
-        if let Some(i) = &self.interface {
-            sets.push(format!("drive.ethercat.interface={}", toml_value(i.as_str())));
-        }
+        sets.extend(self.backend.sets());
         sets
     }
 }
