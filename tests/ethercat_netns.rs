@@ -3,8 +3,10 @@
 //! device (`sea ethercat-device`) in one, the whole stack (`sea up
 //! --backend ethercat`) in the other. Shows: force tracking on sine-1hz
 //! within tolerance of the sim backend (lockstep runs of both), the two runs' configs differing only
-//! in drive-io's keys, and the safe state when the device process is killed
-//! or the link is cut. Without root (or without `ip`) the tests say so and pass.
+//! in drive-io's keys, the safe state when the device process is killed
+//! or the link is cut, a drive fault and its reset, SOEM bringing the device
+//! up, and `sea identify` finding the device's plant over the bus. They are
+//! `#[ignore]`d (root needed) and `.ci/run` runs them; without root they fail.
 
 use std::io::{BufRead, BufReader};
 use std::path::Path;
@@ -418,4 +420,47 @@ fn soem_brings_the_software_device_up_to_op_with_process_data() {
     assert_eq!(summary["wkc_counts"], serde_json::json!({ "3": 500 }), "every cycle with the expected working counter");
     assert_eq!(summary["sdo"]["0x1C00"], serde_json::json!([1, 2, 3, 4]), "sync manager communication types");
     assert_eq!(summary["cia402"], "operation enabled", "{line}");
+}
+
+#[test]
+#[ignore = "needs root, iproute2 and network namespaces (veth); .ci/run runs it"]
+fn identify_over_ethercat_finds_the_software_drives_plant() {
+    require_privileges();
+    let _one = serial();
+    let link = Link::create("i");
+    let dir = tempfile::tempdir().unwrap();
+    // The drive's plant (the device builds it from its own config): the tuning issue's perturbation, link free.
+    let plant = [
+        "plant.environment.kind=\"free\"",
+        "plant.model.m2_kgm2=5.6e-6",
+        "plant.model.k_nm_per_rad=0.119",
+        "plant.model.b1_nms_per_rad=2.36e-4",
+        "plant.model.b2_nms_per_rad=1.97e-4",
+    ];
+    let mut device_args = Vec::new();
+    for s in &plant {
+        device_args.extend_from_slice(&["--set", s]);
+    }
+    let device = link.device_with(&device_args);
+    let out = dir.path().join("identify");
+    let iface = link.master_if.clone();
+    let o = Command::new("ip")
+        .args(["netns", "exec", &link.master_ns])
+        .arg(sea_exe())
+        .args(["identify", "--backend", "ethercat", "--interface", &iface, "--link", "free", "--clock", "lockstep"])
+        .args(["--no-rt", "--periods", "6", "--out", out.to_str().unwrap()])
+        .output()
+        .unwrap();
+    stop(device);
+    check(&o, "sea identify --backend ethercat");
+    let toml = std::fs::read_to_string(out.join("identified.toml")).unwrap();
+    let n = Config::load(Some(&toml), &[]).unwrap().nominal;
+    let truth = [(n.m1_kgm2, 2.2e-6, "m1"), (n.m2_kgm2, 5.6e-6, "m2"), (n.k_nm_per_rad, 0.119, "k")];
+    eprintln!("{}", String::from_utf8_lossy(&o.stdout));
+    for (got, want, name) in truth {
+        assert!((got / want - 1.0).abs() <= 0.03, "{name}: {got} vs {want}");
+    }
+    for (got, want, name) in [(n.b1_nms_per_rad, 2.36e-4, "b1"), (n.b2_nms_per_rad, 1.97e-4, "b2")] {
+        assert!((got / want - 1.0).abs() <= 0.20, "{name}: {got} vs {want}");
+    }
 }

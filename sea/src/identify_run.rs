@@ -399,17 +399,22 @@ mod tests {
         assert!(e.abs() <= bound, "{name}: error {:.2} % > {:.0} % ({errors:?})", 100.0 * e, 100.0 * bound);
     }
 
+    /// The issue's bounds: m1, m2 and k within 3 %, b1 and b2 within 20 %.
+    fn within_the_issue_bounds(errors: &[(&str, f64)]) {
+        for name in ["m1_kgm2", "m2_kgm2", "k_nm_per_rad"] {
+            within(errors, name, 0.03);
+        }
+        for name in ["b1_nms_per_rad", "b2_nms_per_rad"] {
+            within(errors, name, 0.20);
+        }
+    }
+
     #[test]
     fn the_perturbed_plant_comes_out_within_3_and_20_percent() {
         let c = config(&[&PERTURBED[..], &["plant.environment.kind=\"free\""]].concat());
         let id = identify(&c, &options(Link::Free, 0.0)).unwrap();
         let e = errors(&id, &c);
-        for name in ["m1_kgm2", "m2_kgm2", "k_nm_per_rad"] {
-            within(&e, name, 0.03);
-        }
-        for name in ["b1_nms_per_rad", "b2_nms_per_rad"] {
-            within(&e, name, 0.20);
-        }
+        within_the_issue_bounds(&e);
         assert!(id.fit.fit_percent.iter().all(|&f| f > 95.0), "{:?}", id.fit.fit_percent);
         // The reported uncertainty covers the error (3 sigma, or 0.5 % for what noise alone cannot show).
         for (est, (_, err)) in id.fit.estimates.iter().zip(&e) {
@@ -434,12 +439,7 @@ mod tests {
         let c = config(&[&PERTURBED[..], &wrong[..], &["plant.environment.kind=\"free\""]].concat());
         let id = identify(&c, &options(Link::Free, 0.0)).unwrap();
         let e = errors(&id, &c);
-        for name in ["m1_kgm2", "m2_kgm2", "k_nm_per_rad"] {
-            within(&e, name, 0.03);
-        }
-        for name in ["b1_nms_per_rad", "b2_nms_per_rad"] {
-            within(&e, name, 0.20);
-        }
+        within_the_issue_bounds(&e);
     }
 
     /// Coulomb friction (0.5 mN m, breakaway 0.8) acts as damping at the
