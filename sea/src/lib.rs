@@ -20,6 +20,7 @@ pub mod identify_run;
 pub mod metrics;
 pub use sea_ipc::operator;
 pub mod plots;
+pub mod quality;
 pub mod record;
 pub mod recorded_run;
 pub mod run;

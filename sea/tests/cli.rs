@@ -407,3 +407,36 @@ fn identify_on_the_lockstep_stack_finds_the_plant_from_a_wrong_nominal_model() {
     // An assumption the simulated environment contradicts is refused, and says what to do.
     refused(&["identify", "--link", "free", "--in-process", "--out", out.to_str().unwrap()], "--link contact");
 }
+
+#[test]
+fn experiment_quality_scores_dfdob_against_every_baseline_on_the_goal_cases() {
+    let dir = tempfile::tempdir().unwrap();
+    let card = |name: &str, sets: &[&str]| -> serde_json::Value {
+        let out = dir.path().join(name);
+        let mut args = vec!["experiment", "quality", "--out", out.to_str().unwrap()];
+        for s in sets {
+            args.extend_from_slice(&["--set", s]);
+        }
+        let o = sea(&args);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        assert!(std::fs::read_to_string(out.join("quality.md")).unwrap().contains("| nominal | sine-5hz | true |"));
+        serde_json::from_str(&std::fs::read_to_string(out.join("quality.json")).unwrap()).unwrap()
+    };
+    let at_500 = card("g500", &[]);
+    let cases = at_500["cases"].as_array().unwrap();
+    assert_eq!(cases.len(), 6, "3 plants x (5 Hz sine, steps)");
+    for c in cases {
+        let (df, ratio) = (c["dfdob_nm"].as_f64().unwrap(), c["ratio"].as_f64().unwrap());
+        let best =
+            c["baselines_nm"].as_array().unwrap().iter().map(|b| b[1].as_f64().unwrap()).fold(f64::INFINITY, f64::min);
+        assert!((ratio - best / df).abs() < 1e-12 && df > 0.0, "{c}");
+        assert_eq!(c["met"].as_bool().unwrap(), ratio >= c["target_ratio"].as_f64().unwrap());
+        // A k error is a calibration error no controller sees: the combined plant is scored on the sensed error.
+        assert_eq!(c["error"] == "sensed", c["plant"].as_str().unwrap().starts_with("combined"), "{c}");
+    }
+    // At the reference g the u-noise reference is the same run; a higher g is noisier.
+    assert_eq!(at_500["u_noise_nm"], at_500["u_noise_reference_nm"]);
+    let at_1000 = card("g1000", &["observer.bandwidth_rad_s=1000"]);
+    assert!(at_1000["u_noise_nm"].as_f64().unwrap() > at_1000["u_noise_reference_nm"].as_f64().unwrap());
+    assert_eq!(at_1000["met"], false);
+}

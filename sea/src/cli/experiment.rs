@@ -2,6 +2,7 @@
 
 use std::path::PathBuf;
 
+use anyhow::Context;
 use clap::{Args, Subcommand};
 
 use super::args::ConfigArgs;
@@ -26,13 +27,36 @@ pub enum ExperimentKind {
         #[command(flatten)]
         config: ConfigArgs,
     },
+    /// The control-quality scorecard: DF+DOb at the config against every tuned baseline on the
+    /// nominal, friction + inertia and combined plants (5 Hz sine and steps), with the goals.
+    Quality {
+        /// Output directory (quality.md, quality.json).
+        #[arg(long, value_name = "DIR")]
+        out: PathBuf,
+        /// Config file and overrides (DF+DOb's g and observer settings, the baselines' gains).
+        #[command(flatten)]
+        config: ConfigArgs,
+    },
 }
 
 /// Run the experiment set.
 pub fn run(args: &ExperimentArgs) -> anyhow::Result<()> {
-    let ExperimentKind::Paper { out, config } = &args.which;
-    let base = config.load(&[])?;
-    let results = crate::experiment::paper(&base, out)?;
-    println!("{} runs -> {}", results.runs.len(), out.join("report.md").display());
+    match &args.which {
+        ExperimentKind::Paper { out, config } => {
+            let base = config.load(&[])?;
+            let results = crate::experiment::paper(&base, out)?;
+            println!("{} runs -> {}", results.runs.len(), out.join("report.md").display());
+        }
+        ExperimentKind::Quality { out, config } => {
+            let base = config.load(&[])?;
+            let card = crate::quality::scorecard(&base)?;
+            std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+            let md = crate::quality::markdown(&card);
+            std::fs::write(out.join("quality.md"), &md)?;
+            std::fs::write(out.join("quality.json"), serde_json::to_string_pretty(&card)?)?;
+            print!("{md}");
+            println!("-> {}", out.join("quality.md").display());
+        }
+    }
     Ok(())
 }
