@@ -98,6 +98,7 @@ fn a_realtime_run_exits_cleanly_with_a_complete_record() {
     // Every state from the controller's first answer on has its command (the
     // very first states of a run may go by while it wakes for the first time).
     let record = sea::record::read(&rec).unwrap();
+    assert!(record.complete && !record.torn && record.damage.is_empty(), "{}", record.condition());
     let cycles = sea::export::cycles(&record);
     let first = *cycles.commands.keys().next().expect("commands");
     let last = *cycles.states.keys().next_back().unwrap();

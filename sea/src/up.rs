@@ -474,7 +474,7 @@ impl<'a> Launcher<'a> {
         let frames = match self.recorder.as_mut() {
             Some(r) => {
                 r.drain()?;
-                r.writer.flush()?;
+                r.writer.finish()?;
                 r.frames
             }
             None => 0,

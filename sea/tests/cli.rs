@@ -440,3 +440,56 @@ fn experiment_quality_scores_dfdob_against_every_baseline_on_the_goal_cases() {
     assert!(at_1000["u_noise_nm"].as_f64().unwrap() > at_1000["u_noise_reference_nm"].as_f64().unwrap());
     assert_eq!(at_1000["met"], false);
 }
+
+#[test]
+fn a_damaged_record_exports_every_intact_cycle_bit_for_bit_and_says_what_it_skipped() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("run.rec");
+    let prefix = format!("dmg{}", std::process::id());
+    let o = sea(&[
+        "up",
+        "--clock",
+        "lockstep",
+        "--headless",
+        "--duration",
+        "1",
+        "--no-rt",
+        "--prefix",
+        &prefix,
+        "--record",
+        rec.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let export = |file: &Path, csv: &str| {
+        let csv = dir.path().join(csv);
+        let o = sea(&["export", file.to_str().unwrap(), "--csv", csv.to_str().unwrap()]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        (String::from_utf8_lossy(&o.stdout).into_owned(), std::fs::read_to_string(csv).unwrap())
+    };
+    let (clean_out, clean) = export(&rec, "clean.csv");
+    assert!(
+        !clean_out.contains("damaged") && !clean_out.contains("torn") && !clean_out.contains("no end frame"),
+        "{clean_out}"
+    );
+    // Twelve flipped bytes through the body and one in the first header copy.
+    let mut bytes = std::fs::read(&rec).unwrap();
+    let n = bytes.len();
+    for i in 1..=12 {
+        bytes[n * i / 13] ^= 0x5A;
+    }
+    bytes[40] ^= 0x01;
+    let damaged = dir.path().join("damaged.rec");
+    std::fs::write(&damaged, &bytes).unwrap();
+    let (out, csv) = export(&damaged, "damaged.csv");
+    assert!(out.contains("damaged: skipped") && out.contains("header copy"), "{out}");
+    let clean_rows: std::collections::HashSet<&str> = clean.lines().collect();
+    let rows: Vec<&str> = csv.lines().collect();
+    assert!(rows.iter().all(|r| clean_rows.contains(r)), "every exported row is the undamaged one");
+    assert!(rows.len() + 13 * 2 >= clean.lines().count(), "{} of {} rows", rows.len(), clean.lines().count());
+    // Bad files: one line each.
+    let empty = dir.path().join("empty.rec");
+    std::fs::write(&empty, b"").unwrap();
+    let o = sea(&["export", empty.to_str().unwrap(), "--csv", dir.path().join("e.csv").to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.trim_end().lines().count() == 1 && err.contains("is empty"), "{err}");
+}

@@ -17,7 +17,7 @@ pub struct ExportArgs {
 
 /// Export the record.
 pub fn run(args: &ExportArgs) -> anyhow::Result<()> {
-    let record = crate::record::read(&args.record).with_context(|| format!("reading {}", args.record.display()))?;
+    let record = crate::record::read(&args.record)?;
     let ex = crate::export::export(&record)?;
     for s in crate::export::last_statuses(&record) {
         eprintln!(
@@ -57,7 +57,10 @@ pub fn run(args: &ExportArgs) -> anyhow::Result<()> {
                 if ex.missing.len() > 8 { " ..." } else { "" }
             )
         },
-        if record.torn { ", the record ends in a torn frame" } else { "" }
+        match record.condition() {
+            c if c.is_empty() => String::new(),
+            c => format!("; {c}"),
+        }
     );
     Ok(())
 }
