@@ -472,7 +472,7 @@ mod tests {
         };
         push(bincode::serde::encode_to_vec(header(), config()).unwrap());
         let f = Frame::Command(CommandMsg { seq: 3, u_nm: 0.25, ..Default::default() });
-        push(bincode::serde::encode_to_vec(f.clone(), config()).unwrap());
+        push(bincode::serde::encode_to_vec(f, config()).unwrap());
         let r = parse(&data, Path::new("old.rec")).unwrap();
         assert_eq!((r.version, r.frames, r.torn, r.complete), (1, vec![f], false, false));
     }
