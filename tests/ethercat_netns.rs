@@ -368,21 +368,9 @@ fn a_drive_fault_trips_with_its_code_and_one_reset_brings_torque_back() {
 }
 
 /// A Python with pysoem (SOEM, the most used open-source EtherCAT master,
-/// compiled into pysoem's wheel), in a venv this test makes once under
-/// Cargo's target tmp dir: `python3 -m venv` and `pip install pysoem`.
+/// compiled into pysoem's wheel), in a venv this test makes once.
 fn soem_python() -> std::path::PathBuf {
-    let venv = Path::new(env!("CARGO_TARGET_TMPDIR")).join("soem-venv");
-    let python = venv.join("bin/python");
-    let has_pysoem =
-        |p: &Path| Command::new(p).args(["-c", "import pysoem"]).output().is_ok_and(|o| o.status.success());
-    if !has_pysoem(&python) {
-        let made = Command::new("python3").arg("-m").arg("venv").arg(&venv).output().expect("python3 -m venv");
-        check(&made, "python3 -m venv");
-        let pip = Command::new(venv.join("bin/pip")).args(["install", "--quiet", "pysoem"]).output().expect("pip");
-        check(&pip, "pip install pysoem");
-    }
-    assert!(has_pysoem(&python), "pysoem does not import in {}", venv.display());
-    python
+    support::python_with("soem-venv", &["pysoem"], "pysoem")
 }
 
 /// A second, independent master: SOEM (through pysoem) brings the software

@@ -17,6 +17,7 @@ pub mod faults;
 pub mod harness;
 pub mod identify;
 pub mod identify_run;
+pub mod mcap_export;
 pub mod metrics;
 pub use sea_ipc::operator;
 pub mod plots;

@@ -18,3 +18,24 @@ pub fn serial() -> MutexGuard<'static, ()> {
     static SERIAL: Mutex<()> = Mutex::new(());
     SERIAL.lock().unwrap_or_else(|e| e.into_inner())
 }
+
+/// A Python 3 with `packages` (pip names) importable as `module`, in a venv
+/// made once under Cargo's target tmp dir (`CARGO_TARGET_TMPDIR/NAME`):
+/// the test installs what it needs itself.
+#[allow(dead_code)]
+pub fn python_with(name: &str, packages: &[&str], module: &str) -> PathBuf {
+    use std::process::Command;
+    let venv = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join(name);
+    let python = venv.join("bin/python");
+    let imports = |p: &std::path::Path| {
+        Command::new(p).args(["-c", &format!("import {module}")]).output().is_ok_and(|o| o.status.success())
+    };
+    if !imports(&python) {
+        let made = Command::new("python3").arg("-m").arg("venv").arg(&venv).output().expect("python3 -m venv");
+        assert!(made.status.success(), "python3 -m venv: {}", String::from_utf8_lossy(&made.stderr));
+        let pip = Command::new(venv.join("bin/pip")).args(["install", "--quiet"]).args(packages).output().expect("pip");
+        assert!(pip.status.success(), "pip install {packages:?}: {}", String::from_utf8_lossy(&pip.stderr));
+    }
+    assert!(imports(&python), "{module} does not import in {}", venv.display());
+    python
+}

@@ -1,4 +1,4 @@
-//! `sea export`: a record to trace.csv (the columns of `sea sim`).
+//! `sea export`: a record to trace.csv (the columns of `sea sim`) and/or MCAP.
 
 use std::path::PathBuf;
 
@@ -11,8 +11,11 @@ pub struct ExportArgs {
     /// The record file.
     pub record: PathBuf,
     /// Write trace.csv here.
-    #[arg(long, value_name = "OUT")]
-    pub csv: PathBuf,
+    #[arg(long, value_name = "OUT", required_unless_present = "mcap")]
+    pub csv: Option<PathBuf>,
+    /// Write an MCAP file here (every recorded topic a channel: ros2msg + CDR, for Foxglove and PlotJuggler).
+    #[arg(long, value_name = "OUT.mcap")]
+    pub mcap: Option<PathBuf>,
 }
 
 /// Export the record.
@@ -39,12 +42,23 @@ pub fn run(args: &ExportArgs) -> anyhow::Result<()> {
     for (cause, n) in &p.safe_causes {
         eprintln!("  {n} periods in the safe state: {cause}");
     }
-    let file = std::fs::File::create(&args.csv).with_context(|| format!("creating {}", args.csv.display()))?;
+    let condition = match record.condition() {
+        c if c.is_empty() => String::new(),
+        c => format!("; {c}"),
+    };
+    if let Some(path) = &args.mcap {
+        let file = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
+        let summary = crate::mcap_export::write(&record, file)?;
+        let total: u64 = summary.messages.values().sum();
+        println!("{total} messages on {} channels -> {}{condition}", summary.messages.len(), path.display());
+    }
+    let Some(csv) = &args.csv else { return Ok(()) };
+    let file = std::fs::File::create(csv).with_context(|| format!("creating {}", csv.display()))?;
     crate::trace::write_csv(std::io::BufWriter::new(file), &ex.samples)?;
     println!(
-        "{} cycles -> {}{}{}",
+        "{} cycles -> {}{}{condition}",
         ex.samples.len(),
-        args.csv.display(),
+        csv.display(),
         if ex.missing.is_empty() {
             String::new()
         } else {
@@ -57,10 +71,6 @@ pub fn run(args: &ExportArgs) -> anyhow::Result<()> {
                 if ex.missing.len() > 8 { " ..." } else { "" }
             )
         },
-        match record.condition() {
-            c if c.is_empty() => String::new(),
-            c => format!("; {c}"),
-        }
     );
     Ok(())
 }
