@@ -93,7 +93,7 @@ impl Fields {
         out.clear();
         out.extend_from_slice(&[0x00, 0x01, 0x00, 0x00]);
         let align = |out: &mut Vec<u8>, a: usize| {
-            while (out.len() - 4) % a != 0 {
+            while !(out.len() - 4).is_multiple_of(a) {
                 out.push(0);
             }
         };
@@ -146,7 +146,7 @@ macro_rules! unsupported {
     };
 }
 
-impl<'a> ser::Serializer for &'a mut Fields {
+impl ser::Serializer for &mut Fields {
     type Ok = ();
     type Error = Unsupported;
     type SerializeSeq = ser::Impossible<(), Unsupported>;
