@@ -91,7 +91,11 @@ fn a_realtime_run_exits_cleanly_with_a_complete_record() {
     let rec = dir.path().join("run.rec");
     let csv = dir.path().join("stack.csv");
     // `sea up` exits 0 only if every process exited 0.
-    sea(&["up", "--headless", "--duration", "6", "--prefix", &p, "--record", rec.to_str().unwrap()]);
+    let up = sea(&["up", "--headless", "--duration", "6", "--prefix", &p, "--record", rec.to_str().unwrap()]);
+    // An orderly stop: drive-io's last state says the run ends, so its silence
+    // after it is no fault: no trip is logged, none latches.
+    let log = String::from_utf8_lossy(&up.stderr);
+    assert!(!log.contains("trip"), "a clean stop logged a trip: {log}");
     let out = sea(&["export", rec.to_str().unwrap(), "--csv", csv.to_str().unwrap()]);
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(!text.contains("torn"), "record not complete: {text}");
@@ -99,6 +103,8 @@ fn a_realtime_run_exits_cleanly_with_a_complete_record() {
     // very first states of a run may go by while it wakes for the first time).
     let record = sea::record::read(&rec).unwrap();
     assert!(record.complete && !record.torn && record.damage.is_empty(), "{}", record.condition());
+    let tripped = record.frames.iter().find(|f| matches!(f, sea::record::Frame::Safety(h) if h.trip_code != 0));
+    assert!(tripped.is_none(), "a heartbeat of the clean run carries a trip: {tripped:?}");
     let cycles = sea::export::cycles(&record);
     let first = *cycles.commands.keys().next().expect("commands");
     let last = *cycles.states.keys().next_back().unwrap();
