@@ -70,6 +70,12 @@ fn out_of_range_parameter_requests_are_refused_everywhere_with_the_reason() {
     // The observer's predictions carry the bandwidth they were made with: the change from cycle `from` on.
     let predictions: Vec<&PredictionMsg> = run.predictions.values().collect();
     assert!(predictions.iter().all(|p| p.bandwidth_rad_s == if p.seq < from { 500.0 } else { 800.0 }));
+    // The stages re-run on the record's inputs, the requests at the cycles the answers name, compute
+    // exactly what the processes published.
+    let replay = sea::replay::replay(&record, 0).unwrap();
+    for r in [&replay.observer, &replay.controller] {
+        assert!(r.divergence.is_none() && r.compared > from, "{} (change at {from})", sea::replay::describe(r));
+    }
 }
 
 #[test]

@@ -111,6 +111,10 @@ fn a_realtime_run_exits_cleanly_with_a_complete_record() {
     let unanswered: Vec<u64> = (first..last).filter(|k| !cycles.commands.contains_key(k)).collect();
     assert!(first < 20 && unanswered.is_empty(), "first command {first}, states without one: {unanswered:?}");
     assert_eq!(last, 12_000, "every cycle ran, and the last state closes the run");
+    // What the algorithm says, computed again from the record's inputs: identical.
+    let replay = sea(&["replay", rec.to_str().unwrap()]);
+    let said = String::from_utf8_lossy(&replay.stdout);
+    assert_eq!(said.matches("all identical").count(), 2, "{said}");
     let (n, rt) = rms_error(&csv);
     eprintln!("realtime RMS {rt:.3e} N m over {n} rows; {}", String::from_utf8_lossy(&out.stderr).trim());
     no_files_left(&p);

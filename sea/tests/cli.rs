@@ -493,3 +493,43 @@ fn a_damaged_record_exports_every_intact_cycle_bit_for_bit_and_says_what_it_skip
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success() && err.trim_end().lines().count() == 1 && err.contains("is empty"), "{err}");
 }
+
+#[test]
+fn replay_reports_the_first_divergence_and_the_missing_input() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("run.rec");
+    let prefix = format!("rpl{}", std::process::id());
+    let o = sea(&[
+        "up",
+        "--clock",
+        "lockstep",
+        "--headless",
+        "--duration",
+        "1",
+        "--no-rt",
+        "--prefix",
+        &prefix,
+        "--record",
+        rec.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let o = sea(&["replay", rec.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stdout));
+    // The same record without the predictions of cycles 500..510.
+    let record = sea::record::read(&rec).unwrap();
+    let cut = dir.path().join("cut.rec");
+    let mut w = sea::record::RecordWriter::create(&cut, &record.header).unwrap();
+    for f in &record.frames {
+        if !matches!(f, sea::record::Frame::Prediction(p) if (500..510).contains(&p.seq)) {
+            w.frame(f).unwrap();
+        }
+    }
+    w.finish().unwrap();
+    drop(w);
+    let o = sea(&["replay", cut.to_str().unwrap()]);
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(o.status.code(), Some(1), "{out}");
+    assert!(out.contains("controller: identical for 500 outputs, then cycle 500 differs in"), "{out}");
+    assert!(out.contains("why: the prediction of cycle 500, which the controller used, is not in the record"), "{out}");
+    assert!(out.contains("observer: identical for") && out.contains("cycles 500..509 are not in the record"), "{out}");
+}

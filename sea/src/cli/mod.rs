@@ -15,6 +15,7 @@ pub mod gains;
 pub mod identify;
 pub mod node;
 pub mod operator;
+pub mod replay;
 pub mod sim;
 pub mod sweep;
 pub mod tui;
@@ -60,6 +61,8 @@ pub enum Command {
     Up(up::UpArgs),
     /// Convert a record to trace.csv (the columns of `sea sim`).
     Export(export::ExportArgs),
+    /// Re-run the observer's and controller's stages on a record's inputs and compare with what they published.
+    Replay(replay::ReplayArgs),
     /// Trip the supervisor of a running stack (latched until `sea reset`).
     Estop(operator::OperatorArgs),
     /// Ask the supervisor of a running stack to clear its trip (refused while a condition holds).
@@ -126,6 +129,7 @@ pub fn main() -> ExitCode {
         Command::Identify(a) => identify::run(a),
         Command::Up(a) => up::run(a),
         Command::Export(a) => export::run(a),
+        Command::Replay(a) => replay::run(a),
         Command::Estop(a) => operator::run(a, sea_core::msg::OperatorAction::EStop),
         Command::Reset(a) => operator::run(a, sea_core::msg::OperatorAction::Reset),
         Command::Param(a) => operator::param(a),
