@@ -528,6 +528,7 @@ fn replay_reports_the_first_divergence_and_the_missing_input() {
     drop(w);
     let o = sea(&["replay", cut.to_str().unwrap()]);
     let out = String::from_utf8_lossy(&o.stdout);
+    eprintln!("{out}");
     assert_eq!(o.status.code(), Some(1), "{out}");
     assert!(out.contains("controller: identical for 500 outputs, then cycle 500 differs in"), "{out}");
     assert!(out.contains("why: the prediction of cycle 500, which the controller used, is not in the record"), "{out}");
