@@ -441,25 +441,20 @@ fn experiment_quality_scores_dfdob_against_every_baseline_on_the_goal_cases() {
     assert_eq!(at_1000["met"], false);
 }
 
+/// A 1 s lockstep `sea up` recorded to `dir/run.rec` (stack prefix `tag` + pid).
+fn lockstep_record(dir: &Path, tag: &str) -> std::path::PathBuf {
+    let rec = dir.join("run.rec");
+    let prefix = format!("{tag}{}", std::process::id());
+    let up = ["up", "--clock", "lockstep", "--headless", "--duration", "1", "--no-rt", "--prefix", &prefix];
+    let o = sea(&[&up[..], &["--record", rec.to_str().unwrap()]].concat());
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    rec
+}
+
 #[test]
 fn a_damaged_record_exports_every_intact_cycle_bit_for_bit_and_says_what_it_skipped() {
     let dir = tempfile::tempdir().unwrap();
-    let rec = dir.path().join("run.rec");
-    let prefix = format!("dmg{}", std::process::id());
-    let o = sea(&[
-        "up",
-        "--clock",
-        "lockstep",
-        "--headless",
-        "--duration",
-        "1",
-        "--no-rt",
-        "--prefix",
-        &prefix,
-        "--record",
-        rec.to_str().unwrap(),
-    ]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let rec = lockstep_record(dir.path(), "dmg");
     let export = |file: &Path, csv: &str| {
         let csv = dir.path().join(csv);
         let o = sea(&["export", file.to_str().unwrap(), "--csv", csv.to_str().unwrap()]);
@@ -497,22 +492,7 @@ fn a_damaged_record_exports_every_intact_cycle_bit_for_bit_and_says_what_it_skip
 #[test]
 fn replay_reports_the_first_divergence_and_the_missing_input() {
     let dir = tempfile::tempdir().unwrap();
-    let rec = dir.path().join("run.rec");
-    let prefix = format!("rpl{}", std::process::id());
-    let o = sea(&[
-        "up",
-        "--clock",
-        "lockstep",
-        "--headless",
-        "--duration",
-        "1",
-        "--no-rt",
-        "--prefix",
-        &prefix,
-        "--record",
-        rec.to_str().unwrap(),
-    ]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let rec = lockstep_record(dir.path(), "rpl");
     let o = sea(&["replay", rec.to_str().unwrap()]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stdout));
     // The same record without the predictions of cycles 500..510.
