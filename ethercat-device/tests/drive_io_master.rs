@@ -21,9 +21,15 @@ use sea_core::Config;
 
 type Stage = DriveStage<EthercatActuator<InProcess<SoftDevice>>>;
 
+/// Exchanges wait this long for the reply, ns: the device answers in the same
+/// thread, so only a descheduled test process (a loaded CI machine) is slow;
+/// the realtime 300 us would then count an exchange as lost that was not.
+const PATIENT_EXCHANGE_NS: u64 = 20_000_000;
+
 fn stage(c: &Config) -> Stage {
     let link = InProcess::new(SoftDevice::new(c));
-    let bus = Bus::bring_up(&c.drive.ethercat, c.timing.sample_period_s, link).expect("bring-up to OP");
+    let mut bus = Bus::bring_up(&c.drive.ethercat, c.timing.sample_period_s, link).expect("bring-up to OP");
+    bus.set_exchange_timeout_ns(PATIENT_EXCHANGE_NS);
     DriveStage::with_actuator(c, EthercatActuator::new(bus, &c.drive.ethercat, c.timing.sample_period_s))
 }
 
