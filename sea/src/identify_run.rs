@@ -503,6 +503,24 @@ mod tests {
     }
 
     #[test]
+    fn a_period_with_a_cycle_missing_is_left_out_and_a_trip_refused() {
+        let c = config(&["plant.environment.kind=\"free\""]);
+        let o = IdentifyOptions { periods: 4, ..options(Link::Free, 0.0) };
+        let e = excitation(&c, &o).unwrap();
+        let mut trace = trace_of(&e.config, Runner::InProcess).unwrap();
+        let (all, skipped) = periods(&trace, &e).unwrap();
+        assert_eq!((all.len(), skipped), (4, 0));
+        // A cycle of the third period lost (as a realtime record may): that period goes, the rest stay.
+        let lost = e.first_cycle as usize + 2 * e.period_samples + 17;
+        let kept = trace.remove(lost);
+        let (some, skipped) = periods(&trace, &e).unwrap();
+        assert_eq!((some.len(), skipped), (3, 1));
+        assert_eq!((some[0].clone(), some[2].clone()), (all[0].clone(), all[3].clone()));
+        trace.insert(lost, Sample { tripped: true, ..kept });
+        assert!(periods(&trace, &e).unwrap_err().to_string().contains("tripped"));
+    }
+
+    #[test]
     fn identified_toml_is_a_config_file() {
         let c = config(&["plant.environment.kind=\"free\""]);
         let id = identify(&c, &IdentifyOptions { periods: 3, ..options(Link::Free, 0.0) }).unwrap();
