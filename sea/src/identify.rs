@@ -192,19 +192,26 @@ pub fn estimate(periods: &[Vec<[f64; 3]>], harmonics: &[u32], period_s: f64) -> 
     Ok(frf)
 }
 
-/// The plant of parameters `theta` ([`Link::names`] order: 5 free, 6 in contact) as `(A, B)`.
+/// The two-mass model of the first five parameters ([`FREE_NAMES`] order).
+fn nominal_of(theta: &[f64]) -> NominalModel {
+    NominalModel {
+        m1_kgm2: theta[0],
+        b1_nms_per_rad: theta[1],
+        k_nm_per_rad: theta[2],
+        m2_kgm2: theta[3],
+        b2_nms_per_rad: theta[4],
+    }
+}
+
+/// The plant of parameters `theta` ([`Link::names`] order: 5 free, 6 in
+/// contact) as `(A, B)`: the nominal model's, with the environment's
+/// stiffness to ground on the link in contact.
 fn model(theta: &[f64]) -> (DMatrix<f64>, DMatrix<f64>) {
-    let (m1, b1, k, m2, b2) = (theta[0], theta[1], theta[2], theta[3], theta[4]);
-    let ke = theta.get(5).copied().unwrap_or(0.0);
-    #[rustfmt::skip]
-    let a = DMatrix::from_row_slice(4, 4, &[
-        0.0, 1.0, 0.0, 0.0,
-        -k / m1, -b1 / m1, k / m1, 0.0,
-        0.0, 0.0, 0.0, 1.0,
-        k / m2, 0.0, -(k + ke) / m2, -b2 / m2,
-    ]);
-    let b = DMatrix::from_column_slice(4, 1, &[0.0, 1.0 / m1, 0.0, 0.0]);
-    (a, b)
+    let m = nominal_of(theta);
+    let mut a = m.a();
+    a[(3, 2)] -= theta.get(5).copied().unwrap_or(0.0) / m.m2_kgm2;
+    let b = m.b();
+    (DMatrix::from_column_slice(4, 4, a.as_slice()), DMatrix::from_column_slice(4, 1, b.as_slice()))
 }
 
 /// The responses `Q1/U`, `Q2/U` of the zero-order-hold sampled plant of
@@ -415,13 +422,11 @@ pub fn fit(frf: &Frf, link: Link, period_s: f64, start: &NominalModel) -> Result
         let all: f64 = measured.iter().map(|h| h.norm_sqr()).sum();
         100.0 * (1.0 - (err / all).sqrt())
     };
-    let nominal = NominalModel {
-        m1_kgm2: theta[0],
-        b1_nms_per_rad: theta[1],
-        k_nm_per_rad: theta[2],
-        m2_kgm2: theta[3],
-        b2_nms_per_rad: if link == Link::Free { theta[4] } else { start.b2_nms_per_rad },
-    };
+    let mut nominal = nominal_of(&theta);
+    if link == Link::Contact {
+        // theta[4] is b2 + b_e there.
+        nominal.b2_nms_per_rad = start.b2_nms_per_rad;
+    }
     Ok(Fit {
         link,
         estimates,
@@ -452,14 +457,14 @@ fn peak_response(m: &sea_core::scenario::Multisine, h: impl Fn(f64) -> C64) -> f
 /// free and with it locked (the larger of the two): spring deflection (rad)
 /// and link speed (rad/s).
 pub fn peaks_per_nm(m: &sea_core::scenario::Multisine, nominal: &NominalModel) -> (f64, f64) {
-    let theta =
-        [nominal.m1_kgm2, nominal.b1_nms_per_rad, nominal.k_nm_per_rad, nominal.m2_kgm2, nominal.b2_nms_per_rad];
+    let (a, b) = (nominal.a().map(|v| C64::new(v, 0.0)), nominal.b().map(|v| C64::new(v, 0.0)));
+    // (s I - A)^-1 B at s = j 2 pi f: q1 and q2 per N m.
     let free = |f: f64| {
         let s = C64::new(0.0, 2.0 * PI * f);
-        let (m1, b1, k, m2, b2) = (theta[0], theta[1], theta[2], theta[3], theta[4]);
-        let link = m2 * s * s + b2 * s + k;
-        let det = (m1 * s * s + b1 * s + k) * link - k * k;
-        (link / det, k / det)
+        (Matrix4::identity() * s - a)
+            .lu()
+            .solve(&b)
+            .map_or((C64::new(f64::NAN, 0.0), C64::new(f64::NAN, 0.0)), |x| (x[0], x[2]))
     };
     let locked = |f: f64| {
         let s = C64::new(0.0, 2.0 * PI * f);

@@ -153,9 +153,7 @@ pub fn excitation(base: &Config, o: &IdentifyOptions) -> anyhow::Result<Excitati
     let settle_s = c.scenario.onset_s + period_s;
     c.scenario.duration_s = settle_s + f64::from(o.periods) * period_s + 2.0 * c.timing.sample_period_s;
     c.validate()?;
-    let Scenario::Multisine(multisine) = Scenario::from_config(&c.scenario) else {
-        unreachable!("the multisine scenario builds a multisine")
-    };
+    let multisine = Multisine { amplitude_nm, ..unit };
     let t = c.timing.sample_period_s;
     Ok(Excitation {
         first_cycle: (settle_s / t).round() as u64,
@@ -245,10 +243,15 @@ pub fn nominal_toml(id: &Identified) -> String {
             "# b2 is the starting [nominal]'s: in contact only b2 + b_e is determined (--link free finds b2).\n",
         );
     }
-    s.push_str(&format!(
-        "[nominal]\nm1_kgm2 = {:e}\nm2_kgm2 = {:e}\nk_nm_per_rad = {:e}\nb1_nms_per_rad = {:e}\nb2_nms_per_rad = {:e}\n",
-        m.m1_kgm2, m.m2_kgm2, m.k_nm_per_rad, m.b1_nms_per_rad, m.b2_nms_per_rad
-    ));
+    // The table through the config's own schema, so its keys are the ones `--config` reads.
+    #[derive(serde::Serialize)]
+    struct Table {
+        nominal: NominalModel,
+    }
+    match toml::to_string(&Table { nominal: m }) {
+        Ok(table) => s.push_str(&table),
+        Err(e) => unreachable!("a [nominal] of floats always serialises: {e}"),
+    }
     s
 }
 

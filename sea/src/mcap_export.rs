@@ -42,7 +42,6 @@ pub fn write<W: Write + Seek>(record: &Record, out: W) -> anyhow::Result<McapSum
     ]);
     w.write_metadata(&mcap::records::Metadata { name: "sea.config".into(), metadata: meta })?;
     let mut channels: BTreeMap<&'static str, (u16, u32)> = BTreeMap::new();
-    let mut summary = McapSummary::default();
     let mut buf = Vec::with_capacity(512);
     let mut last_t = 0;
     for frame in &record.frames {
@@ -63,8 +62,9 @@ pub fn write<W: Write + Seek>(record: &Record, out: W) -> anyhow::Result<McapSum
         let header =
             mcap::records::MessageHeader { channel_id: *channel, sequence: *sequence, log_time: t, publish_time: t };
         w.write_to_known_channel(&header, &buf)?;
-        *summary.messages.entry(format!("/{topic}")).or_insert(0) += 1;
     }
     w.finish()?;
-    Ok(summary)
+    // Each channel's last sequence number is its message count.
+    let messages = channels.iter().map(|(topic, &(_, n))| (format!("/{topic}"), u64::from(n))).collect();
+    Ok(McapSummary { messages })
 }
