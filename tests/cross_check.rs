@@ -8,7 +8,7 @@
 
 use observer::DisturbanceObserver;
 use sea_core::config::{ObserverConfig, StateHold};
-use sea_core::{NominalModel, State};
+use sea_core::{Config, NominalModel, State};
 
 fn reference() -> serde_json::Value {
     let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../tests/data/reference.json"))
@@ -51,7 +51,12 @@ fn observer_matches_the_unscaled_z_form_discretised_by_scipy() {
     let u_at = |k: usize| 2e-3 * (40.0 * k as f64 * t).sin() + 1e-3;
     for case in r["observer"].as_array().unwrap() {
         let g = case["g"].as_f64().unwrap();
-        let cfg = ObserverConfig { bandwidth_rad_s: g, max_gt: 1.0, state_hold: StateHold::Foh };
+        let cfg = ObserverConfig {
+            bandwidth_rad_s: g,
+            max_gt: 1.0,
+            state_hold: StateHold::Foh,
+            ..Config::default().observer
+        };
         let mut dob = DisturbanceObserver::new(&model, t, &cfg).unwrap();
         dob.reset(&x_at(0));
         let rows = case["trace"].as_array().unwrap();

@@ -171,3 +171,52 @@ fn the_fit_extrapolates_the_disturbance_far_better_than_the_derivatives() {
         assert!(fit < 0.3e-3, "{scenario}: fit {fit:.2e} N m");
     }
 }
+
+/// Impacts on the metal stop (sine-1hz, sponge and stop): the command
+/// stays off the torque clamp and the force error bounded.
+/// - The resume blend: the observer stopped for 1 s (the trip), the link
+///   drifted free, 0.19 rad from the sponge; the reset's resume blend
+///   accelerates it into the metal stop at over 10 rad/s. Before the
+///   controller capped the feed-forward's share of following the link
+///   (`controller::dfdob::FOLLOW_SHARE`) this hit the clamp (u within
+///   3 ms from -30 to +28 mN m on the stack); measured now: max |u|
+///   23 mN m, force error 1.6 mN m at the impact.
+/// - The scenario's fade-in at twice its rate (`onset_s` halved), through the
+///   sponge onto the stop: max |u| 11 mN m, error 0.08 mN m.
+#[test]
+fn impacts_on_the_metal_stop_stay_off_the_torque_clamp_with_a_bounded_force_error() {
+    use sea_core::msg::{OperatorAction, OperatorMsg};
+    let c = config("sine-1hz");
+    let (u_max, stop) = (c.controller.u_max_nm, c.plant.environment.metal_q2_rad);
+    let check = |name: &str, t: &[Sample], u_bound: f64, error_bound: f64, speed: f64| {
+        assert!(t.iter().any(|s| s.q2_rad > stop), "{name}: the link reaches the metal stop");
+        let fastest = t.iter().map(|s| s.dq2_rad_s).fold(0.0, f64::max);
+        assert!(fastest > speed, "{name}: it arrives at {fastest:.1} rad/s");
+        let u = t.iter().map(|s| s.u_nm.abs()).fold(0.0, f64::max);
+        assert!(t.iter().all(|s| !s.saturated) && u <= u_bound * u_max, "{name}: max |u| {u:e} N m");
+        let e = worst(t, 0..t.len());
+        assert!(e <= error_bound, "{name}: force error {e:e} N m");
+    };
+    // The resume blend.
+    let stall = 2500..4500;
+    let mut h = Harness::new(&c).unwrap();
+    h.set_drops(Drops::observer_stalled(stall.clone()));
+    let reset_at = stall.end + 40;
+    let mut t = Vec::new();
+    for k in 0..reset_at + 1000 {
+        if k == reset_at {
+            h.operator(&OperatorMsg { request_id: 7, action: OperatorAction::Reset as u32, ..Default::default() });
+        }
+        t.push(h.cycle());
+    }
+    assert!(t[stall.start as usize + 100].tripped, "the stall trips");
+    let after = &t[reset_at as usize..];
+    assert!(after[10..].iter().all(|s| !s.tripped), "the reset enables torque");
+    assert!(after[0].q2_rad < -0.15, "the link drifted free: {}", after[0].q2_rad);
+    check("resume blend", after, 0.85, 2.0e-3, 8.0);
+    // The fade-in at twice its rate.
+    let mut fast = c.clone();
+    fast.scenario.onset_s *= 0.5;
+    let t = run(&fast, Drops::default(), 1500);
+    check("fade-in at twice the rate", &t, 0.5, 0.15e-3, 0.0);
+}

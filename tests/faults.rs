@@ -351,3 +351,41 @@ fn stalls_within_the_budgets_cost_no_safe_state_and_no_trip() {
         assert_eq!(r.lost_messages, 0, "the record lost survivors' messages: {:?}", r.lost);
     }
 }
+
+/// The impact after a long hang: the observer stopped for 1 s, the
+/// supervisor's trip, the link drifting free in the safe state; the reset's
+/// resume blend then drives it into the metal stop at about 10 rad/s. The
+/// command stays off the torque clamp and the force error bounded (before
+/// the controller capped the feed-forward's share of following the link,
+/// u went from -30 to +28 mN m within 3 ms here; measured now: 22 mN m,
+/// 1.5 mN m). The same case in-process: tests/degradation.rs.
+#[test]
+fn the_resume_after_a_long_observer_hang_meets_the_metal_stop_off_the_torque_clamp() {
+    let _guard = serial();
+    let mut session = session("impact", vec![], &[]);
+    std::thread::sleep(Duration::from_millis(1200));
+    let kill = session.stop(Role::Observer, Duration::from_secs(1)).expect("fault");
+    std::thread::sleep(Duration::from_millis(100));
+    session.recover(&kill, Duration::from_secs(10)).expect("recovers");
+    std::thread::sleep(Duration::from_millis(500));
+    let config = session.config.clone();
+    let (outcome, record) = session.finish().expect("finish");
+    assert!(outcome.clean(), "every process exits 0: {:?}", outcome.exits);
+    let all = runs(&record);
+    let run = &all[kill.run];
+    let safe = |s: &StateMsg| s.flags & (STATE_FLAG_SAFE | STATE_FLAG_DISABLED) != 0;
+    let tripped = run.states.range(kill.seq_at_kill..).find(|(_, s)| safe(s)).map(|(k, _)| *k).expect("the hang trips");
+    let back = run.states.range(tripped..).find(|(_, s)| !safe(s)).map(|(k, _)| *k).expect("torque comes back");
+    let after: Vec<&StateMsg> = run.states.range(back..back + 800).map(|(_, s)| s).collect();
+    let stop = config.plant.environment.metal_q2_rad;
+    let fastest = after.iter().map(|s| s.truth[3]).fold(0.0, f64::max);
+    assert!(after.iter().any(|s| s.truth[2] > stop), "the link reaches the metal stop (at {fastest:.1} rad/s)");
+    let u = after.iter().map(|s| s.u_applied_nm.abs()).fold(0.0, f64::max);
+    eprintln!("impact at {fastest:.1} rad/s: max |u| {:.1} mN m", u * 1e3);
+    assert!(u <= 0.85 * config.controller.u_max_nm, "max |u| {u:e} N m after the reset");
+    let error = after
+        .iter()
+        .filter_map(|s| run.commands.get(&s.seq).map(|c| (s.truth[4] - c.f_des[0]).abs()))
+        .fold(0.0, f64::max);
+    assert!(error <= 2.5e-3, "force error {error:e} N m after the reset");
+}

@@ -48,35 +48,33 @@ fn rms_error(csv: &Path) -> (usize, f64) {
 #[test]
 fn lockstep_stack_reproduces_the_in_process_trace_bit_for_bit() {
     let _one_at_a_time = serial();
-    let dir = tempfile::tempdir().unwrap();
-    let p = prefix("ls");
-    let rec = dir.path().join("run.rec");
-    let csv = dir.path().join("stack.csv");
-    let sim = dir.path().join("sim");
-    let common = ["--scenario", "sine-5hz"];
-    sea(&[
-        "up",
-        "--clock",
-        "lockstep",
-        "--headless",
-        "--duration",
-        "1.5",
-        "--prefix",
-        &p,
-        "--record",
-        rec.to_str().unwrap(),
-        "--set",
-        "scenario.name=sine-5hz",
-    ]);
-    sea(&["export", rec.to_str().unwrap(), "--csv", csv.to_str().unwrap()]);
-    let mut args = vec!["sim", "--duration", "1.5", "--out", sim.to_str().unwrap()];
-    args.extend_from_slice(&common);
-    sea(&args);
-    let a = std::fs::read(&csv).unwrap();
-    let b = std::fs::read(sim.join("trace.csv")).unwrap();
-    assert_eq!(rms_error(&csv).0, 3000);
-    assert!(a == b, "the lockstep trace differs from sea sim");
-    no_files_left(&p);
+    // With either observer (the ESO's state estimate goes through the prediction too).
+    for kind in ["dob", "eso"] {
+        let dir = tempfile::tempdir().unwrap();
+        let p = prefix(&format!("ls{kind}"));
+        let rec = dir.path().join("run.rec");
+        let csv = dir.path().join("stack.csv");
+        let sim = dir.path().join("sim");
+        let observer = format!("observer.kind=\"{kind}\"");
+        let mut up = vec!["up", "--clock", "lockstep", "--headless", "--duration", "1.5", "--prefix", &p];
+        up.extend_from_slice(&[
+            "--record",
+            rec.to_str().unwrap(),
+            "--set",
+            "scenario.name=sine-5hz",
+            "--set",
+            &observer,
+        ]);
+        sea(&up);
+        sea(&["export", rec.to_str().unwrap(), "--csv", csv.to_str().unwrap()]);
+        let out = sim.to_str().unwrap();
+        sea(&["sim", "--duration", "1.5", "--out", out, "--scenario", "sine-5hz", "--set", &observer]);
+        let a = std::fs::read(&csv).unwrap();
+        let b = std::fs::read(sim.join("trace.csv")).unwrap();
+        assert_eq!(rms_error(&csv).0, 3000);
+        assert!(a == b, "{kind}: the lockstep trace differs from sea sim");
+        no_files_left(&p);
+    }
 }
 
 /// A realtime run with the default scheduling exits cleanly (every process

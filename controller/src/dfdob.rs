@@ -9,6 +9,10 @@ use sea_core::{ForceRef, ModelError, NominalModel, State};
 
 use crate::{check_input, limit, ControlError, ControlInput, ControlOutput, ForceController};
 
+/// Largest share of `u_max_nm` the feed-forward spends on following the
+/// link's acceleration (`m1 |y''|`); beyond it the spring absorbs (impacts).
+pub const FOLLOW_SHARE: f64 = 0.5;
+
 /// The proposed controller. The flat output is the link angle `y = q2`; its
 /// desired trajectory comes from the force goal and the estimated link-side
 /// disturbance, `m2 y'' + b2 y' = F_des - d2^`, integrated online (exactly,
@@ -170,7 +174,16 @@ impl ForceController for DfDob {
         let d = input.disturbance.unwrap_or_default();
         let r = &input.reference;
         let (y, y_dot) = (self.flat[0], self.flat[1]);
-        let refs = Self::references(&self.model, y, y_dot, [r.f_nm, r.df_nm_s, r.ddf_nm_s2], d.d1_nm, d.d2_nm);
+        let mut refs = Self::references(&self.model, y, y_dot, [r.f_nm, r.df_nm_s, r.ddf_nm_s2], d.d1_nm, d.d2_nm);
+        // An impact (the link stopped by a stiff contact within a millisecond)
+        // asks the motor to follow the link's deceleration, and its bounce,
+        // with more torque than the drive has: the feed-forward spends at most
+        // FOLLOW_SHARE of the torque limit on the link's acceleration, the
+        // spring takes the rest of the shock.
+        let follow = FOLLOW_SHARE * self.u_max_nm / self.model.m1_kgm2;
+        let y_ddot = refs.y_ddot.clamp(-follow, follow);
+        refs.u_ref_nm += self.model.m1_kgm2 * (y_ddot - refs.y_ddot);
+        refs.y_ddot = y_ddot;
         let e = input.x.vector() - refs.x_ref;
         let ddf_prev = self.ddf_prev.replace(r.ddf_nm_s2);
         let u_ff = refs.u_ref_nm + self.hold_lead(&refs, r, &d, ddf_prev);

@@ -32,8 +32,8 @@
 //! [`COMMAND_FLAG_NO_ESTIMATE`]; an episode away from `Normal` is reported
 //! once, when it ends ([`ControllerStage::take_episode`]).
 
-use observer::{Completion, DisturbanceObserver, Prediction};
-use sea_core::config::ControllerKind;
+use observer::{Completion, Observer, Prediction};
+use sea_core::config::{ControllerKind, FeedbackState};
 use sea_core::model::DisturbanceTorques;
 use sea_core::msg::Role;
 use sea_core::msg::{
@@ -156,7 +156,7 @@ impl Completions {
     fn prepare(&mut self, g: f64) -> Result<(), observer::ObserverError> {
         if self.get(g).is_none() {
             let c = &self.config;
-            let built = DisturbanceObserver::completion_at(&c.nominal, c.timing.sample_period_s, &c.observer, g)?;
+            let built = Observer::completion_at(&c.nominal, c.timing.sample_period_s, &c.observer, g)?;
             self.built.rotate_right(1);
             self.built[0] = Some(built);
         }
@@ -424,7 +424,11 @@ impl ControllerStage {
         self.note_episode(k, mode, invalid);
         self.phase = phase;
         self.last_disturbance = d;
-        let out = self.controller.step(&ControlInput { x, reference, disturbance: Some(d) });
+        // The observer's state estimate where it makes one (the ESO), else the measured state.
+        let estimated =
+            fresh.and_then(|e| e.state).filter(|_| self.config.controller.feedback_state == FeedbackState::Estimate);
+        let x_fb = estimated.map_or(x, |v| State::from_vector(&v));
+        let out = self.controller.step(&ControlInput { x: x_fb, reference, disturbance: Some(d) });
         let (u_nm, y_rad, x_ref, saturated, fault) = match out {
             Ok(o) => (o.u_nm, o.y_rad, o.x_ref, o.saturated, false),
             Err(_) => (0.0, f64::NAN, [f64::NAN; 4], false, true),

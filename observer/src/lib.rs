@@ -56,15 +56,20 @@
 //! [`DisturbanceObserver::update`] to rounding, for any `u_a`.
 
 use nalgebra::{DMatrix, Matrix4, SMatrix, SVector, Vector4};
-use sea_core::config::{ObserverConfig, StateHold};
+use sea_core::config::{ObserverConfig, ObserverKind, StateHold};
 use sea_core::discretize::sample_polynomial;
 use sea_core::{Estimate, NominalModel, State};
 use thiserror::Error;
 
+pub mod eso;
 pub mod process;
 pub mod stage;
 
+pub use eso::ExtendedStateObserver;
+
 type V12 = SVector<f64, 12>;
+pub(crate) type V16 = SVector<f64, 16>;
+type M16x4 = SMatrix<f64, 16, 4>;
 type M12 = SMatrix<f64, 12, 12>;
 type M12x4 = SMatrix<f64, 12, 4>;
 type M4x12 = SMatrix<f64, 4, 12>;
@@ -139,13 +144,16 @@ pub struct Prediction {
     pub u_assumed_nm: f64,
 }
 
-/// `M` and `N` of the split form for one bandwidth (and the config's hold,
-/// model and period): what completes a [`Prediction`] with the measured state.
+/// `M` and `N` of the split form for one bandwidth (and the config's
+/// observer, model and period): what completes a [`Prediction`] with the
+/// measured state. Rows `[dis, dis', dis'', x^]`; the last four only when
+/// the observer estimates the state (`state`).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Completion {
     bandwidth_rad_s: f64,
-    m: M12x4,
-    n: V12,
+    m: M16x4,
+    n: V16,
+    state: bool,
 }
 
 impl Completion {
@@ -159,8 +167,8 @@ impl Completion {
     /// applied over the last period, N m.
     pub fn estimate(&self, p: &Prediction, x: &State, u_applied_nm: f64) -> Estimate {
         let dx = x.vector() - p.x_ref.vector();
-        let v = stack(&p.estimate) + self.m * dx + self.n * (u_applied_nm - p.u_assumed_nm);
-        unstack(&v)
+        let v = stack16(&p.estimate) + self.m * dx + self.n * (u_applied_nm - p.u_assumed_nm);
+        unstack16(&v, self.state)
     }
 }
 
@@ -322,14 +330,16 @@ impl DisturbanceObserver {
         let c = self.output_scale();
         let g = self.g;
         let lx = [3.0 * g, 3.0 * g * g, g * g * g];
-        let mut m = self.m.split_x1;
+        let mut m = M16x4::zeros();
+        let mut n = V16::zeros();
         for i in 0..12 {
             for j in 0..4 {
-                m[(i, j)] *= c[i];
+                m[(i, j)] = self.m.split_x1[(i, j)] * c[i];
             }
             m[(i, i % 4)] -= lx[i / 4];
+            n[i] = self.m.split_u[i] * c[i];
         }
-        Completion { bandwidth_rad_s: g, m, n: self.m.split_u.component_mul(&c) }
+        Completion { bandwidth_rad_s: g, m, n, state: false }
     }
 
     /// Phase one of the split form: from everything up to the last cycle and
@@ -409,6 +419,7 @@ impl DisturbanceObserver {
             dis: w.fixed_rows::<4>(0) - x * (3.0 * g),
             dis_dot: w.fixed_rows::<4>(4) * g - x * (3.0 * g * g),
             dis_ddot: w.fixed_rows::<4>(8) * (g * g) - x * (g * g * g),
+            state: None,
         }
     }
 
@@ -443,12 +454,108 @@ fn stack(e: &Estimate) -> V12 {
     v
 }
 
-/// The inverse of [`stack`].
-fn unstack(v: &V12) -> Estimate {
+/// `[dis, dis', dis'', x^]` of an estimate as 16 rows (x^ zero without a state estimate).
+fn stack16(e: &Estimate) -> V16 {
+    let mut v = V16::zeros();
+    v.fixed_rows_mut::<12>(0).copy_from(&stack(e));
+    v.fixed_rows_mut::<4>(12).copy_from(&e.state.unwrap_or_default());
+    v
+}
+
+/// The inverse of [`stack16`]; `state`: the last four rows are a state estimate.
+pub(crate) fn unstack16(v: &V16, state: bool) -> Estimate {
     Estimate {
         dis: v.fixed_rows::<4>(0).into_owned(),
         dis_dot: v.fixed_rows::<4>(4).into_owned(),
         dis_ddot: v.fixed_rows::<4>(8).into_owned(),
+        state: state.then(|| v.fixed_rows::<4>(12).into_owned()),
+    }
+}
+
+/// The observer the config asks for (`observer.kind`), behind one interface.
+// One per process, built once and never moved in a cycle: the size gap costs nothing.
+#[allow(clippy::large_enum_variant)]
+#[derive(Debug, Clone)]
+pub enum Observer {
+    /// The seed's DOb.
+    Dob(DisturbanceObserver),
+    /// The position-only extended-state observer.
+    Eso(ExtendedStateObserver),
+}
+
+/// Call the same method on either observer.
+macro_rules! either {
+    ($self:expr, $o:ident => $e:expr) => {
+        match $self {
+            Observer::Dob($o) => $e,
+            Observer::Eso($o) => $e,
+        }
+    };
+}
+
+impl Observer {
+    /// The configured observer for `model` sampled at `period_s`, seeded at rest.
+    pub fn new(model: &NominalModel, period_s: f64, config: &ObserverConfig) -> Result<Self, ObserverError> {
+        Ok(match config.kind {
+            ObserverKind::Dob => Observer::Dob(DisturbanceObserver::new(model, period_s, config)?),
+            ObserverKind::Eso => Observer::Eso(ExtendedStateObserver::new(model, period_s, config)?),
+        })
+    }
+
+    /// The split form's `M` and `N` of the configured observer at bandwidth `g`.
+    pub fn completion_at(
+        model: &NominalModel,
+        period_s: f64,
+        config: &ObserverConfig,
+        g: f64,
+    ) -> Result<Completion, ObserverError> {
+        let config = ObserverConfig { bandwidth_rad_s: g, ..config.clone() };
+        Ok(Self::new(model, period_s, &config)?.completion())
+    }
+
+    /// Current bandwidth g, rad/s.
+    pub fn bandwidth_rad_s(&self) -> f64 {
+        either!(self, o => o.bandwidth_rad_s())
+    }
+
+    /// The latest estimate.
+    pub fn estimate(&self) -> &Estimate {
+        either!(self, o => o.estimate())
+    }
+
+    /// Re-seed at the measured state with zero disturbance estimates.
+    pub fn reset(&mut self, x: &State) {
+        either!(self, o => o.reset(x))
+    }
+
+    /// Change the bandwidth bumplessly.
+    pub fn set_bandwidth(&mut self, g: f64) -> Result<(), ObserverError> {
+        either!(self, o => o.set_bandwidth(g))
+    }
+
+    /// Advance one sample (the sequential update).
+    pub fn update(&mut self, x: &State, u_prev_nm: f64) -> Result<&Estimate, ObserverError> {
+        either!(self, o => o.update(x, u_prev_nm))
+    }
+
+    /// Phase one of the split form.
+    pub fn predict(&mut self, u_assumed_nm: f64) -> Result<Prediction, ObserverError> {
+        either!(self, o => o.predict(u_assumed_nm))
+    }
+
+    /// Phase two of the split form.
+    pub fn complete(&mut self, x: &State, u_applied_nm: f64) -> Result<&Estimate, ObserverError> {
+        either!(self, o => o.complete(x, u_applied_nm))
+    }
+
+    /// `M` and `N` of the split form at the current bandwidth.
+    pub fn completion(&self) -> Completion {
+        either!(self, o => o.completion())
+    }
+
+    /// Spectral radius of the estimate-error dynamics over one sample.
+    pub fn error_dynamics_radius(&self) -> f64 {
+        either!(self, o => o.error_dynamics_radius())
     }
 }
 

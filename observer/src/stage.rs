@@ -18,17 +18,18 @@
 //! the new bandwidth, so the controller switches at the same cycle.
 
 use sea_core::msg::{
-    AckMsg, CommandMsg, ParamsMsg, PredictionMsg, Role, StateMsg, PREDICTION_FLAG_SEED, PREDICTION_FLAG_VALID,
+    AckMsg, CommandMsg, ParamsMsg, PredictionMsg, Role, StateMsg, PREDICTION_FLAG_SEED, PREDICTION_FLAG_STATE,
+    PREDICTION_FLAG_VALID,
 };
 use sea_core::request::{validate_params, RequestError};
 use sea_core::{Config, Estimate};
 
-use crate::{DisturbanceObserver, ObserverError, Prediction};
+use crate::{Observer, ObserverError, Prediction};
 
 /// The observer with its seeding logic.
 #[derive(Debug, Clone)]
 pub struct ObserverStage {
-    dob: DisturbanceObserver,
+    dob: Observer,
     seeded: bool,
     config: Config,
     /// Estimates are marked invalid before this cycle (settling after a re-seed).
@@ -47,7 +48,7 @@ impl ObserverStage {
     /// An unseeded observer from the config.
     pub fn new(config: &Config) -> Result<Self, ObserverError> {
         Ok(Self {
-            dob: DisturbanceObserver::new(&config.nominal, config.timing.sample_period_s, &config.observer)?,
+            dob: Observer::new(&config.nominal, config.timing.sample_period_s, &config.observer)?,
             seeded: false,
             config: config.clone(),
             settled_from: 0,
@@ -64,7 +65,7 @@ impl ObserverStage {
     }
 
     /// The observer itself.
-    pub fn observer(&self) -> &DisturbanceObserver {
+    pub fn observer(&self) -> &Observer {
         &self.dob
     }
 
@@ -142,7 +143,9 @@ impl ObserverStage {
     /// The message for cycle `seq`.
     fn message(&self, seq: u64, p: &Prediction, seed: bool, accepted: bool, t_ns: u64) -> PredictionMsg {
         let valid = accepted && self.inputs_ok && seq >= self.settled_from && p.estimate.is_finite();
-        let flags = if seed { PREDICTION_FLAG_SEED } else { 0 } | if valid { PREDICTION_FLAG_VALID } else { 0 };
+        let flags = if seed { PREDICTION_FLAG_SEED } else { 0 }
+            | if valid { PREDICTION_FLAG_VALID } else { 0 }
+            | if p.estimate.state.is_some() { PREDICTION_FLAG_STATE } else { 0 };
         PredictionMsg {
             seq,
             t_ns,
@@ -150,6 +153,7 @@ impl ObserverStage {
             dis_dot: p.estimate.dis_dot.into(),
             dis_ddot: p.estimate.dis_ddot.into(),
             x_ref: p.x_ref.vector().into(),
+            x_hat: p.estimate.state.unwrap_or_default().into(),
             u_assumed_nm: p.u_assumed_nm,
             bandwidth_rad_s: self.dob.bandwidth_rad_s(),
             flags,

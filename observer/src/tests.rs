@@ -5,14 +5,20 @@
 use super::*;
 use sea_core::Config;
 
-const T: f64 = 5e-4;
+pub(crate) const T: f64 = 5e-4;
 
-fn config(g: f64, hold: StateHold) -> ObserverConfig {
-    ObserverConfig { bandwidth_rad_s: g, max_gt: 1.0, state_hold: hold }
+pub(crate) fn config(g: f64, hold: StateHold) -> ObserverConfig {
+    ObserverConfig {
+        kind: ObserverKind::Dob,
+        bandwidth_rad_s: g,
+        max_gt: 1.0,
+        eso_velocity_ratio: 2.0,
+        state_hold: hold,
+    }
 }
 
 /// Integrate `x' = A x + B u - dis(t)` over one sample with RK4 (u held).
-fn plant_step(m: &NominalModel, x: &mut Vector4<f64>, t: f64, u: f64, dis: &dyn Fn(f64) -> Vector4<f64>) {
+pub(crate) fn plant_step(m: &NominalModel, x: &mut Vector4<f64>, t: f64, u: f64, dis: &dyn Fn(f64) -> Vector4<f64>) {
     let (a, b) = (m.a(), m.b());
     let n = 50;
     let h = T / n as f64;
@@ -28,7 +34,7 @@ fn plant_step(m: &NominalModel, x: &mut Vector4<f64>, t: f64, u: f64, dis: &dyn 
 }
 
 /// Excitation torque: a few mN m so the state actually moves.
-fn excitation(t: f64) -> f64 {
+pub(crate) fn excitation(t: f64) -> f64 {
     2e-3 * (2.0 * std::f64::consts::PI * 3.0 * t).sin() + 1e-3 * (2.0 * std::f64::consts::PI * 17.0 * t).sin()
 }
 

@@ -103,6 +103,9 @@ pub struct Estimate {
     pub dis_dot: Vector4<f64>,
     /// `dis^''` (two more 1/s).
     pub dis_ddot: Vector4<f64>,
+    /// The observer's estimate of the state `[q1, q1', q2, q2']` (rad, rad/s),
+    /// if it makes one (the ESO; the DOb takes the measured state as it is).
+    pub state: Option<Vector4<f64>>,
 }
 
 /// Disturbance torques the controller uses, derived from an [`Estimate`].
@@ -131,7 +134,13 @@ impl Estimate {
 
     /// True when every component is finite.
     pub fn is_finite(&self) -> bool {
-        self.dis.iter().chain(self.dis_dot.iter()).chain(self.dis_ddot.iter()).all(|v| v.is_finite())
+        let state = self.state.unwrap_or_default();
+        self.dis
+            .iter()
+            .chain(self.dis_dot.iter())
+            .chain(self.dis_ddot.iter())
+            .chain(state.iter())
+            .all(|v| v.is_finite())
     }
 }
 

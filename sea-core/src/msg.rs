@@ -71,7 +71,7 @@ pub struct StateMsg {
 /// The controller completes it with the state of that cycle:
 /// `est = p + M (x - x_ref) + N (u_applied - u_assumed)`.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
-#[type_name("sea::Prediction.v4")]
+#[type_name("sea::Prediction.v5")]
 #[repr(C)]
 pub struct PredictionMsg {
     /// The cycle whose estimate it predicts (one after the state it was computed from).
@@ -86,6 +86,9 @@ pub struct PredictionMsg {
     pub dis_ddot: [f64; 4],
     /// The state the prediction is relative to (that of cycle `seq - 1`), rad and rad/s.
     pub x_ref: [f64; 4],
+    /// `p` of the observer's state estimate `[q1, q1', q2, q2']` (with
+    /// [`PREDICTION_FLAG_STATE`]; zero otherwise), rad and rad/s.
+    pub x_hat: [f64; 4],
     /// Torque assumed over the last period (the command of cycle `seq - 1`), N m.
     pub u_assumed_nm: f64,
     /// Bandwidth of the update, rad/s: the completion must use the same.
@@ -101,6 +104,9 @@ pub const PREDICTION_FLAG_VALID: u32 = 1;
 /// The observer (re)seeded on the state of `seq` itself: the fields are the
 /// complete estimate of that cycle (no completion), published after its state.
 pub const PREDICTION_FLAG_SEED: u32 = 2;
+/// The observer estimates the state too (`x_hat`; the ESO): the controller
+/// feeds that estimate back instead of the measured state.
+pub const PREDICTION_FLAG_STATE: u32 = 4;
 
 /// controller → drive-io: the torque command of cycle `seq`.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
@@ -461,7 +467,7 @@ impl Role {
 }
 
 const _: () = assert!(std::mem::size_of::<StateMsg>() == 8 * 3 + 8 * 4 + 8 + 8 * 6 + 4 * 4);
-const _: () = assert!(std::mem::size_of::<PredictionMsg>() == 8 * 2 + 8 * 16 + 8 * 2 + 4 * 2);
+const _: () = assert!(std::mem::size_of::<PredictionMsg>() == 8 * 2 + 8 * 20 + 8 * 2 + 4 * 2);
 const _: () = assert!(std::mem::size_of::<HorizonMsg>() == 8 * 2 + 8 * 4 + 4 * 2 + 8 * 5 * HORIZON_CAPACITY);
 const _: () = assert!(std::mem::size_of::<CommandMsg>() == 8 * 4 + 8 * 3 + 8 * 4 + 8 * 4 + 4 * 4);
 const _: () = assert!(std::mem::size_of::<SafetyMsg>() == 8 * 2 + 4 * 2 + 8 * 2 + 4 * 2 + 8 + 4 * 2 + Text::CAPACITY);
@@ -500,6 +506,7 @@ impl PredictionMsg {
             dis: self.dis.into(),
             dis_dot: self.dis_dot.into(),
             dis_ddot: self.dis_ddot.into(),
+            state: (self.flags & PREDICTION_FLAG_STATE != 0).then(|| self.x_hat.into()),
         })
     }
 
@@ -516,6 +523,7 @@ impl PredictionMsg {
             .chain(&self.dis_dot)
             .chain(&self.dis_ddot)
             .chain(&self.x_ref)
+            .chain(&self.x_hat)
             .chain(&head)
             .all(|v| v.is_finite())
     }

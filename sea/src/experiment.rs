@@ -7,7 +7,7 @@ use std::fs;
 use std::path::Path;
 
 use anyhow::Context;
-use sea_core::config::{ControllerKind, ScenarioName};
+use sea_core::config::{ControllerKind, ObserverKind, ScenarioName};
 use sea_core::Config;
 use serde::Serialize;
 
@@ -25,15 +25,21 @@ struct Contender {
     label: String,
     kind: ControllerKind,
     g: f64,
+    observer: ObserverKind,
 }
 
+/// The ESO's bandwidth in the report, rad/s (its u noise about the seed DOb's at g = 500).
+pub const ESO_G: f64 = 1000.0;
+
+/// DF+DOb (the seed's form) at each g, DF with the ESO at [`ESO_G`], the baselines.
 fn contenders(gs: &[f64]) -> Vec<Contender> {
-    let mut v: Vec<Contender> =
-        gs.iter().map(|&g| Contender { label: format!("DF+DOb g={g}"), kind: ControllerKind::Dfdob, g }).collect();
+    let df = |label: String, g, observer| Contender { label, kind: ControllerKind::Dfdob, g, observer };
+    let mut v: Vec<Contender> = gs.iter().map(|&g| df(format!("DF+DOb g={g}"), g, ObserverKind::Dob)).collect();
+    v.push(df(format!("DF+ESO g={ESO_G}"), ESO_G, ObserverKind::Eso));
     for (kind, label) in
         [(ControllerKind::Pid, "PID+FF"), (ControllerKind::Cascade, "cascade"), (ControllerKind::Vdob, "velocity DOb")]
     {
-        v.push(Contender { label: label.into(), kind, g: gs[0] });
+        v.push(Contender { label: label.into(), kind, g: gs[0], observer: ObserverKind::Dob });
     }
     v
 }
@@ -96,6 +102,7 @@ fn configure(
     cfg.controller.kind = c.kind;
     cfg.controller.poles_rad_s = poles;
     cfg.observer.bandwidth_rad_s = c.g;
+    cfg.observer.kind = c.observer;
     cfg.validate()?;
     Ok(cfg)
 }
@@ -108,9 +115,13 @@ fn summarize_findings(md: &mut String, rows: &[ResultRow]) {
             .map(|r| r.summary.metrics.rms_error_sensed_nm)
     };
     let _ = writeln!(md, "## 4. Findings\n");
-    let _ = writeln!(md, "Baseline error / DF+DOb (g = 1000 rad/s) error; above 1 means DF+DOb is better.\n");
-    let _ = writeln!(md, "| case | PID+FF | cascade | velocity DOb |");
-    let _ = writeln!(md, "|---|---|---|---|");
+    let _ = writeln!(
+        md,
+        "Baseline error / DF error, with the seed's DOb (g = 1000 rad/s) and with the ESO (g = {ESO_G} rad/s); \
+         above 1 means DF is better.\n"
+    );
+    let _ = writeln!(md, "| case | observer | PID+FF | cascade | velocity DOb |");
+    let _ = writeln!(md, "|---|---|---|---|---|");
     for case in [
         "5 Hz sine: nominal",
         "5 Hz sine: Coulomb 0.5 mN m",
@@ -119,12 +130,14 @@ fn summarize_findings(md: &mut String, rows: &[ResultRow]) {
         "steps: Coulomb 0.5 mN m",
         "steps: combined",
     ] {
-        let Some(df) = err(case, "DF+DOb g=1000") else { continue };
-        let cells: Vec<String> = ["PID+FF", "cascade", "velocity DOb"]
-            .iter()
-            .map(|b| err(case, b).map(|e| format!("{:.2}", e / df)).unwrap_or_else(|| "—".into()))
-            .collect();
-        let _ = writeln!(md, "| {case} | {} |", cells.join(" | "));
+        for (observer, label) in [("DOb", "DF+DOb g=1000".to_string()), ("ESO", format!("DF+ESO g={ESO_G}"))] {
+            let Some(df) = err(case, &label) else { continue };
+            let cells: Vec<String> = ["PID+FF", "cascade", "velocity DOb"]
+                .iter()
+                .map(|b| err(case, b).map(|e| format!("{:.2}", e / df)).unwrap_or_else(|| "—".into()))
+                .collect();
+            let _ = writeln!(md, "| {case} | {observer} | {} |", cells.join(" | "));
+        }
     }
     let _ = writeln!(
         md,
@@ -133,7 +146,10 @@ fn summarize_findings(md: &mut String, rows: &[ResultRow]) {
          better than every tuned baseline, by the factors above (least against the velocity-loop DOb, which \
          has a disturbance observer of its own). On a well-modelled plant the baselines, tuned on exactly \
          that plant, are better: the DOb at g = 1000 rad/s differentiates the quantised encoder signals and \
-         its noise (see \"u noise\") dominates the error; g = 500 rad/s halves it.\n"
+         its noise (see \"u noise\") dominates the error; g = 500 rad/s halves it. The ESO \
+         (`observer.kind = \"eso\"`: velocities and disturbances from the angles only, its velocities fed \
+         back too) at the same g does not pass the difference quotient's noise on: compare the two rows \
+         of each case.\n"
     );
 }
 

@@ -100,6 +100,9 @@ pub struct Drops {
     pub heartbeats: Vec<std::ops::Range<u64>>,
     /// Heartbeats of these cycles reach drive-io this many cycles late (a slow supervisor), in order.
     pub heartbeat_delays: Vec<(std::ops::Range<u64>, u64)>,
+    /// Cycles the observer does not run at all (a stopped process: no
+    /// prediction, and after it the gap in its states re-seeds it).
+    pub observer_stalls: Vec<std::ops::Range<u64>>,
 }
 
 impl Drops {
@@ -116,6 +119,11 @@ impl Drops {
     /// Lose the heartbeats of these cycles.
     pub fn heartbeats_in(cycles: std::ops::Range<u64>) -> Self {
         Self { heartbeats: vec![cycles], ..Self::default() }
+    }
+
+    /// Stop the observer over these cycles.
+    pub fn observer_stalled(cycles: std::ops::Range<u64>) -> Self {
+        Self { observer_stalls: vec![cycles], ..Self::default() }
     }
 
     /// Deliver the heartbeats of these cycles `late` cycles late.
@@ -224,6 +232,11 @@ impl Harness {
         Ok(())
     }
 
+    /// An operator request (reset, e-stop) to the supervisor, answered in its next heartbeat.
+    pub fn operator(&mut self, request: &sea_core::msg::OperatorMsg) {
+        self.supervisor.on_operator(request);
+    }
+
     /// The controller's horizon after the last cycle.
     pub fn horizon(&self) -> &HorizonMsg {
         &self.horizon
@@ -273,7 +286,10 @@ impl Harness {
         let t_ns = self.drive.seq() * (self.config.timing.sample_period_s * 1e9).round() as u64;
         let state = self.drive.sample(t_ns, t_ns);
         let safety = self.supervisor.on_state(&state, t_ns);
-        if let Some(seed) = self.observer.on_state(&state, t_ns) {
+        let observing = !dropped(&self.drops.observer_stalls, state.seq);
+        if !observing {
+            self.prediction = None;
+        } else if let Some(seed) = self.observer.on_state(&state, t_ns) {
             self.prediction = Some(seed);
         }
         if let Some(p) = &self.prediction {
@@ -286,7 +302,9 @@ impl Harness {
         if !dropped(&self.drops.commands, state.seq) {
             self.drive.offer_horizon(&self.horizon);
         }
-        self.prediction = self.observer.predict(Some(&command), t_ns);
+        if observing {
+            self.prediction = self.observer.predict(Some(&command), t_ns);
+        }
         (state, safety, command)
     }
 

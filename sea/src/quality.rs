@@ -8,12 +8,13 @@
 //! | friction + inertia (k exact) | true | best baseline / DF+DOb >= [`PERTURBED_FACTOR`] |
 //! | combined (k -20 % too) | sensed, `F_des - k_nom (q1 - q2)` | the same |
 //!
-//! and DF+DOb's u noise on the nominal 5 Hz sine no higher than at the
-//! reference g ([`REFERENCE_G`]) with the rest of the config unchanged.
+//! and DF+DOb's u noise on the nominal 5 Hz sine no higher than the seed's
+//! DOb's at the reference g ([`REFERENCE_G`]) with the rest of the config
+//! unchanged. The observer is the config's (`observer.kind`).
 
 use std::fmt::Write as _;
 
-use sea_core::config::{ControllerKind, ScenarioName};
+use sea_core::config::{ControllerKind, FeedbackState, ObserverKind, ScenarioName};
 use sea_core::Config;
 use serde::Serialize;
 
@@ -71,6 +72,8 @@ pub struct Case {
 pub struct Scorecard {
     /// DF+DOb's bandwidth g, rad/s.
     pub g_rad_s: f64,
+    /// The observer (`observer.kind`).
+    pub observer: String,
     /// The cases.
     pub cases: Vec<Case>,
     /// DF+DOb's u noise on the nominal 5 Hz sine, N m.
@@ -89,22 +92,44 @@ fn case_config(base: &Config, kind: ControllerKind, scenario: ScenarioName, sets
     Ok(c)
 }
 
+/// A plant's error (true or sensed) and u noise with controller `kind`, N m.
+fn case_error(
+    base: &Config,
+    kind: ControllerKind,
+    scenario: ScenarioName,
+    plant: &Plant,
+) -> anyhow::Result<(f64, f64)> {
+    let m = run(&case_config(base, kind, scenario, plant.sets)?)?.summary.metrics;
+    Ok((if plant.sensed { m.rms_error_sensed_nm } else { m.rms_error_nm }, m.u_noise_rms_nm))
+}
+
+/// A baseline's error: where the observer estimates the state (the ESO),
+/// the better of feeding back that estimate and the measured state (a
+/// sensing improvement is the baselines' too, if it helps them).
+fn baseline_error(base: &Config, kind: ControllerKind, scenario: ScenarioName, plant: &Plant) -> anyhow::Result<f64> {
+    let estimate = case_error(base, kind, scenario, plant)?.0;
+    if base.observer.kind == ObserverKind::Dob || base.controller.feedback_state == FeedbackState::Measured {
+        return Ok(estimate);
+    }
+    let mut measured = base.clone();
+    measured.controller.feedback_state = FeedbackState::Measured;
+    Ok(estimate.min(case_error(&measured, kind, scenario, plant)?.0))
+}
+
 /// Run every case on `base`.
 pub fn scorecard(base: &Config) -> anyhow::Result<Scorecard> {
     let mut cases = Vec::new();
     let mut u_noise_nm = f64::NAN;
     for scenario in [ScenarioName::Sine5Hz, ScenarioName::Steps] {
         for plant in &PLANTS {
-            let error = |kind| -> anyhow::Result<(f64, f64)> {
-                let m = run(&case_config(base, kind, scenario, plant.sets)?)?.summary.metrics;
-                Ok((if plant.sensed { m.rms_error_sensed_nm } else { m.rms_error_nm }, m.u_noise_rms_nm))
-            };
-            let (dfdob_nm, u_noise) = error(ControllerKind::Dfdob)?;
+            let (dfdob_nm, u_noise) = case_error(base, ControllerKind::Dfdob, scenario, plant)?;
             if scenario == ScenarioName::Sine5Hz && plant.sets.is_empty() {
                 u_noise_nm = u_noise;
             }
-            let baselines_nm: Vec<(String, f64)> =
-                BASELINES.iter().map(|&k| Ok((k.name().to_string(), error(k)?.0))).collect::<anyhow::Result<_>>()?;
+            let baselines_nm: Vec<(String, f64)> = BASELINES
+                .iter()
+                .map(|&k| Ok((k.name().to_string(), baseline_error(base, k, scenario, plant)?)))
+                .collect::<anyhow::Result<_>>()?;
             let (best, best_nm) =
                 baselines_nm.iter().cloned().fold((String::new(), f64::INFINITY), |m, b| if b.1 < m.1 { b } else { m });
             let ratio = best_nm / dfdob_nm;
@@ -122,13 +147,16 @@ pub fn scorecard(base: &Config) -> anyhow::Result<Scorecard> {
             });
         }
     }
-    let reference = base.with_sets(&[format!("observer.bandwidth_rad_s={REFERENCE_G:?}")])?;
+    // Today's u noise: the seed's DOb at the reference g.
+    let reference =
+        base.with_sets(&[format!("observer.bandwidth_rad_s={REFERENCE_G:?}"), "observer.kind=\"dob\"".to_string()])?;
     let u_noise_reference_nm = run(&case_config(&reference, ControllerKind::Dfdob, ScenarioName::Sine5Hz, &[])?)?
         .summary
         .metrics
         .u_noise_rms_nm;
     let met = cases.iter().all(|c| c.met) && u_noise_nm <= u_noise_reference_nm * (1.0 + 1e-9);
-    Ok(Scorecard { g_rad_s: base.observer.bandwidth_rad_s, cases, u_noise_nm, u_noise_reference_nm, met })
+    let observer = base.observer.kind.name().to_string();
+    Ok(Scorecard { g_rad_s: base.observer.bandwidth_rad_s, observer, cases, u_noise_nm, u_noise_reference_nm, met })
 }
 
 /// `quality.md`: the scorecard as a table, errors in mN m.
@@ -136,10 +164,10 @@ pub fn markdown(s: &Scorecard) -> String {
     let mut md = String::new();
     let _ = writeln!(
         md,
-        "# Control quality: DF+DOb (g = {} rad/s) against the tuned baselines\n\n\
+        "# Control quality: DF+DOb ({} observer, g = {} rad/s) against the tuned baselines\n\n\
          Generated by `sea experiment quality`. RMS force error in mN m; ratio = best baseline / DF+DOb \
          (above 1: DF+DOb is better).\n",
-        s.g_rad_s
+        s.observer, s.g_rad_s
     );
     let _ = writeln!(md, "| plant | scenario | error | DF+DOb | PID | cascade | vdob | ratio | target | met |");
     let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|");
@@ -160,7 +188,7 @@ pub fn markdown(s: &Scorecard) -> String {
     }
     let _ = writeln!(
         md,
-        "\nu noise of DF+DOb on the nominal 5 Hz sine: {:.3} mN m (at g = {REFERENCE_G} rad/s: {:.3} mN m; \
+        "\nu noise of DF+DOb on the nominal 5 Hz sine: {:.3} mN m (the seed's DOb at g = {REFERENCE_G} rad/s: {:.3} mN m; \
          the goal: no higher). All goals met: {}.",
         s.u_noise_nm * 1e3,
         s.u_noise_reference_nm * 1e3,

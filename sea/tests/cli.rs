@@ -439,6 +439,27 @@ fn experiment_quality_scores_dfdob_against_every_baseline_on_the_goal_cases() {
     let at_1000 = card("g1000", &["observer.bandwidth_rad_s=1000"]);
     assert!(at_1000["u_noise_nm"].as_f64().unwrap() > at_1000["u_noise_reference_nm"].as_f64().unwrap());
     assert_eq!(at_1000["met"], false);
+    // The ratios pinned, with a margin below what was measured (README, "Control quality"), for the
+    // default (the seed's DOb at g = 500) and the ESO at g = 1000; cases in the scorecard's order:
+    // nominal, friction + inertia, combined, each on the 5 Hz sine then the steps.
+    let eso = card("eso", &["observer.kind=\"eso\"", "observer.bandwidth_rad_s=1000.0"]);
+    let pinned = [
+        (&at_500, [0.33, 1.5, 1.4, 0.65, 1.6, 1.7]), // measured 0.37 1.69 1.59 0.72 1.83 1.89
+        (&eso, [0.47, 1.75, 1.45, 0.7, 1.6, 1.8]),   // measured 0.53 1.97 1.60 0.77 1.77 2.03
+    ];
+    for (card, floors) in pinned {
+        for (c, floor) in card["cases"].as_array().unwrap().iter().zip(floors) {
+            assert!(c["ratio"].as_f64().unwrap() >= floor, "{c} (pinned: ratio >= {floor})");
+        }
+    }
+    // At the same g the ESO's error is below the seed DOb's on the nominal plant.
+    let nominal_sine = |card: &serde_json::Value| card["cases"][0]["dfdob_nm"].as_f64().unwrap();
+    assert!(
+        nominal_sine(&eso) < 0.8 * nominal_sine(&at_1000),
+        "ESO {} vs DOb {}",
+        nominal_sine(&eso),
+        nominal_sine(&at_1000)
+    );
 }
 
 /// A 1 s lockstep `sea up` recorded to `dir/run.rec` (stack prefix `tag` + pid).

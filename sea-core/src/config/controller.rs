@@ -63,6 +63,16 @@ pub enum GainDesign {
     Discrete,
 }
 
+/// Which state the controllers feed back.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FeedbackState {
+    /// The observer's state estimate where it makes one (the ESO), else the measured state.
+    Estimate,
+    /// Always the measured state.
+    Measured,
+}
+
 /// Controller settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -73,6 +83,8 @@ pub struct ControllerConfig {
     pub poles_rad_s: [f64; 4],
     /// How K is computed from the poles.
     pub gain_design: GainDesign,
+    /// Which state every controller feeds back.
+    pub feedback_state: FeedbackState,
     /// Advance the DF feed-forward to the middle of the torque hold interval.
     pub zoh_compensation: bool,
     /// Output limit of every controller, N m.

@@ -29,10 +29,11 @@ mod supervisor;
 mod timing;
 
 pub use controller::{
-    CascadeGains, ControllerConfig, ControllerKind, ExciteGains, Extrapolation, GainDesign, PidGains, VdobGains,
+    CascadeGains, ControllerConfig, ControllerKind, ExciteGains, Extrapolation, FeedbackState, GainDesign, PidGains,
+    VdobGains,
 };
 pub use drive::{DriveBackend, DriveConfig, EthercatConfig, SafeState};
-pub use observer::{ObserverConfig, StateHold};
+pub use observer::{ObserverConfig, ObserverKind, StateHold, ESO_RATIO_MAX};
 pub use plant::{EncoderConfig, EnvironmentConfig, EnvironmentKind, PlantConfig, VelocitySource};
 pub use scenario::{ScenarioConfig, ScenarioName};
 pub use stack::{RoleCpus, RolePriorities, StackConfig, WaitMode};

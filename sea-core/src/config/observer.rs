@@ -1,5 +1,5 @@
-//! `[observer]`: the disturbance observer's bandwidth, its ceiling `g T`
-//! and the state hold of its discretisation.
+//! `[observer]`: the disturbance observer's form and bandwidth, its ceiling
+//! `g T` and the state hold of its discretisation.
 
 use serde::{Deserialize, Serialize};
 
@@ -22,15 +22,49 @@ pub enum StateHold {
     Model,
 }
 
+/// Largest `observer.eso_velocity_ratio`.
+pub const ESO_RATIO_MAX: f64 = 10.0;
+
+/// Which disturbance observer runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ObserverKind {
+    /// The seed's second-order DOb (CONTROL.md section 2): measured angles
+    /// and velocities in, `dis^, dis^', dis^''` of all four channels out
+    /// (triple pole at -g).
+    Dob,
+    /// An extended-state observer from the measured angles only: velocities
+    /// and the torque disturbances `d1, d2` with two derivatives each, all
+    /// estimate-error poles at -g per joint (its velocities also feed the
+    /// state feedback).
+    Eso,
+}
+
+impl ObserverKind {
+    /// The config's name.
+    pub fn name(self) -> &'static str {
+        match self {
+            ObserverKind::Dob => "dob",
+            ObserverKind::Eso => "eso",
+        }
+    }
+}
+
 /// Disturbance-observer settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ObserverConfig {
-    /// DOb bandwidth g, rad/s (triple pole at -g).
+    /// Which observer.
+    pub kind: ObserverKind,
+    /// Observer bandwidth g, rad/s (the DOb's triple pole, the ESO's five poles per joint, at -g).
     pub bandwidth_rad_s: f64,
     /// Largest allowed `g T`.
     pub max_gt: f64,
-    /// State hold used in the discretisation.
+    /// The ESO's angle and velocity poles sit at `-eso_velocity_ratio g`
+    /// (two per joint), its three disturbance poles at `-g`.
+    pub eso_velocity_ratio: f64,
+    /// State hold used in the DOb's discretisation (the ESO holds its
+    /// measured angles linearly between samples, as `foh`).
     pub state_hold: StateHold,
 }
 
@@ -53,6 +87,8 @@ impl ObserverConfig {
             g,
             limits::dob_bandwidth_ok(g, gmax),
             &format!("> 0 and <= {gmax} rad/s (observer.max_gt / T)"),
-        )
+        )?;
+        let r = self.eso_velocity_ratio;
+        check("observer.eso_velocity_ratio", r, r > 0.0 && r <= ESO_RATIO_MAX, &format!("> 0 and <= {ESO_RATIO_MAX}"))
     }
 }
