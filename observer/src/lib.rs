@@ -197,19 +197,6 @@ impl DisturbanceObserver {
         Ok(dob)
     }
 
-    /// The split form's `M` and `N` at bandwidth `g` for this model, period and
-    /// config (what a process without the observer's state needs to complete
-    /// its predictions).
-    pub fn completion_at(
-        model: &NominalModel,
-        period_s: f64,
-        config: &ObserverConfig,
-        g: f64,
-    ) -> Result<Completion, ObserverError> {
-        let config = ObserverConfig { bandwidth_rad_s: g, ..config.clone() };
-        Ok(Self::new(model, period_s, &config)?.completion())
-    }
-
     /// Current bandwidth g, rad/s.
     pub fn bandwidth_rad_s(&self) -> f64 {
         self.g
@@ -502,7 +489,9 @@ impl Observer {
         })
     }
 
-    /// The split form's `M` and `N` of the configured observer at bandwidth `g`.
+    /// The split form's `M` and `N` of the configured observer at bandwidth
+    /// `g` for this model and period (what a process without the observer's
+    /// state needs to complete its predictions).
     pub fn completion_at(
         model: &NominalModel,
         period_s: f64,
