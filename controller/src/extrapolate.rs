@@ -35,6 +35,9 @@ pub struct DisturbanceHistory {
     len: usize,
     /// The newest complete estimate (derivatives included) and its cycle.
     last: Option<(u64, DisturbanceTorques)>,
+    /// The fit's lines at the newest estimate, computed once per push (the
+    /// horizon asks for dozens of cycles ahead every cycle).
+    fitted: ((f64, f64), (f64, f64)),
 }
 
 impl DisturbanceHistory {
@@ -48,6 +51,7 @@ impl DisturbanceHistory {
             head: 0,
             len: 0,
             last: None,
+            fitted: ((0.0, 0.0), (0.0, 0.0)),
         }
     }
 
@@ -63,6 +67,9 @@ impl DisturbanceHistory {
         self.head = (self.head + 1) % FIT_CAPACITY;
         self.len = (self.len + 1).min(FIT_CAPACITY);
         self.last = Some((seq, d));
+        if self.how == Extrapolation::Fit {
+            self.fitted = self.fit(seq);
+        }
     }
 
     /// The cycle of the newest complete estimate.
@@ -82,7 +89,7 @@ impl DisturbanceHistory {
                 d2_ddot_nm_s2: d.d2_ddot_nm_s2,
             }),
             Extrapolation::Fit => {
-                let ((l1, s1), (l2, s2)) = self.fit(newest);
+                let ((l1, s1), (l2, s2)) = self.fitted;
                 Some(DisturbanceTorques {
                     d1_nm: l1 + s1 * dt,
                     d2_nm: l2 + s2 * dt,

@@ -42,6 +42,8 @@ pub struct Reference {
     period_s: f64,
     /// Restart a scenario that finishes.
     repeat: bool,
+    /// Counts the changes that move [`Self::peek`]'s values (a set, a resume, a restart).
+    generation: u64,
 }
 
 impl Reference {
@@ -53,7 +55,14 @@ impl Reference {
             blend: None,
             period_s,
             repeat: config.repeat,
+            generation: 0,
         }
+    }
+
+    /// Changes whenever [`Self::peek`] may answer differently for a cycle (a
+    /// set, a resume, a restart): what a cache of peeked cycles checks.
+    pub fn generation(&self) -> u64 {
+        self.generation
     }
 
     /// Whether a scenario that finishes restarts.
@@ -63,6 +72,7 @@ impl Reference {
 
     /// Switch to what `s` asks for (validated by `sea_core::request`) from cycle `seq` on.
     pub fn set(&mut self, s: &SetpointMsg, seq: u64) {
+        self.generation += 1;
         match s.repeat {
             REPEAT_ON => self.repeat = true,
             REPEAT_OFF => self.repeat = false,
@@ -86,6 +96,7 @@ impl Reference {
     /// Resume from force `f_nm` (the measured one): blend from it to the
     /// current reference over `blend_s` from cycle `seq` on.
     pub fn resume_from(&mut self, f_nm: f64, seq: u64, blend_s: f64) {
+        self.generation += 1;
         let cycles = (blend_s / self.period_s).round() as u64;
         self.blend = (cycles > 0 && f_nm.is_finite()).then_some((Source::Constant(f_nm), seq, cycles));
     }
@@ -99,6 +110,7 @@ impl Reference {
                 let next = Source::Scenario { scenario: scenario.clone(), start_seq: seq };
                 let previous = std::mem::replace(&mut self.current, next);
                 self.blend = Some((previous, seq, (REPEAT_BLEND_S / self.period_s).round() as u64));
+                self.generation += 1;
             }
         }
         if self.blend.as_ref().is_some_and(|(_, start, cycles)| seq.saturating_sub(*start) >= *cycles) {

@@ -168,6 +168,42 @@ impl Completions {
     }
 }
 
+/// The references of the cycles ahead, each peeked once (the horizon asks
+/// for the next `drive.command_budget_cycles` every cycle): a ring by cycle,
+/// valid for one [`Reference::generation`].
+#[derive(Debug, Clone)]
+struct ReferencesAhead {
+    generation: u64,
+    /// Cycles `from..to` are in the ring.
+    from: u64,
+    to: u64,
+    ring: [sea_core::ForceRef; HORIZON_CAPACITY],
+}
+
+impl ReferencesAhead {
+    fn new() -> Self {
+        Self { generation: u64::MAX, from: 0, to: 0, ring: [sea_core::ForceRef::default(); HORIZON_CAPACITY] }
+    }
+
+    /// The reference of cycles `first..first + len` (`len <= HORIZON_CAPACITY`), peeking only the new ones.
+    fn update(&mut self, reference: &Reference, first: u64, len: usize) {
+        let end = first + len as u64;
+        if self.generation != reference.generation() || first < self.from || first > self.to {
+            (self.generation, self.from, self.to) = (reference.generation(), first, first);
+        }
+        self.from = first;
+        while self.to < end {
+            self.ring[(self.to % HORIZON_CAPACITY as u64) as usize] = reference.peek(self.to);
+            self.to += 1;
+        }
+    }
+
+    /// The reference of cycle `seq` (within the last update).
+    fn at(&self, seq: u64) -> sea_core::ForceRef {
+        self.ring[(seq % HORIZON_CAPACITY as u64) as usize]
+    }
+}
+
 /// The controller with its reference, seeding and degradation logic.
 #[derive(Debug, Clone)]
 pub struct ControllerStage {
@@ -192,6 +228,7 @@ pub struct ControllerStage {
     last_u_nm: f64,
     episode: Option<Episode>,
     ended: Option<Episode>,
+    ahead: ReferencesAhead,
 }
 
 impl ControllerStage {
@@ -221,6 +258,7 @@ impl ControllerStage {
             last_u_nm: 0.0,
             episode: None,
             ended: None,
+            ahead: ReferencesAhead::new(),
         })
     }
 
@@ -461,7 +499,7 @@ impl ControllerStage {
     /// (`tests/degradation.rs`), 24 cycles without commands on sine-5hz
     /// cost a worst force error of 0.43 mN m that way, 0.07 mN m on the
     /// deflection law (0.02 mN m without the outage).
-    pub fn horizon(&self, seq: u64, t_ns: u64, out: &mut HorizonMsg) {
+    pub fn horizon(&mut self, seq: u64, t_ns: u64, out: &mut HorizonMsg) {
         let len = (self.config.drive.command_budget_cycles as usize).min(HORIZON_CAPACITY);
         out.seq = seq;
         out.t_ns = t_ns;
@@ -473,8 +511,9 @@ impl ControllerStage {
         };
         match &self.controller {
             AnyController::DfDob(c) if self.seeded && self.last_u_nm.is_finite() => {
+                self.ahead.update(&self.reference, seq + 1, len);
                 for i in 0..len {
-                    let (g, u_ff) = c.deflection_law(&self.reference.peek(seq + 1 + i as u64), d1(i));
+                    let (g, u_ff) = c.deflection_law(&self.ahead.at(seq + 1 + i as u64), d1(i));
                     out.gain = g;
                     out.u_ff_nm[i] = u_ff;
                     out.x_ref[i] = [0.0; 4];

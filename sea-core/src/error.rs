@@ -38,6 +38,14 @@ pub enum ConfigError {
         /// Its value.
         high_value: f64,
     },
+    /// What is wrong in one axis's config (`[[axis]]`).
+    #[error("axis `{name}`: {source}")]
+    Axis {
+        /// The axis's name.
+        name: String,
+        /// What is wrong.
+        source: Box<ConfigError>,
+    },
 }
 
 /// A model or design computation that failed.

@@ -69,6 +69,8 @@ pub fn dashboard(cols: u16, rows: u16, frames: usize) -> anyhow::Result<Dashboar
 /// Result of `sea bench sim`.
 #[derive(Debug, Serialize)]
 pub struct SimBench {
+    /// Axes stepped in every cycle.
+    pub axes: usize,
     /// Simulated seconds per run.
     pub simulated_s: f64,
     /// Median wall time of one run, s.
@@ -145,24 +147,30 @@ pub fn core(config: &Config, batches: usize) -> anyhow::Result<CoreBench> {
     })
 }
 
-/// Time whole in-process closed-loop runs (no trace kept beyond the harness's own).
-pub fn sim(config: &Config, runs: usize) -> anyhow::Result<SimBench> {
+/// Time whole in-process closed-loop runs of `axes` copies of `config`'s
+/// axis in the same cycles (no trace kept beyond the harness's own).
+pub fn sim(config: &Config, axes: usize, runs: usize) -> anyhow::Result<SimBench> {
+    let axis = |i: usize| sea_core::config::Axis { name: format!("a{i}"), config: config.clone() };
+    let robot = sea_core::config::Robot { axes: (0..axes.max(1)).map(axis).collect(), declared: true };
     let mut walls = Vec::new();
     let mut samples = 0u64;
     let mut simulated = 0.0;
     for _ in 0..runs {
-        let mut h = Harness::new(config)?;
+        let mut h = crate::robot::RobotHarness::new(&robot)?;
         samples = h.samples();
-        simulated = h.duration_s();
+        simulated = samples as f64 * config.timing.sample_period_s;
+        let mut cycle = vec![crate::harness::Sample::default(); h.len()];
         let start = Instant::now();
         for _ in 0..samples {
-            black_box(h.cycle());
+            h.cycle_into(&mut cycle);
+            black_box(&cycle);
         }
         walls.push(start.elapsed().as_secs_f64());
     }
     let best = walls.iter().copied().fold(f64::INFINITY, f64::min);
     let wall = median(walls);
     Ok(SimBench {
+        axes: robot.axes.len(),
         simulated_s: simulated,
         wall_s: wall,
         realtime_factor: simulated / wall,

@@ -26,6 +26,7 @@ pub mod quality;
 pub mod record;
 pub mod recorded_run;
 pub mod replay;
+pub mod robot;
 pub mod run;
 pub mod sweep;
 pub mod trace;

@@ -58,6 +58,11 @@ pub struct Run {
 pub fn run(config: &Config) -> anyhow::Result<Run> {
     let mut h = Harness::new(config).context("assembling the closed loop")?;
     let trace = h.run();
+    Ok(summarised(config, &h, trace))
+}
+
+/// A run's trace with its summary (`h` ran it on `config`).
+pub fn summarised(config: &Config, h: &Harness, trace: Vec<Sample>) -> Run {
     let metrics = summarize(&trace, h.scenario(), config.timing.sample_period_s, config.nominal.k_nm_per_rad);
     let summary = RunSummary {
         controller: config.controller.kind.name().into(),
@@ -68,7 +73,7 @@ pub fn run(config: &Config) -> anyhow::Result<Run> {
         trip: h.trip().map(|(t_s, trip)| TripSummary { t_s, code: trip.code(), reason: trip.to_string() }),
         metrics,
     };
-    Ok(Run { trace, summary })
+    Run { trace, summary }
 }
 
 /// Write trace.csv, summary.json, config.toml and the figures of `run` into `dir`.

@@ -535,3 +535,60 @@ fn replay_reports_the_first_divergence_and_the_missing_input() {
     assert!(out.contains("why: the prediction of cycle 500, which the controller used, is not in the record"), "{out}");
     assert!(out.contains("observer: identical for") && out.contains("cycles 500..509 are not in the record"), "{out}");
 }
+
+/// Four axes with different plants and gains in one config (`[[axis]]`):
+/// `sea sim` runs them in the same cycles, and each axis's trace is byte for
+/// byte the one `sea sim` gives for that axis alone, written as a plain
+/// config. An error in one axis names it; a one-axis command refuses a robot.
+#[test]
+fn sim_runs_every_axis_and_each_trace_is_that_axis_alone() {
+    let dir = tempfile::tempdir().unwrap();
+    let top = "[scenario]\nname = \"sine-5hz\"\nduration_s = 1.0\n";
+    let axes = [
+        ("hip", ""),
+        ("knee", "[plant.model]\nm2_kgm2 = 6.0e-6\n[controller]\nkind = \"pid\"\n"),
+        ("ankle", "[observer]\nbandwidth_rad_s = 800.0\n[plant]\ncoulomb_nm = 0.0005\nbreakaway_nm = 0.0008\n"),
+        (
+            "wrist",
+            "[controller]\npoles_rad_s = [-120.0, -120.0, -125.0, -125.0]\n[plant.encoder]\nnoise_std_rad = 4.0e-5\n",
+        ),
+    ];
+    let mut robot = top.to_string();
+    for (name, own) in axes {
+        robot += &format!("\n[[axis]]\nname = \"{name}\"\n");
+        // The same tables, as the axis's sub-tables.
+        for line in own.lines() {
+            robot += &match line.strip_prefix('[') {
+                Some(table) => format!("[axis.{table}\n"),
+                None => format!("{line}\n"),
+            };
+        }
+    }
+    let file = dir.path().join("robot.toml");
+    std::fs::write(&file, &robot).unwrap();
+    let all = dir.path().join("all");
+    let o = sea(&["sim", "--config", file.to_str().unwrap(), "--out", all.to_str().unwrap()]);
+    assert!(o.status.success(), "{robot}\n{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(String::from_utf8_lossy(&o.stdout).lines().count(), 4, "one line per axis");
+    for (name, own) in axes {
+        let alone = dir.path().join(format!("{name}.toml"));
+        std::fs::write(&alone, format!("{top}{own}")).unwrap();
+        let out = dir.path().join(name);
+        let o = sea(&["sim", "--config", alone.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let a = std::fs::read(all.join(name).join("trace.csv")).unwrap();
+        let b = std::fs::read(out.join("trace.csv")).unwrap();
+        assert!(a == b, "{name}: the robot's trace differs from the axis alone");
+    }
+    let knee = std::fs::read_to_string(all.join("knee").join("config.toml")).unwrap();
+    assert!(knee.contains("kind = \"pid\"") && knee.contains("m2_kgm2 = 0.000006"), "{knee}");
+    let bad = dir.path().join("bad.toml");
+    std::fs::write(&bad, format!("{robot}\n[[axis]]\nname = \"elbow\"\n[axis.observer]\nbandwidth_rad_s = -1.0\n"))
+        .unwrap();
+    let o = sea(&["sim", "--config", bad.to_str().unwrap(), "--out", dir.path().join("x").to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("axis `elbow`") && err.contains("observer.bandwidth_rad_s"), "{err}");
+    let o = sea(&["up", "--config", file.to_str().unwrap(), "--headless", "--duration", "0.1", "--clock", "lockstep"]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("4 axes") && err.contains("runs one axis"), "{err}");
+}

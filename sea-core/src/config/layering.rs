@@ -32,7 +32,7 @@ fn parse_table(text: &str) -> Result<toml::Table, ConfigError> {
 }
 
 /// Deep-merge `over` into `base` (tables merge, everything else replaces).
-fn merge(base: &mut toml::Table, over: toml::Table) {
+pub(super) fn merge(base: &mut toml::Table, over: toml::Table) {
     for (k, v) in over {
         match (base.get_mut(&k), v) {
             (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),

@@ -17,6 +17,7 @@ use serde::{Deserialize, Serialize};
 use crate::msg::{Role, HORIZON_CAPACITY};
 use crate::{ConfigError, NominalModel};
 
+mod axes;
 mod checks;
 mod controller;
 mod drive;
@@ -28,6 +29,7 @@ mod stack;
 mod supervisor;
 mod timing;
 
+pub use axes::{Axis, Robot, AXES_MAX};
 pub use controller::{
     CascadeGains, ControllerConfig, ControllerKind, ExciteGains, Extrapolation, FeedbackState, GainDesign, PidGains,
     VdobGains,
@@ -89,6 +91,17 @@ impl Config {
     /// then `key=value` overrides (dotted keys, TOML values; bare words are strings).
     pub fn load(user_toml: Option<&str>, sets: &[String]) -> Result<Config, ConfigError> {
         let table = layering::layered(&[DEFAULT_TOML, BASELINES_TOML], user_toml, sets)?;
+        if let Some(axes) = table.get("axis") {
+            let n = axes.as_array().map_or(1, Vec::len);
+            return Err(ConfigError::Parse(format!(
+                "the config has {n} axes ([[axis]]); this command runs one axis (`sea sim` runs every axis)"
+            )));
+        }
+        Self::from_table(table)
+    }
+
+    /// Deserialise and validate a layered table.
+    fn from_table(table: toml::Table) -> Result<Config, ConfigError> {
         let config: Config = serde_path_to_error::deserialize(toml::Value::Table(table))
             .map_err(|e| ConfigError::Parse(format!("`{}`: {}", e.path(), e.inner())))?;
         config.validate()?;

@@ -5,6 +5,7 @@
 use std::path::PathBuf;
 
 use clap::Args;
+use sea_core::config::Robot;
 use sea_core::{Config, ConfigError};
 
 /// Config file and overrides shared by every subcommand.
@@ -98,6 +99,18 @@ impl BackendArgs {
 impl ConfigArgs {
     /// Load the defaults, the file and the overrides (plus `extra` overrides) into a validated config.
     pub fn load(&self, extra: &[String]) -> anyhow::Result<Config> {
+        let (text, sets) = self.inputs(extra)?;
+        Config::load(text.as_deref(), &sets).map_err(|e| self.explain(e))
+    }
+
+    /// The same for every axis of the config (`[[axis]]`; a plain config is one axis).
+    pub fn load_robot(&self, extra: &[String]) -> anyhow::Result<Robot> {
+        let (text, sets) = self.inputs(extra)?;
+        Robot::load(text.as_deref(), &sets).map_err(|e| self.explain(e))
+    }
+
+    /// The file's text (if any) and every override.
+    fn inputs(&self, extra: &[String]) -> anyhow::Result<(Option<String>, Vec<String>)> {
         let text = match &self.config {
             Some(path) => Some(
                 std::fs::read_to_string(path)
@@ -107,16 +120,31 @@ impl ConfigArgs {
         };
         let mut sets = self.sets.clone();
         sets.extend_from_slice(extra);
-        Config::load(text.as_deref(), &sets).map_err(|e| match (&self.config, e) {
+        Ok((text, sets))
+    }
+
+    /// A parse error of the user's file is a usage error naming the file.
+    fn explain(&self, e: ConfigError) -> anyhow::Error {
+        match (&self.config, e) {
             (Some(path), ConfigError::Parse(m)) => UsageError(format!("config file {}: {m}", path.display())).into(),
             (_, e) => anyhow::Error::new(e),
-        })
+        }
     }
 }
 
 impl LoopArgs {
     /// The config these flags describe.
     pub fn load(&self) -> anyhow::Result<Config> {
+        self.config.load(&self.sets()?)
+    }
+
+    /// Every axis these flags describe (the flags apply to the top level, so to every axis that does not override them).
+    pub fn load_robot(&self) -> anyhow::Result<Robot> {
+        self.config.load_robot(&self.sets()?)
+    }
+
+    /// The `--set`s the flags stand for.
+    fn sets(&self) -> anyhow::Result<Vec<String>> {
         let mut extra = Vec::new();
         if let Some(s) = &self.scenario {
             extra.push(format!("scenario.name={}", toml_value(s.as_str())));
@@ -136,6 +164,6 @@ impl LoopArgs {
             }
             extra.push(format!("scenario.duration_s={}", toml_value(d)));
         }
-        self.config.load(&extra)
+        Ok(extra)
     }
 }

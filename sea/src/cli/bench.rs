@@ -90,6 +90,9 @@ pub enum BenchKind {
         /// Loop settings (scenario, substeps, ...).
         #[command(flatten)]
         run: LoopArgs,
+        /// Copies of the axis stepped in the same cycles (1 to 16).
+        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u16).range(1..=sea_core::config::AXES_MAX as i64))]
+        axes: u16,
     },
 }
 
@@ -257,15 +260,15 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
                 );
             }
         }
-        BenchKind::Sim { run } => {
-            let b = crate::bench::sim(&run.load()?, 15)?;
+        BenchKind::Sim { run, axes } => {
+            let b = crate::bench::sim(&run.load()?, usize::from(*axes), 15)?;
             if args.json {
                 println!("{}", serde_json::to_string(&b)?);
             } else {
                 println!("machine: {cpu}");
                 println!(
-                    "closed loop: {:.1} s simulated in {:.4} s wall (median of 15): {:.0}x real time (best {:.0}x), {:.0} ns per sample ({} RK4 substeps)",
-                    b.simulated_s, b.wall_s, b.realtime_factor, b.realtime_factor_best, b.ns_per_sample, b.substeps
+                    "closed loop, {} axes: {:.1} s simulated in {:.4} s wall (median of 15): {:.0}x real time (best {:.0}x), {:.0} ns per cycle ({} RK4 substeps)",
+                    b.axes, b.simulated_s, b.wall_s, b.realtime_factor, b.realtime_factor_best, b.ns_per_sample, b.substeps
                 );
             }
         }
