@@ -182,15 +182,18 @@ impl ForceController for DfDob {
         // spring takes the rest of the shock.
         let follow = FOLLOW_SHARE * self.u_max_nm / self.model.m1_kgm2;
         let y_ddot = refs.y_ddot.clamp(-follow, follow);
+        let following = y_ddot == refs.y_ddot;
         refs.u_ref_nm += self.model.m1_kgm2 * (y_ddot - refs.y_ddot);
         refs.y_ddot = y_ddot;
         let e = input.x.vector() - refs.x_ref;
         let ddf_prev = self.ddf_prev.replace(r.ddf_nm_s2);
-        let u_ff = refs.u_ref_nm + self.hold_lead(&refs, r, &d, ddf_prev);
+        // (Capped, the link's jerk is not followed either.)
+        let lead = if following { self.hold_lead(&refs, r, &d, ddf_prev) } else { 0.0 };
+        let u_ff = refs.u_ref_nm + lead;
         let (u, saturated) = limit(u_ff - (self.gain * e)[0], self.u_max_nm);
         // Advance y over the sample: m2 y'' + b2 y' = c(t), c = F - d2^ with slope F' - d2^'.
         // While the torque is clipped the goal is not reachable: drive y with the
-        // spring torque actually measured instead, so the flat output does not
+        // spring torque fed back (measured, or the ESO's estimate) instead, so the flat output does not
         // wind up away from the link (anti-windup of the reference generator).
         let (f_drive, df_drive) = if saturated {
             let k = self.model.k_nm_per_rad;

@@ -67,14 +67,14 @@ fn a_step_disturbance_is_estimated_with_the_designed_dynamics() {
 #[test]
 fn the_error_dynamics_have_the_designed_poles() {
     let m = NominalModel::default();
-    for (g, ratio) in [(300.0, 2.0), (1000.0, 1.5), (2000.0, 0.5)] {
+    for (g, ratio) in [(300.0, 2.0), (1000.0, 1.5), (1500.0, 1.2)] {
         let eso = ExtendedStateObserver::new(&m, T, &eso_config(g, ratio)).unwrap();
         let mut moduli: Vec<f64> = eso.m.phi.complex_eigenvalues().iter().map(|c| c.norm()).collect();
         moduli.sort_by(f64::total_cmp);
-        let (fast, slow) = ((-ratio.max(1.0) * g * T).exp(), (-ratio.min(1.0) * g * T).exp());
-        let (n_fast, designed) = if ratio >= 1.0 { (4, [fast, slow]) } else { (6, [fast, slow]) };
+        let (fast, slow) = ((-ratio * g * T).exp(), (-g * T).exp());
         for (i, r) in moduli.iter().enumerate() {
-            let want = if i < n_fast { designed[0] } else { designed[1] };
+            // Sorted by modulus: the four at -r g first, then the six at -g.
+            let want = if i < 4 { fast } else { slow };
             // Repeated poles: eigenvalues of a defective matrix move by ~eps^(1/3).
             assert!((r / want - 1.0).abs() < 1e-3, "g {g}, ratio {ratio}: pole {i} at |z| = {r}, designed {want}");
         }
@@ -171,7 +171,7 @@ fn the_split_form_equals_the_sequential_update_and_its_completion() {
 }
 
 #[test]
-fn its_velocities_are_quieter_than_filtered_differences_of_the_same_encoder() {
+fn its_velocities_are_quieter_than_the_difference_quotient_of_the_same_encoder() {
     // 16-bit angles: the difference quotient's noise against the ESO's, on the same moving plant.
     let m = NominalModel::default();
     let mut eso = ExtendedStateObserver::new(&m, T, &eso_config(1000.0, 2.0)).unwrap();

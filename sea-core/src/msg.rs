@@ -14,7 +14,7 @@ use crate::model::DisturbanceTorques;
 use crate::{Estimate, ForceRef, State};
 
 /// Version of the message layouts; part of every iceoryx2 type name.
-pub const CONTRACT_VERSION: u32 = 4;
+pub const CONTRACT_VERSION: u32 = 5;
 
 /// `truth` is valid (simulated plant).
 pub const STATE_FLAG_TRUTH: u32 = 1;
@@ -41,7 +41,7 @@ pub const STATE_FLAG_END: u32 = 512;
 
 /// drive-io → everyone: the sampled state of cycle `seq`.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
-#[type_name("sea::State.v4")]
+#[type_name("sea::State.v5")]
 #[repr(C)]
 pub struct StateMsg {
     /// Cycle number k.
@@ -110,7 +110,7 @@ pub const PREDICTION_FLAG_STATE: u32 = 4;
 
 /// controller → drive-io: the torque command of cycle `seq`.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
-#[type_name("sea::Command.v4")]
+#[type_name("sea::Command.v5")]
 #[repr(C)]
 pub struct CommandMsg {
     /// Cycle number k it answers.
@@ -190,7 +190,7 @@ pub const HORIZON_CAPACITY: usize = 48;
 /// while commands are late (for `drive.command_budget_cycles`). Not recorded:
 /// it is derived from the command's inputs.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("sea::Horizon.v4")]
+#[type_name("sea::Horizon.v5")]
 #[repr(C)]
 pub struct HorizonMsg {
     /// The command's cycle k; entry i is for cycle k + 1 + i.
@@ -239,7 +239,7 @@ impl HorizonMsg {
 
 /// Parameter request (tui → observer, controller); applied between cycles.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
-#[type_name("sea::Params.v4")]
+#[type_name("sea::Params.v5")]
 #[repr(C)]
 pub struct ParamsMsg {
     /// Request number (increasing); 0 = none.
@@ -288,7 +288,7 @@ impl Text {
 /// supervisor → drive-io, everyone: the safety heartbeat, one per cycle.
 /// drive-io applies torque only while a fresh one says `enable`.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
-#[type_name("sea::Safety.v4")]
+#[type_name("sea::Safety.v5")]
 #[repr(C)]
 pub struct SafetyMsg {
     /// The cycle (state seq) it was decided on; with drive-io silent, the
@@ -340,7 +340,7 @@ pub enum OperatorAction {
 
 /// tui, `sea estop|reset` → supervisor: an operator request.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
-#[type_name("sea::Operator.v4")]
+#[type_name("sea::Operator.v5")]
 #[repr(C)]
 pub struct OperatorMsg {
     /// Request number (increasing, unique per sender); 0 = none.
@@ -357,7 +357,7 @@ pub struct OperatorMsg {
 /// restarted now, or a constant force; the controller blends from the old
 /// reference over `blend_s` so the reference stays smooth.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
-#[type_name("sea::Setpoint.v4")]
+#[type_name("sea::Setpoint.v5")]
 #[repr(C)]
 pub struct SetpointMsg {
     /// Request number (increasing); 0 = none.
@@ -387,7 +387,7 @@ pub const REPEAT_OFF: u32 = 2;
 
 /// observer, controller → everyone: the answer to a parameter or setpoint request.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
-#[type_name("sea::Ack.v4")]
+#[type_name("sea::Ack.v5")]
 #[repr(C)]
 pub struct AckMsg {
     /// The request answered.
@@ -414,7 +414,7 @@ pub struct AckMsg {
 
 /// Status of one process, published about ten times per second.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
-#[type_name("sea::Status.v4")]
+#[type_name("sea::Status.v5")]
 #[repr(C)]
 pub struct StatusMsg {
     /// Which process ([`Role`] as u32).

@@ -220,6 +220,13 @@ impl Record {
         if self.header_repaired {
             parts.push("one header copy was damaged, the other was used".into());
         }
+        let contract = sea_core::msg::CONTRACT_VERSION;
+        if self.header.contract_version != contract && self.header.contract_version > 1 {
+            parts.push(format!(
+                "written by message contract v{} (this build reads v{contract}: frames of a message whose layout changed show as damaged)",
+                self.header.contract_version
+            ));
+        }
         if self.torn {
             parts.push("the record ends in a torn frame (the recorder was stopped mid-write)".into());
         } else if self.version >= 2 && !self.complete {

@@ -1,7 +1,8 @@
 //! Many axes in process: one [`Harness`] per axis (the same stages as one
 //! axis: the algorithm stays per axis), all stepped in the same cycle, so an
-//! axis's trace is the one `sea sim` gives for that axis alone (when every
-//! axis runs as long: the robot runs as long as its longest axis).
+//! axis's trace is the one `sea sim` gives for that axis alone. The robot
+//! runs as long as its longest axis; each trace ends with its axis's own
+//! duration.
 
 use sea_core::config::Robot;
 
@@ -47,15 +48,18 @@ impl RobotHarness {
         }
     }
 
-    /// Run [`Self::samples`] cycles: each axis's trace.
+    /// Run [`Self::samples`] cycles: each axis's trace, as long as that axis's own run.
     pub fn run(&mut self) -> Vec<Vec<Sample>> {
         let n = self.samples() as usize;
-        let mut traces: Vec<Vec<Sample>> = self.axes.iter().map(|_| Vec::with_capacity(n)).collect();
+        let lengths: Vec<usize> = self.axes.iter().map(|(_, h)| h.samples() as usize).collect();
+        let mut traces: Vec<Vec<Sample>> = lengths.iter().map(|&l| Vec::with_capacity(l)).collect();
         let mut cycle = vec![Sample::default(); self.axes.len()];
         for _ in 0..n {
             self.cycle_into(&mut cycle);
-            for (t, s) in traces.iter_mut().zip(&cycle) {
-                t.push(*s);
+            for ((t, s), &l) in traces.iter_mut().zip(&cycle).zip(&lengths) {
+                if t.len() < l {
+                    t.push(*s);
+                }
             }
         }
         traces

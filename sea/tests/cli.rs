@@ -552,6 +552,8 @@ fn sim_runs_every_axis_and_each_trace_is_that_axis_alone() {
             "wrist",
             "[controller]\npoles_rad_s = [-120.0, -120.0, -125.0, -125.0]\n[plant.encoder]\nnoise_std_rad = 4.0e-5\n",
         ),
+        // A shorter run than the others: its trace ends with its own duration.
+        ("elbow", "[scenario]\nduration_s = 0.5\n"),
     ];
     let mut robot = top.to_string();
     for (name, own) in axes {
@@ -569,10 +571,15 @@ fn sim_runs_every_axis_and_each_trace_is_that_axis_alone() {
     let all = dir.path().join("all");
     let o = sea(&["sim", "--config", file.to_str().unwrap(), "--out", all.to_str().unwrap()]);
     assert!(o.status.success(), "{robot}\n{}", String::from_utf8_lossy(&o.stderr));
-    assert_eq!(String::from_utf8_lossy(&o.stdout).lines().count(), 4, "one line per axis");
+    assert_eq!(String::from_utf8_lossy(&o.stdout).lines().count(), 5, "one line per axis");
     for (name, own) in axes {
         let alone = dir.path().join(format!("{name}.toml"));
-        std::fs::write(&alone, format!("{top}{own}")).unwrap();
+        // The axis alone: the top level with its tables (the elbow's scenario keys go into the top's table).
+        let text = match own.strip_prefix("[scenario]\n") {
+            Some(keys) => format!("{}{keys}", top.replace("duration_s = 1.0\n", "")),
+            None => format!("{top}{own}"),
+        };
+        std::fs::write(&alone, text).unwrap();
         let out = dir.path().join(name);
         let o = sea(&["sim", "--config", alone.to_str().unwrap(), "--out", out.to_str().unwrap()]);
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
@@ -583,12 +590,12 @@ fn sim_runs_every_axis_and_each_trace_is_that_axis_alone() {
     let knee = std::fs::read_to_string(all.join("knee").join("config.toml")).unwrap();
     assert!(knee.contains("kind = \"pid\"") && knee.contains("m2_kgm2 = 0.000006"), "{knee}");
     let bad = dir.path().join("bad.toml");
-    std::fs::write(&bad, format!("{robot}\n[[axis]]\nname = \"elbow\"\n[axis.observer]\nbandwidth_rad_s = -1.0\n"))
+    std::fs::write(&bad, format!("{robot}\n[[axis]]\nname = \"neck\"\n[axis.observer]\nbandwidth_rad_s = -1.0\n"))
         .unwrap();
     let o = sea(&["sim", "--config", bad.to_str().unwrap(), "--out", dir.path().join("x").to_str().unwrap()]);
     let err = String::from_utf8_lossy(&o.stderr);
-    assert!(!o.status.success() && err.contains("axis `elbow`") && err.contains("observer.bandwidth_rad_s"), "{err}");
+    assert!(!o.status.success() && err.contains("axis `neck`") && err.contains("observer.bandwidth_rad_s"), "{err}");
     let o = sea(&["up", "--config", file.to_str().unwrap(), "--headless", "--duration", "0.1", "--clock", "lockstep"]);
     let err = String::from_utf8_lossy(&o.stderr);
-    assert!(!o.status.success() && err.contains("4 axes") && err.contains("runs one axis"), "{err}");
+    assert!(!o.status.success() && err.contains("5 axes") && err.contains("runs one axis"), "{err}");
 }

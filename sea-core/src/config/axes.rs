@@ -1,7 +1,8 @@
 //! `[[axis]]`: many actuators in one config. Each axis has a `name` and may
 //! override the per-actuator sections as sub-tables (`[axis.nominal]`,
 //! `[axis.plant.model]`, `[axis.observer]`, `[axis.controller]`,
-//! `[axis.scenario]`, `[axis.supervisor]`, `[axis.drive.ethercat]`); what it
+//! `[axis.scenario]`, `[axis.supervisor]`, `[axis.drive.ethercat]`: the
+//! drive's interface, identity and scaling); what it
 //! does not override comes from the top-level sections. `timing` and `stack`
 //! are the robot's. Layering: defaults, the user file, `--set` overrides (of
 //! the top-level keys), then each axis's own tables over that. Every axis is
@@ -11,7 +12,7 @@
 use super::{layering, Config, BASELINES_TOML, DEFAULT_TOML};
 use crate::ConfigError;
 
-/// The most axes one stack runs (the fixed capacity of the messages).
+/// The most axes one config declares (the many-axes issue's capacity).
 pub const AXES_MAX: usize = 16;
 
 /// The sections an axis may override.
@@ -60,8 +61,12 @@ impl Robot {
                 return Err(ConfigError::Parse(format!("axis[{i}] must be a table")));
             };
             let name = match own.remove("name") {
-                Some(toml::Value::String(n)) if !n.trim().is_empty() => n,
-                _ => return Err(ConfigError::Parse(format!("axis[{i}] needs a `name` (a non-empty string)"))),
+                Some(toml::Value::String(n)) if valid_name(&n) => n,
+                _ => {
+                    return Err(ConfigError::Parse(format!(
+                        "axis[{i}] needs a `name`: letters, digits, `-` and `_` (it names the axis's files)"
+                    )))
+                }
             };
             let named = |e: ConfigError| ConfigError::Axis { name: name.clone(), source: Box::new(e) };
             if out.iter().any(|a| a.name == name) {
@@ -82,6 +87,11 @@ impl Robot {
     }
 }
 
+/// A name usable as a directory and a topic part: ASCII letters, digits, `-`, `_`.
+fn valid_name(n: &str) -> bool {
+    !n.is_empty() && n.len() <= 32 && n.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'-' || b == b'_')
+}
+
 /// An axis's own tables: only the per-actuator sections, and of `drive` only `ethercat`.
 fn check_keys(own: &toml::Table) -> Result<(), ConfigError> {
     for (key, value) in own {
@@ -94,7 +104,7 @@ fn check_keys(own: &toml::Table) -> Result<(), ConfigError> {
         if key == "drive" {
             if let Some(other) = value.as_table().and_then(|t| t.keys().find(|k| *k != "ethercat")) {
                 return Err(ConfigError::Parse(format!(
-                    "`drive.{other}` cannot be set per axis (only `drive.ethercat`: the drive's position, identity and scaling)"
+                    "`drive.{other}` cannot be set per axis (only `drive.ethercat`: the drive's interface, identity and scaling)"
                 )));
             }
         }
@@ -168,6 +178,10 @@ kind = "pid"
         assert!(e.to_string().contains("two axes have this name"), "{e}");
         let e = Robot::load(Some("[[axis]]\n[axis.observer]\nbandwidth_rad_s = 5.0\n"), &[]).unwrap_err();
         assert!(e.to_string().contains("axis[0] needs a `name`"), "{e}");
+        for bad in ["../x", "/tmp/x", ".", "a/", "a b", ""] {
+            let e = Robot::load(Some(&format!("[[axis]]\nname = \"{bad}\"\n")), &[]).unwrap_err();
+            assert!(e.to_string().contains("letters, digits"), "{bad:?}: {e}");
+        }
         let many: String = (0..=AXES_MAX).map(|i| format!("[[axis]]\nname = \"a{i}\"\n")).collect();
         let e = Robot::load(Some(&many), &[]).unwrap_err().to_string();
         assert!(e.contains("`axis`") && e.contains("1 to 16"), "{e}");

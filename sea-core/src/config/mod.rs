@@ -92,9 +92,12 @@ impl Config {
     pub fn load(user_toml: Option<&str>, sets: &[String]) -> Result<Config, ConfigError> {
         let table = layering::layered(&[DEFAULT_TOML, BASELINES_TOML], user_toml, sets)?;
         if let Some(axes) = table.get("axis") {
-            let n = axes.as_array().map_or(1, Vec::len);
+            let axes = match axes.as_array().map_or(1, Vec::len) {
+                1 => "1 axis".to_string(),
+                n => format!("{n} axes"),
+            };
             return Err(ConfigError::Parse(format!(
-                "the config has {n} axes ([[axis]]); this command runs one axis (`sea sim` runs every axis)"
+                "the config has {axes} ([[axis]]); this command runs one axis (`sea sim` runs every axis)"
             )));
         }
         Self::from_table(table)

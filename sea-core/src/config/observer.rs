@@ -34,9 +34,9 @@ pub enum ObserverKind {
     /// (triple pole at -g).
     Dob,
     /// An extended-state observer from the measured angles only: velocities
-    /// and the torque disturbances `d1, d2` with two derivatives each, all
-    /// estimate-error poles at -g per joint (its velocities also feed the
-    /// state feedback).
+    /// and the torque disturbances `d1, d2` with two derivatives each; per
+    /// joint three estimate-error poles at -g and two at
+    /// `-eso_velocity_ratio g` (its velocities also feed the state feedback).
     Eso,
 }
 
@@ -56,7 +56,7 @@ impl ObserverKind {
 pub struct ObserverConfig {
     /// Which observer.
     pub kind: ObserverKind,
-    /// Observer bandwidth g, rad/s (the DOb's triple pole, the ESO's five poles per joint, at -g).
+    /// Observer bandwidth g, rad/s (the DOb's triple pole at -g; the ESO's three disturbance poles per joint).
     pub bandwidth_rad_s: f64,
     /// Largest allowed `g T`.
     pub max_gt: f64,
@@ -89,6 +89,12 @@ impl ObserverConfig {
             &format!("> 0 and <= {gmax} rad/s (observer.max_gt / T)"),
         )?;
         let r = self.eso_velocity_ratio;
-        check("observer.eso_velocity_ratio", r, r > 0.0 && r <= ESO_RATIO_MAX, &format!("> 0 and <= {ESO_RATIO_MAX}"))
+        // At least 1: the slowest poles are the disturbance's, at -g (settling time, max_gt).
+        check(
+            "observer.eso_velocity_ratio",
+            r,
+            (1.0..=ESO_RATIO_MAX).contains(&r),
+            &format!(">= 1 and <= {ESO_RATIO_MAX}"),
+        )
     }
 }
