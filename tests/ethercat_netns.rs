@@ -268,7 +268,9 @@ fn the_ethercat_stack_tracks_like_the_sim_backend_and_only_drive_io_config_diffe
     assert!(ec_rms <= 1.3 * sim_rms, "ethercat {ec_rms:.3e} vs sim {sim_rms:.3e} N m");
 }
 
-/// Run 3 s on EtherCAT, `fault` after 1.5 s; the states from then on.
+/// Run 4 s on EtherCAT, `fault` after 2.2 s (start-up and bring-up take
+/// 0.3-0.7 s here, the check wants 1 s of tracking before the fault); the
+/// states from then on.
 fn run_and_break(tag: &str, fault: impl FnOnce(&Link, Child) -> Option<Child>) -> (Config, Vec<StateMsg>, String) {
     let _one = serial();
     let link = Link::create(tag);
@@ -276,8 +278,8 @@ fn run_and_break(tag: &str, fault: impl FnOnce(&Link, Child) -> Option<Child>) -
     let device = link.device();
     let p = format!("e{}{tag}", std::process::id());
     let rec = dir.path().join("run.rec");
-    let up = spawn_up(&link, &p, &rec, "3");
-    std::thread::sleep(Duration::from_millis(1500));
+    let up = spawn_up(&link, &p, &rec, "4");
+    std::thread::sleep(Duration::from_millis(2200));
     let device = fault(&link, device);
     let status = wait_bounded(up);
     if let Some(d) = device {
