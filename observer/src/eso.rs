@@ -55,6 +55,8 @@ struct Sampled {
     from_y0: M10x2,
     /// Response to the angles' change over the sample (linear in time).
     ramp_y: M10x2,
+    /// From the scaled state to the 16 rows `[dis, dis', dis'', x^]` of an estimate.
+    out: SMatrix<f64, 16, 10>,
 }
 
 /// The position-only extended-state observer (module docs).
@@ -69,13 +71,27 @@ pub struct ExtendedStateObserver {
     m: Sampled,
     /// Scaled state estimate `D z^`.
     zeta: V10,
-    /// The angles of the last sample, rad.
-    y_prev: Vector2<f64>,
-    /// The measured state of the last sample (what predictions are relative to).
+    /// The measured state of the last sample (what predictions are relative
+    /// to; its angles are the observer's input).
     x_prev: Vector4<f64>,
     estimate: Estimate,
     /// The prediction of the next cycle and the torque it assumed.
     pending: Option<(V10, f64)>,
+}
+
+/// The angles `[q1, q2]` of a state vector, rad.
+fn angles(x: &Vector4<f64>) -> Vector2<f64> {
+    Vector2::new(x[0], x[2])
+}
+
+/// From the scaled state (scaling `d`) to the 16 rows `[dis, dis', dis'', x^]` of an estimate.
+fn output_map(d: &V10) -> SMatrix<f64, 16, 10> {
+    let mut s = SMatrix::<f64, 16, 10>::zeros();
+    let rows = [(1, 4), (5, 5), (9, 6), (3, 7), (7, 8), (11, 9), (12, 0), (13, 1), (14, 2), (15, 3)];
+    for (r, z) in rows {
+        s[(r, z)] = 1.0 / d[z];
+    }
+    s
 }
 
 /// The scaling `D` of `z` at bandwidth g (module docs).
@@ -101,7 +117,6 @@ impl ExtendedStateObserver {
             g: 0.0,
             m: Sampled::default(),
             zeta: V10::zeros(),
-            y_prev: Vector2::zeros(),
             x_prev: Vector4::zeros(),
             estimate: Estimate::default(),
             pending: None,
@@ -157,6 +172,7 @@ impl ExtendedStateObserver {
             from_u: V10::from_fn(|i, _| gam[0][(i, 0)]),
             from_y0: M10x2::from_fn(|i, j| gam[0][(i, j + 1)]),
             ramp_y: M10x2::from_fn(|i, j| gam[1][(i, j + 1)]),
+            out: output_map(&d),
         }
     }
 
@@ -176,7 +192,6 @@ impl ExtendedStateObserver {
         let mut z = V10::zeros();
         z.fixed_rows_mut::<4>(0).copy_from(&x.vector());
         self.zeta = z.component_mul(&scaling(self.g));
-        self.y_prev = Vector2::new(x.q1_rad, x.q2_rad);
         self.x_prev = x.vector();
         self.pending = None;
         self.estimate = self.output_of(&self.zeta);
@@ -199,7 +214,8 @@ impl ExtendedStateObserver {
     /// now and the torque `u` over the period.
     fn step(&self, y1: &Vector2<f64>, u: f64) -> V10 {
         let m = &self.m;
-        m.phi * self.zeta + m.from_u * u + m.from_y0 * self.y_prev + m.ramp_y * (y1 - self.y_prev)
+        let y0 = angles(&self.x_prev);
+        m.phi * self.zeta + m.from_u * u + m.from_y0 * y0 + m.ramp_y * (y1 - y0)
     }
 
     /// Advance one sample: `x` measured now (only its angles are used), the
@@ -209,9 +225,7 @@ impl ExtendedStateObserver {
             return Err(ObserverError::NonFinite);
         }
         self.pending = None;
-        let y1 = Vector2::new(x.q1_rad, x.q2_rad);
-        self.zeta = self.step(&y1, u_prev_nm);
-        self.y_prev = y1;
+        self.zeta = self.step(&angles(&x.vector()), u_prev_nm);
         self.x_prev = x.vector();
         self.estimate = self.output_of(&self.zeta);
         Ok(&self.estimate)
@@ -223,7 +237,7 @@ impl ExtendedStateObserver {
         if !u_assumed_nm.is_finite() {
             return Err(ObserverError::NonFinite);
         }
-        let zeta = self.step(&self.y_prev, u_assumed_nm);
+        let zeta = self.step(&angles(&self.x_prev), u_assumed_nm);
         self.pending = Some((zeta, u_assumed_nm));
         Ok(Prediction { estimate: self.output_of(&zeta), x_ref: State::from_vector(&self.x_prev), u_assumed_nm })
     }
@@ -237,9 +251,8 @@ impl ExtendedStateObserver {
         if !(x.is_finite() && u_applied_nm.is_finite()) {
             return Err(ObserverError::NonFinite);
         }
-        let y1 = Vector2::new(x.q1_rad, x.q2_rad);
-        self.zeta = zeta + self.m.ramp_y * (y1 - self.y_prev) + self.m.from_u * (u_applied_nm - u_assumed);
-        self.y_prev = y1;
+        let dy = angles(&x.vector()) - angles(&self.x_prev);
+        self.zeta = zeta + self.m.ramp_y * dy + self.m.from_u * (u_applied_nm - u_assumed);
         self.x_prev = x.vector();
         self.estimate = self.output_of(&self.zeta);
         Ok(&self.estimate)
@@ -247,7 +260,7 @@ impl ExtendedStateObserver {
 
     /// The split form's `M` and `N` at the current bandwidth.
     pub fn completion(&self) -> Completion {
-        let s = self.output_map();
+        let s = &self.m.out;
         let my = s * self.m.ramp_y;
         let mut m = SMatrix::<f64, 16, 4>::zeros();
         m.set_column(0, &my.column(0));
@@ -255,19 +268,8 @@ impl ExtendedStateObserver {
         Completion { bandwidth_rad_s: self.g, m, n: s * self.m.from_u, state: true }
     }
 
-    /// From the scaled state to the 16 rows `[dis, dis', dis'', x^]` of a completion.
-    fn output_map(&self) -> SMatrix<f64, 16, 10> {
-        let d = scaling(self.g);
-        let mut s = SMatrix::<f64, 16, 10>::zeros();
-        let rows = [(1, 4), (5, 5), (9, 6), (3, 7), (7, 8), (11, 9), (12, 0), (13, 1), (14, 2), (15, 3)];
-        for (r, z) in rows {
-            s[(r, z)] = 1.0 / d[z];
-        }
-        s
-    }
-
     fn output_of(&self, zeta: &V10) -> Estimate {
-        crate::unstack16(&(self.output_map() * zeta), true)
+        crate::unstack16(&(self.m.out * zeta), true)
     }
 
     /// Spectral radius of the undriven update: `exp(-g T)` when the
