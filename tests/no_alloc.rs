@@ -104,7 +104,7 @@ fn wait_for_seq(rx: &sea_ipc::services::Receiver<StateMsg>, seq: u64) -> bool {
 fn steady_state_allocates_only_what_iceoryx2_publishing_does() {
     let prefix = format!("alloc{}", std::process::id());
     let stop = StopFlag::manual();
-    let setup = || Setup { config: Config::default(), stop: stop.clone() };
+    let setup = || Setup::one(Config::default(), stop.clone());
     let spawn_with = |counted: bool, f: fn(&Setup, &str) -> anyhow::Result<()>, s: Setup, p: String| {
         std::thread::spawn(move || {
             COUNTED.with(|c| c.set(counted));

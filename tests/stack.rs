@@ -169,3 +169,146 @@ fn a_copied_sea_binary_alone_runs_the_whole_stack_with_named_processes() {
     assert_eq!(entries, ["sea"], "nothing but the executable in its folder");
     no_files_left(&p);
 }
+
+/// Four axes with different plants, observers and gains (the knee a PID, the
+/// ankle the ESO with friction, the wrist other poles and noisier encoders).
+const ROBOT: &str = r#"
+[scenario]
+name = "sine-5hz"
+
+[[axis]]
+name = "hip"
+
+[[axis]]
+name = "knee"
+[axis.plant.model]
+m2_kgm2 = 6.0e-6
+[axis.controller]
+kind = "pid"
+
+[[axis]]
+name = "ankle"
+[axis.observer]
+bandwidth_rad_s = 800.0
+kind = "eso"
+[axis.plant]
+coulomb_nm = 0.0005
+breakaway_nm = 0.0008
+
+[[axis]]
+name = "wrist"
+[axis.controller]
+poles_rad_s = [-120.0, -120.0, -125.0, -125.0]
+[axis.plant.encoder]
+noise_std_rad = 4.0e-5
+"#;
+
+const AXES: [&str; 4] = ["hip", "knee", "ankle", "wrist"];
+
+/// The config of one axis of [`ROBOT`] alone: the top level with the axis's tables.
+fn alone(name: &str) -> String {
+    let (top, rest) = ROBOT.split_once("[[axis]]").unwrap();
+    let own = rest
+        .split("[[axis]]")
+        .find(|a| a.trim_start().starts_with(&format!("name = \"{name}\"")))
+        .unwrap()
+        .lines()
+        .skip(2)
+        .map(|l| l.replace("[axis.", "["))
+        .collect::<Vec<_>>()
+        .join("\n");
+    format!("{top}\n{own}\n")
+}
+
+/// `sea up --clock lockstep` on `robot` for `duration` s, recording into DIR/rec (one record per axis).
+fn robot_run(dir: &Path, robot: &str, duration: &str, p: &str) -> std::path::PathBuf {
+    let file = dir.join("robot.toml");
+    std::fs::write(&file, robot).unwrap();
+    let rec = dir.join("rec");
+    let (f, r) = (file.to_str().unwrap(), rec.to_str().unwrap());
+    sea(&["up", "--clock", "lockstep", "--headless", "--duration", duration, "--prefix", p, "--config", f, "--record", r]);
+    no_files_left(p);
+    rec
+}
+
+#[test]
+fn a_lockstep_robot_gives_each_axis_the_trace_of_sea_sim_of_that_axis_alone() {
+    let _one_at_a_time = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let rec = robot_run(dir.path(), ROBOT, "1", &prefix("robot"));
+    for name in AXES {
+        let csv = dir.path().join(format!("{name}.csv"));
+        sea(&["export", rec.join(format!("{name}.rec")).to_str().unwrap(), "--csv", csv.to_str().unwrap()]);
+        let config = dir.path().join(format!("{name}.toml"));
+        std::fs::write(&config, alone(name)).unwrap();
+        let out = dir.path().join(name);
+        sea(&["sim", "--duration", "1", "--config", config.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+        assert_eq!(rms_error(&csv).0, 2000, "{name}: one row per cycle");
+        let (a, b) = (std::fs::read(&csv).unwrap(), std::fs::read(out.join("trace.csv")).unwrap());
+        assert!(a == b, "{name}: the robot's lockstep trace differs from sea sim of the axis alone");
+    }
+}
+
+/// The heartbeats and states of one axis's record.
+fn safety_of(rec: &Path, name: &str) -> (Vec<sea_core::msg::SafetyMsg>, Vec<sea_core::msg::StateMsg>) {
+    let record = sea::record::read(&rec.join(format!("{name}.rec"))).unwrap();
+    assert!(record.complete, "{name}: {}", record.condition());
+    let mut beats = Vec::new();
+    let mut states = Vec::new();
+    for f in &record.frames {
+        match f {
+            sea::record::Frame::Safety(h) => beats.push(*h),
+            sea::record::Frame::State(s) => states.push(*s),
+            _ => {}
+        }
+    }
+    (beats, states)
+}
+
+#[test]
+fn a_limit_trip_on_one_axis_stops_that_axis_or_every_axis_as_trip_scope_says() {
+    let _one_at_a_time = serial();
+    // The knee's torque limit is below what the 7 + 3 sin mN m reference needs.
+    let robot = ROBOT.replace(
+        "[axis.controller]\nkind = \"pid\"",
+        "[axis.controller]\nkind = \"pid\"\n[axis.supervisor]\ntorque_max_nm = 0.004",
+    );
+    for scope in ["axis", "all"] {
+        let dir = tempfile::tempdir().unwrap();
+        let text = format!("[supervisor]\ntrip_scope = \"{scope}\"\n{robot}");
+        let rec = robot_run(dir.path(), &text, "1", &prefix(&format!("scope{scope}")));
+        let (knee, knee_states) = safety_of(&rec, "knee");
+        let trip = knee.iter().find(|h| h.enable == 0).expect("the knee trips");
+        assert_eq!(trip.trip_code, 2, "a torque trip: {}", trip.text.as_string());
+        assert!(trip.text.as_string().starts_with("knee: torque command"), "{}", trip.text.as_string());
+        let last = knee_states.last().unwrap();
+        assert!(last.flags & sea_core::msg::STATE_FLAG_SAFE != 0, "the knee ends in its safe state");
+        for name in ["hip", "ankle", "wrist"] {
+            let (beats, states) = safety_of(&rec, name);
+            let off = beats.iter().find(|h| h.enable == 0);
+            match scope {
+                "axis" => {
+                    assert!(off.is_none(), "{name} was disabled with trip_scope axis: {off:?}");
+                    // Untouched by the knee: the very trace of the axis alone.
+                    let csv = dir.path().join(format!("{name}.csv"));
+                    sea(&["export", rec.join(format!("{name}.rec")).to_str().unwrap(), "--csv", csv.to_str().unwrap()]);
+                    let config = dir.path().join(format!("{name}.toml"));
+                    std::fs::write(&config, alone(name)).unwrap();
+                    let out = dir.path().join(name);
+                    let cfg = config.to_str().unwrap();
+                    sea(&["sim", "--duration", "1", "--config", cfg, "--out", out.to_str().unwrap()]);
+                    let (a, b) = (std::fs::read(&csv).unwrap(), std::fs::read(out.join("trace.csv")).unwrap());
+                    assert!(a == b, "{name} with trip_scope axis: its trace differs from the axis alone");
+                }
+                _ => {
+                    let off = off.unwrap_or_else(|| panic!("{name} stays enabled with trip_scope all"));
+                    assert_eq!(off.trip_code, 13, "{}", off.text.as_string());
+                    assert_eq!(off.text.as_string(), format!("{name}: axis `knee` tripped (trip_scope all)"));
+                    assert!(off.seq <= trip.seq + 1, "{name} stopped at cycle {}, the knee at {}", off.seq, trip.seq);
+                    let safe = states.last().unwrap().flags & sea_core::msg::STATE_FLAG_SAFE != 0;
+                    assert!(safe, "{name} ends in its safe state");
+                }
+            }
+        }
+    }
+}

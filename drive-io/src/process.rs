@@ -18,6 +18,10 @@
 //! fieldbus exchange (the fieldbus cycle is this clock); a failed exchange
 //! counts as a missed cycle (hold, then the safe state). Operator resets
 //! reach the drive as one fault-reset edge each.
+//!
+//! A robot (`[[axis]]`): one drive per axis (the simulated plant each), all
+//! sampled, published, decided and applied in the same cycle, each on its
+//! axis's topics and its axis's heartbeat.
 
 use anyhow::Context;
 use sea_core::config::{DriveBackend, WaitMode};
@@ -27,7 +31,7 @@ use sea_core::msg::{
 };
 use sea_ipc::clock::{now_ns, sleep_until};
 use sea_ipc::process::{ClockMode, Setup};
-use sea_ipc::services::{Receiver, Stack, STAGE_BUFFER};
+use sea_ipc::services::{Receiver, Sender, Stack, STAGE_BUFFER};
 use sea_ipc::status::StatusReporter;
 use sea_ipc::wait::BySeq;
 
@@ -49,8 +53,16 @@ const MIN_WINDOW_NS: u64 = 25_000;
 pub fn run(setup: &Setup, prefix: &str, clock: ClockMode, cycles: u64) -> anyhow::Result<()> {
     let config = &setup.config;
     match config.drive.backend {
-        DriveBackend::Sim => run_on(setup, prefix, clock, cycles, || Ok(DriveStage::new(config))),
+        DriveBackend::Sim => run_on(setup, prefix, clock, cycles, || {
+            Ok(setup.robot.axes.iter().map(|a| DriveStage::new(&a.config)).collect())
+        }),
         DriveBackend::Ethercat => run_on(setup, prefix, clock, cycles, || {
+            if setup.robot.axes.len() > 1 {
+                anyhow::bail!(
+                    "the EtherCAT backend drives one axis; this config has {} (use drive.backend = \"sim\")",
+                    setup.robot.axes.len()
+                );
+            }
             let e = &config.drive.ethercat;
             let link = RawLink::open(&e.interface, std::time::Duration::ZERO)?;
             let bus = Bus::bring_up(e, config.timing.sample_period_s, link)
@@ -61,31 +73,67 @@ pub fn run(setup: &Setup, prefix: &str, clock: ClockMode, cycles: u64) -> anyhow
                 // No wall-clock cycle to keep: wait for the reply as long as the drive's watchdog allows.
                 actuator.bus_mut().set_exchange_timeout_ns(LOCKSTEP_EXCHANGE_TIMEOUT_NS);
             }
-            Ok(DriveStage::with_actuator(config, actuator))
+            Ok(vec![DriveStage::with_actuator(config, actuator)])
         }),
     }
 }
 
-/// The cycle loop around the drive `make_drive` builds. The stack is joined
-/// and every port opened first (joining removes dead nodes' files, which
-/// can take a few hundred ms), so a drive brought up to OP gets its first
-/// exchange within the clock's start lead, well inside its watchdog.
+/// One axis: its drive and its topics.
+struct Axis<A> {
+    drive: DriveStage<A>,
+    state_tx: Sender<StateMsg>,
+    commands: BySeq<CommandMsg>,
+    horizon_rx: Receiver<HorizonMsg>,
+    safety: Heartbeats,
+    /// This cycle's state.
+    state: StateMsg,
+    /// This cycle's command (torque, arrival fraction), once in.
+    command: Option<(f64, f64)>,
+    /// How this cycle ends, once decided.
+    finish: Option<Finish>,
+}
+
+/// The cycle loop around the drives `make_drives` builds (one per axis).
+/// The stack is joined and every port opened first (joining removes dead
+/// nodes' files, which can take a few hundred ms), so a drive brought up to
+/// OP gets its first exchange within the clock's start lead, well inside its
+/// watchdog. Every axis is sampled, published, decided and applied in the
+/// same cycle; axis 0's state is published last (the controller paces its
+/// loop on it) and its topic carries the notification.
 fn run_on<A: Actuator>(
     setup: &Setup,
     prefix: &str,
     clock: ClockMode,
     cycles: u64,
-    make_drive: impl FnOnce() -> anyhow::Result<DriveStage<A>>,
+    make_drives: impl FnOnce() -> anyhow::Result<Vec<DriveStage<A>>>,
 ) -> anyhow::Result<()> {
     let stack = Stack::join(prefix, Role::DriveIo.name())?;
-    let state_tx = stack.sender::<StateMsg>()?;
-    let mut commands = BySeq::new(stack.receiver::<CommandMsg>(STAGE_BUFFER)?);
-    let horizon_rx = stack.receiver::<HorizonMsg>(4)?;
-    let mut safety = Heartbeats { rx: stack.receiver::<SafetyMsg>(STAGE_BUFFER)?, newest: None };
+    let mut ports = Vec::with_capacity(setup.robot.axes.len());
+    for i in 0..setup.robot.axes.len() {
+        ports.push((
+            stack.sender_at::<StateMsg>(i)?,
+            BySeq::new(stack.receiver_at::<CommandMsg>(i, STAGE_BUFFER)?),
+            stack.receiver_at::<HorizonMsg>(i, 4)?,
+            Heartbeats { rx: stack.receiver_at::<SafetyMsg>(i, STAGE_BUFFER)?, newest: None },
+        ));
+    }
     let operator_rx = stack.receiver::<OperatorMsg>(STAGE_BUFFER)?;
     let period_ns = (setup.config.timing.sample_period_s * 1e9).round() as u64;
     let mut status = StatusReporter::new(&stack, Role::DriveIo, period_ns)?;
-    let mut drive = make_drive()?;
+    let mut axes: Vec<Axis<A>> = make_drives()?
+        .into_iter()
+        .zip(ports)
+        .map(|(drive, (state_tx, commands, horizon_rx, safety))| Axis {
+            drive,
+            state_tx,
+            commands,
+            horizon_rx,
+            safety,
+            state: StateMsg::default(),
+            command: None,
+            finish: None,
+        })
+        .collect();
     let deadline_ns = (setup.config.drive.deadline_fraction * period_ns as f64) as u64;
     let spin_ns = ((setup.config.stack.drive_spin_us * 1e3) as u64).min(deadline_ns);
     // Waiters on the state event: in lockstep and with an event-driven
@@ -94,8 +142,8 @@ fn run_on<A: Actuator>(
     // off the critical path.
     let notify_at_once = clock == ClockMode::Lockstep || setup.config.stack.controller_wait == WaitMode::Event;
     let mut due = now_ns() + 20 * period_ns;
-    while !setup.stop.requested() && (cycles == 0 || drive.seq() < cycles) {
-        let k = drive.seq();
+    while !setup.stop.requested() && (cycles == 0 || axes[0].drive.seq() < cycles) {
+        let k = axes[0].drive.seq();
         let start = match clock {
             ClockMode::Realtime => {
                 sleep_until(due);
@@ -107,7 +155,9 @@ fn run_on<A: Actuator>(
                     // through are lost (the simulated plant was frozen with it);
                     // go on from now rather than in a burst.
                     let skipped = late / period_ns;
-                    drive.skipped(skipped);
+                    for a in &mut axes {
+                        a.drive.skipped(skipped);
+                    }
                     due += skipped * period_ns;
                 }
                 now
@@ -119,38 +169,58 @@ fn run_on<A: Actuator>(
         };
         while let Some(r) = operator_rx.try_next()? {
             if r.action == OperatorAction::Reset as u32 {
-                drive.actuator_mut().operator_reset();
+                for a in &mut axes {
+                    a.drive.actuator_mut().operator_reset();
+                }
             }
         }
-        while let Some(h) = horizon_rx.try_next()? {
-            drive.offer_horizon(&h);
+        for a in &mut axes {
+            while let Some(h) = a.horizon_rx.try_next()? {
+                a.drive.offer_horizon(&h);
+            }
+            a.state = a.drive.sample(start, due);
+            a.command = None;
+            // No valid measurement this cycle: whatever comes back is not for it.
+            a.finish = (a.state.flags & STATE_FLAG_BUS_FAULT != 0).then_some(Finish::Missed);
         }
-        let state = drive.sample(start, due);
-        state_tx.publish(state)?;
+        for a in axes.iter().rev() {
+            a.state_tx.publish(a.state)?;
+        }
         // The first cycle of a run: nobody knows the schedule yet, so wake the
         // waiters at once (they poll from then on).
         if notify_at_once || k == 0 {
-            state_tx.notify()?;
+            axes[0].state_tx.notify()?;
         }
         let deadline = (due + deadline_ns).max(start + MIN_WINDOW_NS);
         let window = Window { k, start, deadline, spin_ns, period_ns };
-        let finish = match clock {
-            // No valid measurement this cycle: whatever comes back is not for it.
-            _ if state.flags & STATE_FLAG_BUS_FAULT != 0 => Finish::Missed,
-            ClockMode::Realtime => wait_realtime(&mut commands, &mut safety, &mut drive, &window)?,
-            ClockMode::Lockstep => match wait_lockstep(&mut commands, &mut safety, k, setup)? {
-                Some(c) => drive.decide(Some((c.u_nm, 0.0)), safety.newest.as_ref()),
-                None => break,
-            },
+        let done = match clock {
+            ClockMode::Realtime => {
+                wait_realtime(&mut axes, &window)?;
+                true
+            }
+            ClockMode::Lockstep => wait_lockstep(&mut axes, k, setup)?,
         };
-        match finish {
-            Finish::Command { fraction, .. } => status.cycle((fraction * period_ns as f64) as u64),
-            Finish::Missed => status.miss(),
-            Finish::Disabled => {}
+        if !done {
+            break;
         }
-        drive.finish(finish);
+        let mut fraction: Option<f64> = None;
+        let mut missed = false;
+        for a in &mut axes {
+            let finish = a.finish.unwrap_or(Finish::Missed);
+            match finish {
+                Finish::Command { fraction: f, .. } => fraction = Some(fraction.map_or(f, |g: f64| g.max(f))),
+                Finish::Missed => missed = true,
+                Finish::Disabled => {}
+            }
+            a.drive.finish(finish);
+        }
+        if missed {
+            status.miss();
+        } else if let Some(f) = fraction {
+            status.cycle((f * period_ns as f64) as u64);
+        }
         if !notify_at_once {
-            state_tx.notify()?;
+            axes[0].state_tx.notify()?;
         }
         due += period_ns;
         status.maybe_publish(now_ns(), false)?;
@@ -158,9 +228,11 @@ fn run_on<A: Actuator>(
     // The state of the cycle after the last one carries the last applied
     // torque, and says the run ends here.
     let now = now_ns();
-    let mut last = drive.sample(now, now);
-    last.flags |= STATE_FLAG_END;
-    state_tx.send(last)?;
+    for a in axes.iter_mut().rev() {
+        let mut last = a.drive.sample(now, now);
+        last.flags |= STATE_FLAG_END;
+        a.state_tx.send(last)?;
+    }
     status.maybe_publish(now_ns(), true)?;
     Ok(())
 }
@@ -190,26 +262,36 @@ struct Window {
     period_ns: u64,
 }
 
-/// Poll for the command of cycle k (and a fresh heartbeat) until the deadline.
-fn wait_realtime<A: Actuator>(
-    commands: &mut BySeq<CommandMsg>,
-    safety: &mut Heartbeats,
-    drive: &mut DriveStage<A>,
-    w: &Window,
-) -> anyhow::Result<Finish> {
+/// Poll for the command of cycle k (and a fresh heartbeat) of every axis
+/// until the deadline: each axis is decided as soon as its command is in and
+/// torque is enabled, the rest at the deadline.
+fn wait_realtime<A: Actuator>(axes: &mut [Axis<A>], w: &Window) -> anyhow::Result<()> {
     let spin_until = w.start + w.spin_ns;
-    let mut command: Option<(f64, f64)> = None;
     loop {
-        if command.is_none() {
-            if let Some(c) = commands.take(w.k)? {
-                let fraction = now_ns().saturating_sub(w.start) as f64 / w.period_ns as f64;
-                command = Some((c.u_nm, fraction.min(1.0)));
+        let mut open = 0;
+        for a in axes.iter_mut().filter(|a| a.finish.is_none()) {
+            if a.command.is_none() {
+                if let Some(c) = a.commands.take(w.k)? {
+                    let fraction = now_ns().saturating_sub(w.start) as f64 / w.period_ns as f64;
+                    a.command = Some((c.u_nm, fraction.min(1.0)));
+                }
+            }
+            let enabled = a.drive.enabled_by(a.safety.poll()?);
+            if a.command.is_some() && enabled {
+                a.finish = Some(a.drive.decide(a.command, a.safety.newest.as_ref()));
+            } else {
+                open += 1;
             }
         }
-        let enabled = drive.enabled_by(safety.poll()?);
         let now = now_ns();
-        if (command.is_some() && enabled) || now >= w.deadline {
-            return Ok(drive.decide(command, safety.newest.as_ref()));
+        if open == 0 {
+            return Ok(());
+        }
+        if now >= w.deadline {
+            for a in axes.iter_mut().filter(|a| a.finish.is_none()) {
+                a.finish = Some(a.drive.decide(a.command, a.safety.newest.as_ref()));
+            }
+            return Ok(());
         }
         if now < spin_until {
             std::hint::spin_loop();
@@ -219,30 +301,30 @@ fn wait_realtime<A: Actuator>(
     }
 }
 
-/// Block until cycle k's command and heartbeat are both in (None if stopped).
-fn wait_lockstep(
-    commands: &mut BySeq<CommandMsg>,
-    safety: &mut Heartbeats,
-    k: u64,
-    setup: &Setup,
-) -> anyhow::Result<Option<CommandMsg>> {
-    let mut command = None;
-    loop {
-        if command.is_none() {
-            command = commands.take(k)?;
-        }
-        let heartbeat_in = safety.poll()?.is_some_and(|h| h.seq >= k);
-        if command.is_some() && heartbeat_in {
-            return Ok(command);
-        }
-        if setup.stop.requested() {
-            return Ok(None);
-        }
-        let rx_wait = std::time::Duration::from_millis(LOCKSTEP_WAIT_MS);
-        if command.is_none() {
-            commands.receiver().wait(rx_wait)?;
-        } else {
-            safety.rx.wait(rx_wait)?;
+/// Block until cycle k's command and heartbeat of every axis are in, and
+/// decide each (false if stopped).
+fn wait_lockstep<A: Actuator>(axes: &mut [Axis<A>], k: u64, setup: &Setup) -> anyhow::Result<bool> {
+    for a in axes.iter_mut().filter(|a| a.finish.is_none()) {
+        let mut command = None;
+        loop {
+            if command.is_none() {
+                command = a.commands.take(k)?;
+            }
+            let heartbeat_in = a.safety.poll()?.is_some_and(|h| h.seq >= k);
+            if let (Some(c), true) = (command, heartbeat_in) {
+                a.finish = Some(a.drive.decide(Some((c.u_nm, 0.0)), a.safety.newest.as_ref()));
+                break;
+            }
+            if setup.stop.requested() {
+                return Ok(false);
+            }
+            let rx_wait = std::time::Duration::from_millis(LOCKSTEP_WAIT_MS);
+            if command.is_none() {
+                a.commands.receiver().wait(rx_wait)?;
+            } else {
+                a.safety.rx.wait(rx_wait)?;
+            }
         }
     }
+    Ok(true)
 }

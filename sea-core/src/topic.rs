@@ -49,6 +49,24 @@ macro_rules! topics {
             pub fn recorded(self) -> bool {
                 match self { $(Topic::$variant => topics!(@recorded $kind),)* }
             }
+
+            /// Whether each axis of a robot has its own service of this topic
+            /// (every topic but the processes' status and the operator's
+            /// requests, which are the robot's).
+            pub fn per_axis(self) -> bool {
+                !matches!(self, Topic::Status | Topic::Operator)
+            }
+
+            /// The service name of the topic for axis `axis` (0-based): axis 0
+            /// is the plain name (a one-axis stack is unchanged), axis i > 0
+            /// `name/i`; a robot-wide topic has one name for every axis.
+            pub fn service_name(self, axis: usize) -> String {
+                if axis == 0 || !self.per_axis() {
+                    self.name().to_string()
+                } else {
+                    format!("{}/{axis}", self.name())
+                }
+            }
         }
 
         $( impl Message for $ty { const TOPIC: Topic = Topic::$variant; } )*
@@ -140,5 +158,18 @@ mod tests {
         assert!(!Topic::Horizon.recorded());
         assert_eq!(Frame::from(StateMsg::default()).topic(), Topic::State);
         assert_eq!(<CommandMsg as Message>::TOPIC.name(), "sea/command");
+    }
+
+    #[test]
+    fn each_axis_has_its_own_services_but_status_and_operator_are_the_robots() {
+        assert_eq!(Topic::State.service_name(0), "sea/state");
+        assert_eq!(Topic::State.service_name(3), "sea/state/3");
+        assert_eq!(Topic::Safety.service_name(15), "sea/safety/15");
+        assert_eq!(Topic::Status.service_name(3), "sea/status");
+        assert_eq!(Topic::Operator.service_name(2), "sea/operator");
+        let mut names: Vec<String> = (0..16).flat_map(|a| Topic::ALL.iter().map(move |t| t.service_name(a))).collect();
+        names.sort();
+        names.dedup();
+        assert_eq!(names.len(), 16 * (Topic::ALL.len() - 2) + 2);
     }
 }

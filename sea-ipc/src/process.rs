@@ -7,6 +7,7 @@ use std::path::PathBuf;
 use anyhow::Context;
 use clap::{Args, ValueEnum};
 use sea_core::msg::Role;
+use sea_core::config::Robot;
 use sea_core::Config;
 
 use crate::rt::{apply, RtRequest};
@@ -53,10 +54,20 @@ pub struct ProcessArgs {
 /// The set-up process: config, stop flag.
 #[derive(Debug)]
 pub struct Setup {
-    /// The validated config.
+    /// The validated config of the first axis (the robot's `timing` and
+    /// `stack` are the same in every axis).
     pub config: Config,
+    /// Every axis (one for a config without `[[axis]]`).
+    pub robot: Robot,
     /// Set by SIGINT/SIGTERM.
     pub stop: StopFlag,
+}
+
+impl Setup {
+    /// The set-up of a one-axis process on `config` (tests, tools).
+    pub fn one(config: Config, stop: StopFlag) -> Self {
+        Self { robot: Robot::one(config.clone()), config, stop }
+    }
 }
 
 impl ProcessArgs {
@@ -68,7 +79,8 @@ impl ProcessArgs {
             }
             None => None,
         };
-        let config = Config::load(text.as_deref(), &self.sets).context("invalid configuration")?;
+        let robot = Robot::load(text.as_deref(), &self.sets).context("invalid configuration")?;
+        let config = robot.axes[0].config.clone();
         init_tracing(self.log.as_ref())?;
         crate::iox_log::route_to_tracing();
         // `sea-drive-io`, ... in `ps` and `top` (every role runs the one `sea` executable).
@@ -93,7 +105,7 @@ impl ProcessArgs {
         if std::os::unix::process::parent_id() == 1 {
             stop.request();
         }
-        Ok(Setup { config, stop })
+        Ok(Setup { config, robot, stop })
     }
 }
 

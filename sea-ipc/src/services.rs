@@ -54,6 +54,27 @@ pub const MAX_BUFFER: usize = 4096;
 /// dropping a message (a dropped state would force the observer to re-seed).
 pub const STAGE_BUFFER: usize = 256;
 
+/// Largest queue a subscriber of `topic` may ask for: the recorder's for a
+/// recorded topic, a stage's for a live one (its segment is sized by it, per
+/// axis: a horizon is 2 kB).
+fn max_buffer(topic: Topic) -> usize {
+    if topic.recorded() {
+        MAX_BUFFER
+    } else {
+        STAGE_BUFFER
+    }
+}
+
+/// Subscribers a topic may have: a robot-wide one (status, operator) also
+/// has a recorder per axis.
+fn max_subscribers(topic: Topic) -> usize {
+    if topic.per_axis() {
+        16
+    } else {
+        16 + sea_core::config::AXES_MAX
+    }
+}
+
 /// The iceoryx2 prefix of a stack's files.
 pub fn file_prefix(prefix: &str) -> String {
     format!("sea_{prefix}_")
@@ -116,17 +137,18 @@ impl Stack {
 
     fn pubsub<T: Message>(
         &self,
+        service: &str,
     ) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>, IpcError> {
         let topic = T::TOPIC;
-        let name = ServiceName::new(topic.name()).map_err(|e| ice("service name", topic.name(), e))?;
+        let name = ServiceName::new(service).map_err(|e| ice("service name", service, e))?;
         self.node
             .service_builder(&name)
             .publish_subscribe::<T>()
             .max_publishers(4)
-            .max_subscribers(16)
+            .max_subscribers(max_subscribers(topic))
             .max_nodes(32)
             .history_size(1)
-            .subscriber_max_buffer_size(MAX_BUFFER)
+            .subscriber_max_buffer_size(max_buffer(topic))
             .subscriber_max_borrowed_samples(4)
             .enable_safe_overflow(true)
             .open_or_create()
@@ -134,15 +156,12 @@ impl Stack {
                 iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(
                     iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError::IncompatibleTypes,
                 ) => IpcError::Incompatible { topic: topic.name(), prefix: self.prefix.clone(), version: sea_core::msg::CONTRACT_VERSION },
-                e => ice("service", topic.name(), e),
+                e => ice("service", service, e),
             })
     }
 
-    fn event(
-        &self,
-        topic: Topic,
-    ) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>, IpcError> {
-        let name = ServiceName::new(topic.name()).map_err(|e| ice("service name", topic.name(), e))?;
+    fn event(&self, service: &str) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>, IpcError> {
+        let name = ServiceName::new(service).map_err(|e| ice("service name", service, e))?;
         self.node
             .service_builder(&name)
             .event()
@@ -150,28 +169,41 @@ impl Stack {
             .max_listeners(16)
             .max_nodes(32)
             .open_or_create()
-            .map_err(|e| ice("event", topic.name(), e))
+            .map_err(|e| ice("event", service, e))
     }
 
-    /// A sender on `T`'s topic.
+    /// A sender on `T`'s topic (of axis 0, or the robot's topic).
     pub fn sender<T: Message>(&self) -> Result<Sender<T>, IpcError> {
-        let topic = T::TOPIC;
+        self.sender_at(0)
+    }
+
+    /// A sender on `T`'s topic of axis `axis` (0-based; [`Topic::service_name`]).
+    pub fn sender_at<T: Message>(&self, axis: usize) -> Result<Sender<T>, IpcError> {
+        let service = T::TOPIC.service_name(axis);
         let publisher =
-            self.pubsub::<T>()?.publisher_builder().create().map_err(|e| ice("publisher", topic.name(), e))?;
-        let notifier = self.event(topic)?.notifier_builder().create().map_err(|e| ice("notifier", topic.name(), e))?;
+            self.pubsub::<T>(&service)?.publisher_builder().create().map_err(|e| ice("publisher", &*service, e))?;
+        let notifier =
+            self.event(&service)?.notifier_builder().create().map_err(|e| ice("notifier", &*service, e))?;
         Ok(Sender { publisher, notifier })
     }
 
-    /// A receiver on `T`'s topic keeping up to `buffer` unread messages (the oldest are dropped).
+    /// A receiver on `T`'s topic (of axis 0, or the robot's topic) keeping up
+    /// to `buffer` unread messages (the oldest are dropped).
     pub fn receiver<T: Message>(&self, buffer: usize) -> Result<Receiver<T>, IpcError> {
-        let topic = T::TOPIC;
+        self.receiver_at(0, buffer)
+    }
+
+    /// A receiver on `T`'s topic of axis `axis` (0-based) keeping up to `buffer` unread messages.
+    pub fn receiver_at<T: Message>(&self, axis: usize, buffer: usize) -> Result<Receiver<T>, IpcError> {
+        let service = T::TOPIC.service_name(axis);
         let subscriber = self
-            .pubsub::<T>()?
+            .pubsub::<T>(&service)?
             .subscriber_builder()
-            .buffer_size(buffer.clamp(1, MAX_BUFFER))
+            .buffer_size(buffer.clamp(1, max_buffer(T::TOPIC)))
             .create()
-            .map_err(|e| ice("subscriber", topic.name(), e))?;
-        let listener = self.event(topic)?.listener_builder().create().map_err(|e| ice("listener", topic.name(), e))?;
+            .map_err(|e| ice("subscriber", &*service, e))?;
+        let listener =
+            self.event(&service)?.listener_builder().create().map_err(|e| ice("listener", &*service, e))?;
         Ok(Receiver { subscriber, listener })
     }
 

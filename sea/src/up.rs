@@ -15,6 +15,7 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 use sea_core::msg::{Role, StatusMsg};
 use sea_core::topic::{visit_recorded, Frame, Message, VisitRecorded};
+use sea_core::config::Robot;
 use sea_core::Config;
 use sea_ipc::process::ClockMode;
 use sea_ipc::services::{file_prefix, Receiver, Stack, MAX_BUFFER};
@@ -103,34 +104,47 @@ impl<T: Message + Into<Frame>> Drain for Receiver<T> {
 /// Subscribes to every recorded topic of the table ([`visit_recorded`]).
 struct Subscribe<'s> {
     stack: &'s Stack,
+    axis: usize,
     receivers: Vec<Box<dyn Drain>>,
 }
 
 impl VisitRecorded for Subscribe<'_> {
     type Error = sea_ipc::IpcError;
     fn visit<M: Message + Into<Frame>>(&mut self) -> Result<(), Self::Error> {
-        self.receivers.push(Box::new(self.stack.receiver::<M>(MAX_BUFFER)?));
+        self.receivers.push(Box::new(self.stack.receiver_at::<M>(self.axis, MAX_BUFFER)?));
         Ok(())
     }
 }
 
-/// The recorder: every message of every recorded topic, in arrival order per topic.
+/// The recorder of one axis: every message of every recorded topic of the
+/// axis and of the robot's (status, operator), in arrival order per topic.
 struct Recorder {
     writer: RecordWriter,
     receivers: Vec<Box<dyn Drain>>,
     frames: u64,
 }
 
+/// Where each axis's record goes: the file itself for a plain config; for a
+/// robot (`[[axis]]`) the path is a directory with `<axis>.rec` per axis.
+pub fn record_paths(path: &Path, robot: &Robot) -> Vec<PathBuf> {
+    if robot.declared {
+        robot.axes.iter().map(|a| path.join(format!("{}.rec", a.name))).collect()
+    } else {
+        vec![path.to_path_buf()]
+    }
+}
+
 impl Recorder {
-    /// Create the record (its header holds the config) and subscribe to every recorded topic.
-    fn open(stack: &Stack, path: &Path, opts: &UpOptions, config: &Config) -> anyhow::Result<Self> {
+    /// Create the record of axis `axis` (its header holds the axis's config:
+    /// each axis's record reads like a one-axis run's) and subscribe to its topics.
+    fn open(stack: &Stack, path: &Path, opts: &UpOptions, config: &Config, axis: usize) -> anyhow::Result<Self> {
         let header = Header {
             contract_version: sea_core::msg::CONTRACT_VERSION,
             prefix: opts.prefix.clone(),
             clock: format!("{:?}", opts.clock).to_lowercase(),
             config_toml: config.to_toml(),
         };
-        let mut subscribe = Subscribe { stack, receivers: Vec::new() };
+        let mut subscribe = Subscribe { stack, axis, receivers: Vec::new() };
         visit_recorded(&mut subscribe)?;
         Ok(Recorder {
             writer: RecordWriter::create(path, &header).with_context(|| format!("creating {}", path.display()))?,
@@ -219,7 +233,8 @@ pub struct Launcher<'a> {
     opts: UpOptions,
     config: &'a Config,
     stack: Stack,
-    recorder: Option<Recorder>,
+    /// One per axis (none without `--record`).
+    recorders: Vec<Recorder>,
     status_rx: Receiver<StatusMsg>,
     statuses: Vec<StatusMsg>,
     processes: Vec<Process>,
@@ -233,7 +248,8 @@ pub struct Launcher<'a> {
 impl<'a> Launcher<'a> {
     /// Join the stack, open the record, start the roles (drive-io, the clock,
     /// once the others report ready) and the dashboard.
-    pub fn start(opts: &UpOptions, config: &'a Config) -> anyhow::Result<Self> {
+    pub fn start(opts: &UpOptions, robot: &'a Robot) -> anyhow::Result<Self> {
+        let config = &robot.axes[0].config;
         // Real-time scheduling only matters on the wall clock; lockstep runs as fast as it can.
         let realtime = opts.realtime_setup && opts.clock == ClockMode::Realtime;
         let opts = UpOptions { realtime_setup: realtime, ..opts.clone() };
@@ -248,17 +264,22 @@ impl<'a> Launcher<'a> {
             }
         }
         let stack = Stack::join(&opts.prefix, "launcher")?;
-        let recorder = match &opts.record {
-            Some(path) => Some(Recorder::open(&stack, path, &opts, config)?),
-            None => None,
-        };
+        let mut recorders = Vec::new();
+        if let Some(path) = &opts.record {
+            if robot.declared {
+                std::fs::create_dir_all(path).with_context(|| format!("creating {}", path.display()))?;
+            }
+            for (i, file) in record_paths(path, robot).iter().enumerate() {
+                recorders.push(Recorder::open(&stack, file, &opts, &robot.axes[i].config, i)?);
+            }
+        }
         let status_rx: Receiver<StatusMsg> = stack.receiver(64)?;
         let cycles = opts.duration_s.map(|d| (d / config.timing.sample_period_s).round() as u64).unwrap_or(0);
         let mut launcher = Self {
             opts,
             config,
             stack,
-            recorder,
+            recorders,
             status_rx,
             statuses: Vec::new(),
             processes: Vec::new(),
@@ -308,7 +329,7 @@ impl<'a> Launcher<'a> {
             if stop.requested() || drive_done || over || all_dead {
                 break;
             }
-            std::thread::sleep(Duration::from_millis(if self.recorder.is_some() { 1 } else { 20 }));
+            std::thread::sleep(Duration::from_millis(if self.recorders.is_empty() { 20 } else { 1 }));
         }
         self.shut_down()
     }
@@ -384,7 +405,7 @@ impl<'a> Launcher<'a> {
 
     /// Record what arrived and keep the newest status of each role.
     fn collect(&mut self) -> anyhow::Result<()> {
-        if let Some(r) = self.recorder.as_mut() {
+        for r in &mut self.recorders {
             r.drain()?;
         }
         while let Some(s) = self.status_rx.try_next()? {
@@ -458,7 +479,7 @@ impl<'a> Launcher<'a> {
     /// Let the last messages arrive, close the dashboard, stop the roles in order, flush the record, remove the stack's files.
     fn shut_down(mut self) -> anyhow::Result<UpOutcome> {
         std::thread::sleep(Duration::from_millis(50));
-        if let Some(r) = self.recorder.as_mut() {
+        for r in &mut self.recorders {
             r.drain()?;
         }
         if let Some(mut d) = self.dashboard.take() {
@@ -471,14 +492,12 @@ impl<'a> Launcher<'a> {
             let _ = d.wait();
         }
         terminate(&mut self.processes, Duration::from_secs(3));
-        let frames = match self.recorder.as_mut() {
-            Some(r) => {
-                r.drain()?;
-                r.writer.finish()?;
-                r.frames
-            }
-            None => 0,
-        };
+        let mut frames = 0;
+        for r in &mut self.recorders {
+            r.drain()?;
+            r.writer.finish()?;
+            frames += r.frames;
+        }
         let exits = self.processes.iter().map(|p| (p.role, p.exit)).collect();
         let (restarts, prefix) = (std::mem::take(&mut self.restarts), self.opts.prefix.clone());
         drop(self);
@@ -489,7 +508,12 @@ impl<'a> Launcher<'a> {
 
 /// Run the stack until its duration ends or `stop` is set.
 pub fn up(opts: &UpOptions, config: &Config, stop: &StopFlag) -> anyhow::Result<UpOutcome> {
-    Launcher::start(opts, config)?.run(stop)
+    up_robot(opts, &Robot::one(config.clone()), stop)
+}
+
+/// Run the stack of every axis of `robot` until its duration ends or `stop` is set.
+pub fn up_robot(opts: &UpOptions, robot: &Robot, stop: &StopFlag) -> anyhow::Result<UpOutcome> {
+    Launcher::start(opts, robot)?.run(stop)
 }
 
 /// An exit code for humans: `-N` is death by signal N.

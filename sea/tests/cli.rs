@@ -595,7 +595,8 @@ fn sim_runs_every_axis_and_each_trace_is_that_axis_alone() {
     let o = sea(&["sim", "--config", bad.to_str().unwrap(), "--out", dir.path().join("x").to_str().unwrap()]);
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success() && err.contains("axis `neck`") && err.contains("observer.bandwidth_rad_s"), "{err}");
-    let o = sea(&["up", "--config", file.to_str().unwrap(), "--headless", "--duration", "0.1", "--clock", "lockstep"]);
+    // A command of one axis refuses a robot in one line (`sea up` runs robots: tests/stack.rs).
+    let o = sea(&["gains", "--config", file.to_str().unwrap()]);
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success() && err.contains("5 axes") && err.contains("runs one axis"), "{err}");
 }

@@ -86,6 +86,11 @@ pub enum Trip {
         /// The first cycle it saw.
         seq: u64,
     },
+    /// Another axis of the robot tripped and `supervisor.trip_scope = "all"`.
+    OtherAxis {
+        /// The axis that tripped.
+        axis: &'static str,
+    },
 }
 
 impl Trip {
@@ -112,6 +117,7 @@ impl Trip {
             Trip::ControllerFault => 10,
             Trip::StartedMidRun { .. } => 11,
             Trip::DriveFault { .. } => 12,
+            Trip::OtherAxis { .. } => 13,
         }
     }
 }
@@ -143,6 +149,7 @@ impl std::fmt::Display for Trip {
             Trip::DriveFault { code } => {
                 write!(f, "drive fault, error code {code:#06x} (a reset sends the drive one fault reset)")
             }
+            Trip::OtherAxis { axis } => write!(f, "axis `{axis}` tripped (trip_scope all)"),
         }
     }
 }

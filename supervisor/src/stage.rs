@@ -87,6 +87,8 @@ pub struct SupervisorStage {
     /// A reset whose only obstacle was a drive fault: (request id, last cycle
     /// to wait for the drive to leave Fault after its fault-reset edge).
     reset_waiting: Option<(u64, u64)>,
+    /// Put before the texts of trips and answers: the axis's name in a robot (`"knee: "`), else empty.
+    label: String,
 }
 
 /// Cycles a stall waits for the process's lateness report (a status period at 2 kHz).
@@ -125,7 +127,22 @@ impl SupervisorStage {
             late_us: [0; 3],
             stalls: [None; 3],
             reset_waiting: None,
+            label: String::new(),
         }
+    }
+
+    /// The supervisor of axis `name` of a robot: its trips and answers say so.
+    pub fn for_axis(config: &Config, name: &str) -> Self {
+        Self { label: format!("{name}: "), ..Self::new(config) }
+    }
+
+    /// Latch `trip` now (if the supervisor checks at all) and give the
+    /// heartbeat `h` (this stage's newest) again with it: another axis of the
+    /// robot tripped (`supervisor.trip_scope = "all"`).
+    pub fn trip_with(&mut self, trip: Trip, h: &SafetyMsg) -> SafetyMsg {
+        let mut out = self.heartbeat(h.seq, h.t_ns, Some(trip), h.stale_roles, h.flags & SAFETY_FLAG_DEGRADED != 0);
+        out.silent_cycles = h.silent_cycles;
+        out
     }
 
     /// The latched trip and the cycle it latched in.
@@ -199,7 +216,7 @@ impl SupervisorStage {
                 self.estop = true;
                 self.note(Some(Trip::EStop));
                 self.operator_result = OPERATOR_DONE;
-                self.operator_text = Text::new("e-stop latched");
+                self.operator_text = Text::new(&format!("{}e-stop latched", self.label));
             }
             a if a == OperatorAction::Reset as u32 => {
                 self.estop = false;
@@ -207,7 +224,7 @@ impl SupervisorStage {
                     Ok(()) => {
                         self.pending = None;
                         self.operator_result = OPERATOR_DONE;
-                        self.operator_text = Text::new("reset: torque enabled");
+                        self.operator_text = Text::new(&format!("{}reset: torque enabled", self.label));
                     }
                     Err(Trip::DriveFault { .. }) => {
                         // Answered once the drive has left Fault (or the wait is over).
@@ -217,13 +234,13 @@ impl SupervisorStage {
                     }
                     Err(t) => {
                         self.operator_result = OPERATOR_REFUSED;
-                        self.operator_text = Text::new(&format!("reset refused: {t}"));
+                        self.operator_text = Text::new(&format!("{}reset refused: {t}", self.label));
                     }
                 }
             }
             other => {
                 self.operator_result = OPERATOR_REFUSED;
-                self.operator_text = Text::new(&format!("unknown operator action {other}"));
+                self.operator_text = Text::new(&format!("{}unknown operator action {other}", self.label));
             }
         }
     }
@@ -352,11 +369,12 @@ impl SupervisorStage {
             None => {
                 self.pending = None;
                 self.operator_result = OPERATOR_DONE;
-                self.operator_text = Text::new("reset: torque enabled (the drive left Fault)");
+                self.operator_text =
+                    Text::new(&format!("{}reset: torque enabled (the drive left Fault)", self.label));
             }
             Some(text) => {
                 self.operator_result = OPERATOR_REFUSED;
-                self.operator_text = Text::new(&text);
+                self.operator_text = Text::new(&format!("{}{text}", self.label));
             }
         }
     }
@@ -402,7 +420,7 @@ impl SupervisorStage {
             flags |= SAFETY_FLAG_ESTOP;
         }
         let text = match trip {
-            Some(t) => Text::new(&t.to_string()),
+            Some(t) => Text::new(&format!("{}{t}", self.label)),
             None => self.operator_text,
         };
         SafetyMsg {

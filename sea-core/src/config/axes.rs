@@ -41,8 +41,7 @@ impl Robot {
     pub fn load(user_toml: Option<&str>, sets: &[String]) -> Result<Robot, ConfigError> {
         let mut table = layering::layered(&[DEFAULT_TOML, BASELINES_TOML], user_toml, sets)?;
         let Some(axes) = table.remove("axis") else {
-            let config = Config::from_table(table)?;
-            return Ok(Robot { axes: vec![Axis { name: "axis".into(), config }], declared: false });
+            return Ok(Robot::one(Config::from_table(table)?));
         };
         let axes = match axes {
             toml::Value::Array(a) => a,
@@ -81,6 +80,11 @@ impl Robot {
         Ok(Robot { axes: out, declared: true })
     }
 
+    /// The one axis of a plain config.
+    pub fn one(config: Config) -> Robot {
+        Robot { axes: vec![Axis { name: "axis".into(), config }], declared: false }
+    }
+
     /// The axis called `name`.
     pub fn axis(&self, name: &str) -> Option<&Axis> {
         self.axes.iter().find(|a| a.name == name)
@@ -100,6 +104,11 @@ fn check_keys(own: &toml::Table) -> Result<(), ConfigError> {
                 "`{key}` cannot be set per axis (allowed: name, {}; timing and stack are the robot's)",
                 PER_AXIS.join(", ")
             )));
+        }
+        if key == "supervisor" && value.as_table().is_some_and(|t| t.contains_key("trip_scope")) {
+            return Err(ConfigError::Parse(
+                "`supervisor.trip_scope` cannot be set per axis (it is the robot's: set it at the top level)".into(),
+            ));
         }
         if key == "drive" {
             if let Some(other) = value.as_table().and_then(|t| t.keys().find(|k| *k != "ethercat")) {
@@ -174,6 +183,8 @@ kind = "pid"
             let e = Robot::load(Some(&text), &[]).unwrap_err().to_string();
             assert!(e.starts_with("axis `a`: ") && e.contains(what), "{e}");
         }
+        let e = Robot::load(Some("[[axis]]\nname = \"a\"\n[axis.supervisor]\ntrip_scope = \"axis\"\n"), &[]);
+        assert!(e.unwrap_err().to_string().contains("`supervisor.trip_scope` cannot be set per axis"));
         let e = Robot::load(Some("[[axis]]\nname = \"a\"\n[[axis]]\nname = \"a\"\n"), &[]).unwrap_err();
         assert!(e.to_string().contains("two axes have this name"), "{e}");
         let e = Robot::load(Some("[[axis]]\n[axis.observer]\nbandwidth_rad_s = 5.0\n"), &[]).unwrap_err();

@@ -39,7 +39,7 @@ pub use observer::{ObserverConfig, ObserverKind, StateHold, ESO_RATIO_MAX};
 pub use plant::{EncoderConfig, EnvironmentConfig, EnvironmentKind, PlantConfig, VelocitySource};
 pub use scenario::{ScenarioConfig, ScenarioName};
 pub use stack::{RoleCpus, RolePriorities, StackConfig, WaitMode};
-pub use supervisor::{ObserverLoss, SupervisorConfig};
+pub use supervisor::{ObserverLoss, SupervisorConfig, TripScope};
 pub use timing::TimingConfig;
 
 /// The longest `controller.fit_window_cycles` (the extrapolation's fixed history);

@@ -19,6 +19,16 @@ pub enum ObserverLoss {
     Continue,
 }
 
+/// What a limit violation on one axis of a robot puts in the safe state.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TripScope {
+    /// Only the axis that violated its limit; the others go on.
+    Axis,
+    /// Every axis (the robot stops as one).
+    All,
+}
+
 /// Safety limits the supervisor rules check every cycle.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -54,6 +64,10 @@ pub struct SupervisorConfig {
     pub miss_streak_max: u32,
     /// Reaction to a lost observer.
     pub observer_loss: ObserverLoss,
+    /// A robot's limit trip on one axis: that axis or every axis in the safe
+    /// state (the robot's key: an axis cannot set it). A dead or hung process
+    /// stops every axis whatever it says.
+    pub trip_scope: TripScope,
 }
 
 impl SupervisorConfig {

@@ -83,7 +83,7 @@ impl RestartPolicy {
 /// Run the stack until its duration ends or Ctrl-C.
 pub fn run(args: &UpArgs) -> anyhow::Result<()> {
     let sets = args.sets();
-    let config = ConfigArgs { config: args.config.config.clone(), sets: sets.clone() }.load(&[])?;
+    let robot = ConfigArgs { config: args.config.config.clone(), sets: sets.clone() }.load_robot(&[])?;
     if let Some(d) = args.duration {
         if !(d.is_finite() && d > 0.0) {
             return Err(UsageError(format!("--duration {d}: must be a finite number of seconds > 0")).into());
@@ -103,7 +103,7 @@ pub fn run(args: &UpArgs) -> anyhow::Result<()> {
         exe: crate::up::this_exe()?,
         restart: args.restart.iter().flat_map(|r| r.roles()).collect(),
     };
-    let outcome = crate::up::up(&opts, &config, &stop)?;
+    let outcome = crate::up::up_robot(&opts, &robot, &stop)?;
     for (role, code) in &outcome.exits {
         if *code != Some(0) {
             eprintln!("{} exited with {:?}", role.name(), code);
