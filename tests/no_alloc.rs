@@ -1,4 +1,5 @@
-//! Steady-state allocations per cycle of drive-io, observer and controller:
+//! Steady-state allocations per cycle of drive-io, observer and controller
+//! (one axis, and a robot of four):
 //! their real process loops run in threads of this test (lockstep, one
 //! stack, with the supervisor's loop in an uncounted thread: drive-io needs
 //! its heartbeat), under a global allocator that sees every allocation
@@ -19,6 +20,7 @@ use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
 use sea_core::msg::StateMsg;
+use sea_core::config::Robot;
 use sea_core::Config;
 use sea_ipc::process::{ClockMode, Setup};
 use sea_ipc::services::Stack;
@@ -100,11 +102,14 @@ fn wait_for_seq(rx: &sea_ipc::services::Receiver<StateMsg>, seq: u64) -> bool {
     false
 }
 
-#[test]
-fn steady_state_allocates_only_what_iceoryx2_publishing_does() {
-    let prefix = format!("alloc{}", std::process::id());
+/// Run the loops of `robot` in threads between cycles 1000 and 5000 and
+/// return the allocations made inside iceoryx2's publish and elsewhere.
+fn count(robot: &Robot, tag: &str) -> (u64, u64, String) {
+    let prefix = format!("alloc{}{tag}", std::process::id());
     let stop = StopFlag::manual();
-    let setup = || Setup::one(Config::default(), stop.clone());
+    IN_PUBLISH.store(0, Ordering::Relaxed);
+    ELSEWHERE.store(0, Ordering::Relaxed);
+    let setup = || Setup { config: robot.axes[0].config.clone(), robot: robot.clone(), stop: stop.clone() };
     let spawn_with = |counted: bool, f: fn(&Setup, &str) -> anyhow::Result<()>, s: Setup, p: String| {
         std::thread::spawn(move || {
             COUNTED.with(|c| c.set(counted));
@@ -132,12 +137,24 @@ fn steady_state_allocates_only_what_iceoryx2_publishing_does() {
     drop(rx);
     drop(probe);
     sea::up::remove_stack_files(&prefix);
-    let (publish, elsewhere) = (IN_PUBLISH.load(Ordering::Relaxed), ELSEWHERE.load(Ordering::Relaxed));
     let traces = ELSEWHERE_TRACES.lock().unwrap_or_else(|e| e.into_inner()).join("\n-----\n");
-    assert_eq!(elsewhere, 0, "allocations outside iceoryx2's publish ({publish} inside it):\n{traces}");
-    // The loops did run and publish: about 4 messages per cycle over about
-    // 4000 cycles (the window's edges are where the probe saw cycles 1000 and 5000).
-    let per_cycle = publish as f64 / 4000.0;
-    eprintln!("allocations per cycle, all inside iceoryx2's send_copy: {per_cycle:.4}");
-    assert!(per_cycle > 3.5, "{per_cycle} allocations per cycle in publish: the loops did not run?");
+    (IN_PUBLISH.load(Ordering::Relaxed), ELSEWHERE.load(Ordering::Relaxed), traces)
+}
+
+#[test]
+fn steady_state_allocates_only_what_iceoryx2_publishing_does() {
+    // One axis, then a robot of four (every role loops over its axes).
+    let robot = "[[axis]]\nname = \"a\"\n[[axis]]\nname = \"b\"\n[[axis]]\nname = \"c\"\n[[axis]]\nname = \"d\"\n";
+    for (tag, robot, axes) in
+        [("one", Robot::one(Config::default()), 1.0), ("four", Robot::load(Some(robot), &[]).unwrap(), 4.0)]
+    {
+        let (publish, elsewhere, traces) = count(&robot, tag);
+        assert_eq!(elsewhere, 0, "{tag}: allocations outside iceoryx2's publish ({publish} inside it):\n{traces}");
+        // The loops did run and publish: about 4 messages per cycle and axis
+        // over about 4000 cycles (the window's edges are where the probe saw
+        // cycles 1000 and 5000).
+        let per_cycle = publish as f64 / 4000.0;
+        eprintln!("{tag}: allocations per cycle, all inside iceoryx2's send_copy: {per_cycle:.4}");
+        assert!(per_cycle > 3.5 * axes, "{per_cycle} allocations per cycle in publish: the loops did not run?");
+    }
 }

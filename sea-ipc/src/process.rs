@@ -63,13 +63,6 @@ pub struct Setup {
     pub stop: StopFlag,
 }
 
-impl Setup {
-    /// The set-up of a one-axis process on `config` (tests, tools).
-    pub fn one(config: Config, stop: StopFlag) -> Self {
-        Self { robot: Robot::one(config.clone()), config, stop }
-    }
-}
-
 impl ProcessArgs {
     /// Load the config, init tracing, apply the real-time requests, install the stop flag.
     pub fn setup(&self, role: Role) -> anyhow::Result<Setup> {
