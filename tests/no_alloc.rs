@@ -7,7 +7,7 @@
 //!
 //! Our loop code allocates nothing per cycle. iceoryx2 0.10's publish path
 //! (`send_copy`) allocates, about once per message (state, prediction,
-//! command, horizon each cycle, and a status message per process every
+//! command, horizon each cycle, every axis's in one, and a status message per process every
 //! 100 ms). Each allocation in the window is classified by its backtrace:
 //! inside iceoryx2's `send_copy`, or anywhere else. The test asserts that
 //! nothing else allocates, whatever the timing of the run.
@@ -19,8 +19,8 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
-use sea_core::msg::StateMsg;
 use sea_core::config::Robot;
+use sea_core::msg::{Axes, StateMsg};
 use sea_core::Config;
 use sea_ipc::process::{ClockMode, Setup};
 use sea_ipc::services::Stack;
@@ -89,11 +89,11 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static GLOBAL: Counting = Counting;
 
-fn wait_for_seq(rx: &sea_ipc::services::Receiver<StateMsg>, seq: u64) -> bool {
+fn wait_for_seq(rx: &sea_ipc::services::Receiver<Axes<StateMsg>>, seq: u64) -> bool {
     let until = Instant::now() + Duration::from_secs(120);
     while Instant::now() < until {
         if let Ok(Some(s)) = rx.latest() {
-            if s.seq >= seq {
+            if s.axes[0].seq >= seq {
                 return true;
             }
         }
@@ -125,7 +125,7 @@ fn count(robot: &Robot, tag: &str) -> (u64, u64, String) {
     let drive = spawn(|s, p| drive_io::process::run(s, p, ClockMode::Lockstep, 6000), setup(), prefix.clone());
 
     let probe = Stack::join(&prefix, "probe").unwrap();
-    let rx = probe.receiver::<StateMsg>(1).unwrap();
+    let rx = probe.receiver::<Axes<StateMsg>>(1).unwrap();
     assert!(wait_for_seq(&rx, 1000), "the stack did not reach cycle 1000");
     WINDOW.store(true, Ordering::Relaxed);
     assert!(wait_for_seq(&rx, 5000), "the stack did not reach cycle 5000");
@@ -145,16 +145,14 @@ fn count(robot: &Robot, tag: &str) -> (u64, u64, String) {
 fn steady_state_allocates_only_what_iceoryx2_publishing_does() {
     // One axis, then a robot of four (every role loops over its axes).
     let robot = "[[axis]]\nname = \"a\"\n[[axis]]\nname = \"b\"\n[[axis]]\nname = \"c\"\n[[axis]]\nname = \"d\"\n";
-    for (tag, robot, axes) in
-        [("one", Robot::one(Config::default()), 1.0), ("four", Robot::load(Some(robot), &[]).unwrap(), 4.0)]
-    {
+    for (tag, robot) in [("one", Robot::one(Config::default())), ("four", Robot::load(Some(robot), &[]).unwrap())] {
         let (publish, elsewhere, traces) = count(&robot, tag);
         assert_eq!(elsewhere, 0, "{tag}: allocations outside iceoryx2's publish ({publish} inside it):\n{traces}");
-        // The loops did run and publish: about 4 messages per cycle and axis
-        // over about 4000 cycles (the window's edges are where the probe saw
-        // cycles 1000 and 5000).
+        // The loops did run and publish: about 4 messages per cycle over about
+        // 4000 cycles (the window's edges are where the probe saw cycles 1000
+        // and 5000), as many with four axes as with one (every axis's in one).
         let per_cycle = publish as f64 / 4000.0;
         eprintln!("{tag}: allocations per cycle, all inside iceoryx2's send_copy: {per_cycle:.4}");
-        assert!(per_cycle > 3.5 * axes, "{per_cycle} allocations per cycle in publish: the loops did not run?");
+        assert!((3.5..4.5).contains(&per_cycle), "{per_cycle} allocations per cycle in publish: 4 messages expected");
     }
 }

@@ -10,9 +10,9 @@ use std::time::Duration;
 use sea::faults::{runs, Session, SessionOptions};
 use sea::operator::Answer;
 use sea_core::msg::{
-    OperatorAction, ParamsMsg, PredictionMsg, Role, StateMsg, PREDICTION_FLAG_VALID, STATE_FLAG_DISABLED,
+    Axes, OperatorAction, ParamsMsg, PredictionMsg, Role, StateMsg, PREDICTION_FLAG_VALID, STATE_FLAG_DISABLED,
 };
-use sea_ipc::services::{IpcError, Message, Stack, Topic};
+use sea_ipc::services::{IpcError, Stack, Topic, Transported};
 mod support;
 use support::{sea_exe, serial};
 
@@ -84,7 +84,7 @@ fn a_nan_injected_into_a_prediction_trips_the_supervisor_until_reset() {
     let mut s = session("nan");
     let prefix = format!("r{}nan", std::process::id());
     let injector = Stack::join(&prefix, "injector").unwrap();
-    let tx = injector.sender::<PredictionMsg>().unwrap();
+    let tx = injector.sender::<Axes<PredictionMsg>>().unwrap();
     let seq = s.operator().state(ANSWER).unwrap().expect("a state").seq;
     let poison = PredictionMsg {
         seq,
@@ -93,7 +93,7 @@ fn a_nan_injected_into_a_prediction_trips_the_supervisor_until_reset() {
         bandwidth_rad_s: 500.0,
         ..Default::default()
     };
-    tx.send(poison).unwrap();
+    tx.send(Axes::one(poison)).unwrap();
     let op = s.operator();
     let tripped = (0..2000).find_map(|_| {
         std::thread::sleep(Duration::from_millis(1));
@@ -168,13 +168,13 @@ fn a_binary_with_another_message_layout_is_refused_at_connect() {
         seq: u64,
         x: [f64; 2],
     }
-    impl Message for OlderState {
+    impl Transported for OlderState {
         const TOPIC: Topic = Topic::State;
     }
     let other = Stack::join(&prefix, "older").unwrap();
     let _wrong = other.sender::<OlderState>().unwrap();
     let me = Stack::join(&prefix, "newer").unwrap();
-    match me.receiver::<StateMsg>(4) {
+    match me.receiver::<Axes<StateMsg>>(4) {
         Err(IpcError::Incompatible { topic, .. }) => assert_eq!(topic, "sea/state"),
         other => panic!("expected a layout refusal, got {:?}", other.map(|_| ())),
     }

@@ -226,7 +226,20 @@ fn robot_run(dir: &Path, robot: &str, duration: &str, p: &str) -> std::path::Pat
     std::fs::write(&file, robot).unwrap();
     let rec = dir.join("rec");
     let (f, r) = (file.to_str().unwrap(), rec.to_str().unwrap());
-    sea(&["up", "--clock", "lockstep", "--headless", "--duration", duration, "--prefix", p, "--config", f, "--record", r]);
+    sea(&[
+        "up",
+        "--clock",
+        "lockstep",
+        "--headless",
+        "--duration",
+        duration,
+        "--prefix",
+        p,
+        "--config",
+        f,
+        "--record",
+        r,
+    ]);
     no_files_left(p);
     rec
 }

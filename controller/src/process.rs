@@ -11,15 +11,18 @@
 //! included, so the record is complete. Lockstep: it always waits for the
 //! prediction.
 //!
-//! A robot (`[[axis]]`): one controller per axis on its axis's topics, all
-//! in the same cycle: axis 0's state paces the loop (drive-io publishes it
-//! last), then each axis's command in turn, then every horizon.
+//! A robot (`[[axis]]`): one controller per axis, all in the same cycle:
+//! the states of every axis come in one message, the commands go out in one,
+//! then the horizons in one; a request names its axis or all.
 //!
 //! Parameter and setpoint requests are applied between cycles and answered
 //! on the ack topic (refused requests change nothing). Spells without a
 //! complete estimate are logged once each, when they end.
 
-use sea_core::msg::{AckMsg, CommandMsg, HorizonMsg, ParamsMsg, PredictionMsg, Role, SetpointMsg, StateMsg};
+use sea_core::msg::{
+    AckMsg, Axes, CommandMsg, HorizonMsg, ParamsMsg, PredictionMsg, Role, SetpointMsg, StateMsg, AXIS_ALL,
+    COMMAND_FLAG_NO_ESTIMATE,
+};
 use sea_ipc::clock::{now_ns, sleep_until};
 use sea_ipc::process::{ClockMode, Setup};
 use sea_ipc::services::{Receiver, Sender, Stack, STAGE_BUFFER};
@@ -33,59 +36,65 @@ const LOCKSTEP_WAIT_MS: u64 = 50;
 /// Realtime: look for a late prediction this often, ns.
 const POLL_STEP_NS: u64 = 5_000;
 
-/// One axis: its controller and its topics.
-struct Axis {
-    name: String,
-    stage: ControllerStage,
-    /// The states of axes after the first (axis 0's paces the loop: [`next_message`]).
-    states: Option<BySeq<StateMsg>>,
-    predictions: BySeq<PredictionMsg>,
-    command: Sender<CommandMsg>,
-    horizon: Sender<HorizonMsg>,
+struct Ports {
+    state: Receiver<Axes<StateMsg>>,
+    predictions: BySeq<Axes<PredictionMsg>>,
+    command: Sender<Axes<CommandMsg>>,
+    horizon: Sender<Axes<HorizonMsg>>,
     params: Receiver<ParamsMsg>,
     setpoint: Receiver<SetpointMsg>,
     ack: Sender<AckMsg>,
-    /// This cycle's state, once taken.
-    current: Option<StateMsg>,
 }
 
-/// Realtime: wait for the message of cycle `seq` until `give_up_ns`;
-/// lockstep: until it comes or a stop is requested.
-fn take_by<T: sea_ipc::services::Message + sea_core::msg::Sequenced>(
-    by: &mut BySeq<T>,
-    seq: u64,
-    clock: ClockMode,
-    give_up_ns: u64,
-    setup: &Setup,
-) -> anyhow::Result<Option<T>> {
-    loop {
-        if let Some(p) = by.take(seq)? {
-            return Ok(Some(p));
-        }
-        match clock {
-            ClockMode::Realtime => {
-                let now = now_ns();
-                if now >= give_up_ns {
-                    return Ok(None);
-                }
-                sleep_until((now + POLL_STEP_NS).min(give_up_ns));
+/// Whether a request for `axis` (or all) is for axis `i`.
+fn for_axis(axis: u32, i: usize) -> bool {
+    axis == AXIS_ALL || axis == i as u32
+}
+
+impl Ports {
+    /// The predictions of cycle `seq`: realtime, until `give_up_ns`; lockstep,
+    /// until they come or a stop is requested.
+    fn prediction(
+        &mut self,
+        seq: u64,
+        clock: ClockMode,
+        give_up_ns: u64,
+        setup: &Setup,
+    ) -> anyhow::Result<Option<Axes<PredictionMsg>>> {
+        loop {
+            if let Some(p) = self.predictions.take(seq)? {
+                return Ok(Some(p));
             }
-            ClockMode::Lockstep if setup.stop.requested() => return Ok(None),
-            ClockMode::Lockstep => by.receiver().wait(std::time::Duration::from_millis(LOCKSTEP_WAIT_MS))?,
+            match clock {
+                ClockMode::Realtime => {
+                    let now = now_ns();
+                    if now >= give_up_ns {
+                        return Ok(None);
+                    }
+                    sleep_until((now + POLL_STEP_NS).min(give_up_ns));
+                }
+                ClockMode::Lockstep if setup.stop.requested() => return Ok(None),
+                ClockMode::Lockstep => {
+                    self.predictions.receiver().wait(std::time::Duration::from_millis(LOCKSTEP_WAIT_MS))?
+                }
+            }
         }
     }
-}
 
-impl Axis {
-    /// Apply and answer the pending requests; they take effect in cycle `seq`.
-    fn requests(&mut self, seq: u64) -> anyhow::Result<()> {
+    /// Apply and answer the pending requests, each on the axes it names;
+    /// they take effect in cycle `seq`.
+    fn requests(&self, stages: &mut [ControllerStage], seq: u64) -> anyhow::Result<()> {
         while let Some(p) = self.params.try_next()? {
-            let ack = self.stage.on_params(&p, seq, now_ns());
-            self.send_answer(ack)?;
+            for (i, stage) in stages.iter_mut().enumerate().filter(|(i, _)| for_axis(p.axis, *i)) {
+                let ack = stage.on_params(&p, seq, now_ns());
+                self.send_answer(AckMsg { axis: i as u32, ..ack })?;
+            }
         }
         while let Some(s) = self.setpoint.try_next()? {
-            let ack = self.stage.on_setpoint(&s, seq, now_ns());
-            self.send_answer(ack)?;
+            for (i, stage) in stages.iter_mut().enumerate().filter(|(i, _)| for_axis(s.axis, *i)) {
+                let ack = stage.on_setpoint(&s, seq, now_ns());
+                self.send_answer(AckMsg { axis: i as u32, ..ack })?;
+            }
         }
         Ok(())
     }
@@ -97,90 +106,65 @@ impl Axis {
         self.ack.send(ack)?;
         Ok(())
     }
-
-    /// Cycle `state.seq`'s command: its prediction (until `give_up_ns`), the
-    /// requests, the stage. Returns the command.
-    fn command(
-        &mut self,
-        state: &StateMsg,
-        clock: ClockMode,
-        give_up_ns: u64,
-        setup: &Setup,
-    ) -> anyhow::Result<CommandMsg> {
-        let prediction = take_by(&mut self.predictions, state.seq, clock, give_up_ns, setup)?;
-        self.requests(state.seq)?;
-        let command = self.stage.on_inputs(state, prediction.as_ref(), now_ns());
-        self.command.send(command)?;
-        Ok(command)
-    }
 }
 
 /// Run until stopped, every axis of the robot in the same cycles.
 pub fn run(setup: &Setup, prefix: &str, clock: ClockMode) -> anyhow::Result<()> {
     // Built before subscribing: states published meanwhile would queue up.
-    let stages: Vec<ControllerStage> =
+    let mut stages: Vec<ControllerStage> =
         setup.robot.axes.iter().map(|a| ControllerStage::new(&a.config)).collect::<Result<_, _>>()?;
+    let n = stages.len();
     let stack = Stack::join(prefix, Role::Controller.name())?;
-    let state0: Receiver<StateMsg> = stack.receiver(STAGE_BUFFER)?;
-    let mut axes = Vec::with_capacity(stages.len());
-    for (i, stage) in stages.into_iter().enumerate() {
-        axes.push(Axis {
-            name: setup.robot.axes[i].name.clone(),
-            stage,
-            states: if i == 0 { None } else { Some(BySeq::new(stack.receiver_at(i, STAGE_BUFFER)?)) },
-            predictions: BySeq::new(stack.receiver_at(i, STAGE_BUFFER)?),
-            command: stack.sender_at(i)?,
-            horizon: stack.sender_at(i)?,
-            params: stack.receiver_at(i, 4)?,
-            setpoint: stack.receiver_at(i, 4)?,
-            ack: stack.sender_at(i)?,
-            current: None,
-        });
-    }
+    let mut ports = Ports {
+        state: stack.receiver(STAGE_BUFFER)?,
+        predictions: BySeq::new(stack.receiver(STAGE_BUFFER)?),
+        command: stack.sender()?,
+        horizon: stack.sender()?,
+        params: stack.receiver(4)?,
+        setpoint: stack.receiver(4)?,
+        ack: stack.sender()?,
+    };
     let period_ns = (setup.config.timing.sample_period_s * 1e9).round() as u64;
     let mut status = StatusReporter::new(&stack, Role::Controller, period_ns)?;
     status.ready()?;
     let prediction_wait_ns = ((setup.config.stack.prediction_wait_us * 1e3) as u64).min(period_ns);
     let wait = setup.config.stack.controller_wait;
-    let mut horizon = HorizonMsg::default();
+    let mut horizons = Axes::<HorizonMsg>::new(n);
+    let mut commands = Axes::<CommandMsg>::new(n);
     let mut next_due: Option<u64> = None;
-    let mut last: Option<StateMsg> = None;
+    let mut last: Option<(u64, u64)> = None;
     while !setup.stop.requested() {
-        let Some(state) = next_message(&state0, next_due, clock, wait, period_ns, setup)? else {
+        let Some(states) = next_message(&ports.state, next_due, clock, wait, period_ns, setup)? else {
             continue;
         };
-        let previous = last.map(|s: StateMsg| (s.seq, s.t_ns));
-        status.late(input_lateness(previous, state.seq, state.t_ns, now_ns(), period_ns, 0));
-        last = Some(state);
+        let state = states.axes[0];
+        status.late(input_lateness(last, state.seq, state.t_ns, now_ns(), period_ns, 0));
+        last = Some((state.seq, state.t_ns));
         next_due = Some(state.due_ns + period_ns);
-        let give_up = state.t_ns + prediction_wait_ns;
-        // drive-io publishes axis 0's state last: the others are in already.
-        axes[0].current = Some(state);
-        for axis in axes.iter_mut().skip(1) {
-            let Some(states) = axis.states.as_mut() else { continue };
-            axis.current = take_by(states, state.seq, clock, give_up, setup)?;
-        }
+        let predictions = ports.prediction(state.seq, clock, state.t_ns + prediction_wait_ns, setup)?;
+        ports.requests(&mut stages, state.seq)?;
+        commands.count = states.count.min(n as u32);
         let mut no_estimate = false;
-        let mut t_last = state.t_ns;
-        for axis in &mut axes {
-            let Some(s) = axis.current else { continue };
-            let command = axis.command(&s, clock, give_up, setup)?;
-            no_estimate |= command.flags & sea_core::msg::COMMAND_FLAG_NO_ESTIMATE != 0;
-            t_last = command.t_ns;
+        for (i, (stage, s)) in stages.iter_mut().zip(states.as_slice()).enumerate() {
+            let prediction = predictions.as_ref().and_then(|p| p.get(i));
+            commands.axes[i] = stage.on_inputs(s, prediction, now_ns());
+            no_estimate |= commands.axes[i].flags & COMMAND_FLAG_NO_ESTIMATE != 0;
         }
+        ports.command.send(commands)?;
+        let t_command = now_ns();
         // Off the critical path: the horizons (drive-io needs them from the next cycle on).
-        for axis in &mut axes {
-            let Some(s) = axis.current.take() else { continue };
-            axis.stage.horizon(s.seq, now_ns(), &mut horizon);
-            axis.horizon.send(horizon)?;
-            if let Some(episode) = axis.stage.take_episode() {
-                tracing::warn!(axis = %axis.name, "ran degraded {episode}");
+        horizons.count = commands.count;
+        for (i, stage) in stages.iter_mut().enumerate().take(commands.count as usize) {
+            stage.horizon(state.seq, now_ns(), &mut horizons.axes[i]);
+            if let Some(episode) = stage.take_episode() {
+                tracing::warn!(axis = %setup.robot.axes[i].name, "ran degraded {episode}");
             }
         }
+        ports.horizon.send(horizons)?;
         if no_estimate {
             status.miss();
         }
-        status.cycle(t_last.saturating_sub(state.t_ns));
+        status.cycle(t_command.saturating_sub(state.t_ns));
         status.maybe_publish(now_ns(), false)?;
     }
     status.maybe_publish(now_ns(), true)?;

@@ -20,18 +20,18 @@
 //! reach the drive as one fault-reset edge each.
 //!
 //! A robot (`[[axis]]`): one drive per axis (the simulated plant each), all
-//! sampled, published, decided and applied in the same cycle, each on its
-//! axis's topics and its axis's heartbeat.
+//! sampled, published (one message), decided and applied in the same cycle,
+//! each axis on its own heartbeat.
 
 use anyhow::Context;
 use sea_core::config::{DriveBackend, WaitMode};
 use sea_core::msg::{
-    CommandMsg, HorizonMsg, OperatorAction, OperatorMsg, Role, SafetyMsg, StateMsg, STATE_FLAG_BUS_FAULT,
+    Axes, CommandMsg, HorizonMsg, OperatorAction, OperatorMsg, Role, SafetyMsg, StateMsg, STATE_FLAG_BUS_FAULT,
     STATE_FLAG_END,
 };
 use sea_ipc::clock::{now_ns, sleep_until};
 use sea_ipc::process::{ClockMode, Setup};
-use sea_ipc::services::{Receiver, Sender, Stack, STAGE_BUFFER};
+use sea_ipc::services::{Receiver, Stack, STAGE_BUFFER};
 use sea_ipc::status::StatusReporter;
 use sea_ipc::wait::BySeq;
 
@@ -78,15 +78,9 @@ pub fn run(setup: &Setup, prefix: &str, clock: ClockMode, cycles: u64) -> anyhow
     }
 }
 
-/// One axis: its drive and its topics.
+/// One axis: its drive and what its cycle holds.
 struct Axis<A> {
     drive: DriveStage<A>,
-    state_tx: Sender<StateMsg>,
-    commands: BySeq<CommandMsg>,
-    horizon_rx: Receiver<HorizonMsg>,
-    safety: Heartbeats,
-    /// This cycle's state.
-    state: StateMsg,
     /// This cycle's command (torque, arrival fraction), once in.
     command: Option<(f64, f64)>,
     /// How this cycle ends, once decided.
@@ -97,9 +91,8 @@ struct Axis<A> {
 /// The stack is joined and every port opened first (joining removes dead
 /// nodes' files, which can take a few hundred ms), so a drive brought up to
 /// OP gets its first exchange within the clock's start lead, well inside its
-/// watchdog. Every axis is sampled, published, decided and applied in the
-/// same cycle; axis 0's state is published last (the controller paces its
-/// loop on it) and its topic carries the notification.
+/// watchdog. Every axis is sampled, published (one message), decided and
+/// applied in the same cycle.
 fn run_on<A: Actuator>(
     setup: &Setup,
     prefix: &str,
@@ -108,32 +101,16 @@ fn run_on<A: Actuator>(
     make_drives: impl FnOnce() -> anyhow::Result<Vec<DriveStage<A>>>,
 ) -> anyhow::Result<()> {
     let stack = Stack::join(prefix, Role::DriveIo.name())?;
-    let mut ports = Vec::with_capacity(setup.robot.axes.len());
-    for i in 0..setup.robot.axes.len() {
-        ports.push((
-            stack.sender_at::<StateMsg>(i)?,
-            BySeq::new(stack.receiver_at::<CommandMsg>(i, STAGE_BUFFER)?),
-            stack.receiver_at::<HorizonMsg>(i, 4)?,
-            Heartbeats { rx: stack.receiver_at::<SafetyMsg>(i, STAGE_BUFFER)?, newest: None },
-        ));
-    }
+    let state_tx = stack.sender::<Axes<StateMsg>>()?;
+    let mut commands = BySeq::new(stack.receiver::<Axes<CommandMsg>>(STAGE_BUFFER)?);
+    let horizon_rx = stack.receiver::<Axes<HorizonMsg>>(4)?;
+    let mut safety = Heartbeats { rx: stack.receiver::<Axes<SafetyMsg>>(STAGE_BUFFER)?, newest: None };
     let operator_rx = stack.receiver::<OperatorMsg>(STAGE_BUFFER)?;
     let period_ns = (setup.config.timing.sample_period_s * 1e9).round() as u64;
     let mut status = StatusReporter::new(&stack, Role::DriveIo, period_ns)?;
-    let mut axes: Vec<Axis<A>> = make_drives()?
-        .into_iter()
-        .zip(ports)
-        .map(|(drive, (state_tx, commands, horizon_rx, safety))| Axis {
-            drive,
-            state_tx,
-            commands,
-            horizon_rx,
-            safety,
-            state: StateMsg::default(),
-            command: None,
-            finish: None,
-        })
-        .collect();
+    let mut axes: Vec<Axis<A>> =
+        make_drives()?.into_iter().map(|drive| Axis { drive, command: None, finish: None }).collect();
+    let mut states = Axes::<StateMsg>::new(axes.len());
     let deadline_ns = (setup.config.drive.deadline_fraction * period_ns as f64) as u64;
     let spin_ns = ((setup.config.stack.drive_spin_us * 1e3) as u64).min(deadline_ns);
     // Waiters on the state event: in lockstep and with an event-driven
@@ -174,31 +151,31 @@ fn run_on<A: Actuator>(
                 }
             }
         }
-        for a in &mut axes {
-            while let Some(h) = a.horizon_rx.try_next()? {
-                a.drive.offer_horizon(&h);
+        while let Some(h) = horizon_rx.try_next()? {
+            for (a, h) in axes.iter_mut().zip(h.as_slice()) {
+                a.drive.offer_horizon(h);
             }
-            a.state = a.drive.sample(start, due);
+        }
+        for (a, s) in axes.iter_mut().zip(states.axes.iter_mut()) {
+            *s = a.drive.sample(start, due);
             a.command = None;
             // No valid measurement this cycle: whatever comes back is not for it.
-            a.finish = (a.state.flags & STATE_FLAG_BUS_FAULT != 0).then_some(Finish::Missed);
+            a.finish = (s.flags & STATE_FLAG_BUS_FAULT != 0).then_some(Finish::Missed);
         }
-        for a in axes.iter().rev() {
-            a.state_tx.publish(a.state)?;
-        }
+        state_tx.publish(states)?;
         // The first cycle of a run: nobody knows the schedule yet, so wake the
         // waiters at once (they poll from then on).
         if notify_at_once || k == 0 {
-            axes[0].state_tx.notify()?;
+            state_tx.notify()?;
         }
         let deadline = (due + deadline_ns).max(start + MIN_WINDOW_NS);
         let window = Window { k, start, deadline, spin_ns, period_ns };
         let done = match clock {
             ClockMode::Realtime => {
-                wait_realtime(&mut axes, &window)?;
+                wait_realtime(&mut axes, &mut commands, &mut safety, &window)?;
                 true
             }
-            ClockMode::Lockstep => wait_lockstep(&mut axes, k, setup)?,
+            ClockMode::Lockstep => wait_lockstep(&mut axes, &mut commands, &mut safety, k, setup)?,
         };
         if !done {
             break;
@@ -220,7 +197,7 @@ fn run_on<A: Actuator>(
             status.cycle((f * period_ns as f64) as u64);
         }
         if !notify_at_once {
-            axes[0].state_tx.notify()?;
+            state_tx.notify()?;
         }
         due += period_ns;
         status.maybe_publish(now_ns(), false)?;
@@ -228,28 +205,33 @@ fn run_on<A: Actuator>(
     // The state of the cycle after the last one carries the last applied
     // torque, and says the run ends here.
     let now = now_ns();
-    for a in axes.iter_mut().rev() {
-        let mut last = a.drive.sample(now, now);
-        last.flags |= STATE_FLAG_END;
-        a.state_tx.send(last)?;
+    for (a, s) in axes.iter_mut().zip(states.axes.iter_mut()) {
+        *s = a.drive.sample(now, now);
+        s.flags |= STATE_FLAG_END;
     }
+    state_tx.send(states)?;
     status.maybe_publish(now_ns(), true)?;
     Ok(())
 }
 
-/// The supervisor's heartbeats: the newest one received.
+/// The supervisor's heartbeats: the newest one received (every axis's).
 struct Heartbeats {
-    rx: Receiver<SafetyMsg>,
-    newest: Option<SafetyMsg>,
+    rx: Receiver<Axes<SafetyMsg>>,
+    newest: Option<Axes<SafetyMsg>>,
 }
 
 impl Heartbeats {
-    /// Take in everything received; the newest heartbeat wins.
-    fn poll(&mut self) -> anyhow::Result<Option<&SafetyMsg>> {
+    /// Take in everything received; the newest heartbeats win.
+    fn poll(&mut self) -> anyhow::Result<()> {
         while let Some(h) = self.rx.try_next()? {
             self.newest = Some(h);
         }
-        Ok(self.newest.as_ref())
+        Ok(())
+    }
+
+    /// Axis `i`'s newest heartbeat.
+    fn of(&self, i: usize) -> Option<&SafetyMsg> {
+        self.newest.as_ref().and_then(|h| h.get(i))
     }
 }
 
@@ -262,23 +244,32 @@ struct Window {
     period_ns: u64,
 }
 
-/// Poll for the command of cycle k (and a fresh heartbeat) of every axis
-/// until the deadline: each axis is decided as soon as its command is in and
-/// torque is enabled, the rest at the deadline.
-fn wait_realtime<A: Actuator>(axes: &mut [Axis<A>], w: &Window) -> anyhow::Result<()> {
+/// Poll for the commands of cycle k (and fresh heartbeats) until the
+/// deadline: each axis is decided as soon as its command is in and torque is
+/// enabled, the rest at the deadline.
+fn wait_realtime<A: Actuator>(
+    axes: &mut [Axis<A>],
+    commands: &mut BySeq<Axes<CommandMsg>>,
+    safety: &mut Heartbeats,
+    w: &Window,
+) -> anyhow::Result<()> {
     let spin_until = w.start + w.spin_ns;
+    let mut command: Option<Axes<CommandMsg>> = None;
+    let mut arrived = 0.0;
     loop {
+        if command.is_none() {
+            command = commands.take(w.k)?;
+            let fraction = now_ns().saturating_sub(w.start) as f64 / w.period_ns as f64;
+            arrived = fraction.min(1.0);
+        }
+        safety.poll()?;
         let mut open = 0;
-        for a in axes.iter_mut().filter(|a| a.finish.is_none()) {
+        for (i, a) in axes.iter_mut().enumerate().filter(|(_, a)| a.finish.is_none()) {
             if a.command.is_none() {
-                if let Some(c) = a.commands.take(w.k)? {
-                    let fraction = now_ns().saturating_sub(w.start) as f64 / w.period_ns as f64;
-                    a.command = Some((c.u_nm, fraction.min(1.0)));
-                }
+                a.command = command.as_ref().and_then(|c| c.get(i)).map(|c| (c.u_nm, arrived));
             }
-            let enabled = a.drive.enabled_by(a.safety.poll()?);
-            if a.command.is_some() && enabled {
-                a.finish = Some(a.drive.decide(a.command, a.safety.newest.as_ref()));
+            if a.command.is_some() && a.drive.enabled_by(safety.of(i)) {
+                a.finish = Some(a.drive.decide(a.command, safety.of(i)));
             } else {
                 open += 1;
             }
@@ -288,8 +279,8 @@ fn wait_realtime<A: Actuator>(axes: &mut [Axis<A>], w: &Window) -> anyhow::Resul
             return Ok(());
         }
         if now >= w.deadline {
-            for a in axes.iter_mut().filter(|a| a.finish.is_none()) {
-                a.finish = Some(a.drive.decide(a.command, a.safety.newest.as_ref()));
+            for (i, a) in axes.iter_mut().enumerate().filter(|(_, a)| a.finish.is_none()) {
+                a.finish = Some(a.drive.decide(a.command, safety.of(i)));
             }
             return Ok(());
         }
@@ -301,30 +292,37 @@ fn wait_realtime<A: Actuator>(axes: &mut [Axis<A>], w: &Window) -> anyhow::Resul
     }
 }
 
-/// Block until cycle k's command and heartbeat of every axis are in, and
-/// decide each (false if stopped).
-fn wait_lockstep<A: Actuator>(axes: &mut [Axis<A>], k: u64, setup: &Setup) -> anyhow::Result<bool> {
-    for a in axes.iter_mut().filter(|a| a.finish.is_none()) {
-        let mut command = None;
-        loop {
-            if command.is_none() {
-                command = a.commands.take(k)?;
+/// Block until cycle k's commands and heartbeats are in, and decide every
+/// axis (false if stopped).
+fn wait_lockstep<A: Actuator>(
+    axes: &mut [Axis<A>],
+    commands: &mut BySeq<Axes<CommandMsg>>,
+    safety: &mut Heartbeats,
+    k: u64,
+    setup: &Setup,
+) -> anyhow::Result<bool> {
+    let mut command = None;
+    loop {
+        if command.is_none() {
+            command = commands.take(k)?;
+        }
+        safety.poll()?;
+        let heartbeat_in = safety.of(0).is_some_and(|h| h.seq >= k);
+        if let (Some(c), true) = (command, heartbeat_in) {
+            for (i, a) in axes.iter_mut().enumerate().filter(|(_, a)| a.finish.is_none()) {
+                let u = c.get(i).map(|c| (c.u_nm, 0.0));
+                a.finish = Some(a.drive.decide(u, safety.of(i)));
             }
-            let heartbeat_in = a.safety.poll()?.is_some_and(|h| h.seq >= k);
-            if let (Some(c), true) = (command, heartbeat_in) {
-                a.finish = Some(a.drive.decide(Some((c.u_nm, 0.0)), a.safety.newest.as_ref()));
-                break;
-            }
-            if setup.stop.requested() {
-                return Ok(false);
-            }
-            let rx_wait = std::time::Duration::from_millis(LOCKSTEP_WAIT_MS);
-            if command.is_none() {
-                a.commands.receiver().wait(rx_wait)?;
-            } else {
-                a.safety.rx.wait(rx_wait)?;
-            }
+            return Ok(true);
+        }
+        if setup.stop.requested() {
+            return Ok(false);
+        }
+        let rx_wait = std::time::Duration::from_millis(LOCKSTEP_WAIT_MS);
+        if command.is_none() {
+            commands.receiver().wait(rx_wait)?;
+        } else {
+            safety.rx.wait(rx_wait)?;
         }
     }
-    Ok(true)
 }

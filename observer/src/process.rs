@@ -13,15 +13,15 @@
 //! (the completion corrects any assumed torque exactly). Parameter requests
 //! are applied between the two phases and answered on the ack topic.
 //!
-//! A robot (`[[axis]]`): one observer per axis, each on its axis's topics,
-//! all in the same round: every state in (drive-io publishes them all, then
-//! notifies on axis 0's topic), then every prediction.
+//! A robot (`[[axis]]`): one observer per axis, all in the same cycle: the
+//! states of every axis come in one message, the predictions go out in one;
+//! a request names its axis or all, and each axis answers it.
 
 use sea_core::config::WaitMode;
-use sea_core::msg::{AckMsg, CommandMsg, ParamsMsg, PredictionMsg, Role, StateMsg};
+use sea_core::msg::{AckMsg, Axes, CommandMsg, ParamsMsg, PredictionMsg, Role, StateMsg, AXIS_ALL};
 use sea_ipc::clock::now_ns;
 use sea_ipc::process::{ClockMode, Setup};
-use sea_ipc::services::{Receiver, Sender, Stack, STAGE_BUFFER};
+use sea_ipc::services::{Stack, STAGE_BUFFER};
 use sea_ipc::status::{input_lateness, StatusReporter};
 use sea_ipc::wait::{first_fresh, BySeq, FALLBACK_WAIT_MS};
 
@@ -30,93 +30,18 @@ use crate::stage::ObserverStage;
 /// Lockstep: how often to look at the stop flag while waiting for the command, ms.
 const LOCKSTEP_WAIT_MS: u64 = 50;
 
-/// One axis: its observer and its topics.
-struct Axis {
-    stage: ObserverStage,
-    state: Receiver<StateMsg>,
-    commands: BySeq<CommandMsg>,
-    params: Receiver<ParamsMsg>,
-    prediction: Sender<PredictionMsg>,
-    ack: Sender<AckMsg>,
-    /// The last state taken: (seq, t_ns).
-    previous: Option<(u64, u64)>,
-    /// The state taken this round, until its prediction is made.
-    current: Option<StateMsg>,
-}
-
-impl Axis {
-    /// Phase one for the next state of this axis, if one is in.
-    fn take_state(&mut self, status: &mut StatusReporter, period_ns: u64) -> anyhow::Result<bool> {
-        // The first state taken is the first fresh one (see `first_fresh`).
-        let state = if self.previous.is_some() { self.state.try_next()? } else { first_fresh(&self.state, period_ns)? };
-        let Some(state) = state else { return Ok(false) };
-        let now = now_ns();
-        // Its deadline: the next state, when the prediction is needed.
-        status.late(input_lateness(self.previous, state.seq, state.t_ns, now, period_ns, period_ns));
-        self.previous = Some((state.seq, state.t_ns));
-        if let Some(seed) = self.stage.on_state(&state, now) {
-            self.prediction.send(seed)?;
-        }
-        self.current = Some(state);
-        Ok(true)
-    }
-
-    /// Requests, then phase two: the prediction of the next cycle from this
-    /// cycle's command (waited for as `wait_for_command` says, ms). Returns
-    /// whether the command was missing and the stage's latency, ns.
-    fn predict(
-        &mut self,
-        wait_for_command: Option<u64>,
-        clock: ClockMode,
-        setup: &Setup,
-    ) -> anyhow::Result<(bool, Option<u64>)> {
-        let Some(state) = self.current.take() else { return Ok((false, None)) };
-        while let Some(p) = self.params.try_next()? {
-            let ack = self.stage.on_params(&p, state.seq, now_ns());
-            if ack.accepted == 0 {
-                tracing::warn!("parameter request {} refused: {}", p.request_id, ack.text.as_string());
-            }
-            self.ack.send(ack)?;
-        }
-        let mut command = self.commands.take(state.seq)?;
-        if let Some(ms) = wait_for_command {
-            let lockstep = clock == ClockMode::Lockstep;
-            while command.is_none() && !setup.stop.requested() {
-                self.commands.receiver().wait(std::time::Duration::from_millis(ms))?;
-                command = self.commands.take(state.seq)?;
-                if !lockstep {
-                    break;
-                }
-            }
-        }
-        let mut latency = None;
-        if let Some(p) = self.stage.predict(command.as_ref(), now_ns()) {
-            self.prediction.send(p)?;
-            latency = Some(p.t_ns.saturating_sub(state.t_ns));
-        }
-        Ok((command.is_none(), latency))
-    }
-}
-
 /// Run until stopped, every axis of the robot in the same cycles.
 pub fn run(setup: &Setup, prefix: &str, clock: ClockMode) -> anyhow::Result<()> {
     // Built before subscribing: states published meanwhile would queue up.
-    let stages: Vec<ObserverStage> =
+    let mut stages: Vec<ObserverStage> =
         setup.robot.axes.iter().map(|a| ObserverStage::new(&a.config)).collect::<Result<_, _>>()?;
+    let n = stages.len();
     let stack = Stack::join(prefix, Role::Observer.name())?;
-    let mut axes = Vec::with_capacity(stages.len());
-    for (i, stage) in stages.into_iter().enumerate() {
-        axes.push(Axis {
-            stage,
-            state: stack.receiver_at(i, STAGE_BUFFER)?,
-            commands: BySeq::new(stack.receiver_at(i, STAGE_BUFFER)?),
-            params: stack.receiver_at(i, 4)?,
-            prediction: stack.sender_at(i)?,
-            ack: stack.sender_at(i)?,
-            previous: None,
-            current: None,
-        });
-    }
+    let state_rx = stack.receiver::<Axes<StateMsg>>(STAGE_BUFFER)?;
+    let mut commands = BySeq::new(stack.receiver::<Axes<CommandMsg>>(STAGE_BUFFER)?);
+    let params_rx = stack.receiver::<ParamsMsg>(4)?;
+    let prediction_tx = stack.sender::<Axes<PredictionMsg>>()?;
+    let ack_tx = stack.sender::<AckMsg>()?;
     let period_ns = (setup.config.timing.sample_period_s * 1e9).round() as u64;
     let mut status = StatusReporter::new(&stack, Role::Observer, period_ns)?;
     status.ready()?;
@@ -125,29 +50,75 @@ pub fn run(setup: &Setup, prefix: &str, clock: ClockMode) -> anyhow::Result<()> 
         ClockMode::Realtime if setup.config.stack.controller_wait == WaitMode::Event => Some(FALLBACK_WAIT_MS),
         ClockMode::Realtime => None,
     };
+    let mut previous: Option<(u64, u64)> = None;
+    // The predictions last published (of the current cycle): a seed of some
+    // axes goes out with the others' predictions of that cycle.
+    let mut published = Axes::<PredictionMsg>::new(n);
     while !setup.stop.requested() {
-        // drive-io publishes every axis's state before it notifies (on axis 0's topic).
-        let mut any = false;
-        for axis in &mut axes {
-            any |= axis.take_state(&mut status, period_ns)?;
-        }
-        if !any {
-            axes[0].state.wait(std::time::Duration::from_millis(FALLBACK_WAIT_MS))?;
+        // The first state taken is the first fresh one (see `first_fresh`).
+        let states = if previous.is_some() { state_rx.try_next()? } else { first_fresh(&state_rx, period_ns)? };
+        let Some(states) = states else {
+            state_rx.wait(std::time::Duration::from_millis(FALLBACK_WAIT_MS))?;
             continue;
+        };
+        let (seq, t_ns) = (states.axes[0].seq, states.axes[0].t_ns);
+        let now = now_ns();
+        // Its deadline: the next state, when the prediction is needed.
+        status.late(input_lateness(previous, seq, t_ns, now, period_ns, period_ns));
+        previous = Some((seq, t_ns));
+        let mut seeded = false;
+        for (i, (stage, state)) in stages.iter_mut().zip(states.as_slice()).enumerate() {
+            if let Some(seed) = stage.on_state(state, now) {
+                published.axes[i] = seed;
+                seeded = true;
+            } else if published.axes[i].seq != seq {
+                // Nothing of this cycle published for it: not an estimate.
+                published.axes[i] = PredictionMsg { seq, t_ns: now, ..Default::default() };
+            }
         }
-        // One cycle of the robot: a miss if any axis's command was missing,
-        // the latency of the last prediction.
-        let (mut missed, mut latency) = (false, None);
-        for axis in &mut axes {
-            let (m, l) = axis.predict(wait_for_command, clock, setup)?;
-            missed |= m;
-            latency = latency.max(l);
+        if seeded {
+            prediction_tx.send(published)?;
         }
-        if missed {
+        while let Some(p) = params_rx.try_next()? {
+            for (i, stage) in stages.iter_mut().enumerate().filter(|(i, _)| p.axis == AXIS_ALL || p.axis == *i as u32) {
+                let mut ack = stage.on_params(&p, seq, now_ns());
+                ack.axis = i as u32;
+                if ack.accepted == 0 {
+                    tracing::warn!("parameter request {} refused: {}", p.request_id, ack.text.as_string());
+                }
+                ack_tx.send(ack)?;
+            }
+        }
+        let mut command = commands.take(seq)?;
+        if let Some(ms) = wait_for_command {
+            let lockstep = clock == ClockMode::Lockstep;
+            while command.is_none() && !setup.stop.requested() {
+                commands.receiver().wait(std::time::Duration::from_millis(ms))?;
+                command = commands.take(seq)?;
+                if !lockstep {
+                    break;
+                }
+            }
+        }
+        if command.is_none() {
             status.miss();
         }
-        if let Some(l) = latency {
-            status.cycle(l);
+        let mut out = Axes::<PredictionMsg>::new(n);
+        let mut any = false;
+        for (i, stage) in stages.iter_mut().enumerate() {
+            let c = command.as_ref().and_then(|c| c.get(i));
+            out.axes[i] = match stage.predict(c, now_ns()) {
+                Some(p) => {
+                    any = true;
+                    p
+                }
+                None => PredictionMsg { seq: seq + 1, t_ns: now_ns(), ..Default::default() },
+            };
+        }
+        if any {
+            prediction_tx.send(out)?;
+            published = out;
+            status.cycle(out.axes[0].t_ns.saturating_sub(t_ns));
         }
         status.maybe_publish(now_ns(), false)?;
     }

@@ -14,7 +14,96 @@ use crate::model::DisturbanceTorques;
 use crate::{Estimate, ForceRef, State};
 
 /// Version of the message layouts; part of every iceoryx2 type name.
-pub const CONTRACT_VERSION: u32 = 5;
+pub const CONTRACT_VERSION: u32 = 6;
+
+/// The most axes a robot has: the capacity of every per-cycle message.
+pub const AXES_MAX: usize = 16;
+
+/// A request's `axis` for every axis of the robot.
+pub const AXIS_ALL: u32 = u32::MAX;
+
+/// A per-axis message of a per-cycle topic: it travels in [`Axes`], every
+/// axis's in one message per cycle.
+pub trait AxisMessage: ZeroCopySend + Copy + Default + std::fmt::Debug + 'static {
+    /// The iceoryx2 type name of its [`Axes`] (with the contract version).
+    const AXES_TYPE_NAME: &'static str;
+}
+
+/// Every axis's message of one cycle, in one fixed-size message: a fixed
+/// capacity of [`AXES_MAX`], the first `count` used (axis order of the
+/// config). One message per cycle and topic whatever the number of axes
+/// (measured against a topic per axis: README, "Many axes").
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[repr(C)]
+pub struct Axes<M> {
+    /// Axes used.
+    pub count: u32,
+    /// Padding.
+    pub reserved: u32,
+    /// The messages, axis by axis; beyond `count` unused.
+    pub axes: [M; AXES_MAX],
+}
+
+// SAFETY: `#[repr(C)]` of two u32 and an array of `M`, itself ZeroCopySend
+// (plain values, no pointers), so it is valid in any process that maps it;
+// the type name carries the contract version like every message's.
+#[allow(unsafe_code)]
+unsafe impl<M: AxisMessage> ZeroCopySend for Axes<M> {
+    unsafe fn type_name() -> &'static str {
+        M::AXES_TYPE_NAME
+    }
+}
+
+impl<M: AxisMessage> Default for Axes<M> {
+    fn default() -> Self {
+        Self { count: 0, reserved: 0, axes: [M::default(); AXES_MAX] }
+    }
+}
+
+impl<M: AxisMessage> Axes<M> {
+    /// `count` default messages (clamped to [`AXES_MAX`]).
+    pub fn new(count: usize) -> Self {
+        Self { count: count.min(AXES_MAX) as u32, ..Self::default() }
+    }
+
+    /// One axis's message.
+    pub fn one(m: M) -> Self {
+        let mut a = Self::new(1);
+        a.axes[0] = m;
+        a
+    }
+
+    /// The used messages.
+    pub fn as_slice(&self) -> &[M] {
+        &self.axes[..(self.count as usize).min(AXES_MAX)]
+    }
+
+    /// The used messages, to fill in.
+    pub fn as_mut_slice(&mut self) -> &mut [M] {
+        let n = (self.count as usize).min(AXES_MAX);
+        &mut self.axes[..n]
+    }
+
+    /// Axis `i`'s message, if used.
+    pub fn get(&self, i: usize) -> Option<&M> {
+        self.as_slice().get(i)
+    }
+}
+
+macro_rules! axis_messages {
+    ($($t:ty = $name:literal),*) => {
+        $(impl AxisMessage for $t {
+            const AXES_TYPE_NAME: &'static str = $name;
+        })*
+    };
+}
+axis_messages!(
+    StateMsg = "sea::States.v6",
+    PredictionMsg = "sea::Predictions.v6",
+    CommandMsg = "sea::Commands.v6",
+    HorizonMsg = "sea::Horizons.v6",
+    SafetyMsg = "sea::Safeties.v6"
+);
 
 /// `truth` is valid (simulated plant).
 pub const STATE_FLAG_TRUTH: u32 = 1;
@@ -41,7 +130,7 @@ pub const STATE_FLAG_END: u32 = 512;
 
 /// drive-io → everyone: the sampled state of cycle `seq`.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
-#[type_name("sea::State.v5")]
+#[type_name("sea::State.v6")]
 #[repr(C)]
 pub struct StateMsg {
     /// Cycle number k.
@@ -71,7 +160,7 @@ pub struct StateMsg {
 /// The controller completes it with the state of that cycle:
 /// `est = p + M (x - x_ref) + N (u_applied - u_assumed)`.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
-#[type_name("sea::Prediction.v5")]
+#[type_name("sea::Prediction.v6")]
 #[repr(C)]
 pub struct PredictionMsg {
     /// The cycle whose estimate it predicts (one after the state it was computed from).
@@ -110,7 +199,7 @@ pub const PREDICTION_FLAG_STATE: u32 = 4;
 
 /// controller → drive-io: the torque command of cycle `seq`.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
-#[type_name("sea::Command.v5")]
+#[type_name("sea::Command.v6")]
 #[repr(C)]
 pub struct CommandMsg {
     /// Cycle number k it answers.
@@ -190,7 +279,7 @@ pub const HORIZON_CAPACITY: usize = 48;
 /// while commands are late (for `drive.command_budget_cycles`). Not recorded:
 /// it is derived from the command's inputs.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("sea::Horizon.v5")]
+#[type_name("sea::Horizon.v6")]
 #[repr(C)]
 pub struct HorizonMsg {
     /// The command's cycle k; entry i is for cycle k + 1 + i.
@@ -239,7 +328,7 @@ impl HorizonMsg {
 
 /// Parameter request (tui → observer, controller); applied between cycles.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
-#[type_name("sea::Params.v5")]
+#[type_name("sea::Params.v6")]
 #[repr(C)]
 pub struct ParamsMsg {
     /// Request number (increasing); 0 = none.
@@ -252,8 +341,8 @@ pub struct ParamsMsg {
     pub poles_rad_s: [f64; 4],
     /// Controller: index into `ControllerKind::ALL` (0 = dfdob).
     pub controller: u32,
-    /// Padding.
-    pub reserved: u32,
+    /// The axis it is for (0-based), or [`AXIS_ALL`].
+    pub axis: u32,
 }
 
 /// A reason or message text, UTF-8, NUL-padded (96 bytes, fixed size).
@@ -288,7 +377,7 @@ impl Text {
 /// supervisor → drive-io, everyone: the safety heartbeat, one per cycle.
 /// drive-io applies torque only while a fresh one says `enable`.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
-#[type_name("sea::Safety.v5")]
+#[type_name("sea::Safety.v6")]
 #[repr(C)]
 pub struct SafetyMsg {
     /// The cycle (state seq) it was decided on; with drive-io silent, the
@@ -340,7 +429,7 @@ pub enum OperatorAction {
 
 /// tui, `sea estop|reset` → supervisor: an operator request.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
-#[type_name("sea::Operator.v5")]
+#[type_name("sea::Operator.v6")]
 #[repr(C)]
 pub struct OperatorMsg {
     /// Request number (increasing, unique per sender); 0 = none.
@@ -357,7 +446,7 @@ pub struct OperatorMsg {
 /// restarted now, or a constant force; the controller blends from the old
 /// reference over `blend_s` so the reference stays smooth.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
-#[type_name("sea::Setpoint.v5")]
+#[type_name("sea::Setpoint.v6")]
 #[repr(C)]
 pub struct SetpointMsg {
     /// Request number (increasing); 0 = none.
@@ -372,6 +461,10 @@ pub struct SetpointMsg {
     pub f_nm: f64,
     /// Blend time from the old reference, s.
     pub blend_s: f64,
+    /// The axis it is for (0-based), or [`AXIS_ALL`].
+    pub axis: u32,
+    /// Padding.
+    pub reserved: u32,
 }
 
 /// [`SetpointMsg::scenario`]: hold a constant force.
@@ -387,7 +480,7 @@ pub const REPEAT_OFF: u32 = 2;
 
 /// observer, controller → everyone: the answer to a parameter or setpoint request.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
-#[type_name("sea::Ack.v5")]
+#[type_name("sea::Ack.v6")]
 #[repr(C)]
 pub struct AckMsg {
     /// The request answered.
@@ -406,15 +499,15 @@ pub struct AckMsg {
     pub poles_rad_s: [f64; 4],
     /// Controller in effect afterwards (index into `ControllerKind::ALL`; controller).
     pub controller: u32,
-    /// Padding.
-    pub reserved: u32,
+    /// The axis that answers (0-based).
+    pub axis: u32,
     /// Why it was refused.
     pub text: Text,
 }
 
 /// Status of one process, published about ten times per second.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
-#[type_name("sea::Status.v5")]
+#[type_name("sea::Status.v6")]
 #[repr(C)]
 pub struct StatusMsg {
     /// Which process ([`Role`] as u32).
@@ -472,7 +565,7 @@ const _: () = assert!(std::mem::size_of::<HorizonMsg>() == 8 * 2 + 8 * 4 + 4 * 2
 const _: () = assert!(std::mem::size_of::<CommandMsg>() == 8 * 4 + 8 * 3 + 8 * 4 + 8 * 4 + 4 * 4);
 const _: () = assert!(std::mem::size_of::<SafetyMsg>() == 8 * 2 + 4 * 2 + 8 * 2 + 4 * 2 + 8 + 4 * 2 + Text::CAPACITY);
 const _: () = assert!(std::mem::size_of::<OperatorMsg>() == 8 * 2 + 4 * 2);
-const _: () = assert!(std::mem::size_of::<SetpointMsg>() == 8 * 2 + 4 * 2 + 8 * 2);
+const _: () = assert!(std::mem::size_of::<SetpointMsg>() == 8 * 2 + 4 * 2 + 8 * 2 + 4 * 2);
 const _: () = assert!(std::mem::size_of::<AckMsg>() == 8 * 3 + 4 * 2 + 8 * 5 + 4 * 2 + Text::CAPACITY);
 const _: () = assert!(std::mem::size_of::<ParamsMsg>() == 8 * 3 + 8 * 4 + 4 * 2);
 const _: () = assert!(std::mem::size_of::<StatusMsg>() == 4 * 2 + 8 * 3 + 8 * 4 + 8 * 3);
@@ -558,6 +651,13 @@ macro_rules! sequenced {
     };
 }
 sequenced!(StateMsg, PredictionMsg, CommandMsg, HorizonMsg, SafetyMsg);
+
+/// Every axis's message is of the same cycle: that of the first.
+impl<M: AxisMessage + Sequenced> Sequenced for Axes<M> {
+    fn seq(&self) -> u64 {
+        self.axes[0].seq()
+    }
+}
 
 #[cfg(test)]
 mod tests {

@@ -1,8 +1,11 @@
 //! The topics of a stack, in one table: each message type is tied to its
-//! topic ([`Message::TOPIC`]), so a sender or receiver is opened by type
-//! alone and a mismatch is a compile error. The same table gives the
-//! service names, the record's frame kinds ([`Frame`]: the recorded topics)
-//! and the list the recorder subscribes to ([`visit_recorded`]).
+//! topic ([`Message::TOPIC`]) and to what travels on it ([`Transported`]):
+//! a per-cycle topic carries every axis's message of the cycle in one
+//! [`Axes`] (`batched`), a request or status topic single messages
+//! (`single`). A sender or receiver is opened by type alone and a mismatch
+//! is a compile error. The same table gives the service names, the record's
+//! frame kinds ([`Frame`]: the recorded topics, one axis's message each) and
+//! the list the recorder subscribes to ([`visit_recorded`]).
 
 use std::fmt::Debug;
 
@@ -10,12 +13,20 @@ use iceoryx2::prelude::ZeroCopySend;
 use serde::{Deserialize, Serialize};
 
 use crate::msg::{
-    AckMsg, CommandMsg, HorizonMsg, OperatorMsg, ParamsMsg, PredictionMsg, SafetyMsg, SetpointMsg, StateMsg, StatusMsg,
+    AckMsg, Axes, AxisMessage, CommandMsg, HorizonMsg, OperatorMsg, ParamsMsg, PredictionMsg, SafetyMsg, SetpointMsg,
+    StateMsg, StatusMsg,
 };
 
-/// A message of the contract: its type names its topic.
+/// A message of the contract (one axis's, or the robot's): its type names its topic.
 pub trait Message: Debug + ZeroCopySend + Copy + 'static {
-    /// The topic it travels on.
+    /// The topic it belongs to.
+    const TOPIC: Topic;
+}
+
+/// What travels on a topic: [`Axes`] of a per-cycle message, or a single
+/// request or status message.
+pub trait Transported: Debug + ZeroCopySend + Copy + 'static {
+    /// The topic.
     const TOPIC: Topic;
 }
 
@@ -23,13 +34,17 @@ pub trait Message: Debug + ZeroCopySend + Copy + 'static {
 pub trait VisitRecorded {
     /// The visitor's error.
     type Error;
-    /// One recorded type `M` (its frame is `Frame::from(m)`).
-    fn visit<M: Message + Into<Frame>>(&mut self) -> Result<(), Self::Error>;
+    /// A recorded per-cycle type `M`: it travels as `Axes<M>`, each axis's a frame.
+    fn batched<M: Message + AxisMessage + Into<Frame>>(&mut self) -> Result<(), Self::Error>
+    where
+        Axes<M>: Transported;
+    /// A recorded single type `M` (its frame is `Frame::from(m)`).
+    fn single<M: Message + Transported + Into<Frame>>(&mut self) -> Result<(), Self::Error>;
 }
 
-/// The table: `Variant(Type) = "service name", recorded | live;` with the doc of each topic.
+/// The table: `Variant(Type) = "service name", recorded | live, batched | single;` with the doc of each topic.
 macro_rules! topics {
-    ($( #[doc = $doc:literal] $variant:ident($ty:ty) = $name:literal, $kind:ident; )*) => {
+    ($( #[doc = $doc:literal] $variant:ident($ty:ty) = $name:literal, $kind:ident, $wire:ident; )*) => {
         /// The topics of a stack.
         #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
         pub enum Topic {
@@ -50,39 +65,44 @@ macro_rules! topics {
                 match self { $(Topic::$variant => topics!(@recorded $kind),)* }
             }
 
-            /// Whether each axis of a robot has its own service of this topic
-            /// (every topic but the processes' status and the operator's
-            /// requests, which are the robot's).
-            pub fn per_axis(self) -> bool {
-                !matches!(self, Topic::Status | Topic::Operator)
+            /// Whether it carries every axis's message of a cycle in one [`Axes`].
+            pub fn batched(self) -> bool {
+                match self { $(Topic::$variant => topics!(@batched $wire),)* }
             }
 
-            /// The service name of the topic for axis `axis` (0-based): axis 0
-            /// is the plain name (a one-axis stack is unchanged), axis i > 0
-            /// `name/i`; a robot-wide topic has one name for every axis.
-            pub fn service_name(self, axis: usize) -> String {
-                if axis == 0 || !self.per_axis() {
+            /// The service name of the topic, or of a copy of it numbered
+            /// `copy` (0 is the topic itself; `sea bench ipc --axes` measures
+            /// a topic per axis on such copies).
+            pub fn service_name(self, copy: usize) -> String {
+                if copy == 0 {
                     self.name().to_string()
                 } else {
-                    format!("{}/{axis}", self.name())
+                    format!("{}/{copy}", self.name())
                 }
             }
         }
 
         $( impl Message for $ty { const TOPIC: Topic = Topic::$variant; } )*
+        $( topics!(@wire $wire $variant $ty); )*
 
-        topics!(@frames [] [] $( #[doc = $doc] $variant($ty), $kind; )*);
+        topics!(@frames [] [] $( #[doc = $doc] $variant($ty), $kind, $wire; )*);
     };
     (@recorded recorded) => { true };
     (@recorded live) => { false };
+    (@batched batched) => { true };
+    (@batched single) => { false };
+    (@wire batched $variant:ident $ty:ty) => { impl Transported for Axes<$ty> { const TOPIC: Topic = Topic::$variant; } };
+    (@wire single $variant:ident $ty:ty) => { impl Transported for $ty { const TOPIC: Topic = Topic::$variant; } };
+    (@visit batched $v:ident $ty:ty) => { $v.batched::<$ty>()? };
+    (@visit single $v:ident $ty:ty) => { $v.single::<$ty>()? };
     // Collect the recorded rows, then define the frame enum and the visitor over them.
-    (@frames [$($frames:tt)*] [$($tys:ty,)*] #[doc = $doc:literal] $variant:ident($ty:ty), recorded; $($rest:tt)*) => {
-        topics!(@frames [$($frames)* #[doc = $doc] $variant($ty),] [$($tys,)* $ty,] $($rest)*);
+    (@frames [$($frames:tt)*] [$($tys:tt)*] #[doc = $doc:literal] $variant:ident($ty:ty), recorded, $wire:ident; $($rest:tt)*) => {
+        topics!(@frames [$($frames)* #[doc = $doc] $variant($ty),] [$($tys)* ($wire $ty)] $($rest)*);
     };
-    (@frames [$($frames:tt)*] [$($tys:ty,)*] #[doc = $doc:literal] $variant:ident($ty:ty), live; $($rest:tt)*) => {
-        topics!(@frames [$($frames)*] [$($tys,)*] $($rest)*);
+    (@frames [$($frames:tt)*] [$($tys:tt)*] #[doc = $doc:literal] $variant:ident($ty:ty), live, $wire:ident; $($rest:tt)*) => {
+        topics!(@frames [$($frames)*] [$($tys)*] $($rest)*);
     };
-    (@frames [$( #[doc = $doc:literal] $variant:ident($ty:ty), )*] [$($tys:ty,)*]) => {
+    (@frames [$( #[doc = $doc:literal] $variant:ident($ty:ty), )*] [$(($wire:ident $tys:ty))*]) => {
         /// One recorded message: a frame of the record, one kind per recorded topic.
         #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
         pub enum Frame {
@@ -96,15 +116,29 @@ macro_rules! topics {
             }
         }
 
+        impl Frame {
+            /// The axis a request or its answer names ([`crate::msg::AXIS_ALL`]: every
+            /// axis); None for the robot's messages (status, operator) and for
+            /// per-cycle ones (their axis is their place in [`Axes`]).
+            pub fn axis(&self) -> Option<u32> {
+                match self {
+                    Frame::Params(p) => Some(p.axis),
+                    Frame::Setpoint(s) => Some(s.axis),
+                    Frame::Ack(a) => Some(a.axis),
+                    _ => None,
+                }
+            }
+        }
+
         $( impl From<$ty> for Frame {
             fn from(m: $ty) -> Self {
                 Frame::$variant(m)
             }
         } )*
 
-        /// Call `v.visit::<M>()` for every recorded message type, in table order.
+        /// Call `v.batched::<M>()` or `v.single::<M>()` for every recorded message type, in table order.
         pub fn visit_recorded<V: VisitRecorded>(v: &mut V) -> Result<(), V::Error> {
-            $( v.visit::<$tys>()?; )*
+            $( topics!(@visit $wire v $tys); )*
             Ok(())
         }
     };
@@ -112,25 +146,25 @@ macro_rules! topics {
 
 topics! {
     /// drive-io → all: the sampled state.
-    State(StateMsg) = "sea/state", recorded;
+    State(StateMsg) = "sea/state", recorded, batched;
     /// observer → controller: the prediction of the next cycle's estimate.
-    Prediction(PredictionMsg) = "sea/prediction", recorded;
+    Prediction(PredictionMsg) = "sea/prediction", recorded, batched;
     /// controller → drive-io: the command.
-    Command(CommandMsg) = "sea/command", recorded;
+    Command(CommandMsg) = "sea/command", recorded, batched;
     /// controller → drive-io: the references of the next cycles (the fallback while commands are late).
-    Horizon(HorizonMsg) = "sea/horizon", live;
-    /// tui → observer, controller: parameter requests.
-    Params(ParamsMsg) = "sea/params", recorded;
+    Horizon(HorizonMsg) = "sea/horizon", live, batched;
+    /// tui → observer, controller: parameter requests (naming their axis, or all).
+    Params(ParamsMsg) = "sea/params", recorded, single;
     /// every process → tui, launcher: status.
-    Status(StatusMsg) = "sea/status", recorded;
+    Status(StatusMsg) = "sea/status", recorded, single;
     /// supervisor → drive-io, all: the safety heartbeat.
-    Safety(SafetyMsg) = "sea/safety", recorded;
+    Safety(SafetyMsg) = "sea/safety", recorded, batched;
     /// tui, `sea estop|reset` → supervisor: operator requests.
-    Operator(OperatorMsg) = "sea/operator", recorded;
-    /// tui → controller: force reference changes.
-    Setpoint(SetpointMsg) = "sea/setpoint", recorded;
-    /// observer, controller → all: answers to parameter and setpoint requests.
-    Ack(AckMsg) = "sea/ack", recorded;
+    Operator(OperatorMsg) = "sea/operator", recorded, single;
+    /// tui → controller: force reference changes (naming their axis, or all).
+    Setpoint(SetpointMsg) = "sea/setpoint", recorded, single;
+    /// observer, controller → all: answers to parameter and setpoint requests (naming their axis).
+    Ack(AckMsg) = "sea/ack", recorded, single;
 }
 
 #[cfg(test)]
@@ -146,8 +180,19 @@ mod tests {
         struct Count(Vec<Topic>);
         impl VisitRecorded for Count {
             type Error = ();
-            fn visit<M: Message + Into<Frame>>(&mut self) -> Result<(), ()> {
+            fn batched<M: Message + AxisMessage + Into<Frame>>(&mut self) -> Result<(), ()>
+            where
+                Axes<M>: Transported,
+            {
+                assert_eq!(<Axes<M> as Transported>::TOPIC, M::TOPIC);
+                assert!(M::TOPIC.batched());
                 self.0.push(M::TOPIC);
+                Ok(())
+            }
+            fn single<M: Message + Transported + Into<Frame>>(&mut self) -> Result<(), ()> {
+                assert_eq!(<M as Transported>::TOPIC, <M as Message>::TOPIC);
+                assert!(!<M as Message>::TOPIC.batched());
+                self.0.push(<M as Message>::TOPIC);
                 Ok(())
             }
         }
@@ -161,15 +206,12 @@ mod tests {
     }
 
     #[test]
-    fn each_axis_has_its_own_services_but_status_and_operator_are_the_robots() {
+    fn per_cycle_topics_carry_every_axis_and_requests_travel_alone() {
+        let batched: Vec<Topic> = Topic::ALL.iter().copied().filter(|t| t.batched()).collect();
+        assert_eq!(batched, [Topic::State, Topic::Prediction, Topic::Command, Topic::Horizon, Topic::Safety]);
+        assert_eq!(<Axes<StateMsg> as Transported>::TOPIC, Topic::State);
+        assert_eq!(<ParamsMsg as Transported>::TOPIC, Topic::Params);
         assert_eq!(Topic::State.service_name(0), "sea/state");
         assert_eq!(Topic::State.service_name(3), "sea/state/3");
-        assert_eq!(Topic::Safety.service_name(15), "sea/safety/15");
-        assert_eq!(Topic::Status.service_name(3), "sea/status");
-        assert_eq!(Topic::Operator.service_name(2), "sea/operator");
-        let mut names: Vec<String> = (0..16).flat_map(|a| Topic::ALL.iter().map(move |t| t.service_name(a))).collect();
-        names.sort();
-        names.dedup();
-        assert_eq!(names.len(), 16 * (Topic::ALL.len() - 2) + 2);
     }
 }

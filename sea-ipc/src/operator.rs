@@ -11,7 +11,8 @@ use crate::clock::now_ns;
 use crate::services::{Receiver, Sender, Stack};
 use anyhow::bail;
 use sea_core::msg::{
-    AckMsg, OperatorAction, OperatorMsg, ParamsMsg, Role, SafetyMsg, SetpointMsg, StateMsg, StatusMsg, OPERATOR_REFUSED,
+    AckMsg, Axes, OperatorAction, OperatorMsg, ParamsMsg, Role, SafetyMsg, SetpointMsg, StateMsg, StatusMsg,
+    OPERATOR_REFUSED,
 };
 
 /// How an answered request ended.
@@ -44,9 +45,9 @@ pub struct Operator {
     operator: Sender<OperatorMsg>,
     params: Sender<ParamsMsg>,
     setpoint: Sender<SetpointMsg>,
-    safety: Receiver<SafetyMsg>,
+    safety: Receiver<Axes<SafetyMsg>>,
     ack: Receiver<AckMsg>,
-    state: Receiver<StateMsg>,
+    state: Receiver<Axes<StateMsg>>,
     status: Receiver<StatusMsg>,
     statuses: Vec<StatusMsg>,
     last_id: u64,
@@ -76,14 +77,14 @@ impl Operator {
         self.last_id
     }
 
-    /// The newest heartbeat, waiting up to `timeout` for one.
+    /// The newest heartbeat of the first axis (it carries the robot's operator answer), waiting up to `timeout` for one.
     pub fn safety(&self, timeout: Duration) -> anyhow::Result<Option<SafetyMsg>> {
-        poll(timeout, || Ok(self.safety.latest()?))
+        poll(timeout, || Ok(self.safety.latest()?.map(|h| h.axes[0])))
     }
 
-    /// The newest state, waiting up to `timeout` for one.
+    /// The newest state of the first axis, waiting up to `timeout` for one.
     pub fn state(&self, timeout: Duration) -> anyhow::Result<Option<StateMsg>> {
-        poll(timeout, || Ok(self.state.latest()?))
+        poll(timeout, || Ok(self.state.latest()?.map(|s| s.axes[0])))
     }
 
     /// The newest status of `role` (its pid, counts), if one arrived.
@@ -107,8 +108,8 @@ impl Operator {
         Ok(self.ack.try_next()?)
     }
 
-    /// The next heartbeat received, if any.
-    pub fn next_safety(&self) -> anyhow::Result<Option<SafetyMsg>> {
+    /// The next heartbeats received (every axis's of a cycle), if any.
+    pub fn next_safety(&self) -> anyhow::Result<Option<Axes<SafetyMsg>>> {
         Ok(self.safety.try_next()?)
     }
 
@@ -139,7 +140,7 @@ impl Operator {
     pub fn request(&mut self, action: OperatorAction, timeout: Duration) -> anyhow::Result<Answer<SafetyMsg>> {
         let id = self.send_operator(action)?;
         let answer = poll(timeout, || {
-            while let Some(h) = self.safety.try_next()? {
+            while let Some(h) = self.safety.try_next()?.map(|h| h.axes[0]) {
                 if h.operator_request_id == id {
                     return Ok(Some(if h.operator_result == OPERATOR_REFUSED {
                         Answer::Refused(h.text.as_string())

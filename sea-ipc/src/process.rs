@@ -6,8 +6,8 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use clap::{Args, ValueEnum};
-use sea_core::msg::Role;
 use sea_core::config::Robot;
+use sea_core::msg::Role;
 use sea_core::Config;
 
 use crate::rt::{apply, RtRequest};

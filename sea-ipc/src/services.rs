@@ -46,7 +46,7 @@ pub enum IpcError {
     },
 }
 
-pub use sea_core::topic::{Message, Topic};
+pub use sea_core::topic::{Message, Topic, Transported};
 
 /// Largest queue a subscriber may ask for (the recorder's: 2 s at 2 kHz).
 pub const MAX_BUFFER: usize = 4096;
@@ -54,24 +54,34 @@ pub const MAX_BUFFER: usize = 4096;
 /// dropping a message (a dropped state would force the observer to re-seed).
 pub const STAGE_BUFFER: usize = 256;
 
-/// Largest queue a subscriber of `topic` may ask for: the recorder's for a
-/// recorded topic, a stage's for a live one (its segment is sized by it, per
-/// axis: a horizon is 2 kB).
+/// The recorder's queue of a per-cycle topic: 0.5 s at 2 kHz (it drains
+/// every millisecond), a quarter of [`MAX_BUFFER`] because every message
+/// holds [`sea_core::msg::AXES_MAX`] axes.
+pub const BATCHED_MAX_BUFFER: usize = 1024;
+
+/// Queue of a live per-cycle topic's receiver (the horizon: drive-io keeps the newest).
+const LIVE_MAX_BUFFER: usize = 16;
+
+/// Largest queue a subscriber of `topic` may ask for. The publisher's shared
+/// memory is sized by it times the subscribers, so a per-cycle topic (16
+/// axes a message: 2.3 kB a state, 31 kB a horizon) gets less than a
+/// request or status topic: about 120 MB for the whole stack. Mapping it
+/// is what `mlockall` populates when a subscriber connects.
 fn max_buffer(topic: Topic) -> usize {
-    if topic.recorded() {
-        MAX_BUFFER
-    } else {
-        STAGE_BUFFER
+    match (topic.batched(), topic.recorded()) {
+        (false, _) => MAX_BUFFER,
+        (true, true) => BATCHED_MAX_BUFFER,
+        (true, false) => LIVE_MAX_BUFFER,
     }
 }
 
-/// Subscribers a topic may have: a robot-wide one (status, operator) also
-/// has a recorder per axis.
+/// Subscribers a topic may have: stages, the recorder, the dashboard (two),
+/// `sea` operator commands.
 fn max_subscribers(topic: Topic) -> usize {
-    if topic.per_axis() {
-        16
+    if topic.batched() {
+        10
     } else {
-        16 + sea_core::config::AXES_MAX
+        16
     }
 }
 
@@ -101,13 +111,13 @@ impl Debug for Stack {
 }
 
 /// Publisher side of a topic: publish, then wake the listeners.
-pub struct Sender<T: Message> {
+pub struct Sender<T: Transported> {
     publisher: Publisher<ipc::Service, T, ()>,
     notifier: Notifier<ipc::Service>,
 }
 
 /// Subscriber side of a topic.
-pub struct Receiver<T: Message> {
+pub struct Receiver<T: Transported> {
     subscriber: Subscriber<ipc::Service, T, ()>,
     listener: Listener<ipc::Service>,
 }
@@ -135,7 +145,7 @@ impl Stack {
         &self.prefix
     }
 
-    fn pubsub<T: Message>(
+    fn pubsub<T: Transported>(
         &self,
         service: &str,
     ) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>, IpcError> {
@@ -160,7 +170,10 @@ impl Stack {
             })
     }
 
-    fn event(&self, service: &str) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>, IpcError> {
+    fn event(
+        &self,
+        service: &str,
+    ) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>, IpcError> {
         let name = ServiceName::new(service).map_err(|e| ice("service name", service, e))?;
         self.node
             .service_builder(&name)
@@ -172,38 +185,35 @@ impl Stack {
             .map_err(|e| ice("event", service, e))
     }
 
-    /// A sender on `T`'s topic (of axis 0, or the robot's topic).
-    pub fn sender<T: Message>(&self) -> Result<Sender<T>, IpcError> {
+    /// A sender on `T`'s topic.
+    pub fn sender<T: Transported>(&self) -> Result<Sender<T>, IpcError> {
         self.sender_at(0)
     }
 
-    /// A sender on `T`'s topic of axis `axis` (0-based; [`Topic::service_name`]).
-    pub fn sender_at<T: Message>(&self, axis: usize) -> Result<Sender<T>, IpcError> {
-        let service = T::TOPIC.service_name(axis);
+    /// A sender on copy `copy` of `T`'s topic ([`Topic::service_name`]; 0 is the topic).
+    pub fn sender_at<T: Transported>(&self, copy: usize) -> Result<Sender<T>, IpcError> {
+        let service = T::TOPIC.service_name(copy);
         let publisher =
             self.pubsub::<T>(&service)?.publisher_builder().create().map_err(|e| ice("publisher", &*service, e))?;
-        let notifier =
-            self.event(&service)?.notifier_builder().create().map_err(|e| ice("notifier", &*service, e))?;
+        let notifier = self.event(&service)?.notifier_builder().create().map_err(|e| ice("notifier", &*service, e))?;
         Ok(Sender { publisher, notifier })
     }
 
-    /// A receiver on `T`'s topic (of axis 0, or the robot's topic) keeping up
-    /// to `buffer` unread messages (the oldest are dropped).
-    pub fn receiver<T: Message>(&self, buffer: usize) -> Result<Receiver<T>, IpcError> {
+    /// A receiver on `T`'s topic keeping up to `buffer` unread messages (the oldest are dropped).
+    pub fn receiver<T: Transported>(&self, buffer: usize) -> Result<Receiver<T>, IpcError> {
         self.receiver_at(0, buffer)
     }
 
-    /// A receiver on `T`'s topic of axis `axis` (0-based) keeping up to `buffer` unread messages.
-    pub fn receiver_at<T: Message>(&self, axis: usize, buffer: usize) -> Result<Receiver<T>, IpcError> {
-        let service = T::TOPIC.service_name(axis);
+    /// A receiver on copy `copy` of `T`'s topic keeping up to `buffer` unread messages.
+    pub fn receiver_at<T: Transported>(&self, copy: usize, buffer: usize) -> Result<Receiver<T>, IpcError> {
+        let service = T::TOPIC.service_name(copy);
         let subscriber = self
             .pubsub::<T>(&service)?
             .subscriber_builder()
             .buffer_size(buffer.clamp(1, max_buffer(T::TOPIC)))
             .create()
             .map_err(|e| ice("subscriber", &*service, e))?;
-        let listener =
-            self.event(&service)?.listener_builder().create().map_err(|e| ice("listener", &*service, e))?;
+        let listener = self.event(&service)?.listener_builder().create().map_err(|e| ice("listener", &*service, e))?;
         Ok(Receiver { subscriber, listener })
     }
 
@@ -228,7 +238,7 @@ impl Stack {
     }
 }
 
-impl<T: Message> Sender<T> {
+impl<T: Transported> Sender<T> {
     /// Publish `msg` and wake the listeners. Never blocks (safe overflow).
     pub fn send(&self, msg: T) -> Result<(), IpcError> {
         self.publish(msg)?;
@@ -249,7 +259,7 @@ impl<T: Message> Sender<T> {
     }
 }
 
-impl<T: Message> Receiver<T> {
+impl<T: Transported> Receiver<T> {
     /// The next unread message, if any.
     pub fn try_next(&self) -> Result<Option<T>, IpcError> {
         Ok(self.subscriber.receive().map_err(|e| ice("receive", T::TOPIC.name(), e))?.map(|s| *s))

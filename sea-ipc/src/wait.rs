@@ -21,7 +21,7 @@ pub const SLOW_POLL_NS: u64 = 20_000;
 ///
 /// The first message a process takes (`next_due_ns` None) is the first
 /// fresh one ([`first_fresh`]).
-pub fn next_message<T: crate::services::Message + Stamped>(
+pub fn next_message<T: crate::services::Transported + Stamped>(
     rx: &Receiver<T>,
     next_due_ns: Option<u64>,
     clock: ClockMode,
@@ -72,12 +72,12 @@ pub trait Stamped {
     }
 }
 
-impl Stamped for sea_core::msg::StateMsg {
+impl Stamped for sea_core::msg::Axes<sea_core::msg::StateMsg> {
     fn t_ns(&self) -> u64 {
-        self.t_ns
+        self.axes[0].t_ns
     }
     fn starts_run(&self) -> bool {
-        self.seq == 0
+        self.axes[0].seq == 0
     }
 }
 
@@ -87,7 +87,7 @@ impl Stamped for sea_core::msg::StateMsg {
 /// still worth its answer, even when the first cycle of a process is slow),
 /// otherwise the newest (what queued during a restart mid-run is stale, and
 /// answering it late would only hide the outage).
-pub fn first_fresh<T: crate::services::Message + Stamped>(
+pub fn first_fresh<T: crate::services::Transported + Stamped>(
     rx: &Receiver<T>,
     period_ns: u64,
 ) -> Result<Option<T>, IpcError> {
@@ -102,12 +102,12 @@ pub fn first_fresh<T: crate::services::Message + Stamped>(
 /// of a given cycle, dropping older ones and keeping a newer one for its own
 /// cycle (at most [`BySeq::MAX_AHEAD`] cycles ahead: anything further is
 /// from another drive-io run and is dropped).
-pub struct BySeq<T: crate::services::Message + Sequenced> {
+pub struct BySeq<T: crate::services::Transported + Sequenced> {
     rx: Receiver<T>,
     ahead: Option<T>,
 }
 
-impl<T: crate::services::Message + Sequenced> BySeq<T> {
+impl<T: crate::services::Transported + Sequenced> BySeq<T> {
     /// How far ahead of the asked cycle a message is kept, cycles.
     pub const MAX_AHEAD: u64 = 64;
 

@@ -12,6 +12,7 @@ use std::collections::BTreeMap;
 use sea_core::msg::COMMAND_FLAG_NO_ESTIMATE;
 use sea_core::Config;
 use sea_ipc::histogram::Histogram;
+use sea_ipc::process::ClockMode;
 use serde::Serialize;
 
 use crate::bench_floor::{measure, Floor, TimerThread};
@@ -22,6 +23,8 @@ use crate::export::{last_statuses, role_name};
 pub struct Pipeline {
     /// Cycle rate, Hz.
     pub rate_hz: f64,
+    /// Axes of the stack.
+    pub axes: usize,
     /// Complete cycles in the record.
     pub cycles: u64,
     /// drive-io deadline misses (no command by the deadline, or a period slept through).
@@ -87,36 +90,46 @@ fn floor_threads(config: &Config, realtime: bool) -> Vec<TimerThread> {
     threads
 }
 
-/// Run the floor, then the stack at `rate_hz` for `duration_s`, and measure both.
+/// Run the floor, then the stack of `axes` copies of the config (one
+/// plain axis for 1) at `rate_hz` for `duration_s`, and measure both. With
+/// several axes a cycle's end to end runs from the sample to the last
+/// axis's command, and the safe and horizon periods are summed over the axes.
 pub fn pipeline(
     base: &Config,
     sets: &[String],
     rate_hz: f64,
     duration_s: f64,
     realtime_setup: bool,
+    axes: usize,
 ) -> anyhow::Result<Pipeline> {
     // The same timing in seconds at the new rate; the user's overrides win.
     let mut all = base.at_rate(rate_hz);
     all.extend_from_slice(sets);
     let config = base.with_sets(&all)?;
     let floor = measure(rate_hz, duration_s, config.drive.deadline_fraction, &floor_threads(&config, realtime_setup));
-    let rec = crate::recorded_run::run(&config, duration_s, realtime_setup, "bench")?;
-    let exported = crate::export::export(&rec)?;
-    let crate::export::Cycles { states, predictions, commands, .. } = crate::export::cycles(&rec);
+    let text = if axes > 1 { crate::recorded_run::robot_toml(&config, axes) } else { config.to_toml() };
+    let records = crate::recorded_run::run_text(&text, ClockMode::Realtime, duration_s, realtime_setup, "bench")?;
+    let exported: Vec<_> = records.iter().map(crate::export::export).collect::<Result<_, _>>()?;
+    let indexed: Vec<_> = records.iter().map(crate::export::cycles).collect();
+    let states = &indexed[0].states;
     let (mut e2e, mut obs, mut late) = (Histogram::default(), Histogram::default(), Histogram::default());
     let period_ns = 1e9 / rate_hz;
     let (mut cycles, mut no_estimate) = (0u64, 0u64);
-    for (k, s) in &states {
+    for (k, s) in states {
         late.record(s.t_ns.saturating_sub(s.due_ns));
-        if let Some(p) = predictions.get(&(k + 1)) {
-            obs.record(p.t_ns.saturating_sub(s.t_ns));
+        let predicted: Option<Vec<u64>> = indexed.iter().map(|c| c.predictions.get(&(k + 1)).map(|p| p.t_ns)).collect();
+        if let Some(p) = predicted.and_then(|t| t.into_iter().max()) {
+            obs.record(p.saturating_sub(s.t_ns));
         }
-        let Some(c) = commands.get(k) else { continue };
+        let commands: Option<Vec<_>> = indexed.iter().map(|c| c.commands.get(k)).collect();
+        let Some(commands) = commands else { continue };
         cycles += 1;
-        no_estimate += u64::from(c.flags & COMMAND_FLAG_NO_ESTIMATE != 0);
-        e2e.record(c.t_ns.saturating_sub(s.t_ns));
+        no_estimate += u64::from(commands.iter().any(|c| c.flags & COMMAND_FLAG_NO_ESTIMATE != 0));
+        let last = commands.iter().map(|c| c.t_ns).max().unwrap_or(s.t_ns);
+        e2e.record(last.saturating_sub(s.t_ns));
     }
-    let statuses = last_statuses(&rec);
+    let rec = &records[0];
+    let statuses = last_statuses(rec);
     let wall_ns = states.len() as f64 * period_ns;
     let mut cpu_percent = BTreeMap::new();
     let mut misses = 0;
@@ -127,14 +140,22 @@ pub fn pipeline(
         }
     }
     let rms = {
-        let n = exported.samples.len().max(1) as f64;
-        (exported.samples.iter().map(|s| (s.f_des_nm - s.f_spring_nm).powi(2)).sum::<f64>() / n).sqrt()
+        let samples = exported.iter().flat_map(|e| &e.samples);
+        let n = exported.iter().map(|e| e.samples.len()).sum::<usize>().max(1) as f64;
+        (samples.map(|s| (s.f_des_nm - s.f_spring_nm).powi(2)).sum::<f64>() / n).sqrt()
     };
+    let mut safe_causes = BTreeMap::new();
+    for e in &exported {
+        for (cause, n) in &e.periods.safe_causes {
+            *safe_causes.entry(cause.clone()).or_insert(0) += n;
+        }
+    }
     let [p50, p99, p999, max] = us(&e2e);
     let miss_rate = misses as f64 / (cycles.max(1)) as f64;
     let ratio = |a: f64, b: f64| if b > 0.0 { a / b } else { f64::INFINITY };
     Ok(Pipeline {
         rate_hz,
+        axes,
         cycles,
         misses,
         miss_rate,
@@ -145,9 +166,9 @@ pub fn pipeline(
         observer_hop_us: us(&obs),
         drive_late_us: us(&late),
         estimate_late_fraction: no_estimate as f64 / cycles.max(1) as f64,
-        safe_periods: exported.periods.safe,
-        safe_causes: exported.periods.safe_causes.clone(),
-        horizon_periods: exported.periods.horizon,
+        safe_periods: exported.iter().map(|e| e.periods.safe).sum(),
+        safe_causes,
+        horizon_periods: exported.iter().map(|e| e.periods.horizon).sum(),
         cpu_percent_total: cpu_percent.values().sum(),
         cpu_percent,
         rms_error_nm: rms,

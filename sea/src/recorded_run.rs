@@ -3,13 +3,14 @@
 //! given config (written to a file they read), the record is read back and
 //! the files removed. [`trace_of`] runs a config in process or on the stack.
 
+use sea_core::config::Robot;
 use sea_core::Config;
 use sea_ipc::process::ClockMode;
 use sea_ipc::stop::StopFlag;
 
 use crate::harness::{Harness, Sample};
 use crate::record::{read, Record};
-use crate::up::{up, UpOptions};
+use crate::up::{record_paths, up_robot, UpOptions};
 
 /// Run the stack on `config` for `duration_s` (realtime, SCHED_FIFO and
 /// pinning if `realtime_setup`) under the stack prefix `prefix`; the record.
@@ -25,11 +26,34 @@ pub fn run_clocked(
     realtime_setup: bool,
     prefix: &str,
 ) -> anyhow::Result<Record> {
+    let mut records = run_text(&config.to_toml(), clock, duration_s, realtime_setup, prefix)?;
+    Ok(records.remove(0))
+}
+
+/// The config of a robot of `axes` copies of `config` (`[[axis]]` tables named `a0`, `a1`, ...).
+pub fn robot_toml(config: &Config, axes: usize) -> String {
+    let mut text = config.to_toml();
+    for i in 0..axes {
+        text += &format!("\n[[axis]]\nname = \"a{i}\"\n");
+    }
+    text
+}
+
+/// Run the stack on the config `text` (a plain config or a robot) for
+/// `duration_s` on `clock`; the record of each axis, in axis order.
+pub fn run_text(
+    text: &str,
+    clock: ClockMode,
+    duration_s: f64,
+    realtime_setup: bool,
+    prefix: &str,
+) -> anyhow::Result<Vec<Record>> {
+    let robot = Robot::load(Some(text), &[])?;
     let dir = std::env::temp_dir().join(format!("sea-{prefix}-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
     let record = dir.join("run.rec");
     let config_file = dir.join("config.toml");
-    std::fs::write(&config_file, config.to_toml())?;
+    std::fs::write(&config_file, text)?;
     let opts = UpOptions {
         prefix: format!("{prefix}{}", std::process::id()),
         clock,
@@ -43,15 +67,15 @@ pub fn run_clocked(
         exe: crate::up::this_exe()?,
         restart: Vec::new(),
     };
-    let outcome = up(&opts, config, &StopFlag::manual());
-    let rec = outcome.and_then(|o| {
+    let outcome = up_robot(&opts, &robot, &StopFlag::manual());
+    let records = outcome.and_then(|o| {
         if !o.clean() {
             anyhow::bail!("the stack did not exit cleanly: {:?}", o.exits);
         }
-        Ok(read(&record)?)
+        record_paths(&record, &robot).iter().map(|p| Ok(read(p)?)).collect()
     });
     let _ = std::fs::remove_dir_all(&dir);
-    rec
+    records
 }
 
 /// Where a run happens.

@@ -13,9 +13,9 @@ use std::process::{Child, Command};
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
-use sea_core::msg::{Role, StatusMsg};
-use sea_core::topic::{visit_recorded, Frame, Message, VisitRecorded};
 use sea_core::config::Robot;
+use sea_core::msg::{Axes, AxisMessage, Role, StatusMsg, AXIS_ALL};
+use sea_core::topic::{visit_recorded, Frame, Message, Transported, VisitRecorded};
 use sea_core::Config;
 use sea_ipc::process::ClockMode;
 use sea_ipc::services::{file_prefix, Receiver, Stack, MAX_BUFFER};
@@ -84,18 +84,46 @@ pub fn this_exe() -> anyhow::Result<PathBuf> {
     std::env::current_exe().context("finding the sea executable (/proc/self/exe)")
 }
 
-/// A receiver on one recorded topic that writes what it drains as frames.
+/// A receiver on one recorded topic that writes what it drains as frames
+/// into the records of the axes they belong to.
 trait Drain {
-    /// Write every pending message; returns how many.
-    fn drain(&self, writer: &mut RecordWriter) -> anyhow::Result<u64>;
+    /// Write every pending message; returns how many frames.
+    fn drain(&self, writers: &mut [RecordWriter]) -> anyhow::Result<u64>;
 }
 
-impl<T: Message + Into<Frame>> Drain for Receiver<T> {
-    fn drain(&self, writer: &mut RecordWriter) -> anyhow::Result<u64> {
+/// A per-cycle topic: axis i's message goes into axis i's record.
+struct Batched<M: AxisMessage>(Receiver<Axes<M>>)
+where
+    Axes<M>: Transported;
+
+impl<M: AxisMessage + Into<Frame>> Drain for Batched<M>
+where
+    Axes<M>: Transported,
+{
+    fn drain(&self, writers: &mut [RecordWriter]) -> anyhow::Result<u64> {
+        let mut n = 0;
+        while let Some(all) = self.0.try_next()? {
+            for (w, m) in writers.iter_mut().zip(all.as_slice()) {
+                w.frame(&(*m).into())?;
+                n += 1;
+            }
+        }
+        Ok(n)
+    }
+}
+
+/// A single message goes into the record of the axis it names, or into every record.
+impl<T: Transported + Into<Frame>> Drain for Receiver<T> {
+    fn drain(&self, writers: &mut [RecordWriter]) -> anyhow::Result<u64> {
         let mut n = 0;
         while let Some(m) = self.try_next()? {
-            writer.frame(&m.into())?;
-            n += 1;
+            let frame: Frame = m.into();
+            for (i, w) in writers.iter_mut().enumerate() {
+                if frame.axis().is_none_or(|a| a == AXIS_ALL || a == i as u32) {
+                    w.frame(&frame)?;
+                    n += 1;
+                }
+            }
         }
         Ok(n)
     }
@@ -104,22 +132,28 @@ impl<T: Message + Into<Frame>> Drain for Receiver<T> {
 /// Subscribes to every recorded topic of the table ([`visit_recorded`]).
 struct Subscribe<'s> {
     stack: &'s Stack,
-    axis: usize,
     receivers: Vec<Box<dyn Drain>>,
 }
 
 impl VisitRecorded for Subscribe<'_> {
     type Error = sea_ipc::IpcError;
-    fn visit<M: Message + Into<Frame>>(&mut self) -> Result<(), Self::Error> {
-        self.receivers.push(Box::new(self.stack.receiver_at::<M>(self.axis, MAX_BUFFER)?));
+    fn batched<M: Message + AxisMessage + Into<Frame>>(&mut self) -> Result<(), Self::Error>
+    where
+        Axes<M>: Transported,
+    {
+        self.receivers.push(Box::new(Batched(self.stack.receiver::<Axes<M>>(MAX_BUFFER)?)));
+        Ok(())
+    }
+    fn single<M: Message + Transported + Into<Frame>>(&mut self) -> Result<(), Self::Error> {
+        self.receivers.push(Box::new(self.stack.receiver::<M>(MAX_BUFFER)?));
         Ok(())
     }
 }
 
-/// The recorder of one axis: every message of every recorded topic of the
-/// axis and of the robot's (status, operator), in arrival order per topic.
+/// The recorder: every message of every recorded topic, in arrival order
+/// per topic, into one record per axis (each reads like a one-axis run's).
 struct Recorder {
-    writer: RecordWriter,
+    writers: Vec<RecordWriter>,
     receivers: Vec<Box<dyn Drain>>,
     frames: u64,
 }
@@ -135,27 +169,38 @@ pub fn record_paths(path: &Path, robot: &Robot) -> Vec<PathBuf> {
 }
 
 impl Recorder {
-    /// Create the record of axis `axis` (its header holds the axis's config:
-    /// each axis's record reads like a one-axis run's) and subscribe to its topics.
-    fn open(stack: &Stack, path: &Path, opts: &UpOptions, config: &Config, axis: usize) -> anyhow::Result<Self> {
-        let header = Header {
-            contract_version: sea_core::msg::CONTRACT_VERSION,
-            prefix: opts.prefix.clone(),
-            clock: format!("{:?}", opts.clock).to_lowercase(),
-            config_toml: config.to_toml(),
-        };
-        let mut subscribe = Subscribe { stack, axis, receivers: Vec::new() };
+    /// Create the record of every axis (its header holds the axis's config)
+    /// and subscribe to every recorded topic.
+    fn open(stack: &Stack, path: &Path, opts: &UpOptions, robot: &Robot) -> anyhow::Result<Self> {
+        if robot.declared {
+            std::fs::create_dir_all(path).with_context(|| format!("creating {}", path.display()))?;
+        }
+        let mut writers = Vec::new();
+        for (file, axis) in record_paths(path, robot).iter().zip(&robot.axes) {
+            let header = Header {
+                contract_version: sea_core::msg::CONTRACT_VERSION,
+                prefix: opts.prefix.clone(),
+                clock: format!("{:?}", opts.clock).to_lowercase(),
+                config_toml: axis.config.to_toml(),
+            };
+            writers.push(RecordWriter::create(file, &header).with_context(|| format!("creating {}", file.display()))?);
+        }
+        let mut subscribe = Subscribe { stack, receivers: Vec::new() };
         visit_recorded(&mut subscribe)?;
-        Ok(Recorder {
-            writer: RecordWriter::create(path, &header).with_context(|| format!("creating {}", path.display()))?,
-            receivers: subscribe.receivers,
-            frames: 0,
-        })
+        Ok(Recorder { writers, receivers: subscribe.receivers, frames: 0 })
     }
 
     fn drain(&mut self) -> anyhow::Result<()> {
         for r in &self.receivers {
-            self.frames += r.drain(&mut self.writer)?;
+            self.frames += r.drain(&mut self.writers)?;
+        }
+        Ok(())
+    }
+
+    fn finish(&mut self) -> anyhow::Result<()> {
+        self.drain()?;
+        for w in &mut self.writers {
+            w.finish()?;
         }
         Ok(())
     }
@@ -233,8 +278,7 @@ pub struct Launcher<'a> {
     opts: UpOptions,
     config: &'a Config,
     stack: Stack,
-    /// One per axis (none without `--record`).
-    recorders: Vec<Recorder>,
+    recorder: Option<Recorder>,
     status_rx: Receiver<StatusMsg>,
     statuses: Vec<StatusMsg>,
     processes: Vec<Process>,
@@ -264,22 +308,17 @@ impl<'a> Launcher<'a> {
             }
         }
         let stack = Stack::join(&opts.prefix, "launcher")?;
-        let mut recorders = Vec::new();
-        if let Some(path) = &opts.record {
-            if robot.declared {
-                std::fs::create_dir_all(path).with_context(|| format!("creating {}", path.display()))?;
-            }
-            for (i, file) in record_paths(path, robot).iter().enumerate() {
-                recorders.push(Recorder::open(&stack, file, &opts, &robot.axes[i].config, i)?);
-            }
-        }
+        let recorder = match &opts.record {
+            Some(path) => Some(Recorder::open(&stack, path, &opts, robot)?),
+            None => None,
+        };
         let status_rx: Receiver<StatusMsg> = stack.receiver(64)?;
         let cycles = opts.duration_s.map(|d| (d / config.timing.sample_period_s).round() as u64).unwrap_or(0);
         let mut launcher = Self {
             opts,
             config,
             stack,
-            recorders,
+            recorder,
             status_rx,
             statuses: Vec::new(),
             processes: Vec::new(),
@@ -329,7 +368,7 @@ impl<'a> Launcher<'a> {
             if stop.requested() || drive_done || over || all_dead {
                 break;
             }
-            std::thread::sleep(Duration::from_millis(if self.recorders.is_empty() { 20 } else { 1 }));
+            std::thread::sleep(Duration::from_millis(if self.recorder.is_some() { 1 } else { 20 }));
         }
         self.shut_down()
     }
@@ -405,7 +444,7 @@ impl<'a> Launcher<'a> {
 
     /// Record what arrived and keep the newest status of each role.
     fn collect(&mut self) -> anyhow::Result<()> {
-        for r in &mut self.recorders {
+        if let Some(r) = self.recorder.as_mut() {
             r.drain()?;
         }
         while let Some(s) = self.status_rx.try_next()? {
@@ -479,7 +518,7 @@ impl<'a> Launcher<'a> {
     /// Let the last messages arrive, close the dashboard, stop the roles in order, flush the record, remove the stack's files.
     fn shut_down(mut self) -> anyhow::Result<UpOutcome> {
         std::thread::sleep(Duration::from_millis(50));
-        for r in &mut self.recorders {
+        if let Some(r) = self.recorder.as_mut() {
             r.drain()?;
         }
         if let Some(mut d) = self.dashboard.take() {
@@ -492,12 +531,13 @@ impl<'a> Launcher<'a> {
             let _ = d.wait();
         }
         terminate(&mut self.processes, Duration::from_secs(3));
-        let mut frames = 0;
-        for r in &mut self.recorders {
-            r.drain()?;
-            r.writer.finish()?;
-            frames += r.frames;
-        }
+        let frames = match self.recorder.as_mut() {
+            Some(r) => {
+                r.finish()?;
+                r.frames
+            }
+            None => 0,
+        };
         let exits = self.processes.iter().map(|p| (p.role, p.exit)).collect();
         let (restarts, prefix) = (std::mem::take(&mut self.restarts), self.opts.prefix.clone());
         drop(self);

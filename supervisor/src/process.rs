@@ -23,7 +23,7 @@
 
 use sea_core::config::TripScope;
 use sea_core::msg::{
-    CommandMsg, OperatorMsg, PredictionMsg, Role, SafetyMsg, StateMsg, StatusMsg, Text, OPERATOR_REFUSED,
+    Axes, CommandMsg, OperatorMsg, PredictionMsg, Role, SafetyMsg, StateMsg, StatusMsg, Text, OPERATOR_REFUSED,
 };
 use sea_ipc::clock::{now_ns, sleep_until};
 use sea_ipc::process::{ClockMode, Setup};
@@ -33,56 +33,38 @@ use sea_ipc::status::StatusReporter;
 use crate::stage::SupervisorStage;
 use crate::Trip;
 
-/// One axis: its rules and its topics.
+struct Ports {
+    state: Receiver<Axes<StateMsg>>,
+    prediction: Receiver<Axes<PredictionMsg>>,
+    command: Receiver<Axes<CommandMsg>>,
+    operator: Receiver<OperatorMsg>,
+    status: Receiver<StatusMsg>,
+    safety: Sender<Axes<SafetyMsg>>,
+}
+
+/// One axis: its rules.
 struct Axis {
     /// The axis's name, for the whole run (a trip of another axis names it).
     name: &'static str,
     stage: SupervisorStage,
-    state: Receiver<StateMsg>,
-    prediction: Receiver<PredictionMsg>,
-    command: Receiver<CommandMsg>,
-    safety: Sender<SafetyMsg>,
-    last_state_at: Option<u64>,
-    silent_published: u64,
     latched: Option<(u32, Text)>,
-    /// This round's heartbeat, until sent.
-    beat: Option<SafetyMsg>,
 }
 
-impl Axis {
-    /// This axis's heartbeat of this round, if one is due: on a state, or
-    /// when drive-io has been silent one more cycle (by the wall clock).
-    /// Returns the latency to the state's sample instant, ns, if a state came.
-    fn decide(&mut self, clock: ClockMode, period_ns: u64) -> anyhow::Result<Option<u64>> {
+impl Ports {
+    fn drain_side_inputs(&self, axes: &mut [Axis]) -> anyhow::Result<()> {
         while let Some(p) = self.prediction.try_next()? {
-            self.stage.on_prediction(&p);
+            axes.iter_mut().zip(p.as_slice()).for_each(|(a, p)| a.stage.on_prediction(p));
+        }
+        while let Some(s) = self.status.try_next()? {
+            axes.iter_mut().for_each(|a| a.stage.on_status(&s));
         }
         while let Some(c) = self.command.try_next()? {
-            self.stage.on_command(&c);
+            axes.iter_mut().zip(c.as_slice()).for_each(|(a, c)| a.stage.on_command(c));
         }
-        // The clock first, then the queue: silence is judged only at an instant
-        // after which no state was waiting (being descheduled in between then
-        // only shortens the silence measured, never invents one).
-        let looked = now_ns();
-        let mut latency = None;
-        self.beat = if let Some(state) = self.state.try_next()? {
-            let now = now_ns();
-            self.last_state_at = Some(state.t_ns);
-            self.silent_published = 0;
-            latency = Some(now.saturating_sub(state.t_ns));
-            Some(self.stage.on_state(&state, now))
-        } else {
-            // Lockstep has no wall clock: drive-io waits as long as the others take.
-            let silent = match (clock, self.last_state_at) {
-                (ClockMode::Realtime, Some(t)) => looked.saturating_sub(t) / period_ns,
-                _ => 0,
-            };
-            (silent > self.silent_published).then(|| {
-                self.silent_published = silent;
-                self.stage.on_silence(silent, looked)
-            })
-        };
-        Ok(latency)
+        while let Some(o) = self.operator.try_next()? {
+            axes.iter_mut().for_each(|a| a.stage.on_operator(&o));
+        }
+        Ok(())
     }
 }
 
@@ -90,10 +72,22 @@ impl Axis {
 /// one axis stops every axis with `supervisor.trip_scope = "all"`.
 pub fn run(setup: &Setup, prefix: &str, clock: ClockMode) -> anyhow::Result<()> {
     let stack = Stack::join(prefix, Role::Supervisor.name())?;
+    let ports = Ports {
+        state: stack.receiver(STAGE_BUFFER)?,
+        prediction: stack.receiver(STAGE_BUFFER)?,
+        command: stack.receiver(STAGE_BUFFER)?,
+        operator: stack.receiver(16)?,
+        status: stack.receiver(64)?,
+        safety: stack.sender()?,
+    };
+    let period_ns = (setup.config.timing.sample_period_s * 1e9).round() as u64;
+    let mut status = StatusReporter::new(&stack, Role::Supervisor, period_ns)?;
+    status.ready()?;
     let robot = &setup.robot;
-    let mut axes = Vec::with_capacity(robot.axes.len());
-    for (i, a) in robot.axes.iter().enumerate() {
-        axes.push(Axis {
+    let mut axes: Vec<Axis> = robot
+        .axes
+        .iter()
+        .map(|a| Axis {
             // Leaked once per axis at start: trips are plain values that name it.
             name: Box::leak(a.name.clone().into_boxed_str()),
             stage: if robot.declared {
@@ -101,47 +95,53 @@ pub fn run(setup: &Setup, prefix: &str, clock: ClockMode) -> anyhow::Result<()> 
             } else {
                 SupervisorStage::new(&a.config)
             },
-            state: stack.receiver_at(i, STAGE_BUFFER)?,
-            prediction: stack.receiver_at(i, STAGE_BUFFER)?,
-            command: stack.receiver_at(i, STAGE_BUFFER)?,
-            safety: stack.sender_at(i)?,
-            last_state_at: None,
-            silent_published: 0,
             latched: None,
-            beat: None,
-        });
-    }
-    let operator: Receiver<OperatorMsg> = stack.receiver(16)?;
-    let status_rx: Receiver<StatusMsg> = stack.receiver(64)?;
-    let period_ns = (setup.config.timing.sample_period_s * 1e9).round() as u64;
-    let mut status = StatusReporter::new(&stack, Role::Supervisor, period_ns)?;
-    status.ready()?;
+        })
+        .collect();
     let scope = setup.config.supervisor.trip_scope;
+    let mut beats = Axes::<SafetyMsg>::new(axes.len());
     let mut answered = 0;
+    let mut last_state_at: Option<u64> = None;
+    let mut silent_published = 0;
     while !setup.stop.requested() {
-        while let Some(s) = status_rx.try_next()? {
-            axes.iter_mut().for_each(|a| a.stage.on_status(&s));
-        }
-        while let Some(o) = operator.try_next()? {
-            axes.iter_mut().for_each(|a| a.stage.on_operator(&o));
-        }
-        let mut latency = None;
-        for a in &mut axes {
-            latency = latency.max(a.decide(clock, period_ns)?);
-        }
-        if let Some(l) = latency {
-            status.cycle(l);
-        }
-        if axes.iter().any(|a| a.beat.is_some()) {
-            let mut stall_logged = false;
-            if scope == TripScope::All {
-                spread_trip(&mut axes);
+        ports.drain_side_inputs(&mut axes)?;
+        // The clock first, then the queue: silence is judged only at an instant
+        // after which no state was waiting (being descheduled in between then
+        // only shortens the silence measured, never invents one).
+        let looked = now_ns();
+        let decided = if let Some(states) = ports.state.try_next()? {
+            let now = now_ns();
+            last_state_at = Some(states.axes[0].t_ns);
+            silent_published = 0;
+            status.cycle(now.saturating_sub(states.axes[0].t_ns));
+            for ((a, s), h) in axes.iter_mut().zip(states.as_slice()).zip(beats.axes.iter_mut()) {
+                *h = a.stage.on_state(s, now);
             }
-            robot_answer(&mut axes, &mut answered);
-            for a in &mut axes {
-                let Some(h) = a.beat.take() else { continue };
-                a.safety.send(h)?;
-                log_transition(&mut a.latched, &h, a.name);
+            true
+        } else {
+            // Lockstep has no wall clock: drive-io waits as long as the others take.
+            let silent = match (clock, last_state_at) {
+                (ClockMode::Realtime, Some(t)) => looked.saturating_sub(t) / period_ns,
+                _ => 0,
+            };
+            let due = silent > silent_published;
+            if due {
+                silent_published = silent;
+                for (a, h) in axes.iter_mut().zip(beats.axes.iter_mut()) {
+                    *h = a.stage.on_silence(silent, looked);
+                }
+            }
+            due
+        };
+        if decided {
+            if scope == TripScope::All {
+                spread_trip(&mut axes, &mut beats);
+            }
+            robot_answer(&mut beats, &mut answered);
+            ports.safety.send(beats)?;
+            let mut stall_logged = false;
+            for (a, h) in axes.iter_mut().zip(beats.as_slice()) {
+                log_transition(&mut a.latched, h, a.name);
                 // A process's stall is the same on every axis: said once.
                 if let Some(stall) = a.stage.take_stall().filter(|_| !stall_logged) {
                     stall_logged = true;
@@ -152,14 +152,14 @@ pub fn run(setup: &Setup, prefix: &str, clock: ClockMode) -> anyhow::Result<()> 
         }
         let now = now_ns();
         status.maybe_publish(now, false)?;
-        match (clock, axes[0].last_state_at) {
+        match (clock, last_state_at) {
             (ClockMode::Realtime, Some(t)) => {
                 let due = t + period_ns + period_ns / 4;
                 let wake = if due > now { due } else { now + period_ns / 2 };
                 sleep_until(wake);
                 status.late(now_ns().saturating_sub(wake));
             }
-            _ => axes[0].state.wait(std::time::Duration::from_millis(1))?,
+            _ => ports.state.wait(std::time::Duration::from_millis(1))?,
         }
     }
     status.maybe_publish(now_ns(), true)?;
@@ -169,16 +169,13 @@ pub fn run(setup: &Setup, prefix: &str, clock: ClockMode) -> anyhow::Result<()> 
 /// `trip_scope = "all"`: the first axis tripped on its own puts every other
 /// axis with a heartbeat this round in the safe state too (latched: a reset
 /// clears it once that axis's own condition is clear).
-fn spread_trip(axes: &mut [Axis]) {
+fn spread_trip(axes: &mut [Axis], beats: &mut Axes<SafetyMsg>) {
     let own = |a: &Axis| a.stage.trip().is_some_and(|(_, t)| !matches!(t, Trip::OtherAxis { .. }));
     let Some(first) = axes.iter().position(own) else { return };
     let name = axes[first].name;
-    for (i, a) in axes.iter_mut().enumerate() {
-        if i == first || a.stage.trip().is_some() {
-            continue;
-        }
-        if let Some(h) = a.beat {
-            a.beat = Some(a.stage.trip_with(Trip::OtherAxis { axis: name }, &h));
+    for (i, (a, h)) in axes.iter_mut().zip(beats.axes.iter_mut()).enumerate() {
+        if i != first && a.stage.trip().is_none() {
+            *h = a.stage.trip_with(Trip::OtherAxis { axis: name }, h);
         }
     }
 }
@@ -188,24 +185,18 @@ fn spread_trip(axes: &mut [Axis]) {
 /// axis) or, if none refused, the first axis's answer.
 /// The text of the answer goes with the round that first gives it
 /// (`answered`: the request last answered); later heartbeats keep their own.
-fn robot_answer(axes: &mut [Axis], answered: &mut u64) {
-    if axes.len() < 2 {
+fn robot_answer(beats: &mut Axes<SafetyMsg>, answered: &mut u64) {
+    let all = beats.as_slice();
+    if all.len() < 2 || all.iter().any(|h| h.operator_request_id != all[0].operator_request_id) {
         return;
     }
-    let answers = || axes.iter().filter_map(|a| a.beat);
-    let Some(first) = answers().next() else { return };
-    if answers().any(|h| h.operator_request_id != first.operator_request_id) {
-        return;
-    }
-    let chosen = answers().find(|h| h.operator_result == OPERATOR_REFUSED).unwrap_or(first);
+    let chosen = *all.iter().find(|h| h.operator_result == OPERATOR_REFUSED).unwrap_or(&all[0]);
     let fresh = chosen.operator_request_id != *answered;
     *answered = chosen.operator_request_id;
-    for a in axes.iter_mut() {
-        if let Some(h) = a.beat.as_mut() {
-            h.operator_result = chosen.operator_result;
-            if fresh {
-                h.text = chosen.text;
-            }
+    for h in beats.as_mut_slice() {
+        h.operator_result = chosen.operator_result;
+        if fresh {
+            h.text = chosen.text;
         }
     }
 }

@@ -369,8 +369,7 @@ impl SupervisorStage {
             None => {
                 self.pending = None;
                 self.operator_result = OPERATOR_DONE;
-                self.operator_text =
-                    Text::new(&format!("{}reset: torque enabled (the drive left Fault)", self.label));
+                self.operator_text = Text::new(&format!("{}reset: torque enabled (the drive left Fault)", self.label));
             }
             Some(text) => {
                 self.operator_result = OPERATOR_REFUSED;

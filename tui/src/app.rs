@@ -5,11 +5,12 @@
 use std::collections::VecDeque;
 
 use crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
+use sea_core::config::Robot;
 use sea_core::config::{ControllerKind, ScenarioName};
 use sea_core::limits;
 use sea_core::msg::{
-    AckMsg, CommandMsg, OperatorAction, ParamsMsg, PredictionMsg, Role, SafetyMsg, SetpointMsg, StateMsg, StatusMsg,
-    OPERATOR_REFUSED, REPEAT_OFF, REPEAT_ON, SAFETY_FLAG_DEGRADED, SETPOINT_KEEP,
+    AckMsg, Axes, CommandMsg, OperatorAction, ParamsMsg, PredictionMsg, Role, SafetyMsg, SetpointMsg, StateMsg,
+    StatusMsg, AXIS_ALL, OPERATOR_REFUSED, REPEAT_OFF, REPEAT_ON, SAFETY_FLAG_DEGRADED, SETPOINT_KEEP,
 };
 use sea_core::Config;
 
@@ -57,6 +58,8 @@ pub struct Pending {
     pub what: String,
     /// Who must answer.
     pub from: Vec<Role>,
+    /// The axes that must answer (each of `from` for each).
+    pub axes: Vec<u32>,
     /// Answers so far.
     pub answers: Vec<AckMsg>,
 }
@@ -119,6 +122,48 @@ impl ProcessRow {
     }
 }
 
+/// One axis in the all-axes table.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AxisRow {
+    /// The axis's name.
+    pub name: String,
+    /// Its parameter set in effect (as acknowledged; from its config at start).
+    pub params: ParamsMsg,
+    /// The newest F_des, N m.
+    pub f_des_nm: f64,
+    /// The newest measured spring torque, N m.
+    pub f_meas_nm: f64,
+    /// The newest command, N m.
+    pub u_nm: f64,
+    /// The newest state's `STATE_FLAG_*` bits.
+    pub state_flags: u32,
+    /// The newest heartbeat.
+    pub safety: Option<SafetyMsg>,
+    model: sea_core::NominalModel,
+    last_trip: Option<u32>,
+}
+
+impl AxisRow {
+    fn new(name: &str, config: &Config) -> Self {
+        Self {
+            name: name.into(),
+            params: ParamsMsg::from_config(config),
+            f_des_nm: f64::NAN,
+            f_meas_nm: f64::NAN,
+            u_nm: f64::NAN,
+            state_flags: 0,
+            safety: None,
+            model: config.nominal,
+            last_trip: None,
+        }
+    }
+
+    /// |F_des - F_meas| now, N m.
+    pub fn force_error_nm(&self) -> f64 {
+        (self.f_des_nm - self.f_meas_nm).abs()
+    }
+}
+
 /// The whole dashboard state.
 #[derive(Debug, Clone)]
 pub struct App {
@@ -158,8 +203,13 @@ pub struct App {
     pub log: VecDeque<String>,
     /// Monotonic now, ns (set by the caller each frame).
     pub now_ns: u64,
+    /// Every axis (one for a plain config).
+    pub axes: Vec<AxisRow>,
+    /// The axis the charts, the safety panel and the parameter panel show.
+    pub selected: usize,
+    /// Requests go to every axis (else to the selected one).
+    pub all_axes: bool,
     model: sea_core::NominalModel,
-    last_trip: Option<u32>,
     last_alive: [bool; 4],
 }
 
@@ -168,8 +218,14 @@ fn role_index(role: u32) -> Option<usize> {
 }
 
 impl App {
-    /// A dashboard for stack `prefix` running `config`.
+    /// A dashboard for stack `prefix` running `config` (one axis).
     pub fn new(prefix: &str, config: &Config) -> Self {
+        Self::for_robot(prefix, &Robot::one(config.clone()))
+    }
+
+    /// A dashboard for stack `prefix` running every axis of `robot`.
+    pub fn for_robot(prefix: &str, robot: &Robot) -> Self {
+        let config = &robot.axes[0].config;
         let t = config.timing.sample_period_s;
         Self {
             prefix: prefix.into(),
@@ -190,9 +246,90 @@ impl App {
             outcome: None,
             log: VecDeque::new(),
             now_ns: 0,
+            axes: robot.axes.iter().map(|a| AxisRow::new(&a.name, &a.config)).collect(),
+            selected: 0,
+            all_axes: false,
             model: config.nominal,
-            last_trip: None,
             last_alive: [false; 4],
+        }
+    }
+
+    /// Show axis `i` (charts, safety, parameters); the charts start over.
+    pub fn select(&mut self, i: usize) {
+        if i >= self.axes.len() || i == self.selected {
+            return;
+        }
+        self.selected = i;
+        self.params = self.axes[i].params;
+        self.model = self.axes[i].model;
+        self.bandwidth_in_effect_rad_s = None;
+        self.history.clear();
+        self.trade_off.clear();
+        self.safety = self.axes[i].safety;
+    }
+
+    /// The axis a request goes to: the selected one, or [`AXIS_ALL`].
+    pub fn target(&self) -> u32 {
+        if self.all_axes {
+            AXIS_ALL
+        } else {
+            self.selected as u32
+        }
+    }
+
+    /// Every axis's states of a cycle: the table, and the selected axis's charts.
+    pub fn on_states(&mut self, all: &Axes<StateMsg>) {
+        for (row, s) in self.axes.iter_mut().zip(all.as_slice()) {
+            row.f_meas_nm = row.model.spring_torque_nm(&s.state());
+            row.state_flags = s.flags;
+        }
+        if let Some(s) = all.get(self.selected) {
+            self.on_state(s);
+        }
+    }
+
+    /// Every axis's predictions of a cycle.
+    pub fn on_predictions(&mut self, all: &Axes<PredictionMsg>) {
+        if let Some(p) = all.get(self.selected) {
+            self.on_prediction(p);
+        }
+    }
+
+    /// Every axis's commands of a cycle.
+    pub fn on_commands(&mut self, all: &Axes<CommandMsg>) {
+        for (row, c) in self.axes.iter_mut().zip(all.as_slice()) {
+            row.f_des_nm = c.f_des[0];
+            row.u_nm = c.u_nm;
+        }
+        if let Some(c) = all.get(self.selected) {
+            self.on_command(c);
+        }
+    }
+
+    /// Every axis's heartbeats of a cycle: each axis's trip is logged when it
+    /// latches or clears; the selected axis's is shown; the operator's
+    /// answer is the robot's (on every axis's heartbeat).
+    pub fn on_safeties(&mut self, all: &Axes<SafetyMsg>) {
+        let many = self.axes.len() > 1;
+        let mut lines = Vec::new();
+        for (row, h) in self.axes.iter_mut().zip(all.as_slice()) {
+            let trip = (h.enable == 0).then_some(h.trip_code);
+            if trip != row.last_trip {
+                let name = if many { format!("{}: ", row.name) } else { String::new() };
+                lines.push(match trip {
+                    Some(_) => format!("TRIP at cycle {}: {}", h.trip_seq, h.text.as_string()),
+                    None => format!("{name}torque enabled"),
+                });
+                row.last_trip = trip;
+            }
+            row.safety = Some(*h);
+        }
+        for l in lines {
+            self.event(l);
+        }
+        if let Some(h) = all.get(self.selected) {
+            self.answer_operator(h);
+            self.safety = Some(*h);
         }
     }
 
@@ -265,16 +402,13 @@ impl App {
         }
     }
 
-    /// A heartbeat arrived.
+    /// A heartbeat of a one-axis stack arrived.
     pub fn on_safety(&mut self, h: &SafetyMsg) {
-        let trip = (h.enable == 0).then_some(h.trip_code);
-        if trip != self.last_trip {
-            match trip {
-                Some(_) => self.event(format!("TRIP at cycle {}: {}", h.trip_seq, h.text.as_string())),
-                None => self.event("torque enabled"),
-            }
-            self.last_trip = trip;
-        }
+        self.on_safeties(&Axes::one(*h));
+    }
+
+    /// The pending operator request's answer, if `h` carries it.
+    fn answer_operator(&mut self, h: &SafetyMsg) {
         if let Some(p) = &self.pending {
             if p.from.is_empty() && h.operator_request_id == p.id {
                 let what = p.what.clone();
@@ -290,35 +424,46 @@ impl App {
                 self.pending = None;
             }
         }
-        self.safety = Some(*h);
     }
 
     /// An acknowledgement arrived.
     pub fn on_ack(&mut self, a: &AckMsg) {
-        if a.accepted == 1 {
+        if let Some(row) = self.axes.get_mut(a.axis as usize).filter(|_| a.accepted == 1) {
             match Role::from_u32(a.role) {
-                Some(Role::Observer) => self.params.dob_bandwidth_rad_s = a.dob_bandwidth_rad_s,
+                Some(Role::Observer) => row.params.dob_bandwidth_rad_s = a.dob_bandwidth_rad_s,
                 Some(Role::Controller) => {
-                    self.params.poles_rad_s = a.poles_rad_s;
-                    self.params.controller = a.controller;
+                    row.params.poles_rad_s = a.poles_rad_s;
+                    row.params.controller = a.controller;
                 }
                 _ => {}
             }
+            if a.axis as usize == self.selected {
+                self.params = row.params;
+            }
         }
         let Some(p) = self.pending.as_mut() else { return };
-        if a.request_id != p.id || p.answers.iter().any(|o| o.role == a.role) {
+        if a.request_id != p.id || p.answers.iter().any(|o| o.role == a.role && o.axis == a.axis) {
             return;
         }
         p.answers.push(*a);
-        if !p.from.iter().all(|r| p.answers.iter().any(|o| o.role == *r as u32)) {
+        let answered = |r: Role, axis: u32| p.answers.iter().any(|o| o.role == r as u32 && o.axis == axis);
+        if !p.from.iter().all(|r| p.axes.iter().all(|x| answered(*r, *x))) {
             return;
         }
+        let many = self.axes.len() > 1;
+        let names: Vec<String> = self.axes.iter().map(|r| r.name.clone()).collect();
         let what = p.what.clone();
         let refused: Vec<String> = p
             .answers
             .iter()
             .filter(|o| o.accepted == 0)
-            .map(|o| format!("{}: {}", Role::from_u32(o.role).map_or("?", Role::name), o.text.as_string()))
+            .map(|o| {
+                let who = Role::from_u32(o.role).map_or("?", Role::name);
+                match names.get(o.axis as usize).filter(|_| many) {
+                    Some(axis) => format!("{axis} {who}: {}", o.text.as_string()),
+                    None => format!("{who}: {}", o.text.as_string()),
+                }
+            })
             .collect();
         let seq = p.answers.iter().map(|o| o.seq).max().unwrap_or(0);
         self.outcome = Some(if refused.is_empty() {
@@ -342,9 +487,20 @@ impl App {
             Action::Operator(a) => (format!("{a:?}"), Vec::new()),
             Action::None | Action::Quit => return,
         };
+        let target = match action {
+            Action::Params(p) => p.axis,
+            Action::Setpoint(s) => s.axis,
+            _ => AXIS_ALL,
+        };
+        let axes: Vec<u32> = if target == AXIS_ALL { (0..self.axes.len() as u32).collect() } else { vec![target] };
+        let what = match (self.axes.len() > 1, target) {
+            (false, _) => what,
+            (true, AXIS_ALL) => format!("{what} (all axes)"),
+            (true, t) => format!("{what} ({})", self.axes.get(t as usize).map_or("?", |r| r.name.as_str())),
+        };
         self.event(format!("sent: {what}"));
         self.outcome = None;
-        self.pending = Some(Pending { id, what, from, answers: Vec::new() });
+        self.pending = Some(Pending { id, what, from, axes, answers: Vec::new() });
     }
 
     fn describe_params(&self, p: &ParamsMsg) -> String {
@@ -375,8 +531,17 @@ impl App {
         self.safety.is_some_and(|h| h.flags & SAFETY_FLAG_DEGRADED != 0)
     }
 
-    /// Handle one key press.
+    /// Handle one key press; a request goes to [`App::target`].
     pub fn on_key(&mut self, key: KeyEvent) -> Action {
+        let target = self.target();
+        match self.key_action(key) {
+            Action::Params(p) => Action::Params(ParamsMsg { axis: target, ..p }),
+            Action::Setpoint(s) => Action::Setpoint(SetpointMsg { axis: target, ..s }),
+            a => a,
+        }
+    }
+
+    fn key_action(&mut self, key: KeyEvent) -> Action {
         if key.modifiers.contains(KeyModifiers::CONTROL) && key.code == KeyCode::Char('c') {
             return Action::Quit;
         }
@@ -419,6 +584,18 @@ impl App {
             }
             KeyCode::Char('e') | KeyCode::Char(' ') => Action::Operator(OperatorAction::EStop),
             KeyCode::Char('r') => Action::Operator(OperatorAction::Reset),
+            KeyCode::Tab => {
+                self.select((self.selected + 1) % self.axes.len());
+                Action::None
+            }
+            KeyCode::BackTab => {
+                self.select((self.selected + self.axes.len() - 1) % self.axes.len());
+                Action::None
+            }
+            KeyCode::Char('a') if self.axes.len() > 1 => {
+                self.all_axes = !self.all_axes;
+                Action::None
+            }
             _ => Action::None,
         }
     }

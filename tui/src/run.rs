@@ -6,8 +6,8 @@
 use std::time::{Duration, Instant};
 
 use crossterm::event::{self, Event, KeyEventKind};
-use sea_core::msg::{CommandMsg, PredictionMsg, StateMsg};
-use sea_core::Config;
+use sea_core::config::Robot;
+use sea_core::msg::{Axes, CommandMsg, PredictionMsg, StateMsg};
 use sea_ipc::clock::now_ns;
 use sea_ipc::operator::Operator;
 use sea_ipc::services::{Receiver, Stack, MAX_BUFFER};
@@ -22,9 +22,9 @@ pub const FPS: u64 = 30;
 /// come through the [`Operator`] connection).
 struct Feed {
     _stack: Stack,
-    state: Receiver<StateMsg>,
-    prediction: Receiver<PredictionMsg>,
-    command: Receiver<CommandMsg>,
+    state: Receiver<Axes<StateMsg>>,
+    prediction: Receiver<Axes<PredictionMsg>>,
+    command: Receiver<Axes<CommandMsg>>,
 }
 
 impl Feed {
@@ -41,13 +41,13 @@ impl Feed {
     /// Everything that arrived since the last frame, into `app`.
     fn drain(&self, op: &mut Operator, app: &mut App) -> anyhow::Result<()> {
         while let Some(m) = self.state.try_next()? {
-            app.on_state(&m);
+            app.on_states(&m);
         }
         while let Some(m) = self.prediction.try_next()? {
-            app.on_prediction(&m);
+            app.on_predictions(&m);
         }
         while let Some(m) = self.command.try_next()? {
-            app.on_command(&m);
+            app.on_commands(&m);
         }
         while let Some(m) = op.next_status()? {
             app.on_status(&m);
@@ -56,7 +56,7 @@ impl Feed {
             app.on_ack(&m);
         }
         while let Some(m) = op.next_safety()? {
-            app.on_safety(&m);
+            app.on_safeties(&m);
         }
         Ok(())
     }
@@ -73,12 +73,12 @@ fn send(op: &mut Operator, app: &mut App, action: Action) -> anyhow::Result<()> 
     Ok(())
 }
 
-/// Run the dashboard on stack `prefix` until `q` or a stop request.
-pub fn run(prefix: &str, config: &Config, stop: &StopFlag) -> anyhow::Result<()> {
+/// Run the dashboard on stack `prefix` (running every axis of `robot`) until `q` or a stop request.
+pub fn run(prefix: &str, robot: &Robot, stop: &StopFlag) -> anyhow::Result<()> {
     let name = format!("tui{}", std::process::id());
     let feed = Feed::connect(prefix, &name)?;
     let mut op = Operator::connect(prefix, &format!("{name}op"))?;
-    let mut app = App::new(prefix, config);
+    let mut app = App::for_robot(prefix, robot);
     app.event(format!("dashboard on stack `{prefix}`; ? for keys"));
     let mut terminal = ratatui::init();
     let frame = Duration::from_micros(1_000_000 / FPS);

@@ -24,14 +24,24 @@ pub const HELP: &[(&str, &str)] = &[
     ("l", "repeat the scenario when it finishes: on / off"),
     ("e / Space", "E-STOP: trip the supervisor (latched)"),
     ("r", "reset: clear the trip if every condition is clear"),
+    ("Tab / S-Tab", "a robot: show the next / previous axis (charts, safety, parameters)"),
+    ("a", "a robot: requests go to the shown axis / to every axis"),
     ("?", "this help (any key closes it)"),
     ("q / Esc", "quit the dashboard (the stack keeps running)"),
 ];
 
+/// Rows of the all-axes table shown at most (it scrolls to the selected axis).
+const AXES_ROWS: usize = 5;
+
 /// Draw the whole dashboard.
 pub fn draw(f: &mut Frame, app: &App) {
-    let [top, charts, bottom] =
-        Layout::vertical([Constraint::Length(7), Constraint::Min(8), Constraint::Length(7)]).areas(f.area());
+    let table = if app.axes.len() > 1 { app.axes.len().min(AXES_ROWS) as u16 + 3 } else { 0 };
+    let [top, axes, charts, bottom] =
+        Layout::vertical([Constraint::Length(7), Constraint::Length(table), Constraint::Min(8), Constraint::Length(7)])
+            .areas(f.area());
+    if table > 0 {
+        draw_axes(f, app, axes);
+    }
     let [procs, safety] = Layout::horizontal([Constraint::Percentage(56), Constraint::Percentage(44)]).areas(top);
     let [params, log] = Layout::horizontal([Constraint::Percentage(56), Constraint::Percentage(44)]).areas(bottom);
     draw_processes(f, app, procs);
@@ -77,6 +87,43 @@ fn draw_processes(f: &mut Frame, app: &App, area: Rect) {
     f.render_widget(table, area);
 }
 
+/// The all-axes table: force error, u, state and trip per axis; the shown
+/// axis is marked, the window scrolls to it.
+fn draw_axes(f: &mut Frame, app: &App, area: Rect) {
+    let first = app.selected.saturating_sub(AXES_ROWS - 1);
+    let mnm = |v: f64| if v.is_finite() { format!("{:.3}", v * 1e3) } else { "-".into() };
+    let rows = app.axes.iter().enumerate().skip(first).take(AXES_ROWS).map(|(i, a)| {
+        let mark = if i == app.selected { ">" } else { " " };
+        let (state, color) = match a.safety {
+            None => ("-".to_string(), Color::Yellow),
+            Some(h) if h.enable == 0 => (format!("TRIP {}", h.trip_code), Color::Red),
+            Some(_) if a.state_flags & sea_core::msg::STATE_FLAG_SAFE != 0 => ("safe".into(), Color::Yellow),
+            Some(_) if a.state_flags & sea_core::msg::STATE_FLAG_HORIZON != 0 => ("horizon".into(), Color::Yellow),
+            Some(_) => ("ok".into(), Color::Green),
+        };
+        let trip = a.safety.filter(|h| h.enable == 0).map_or(String::new(), |h| h.text.as_string());
+        Row::new(vec![
+            Line::from(format!("{mark}{}", a.name)),
+            Line::from(mnm(a.force_error_nm())),
+            Line::from(mnm(a.u_nm)),
+            Line::styled(state, Style::new().fg(color)),
+            Line::from(trip),
+        ])
+    });
+    let widths = [
+        Constraint::Length(12),
+        Constraint::Length(9),
+        Constraint::Length(8),
+        Constraint::Length(9),
+        Constraint::Min(10),
+    ];
+    let header =
+        Row::new(["axis", "|err| mNm", "u mNm", "state", "trip"]).style(Style::new().add_modifier(Modifier::BOLD));
+    let target = if app.all_axes { "all axes" } else { "this axis" };
+    let title = format!(" {} axes [Tab]; requests to {target} [a] ", app.axes.len());
+    f.render_widget(Table::new(rows, widths).header(header).block(Block::bordered().title(title)), area);
+}
+
 fn draw_safety(f: &mut Frame, app: &App, area: Rect) {
     let mut lines = Vec::new();
     match app.safety {
@@ -102,7 +149,9 @@ fn draw_safety(f: &mut Frame, app: &App, area: Rect) {
         }
     }
     lines.push(Line::from(format!("cycle {}  t = {:.2} s", app.seq, app.seq as f64 * app.period_s)));
-    let p = Paragraph::new(lines).wrap(Wrap { trim: true }).block(Block::bordered().title(" safety "));
+    let title =
+        if app.axes.len() > 1 { format!(" safety: {} ", app.axes[app.selected].name) } else { " safety ".into() };
+    let p = Paragraph::new(lines).wrap(Wrap { trim: true }).block(Block::bordered().title(title));
     f.render_widget(p, area);
 }
 
@@ -204,7 +253,12 @@ fn draw_params(f: &mut Frame, app: &App, area: Rect) {
             (None, None) => lines.push(Line::from("? for keys")),
         },
     }
-    let w = Paragraph::new(lines).wrap(Wrap { trim: true }).block(Block::bordered().title(" parameters "));
+    let title = match (app.axes.len() > 1, app.all_axes) {
+        (false, _) => " parameters ".to_string(),
+        (true, false) => format!(" parameters: {} ", app.axes[app.selected].name),
+        (true, true) => format!(" parameters: {} (requests to all axes) ", app.axes[app.selected].name),
+    };
+    let w = Paragraph::new(lines).wrap(Wrap { trim: true }).block(Block::bordered().title(title));
     f.render_widget(w, area);
 }
 

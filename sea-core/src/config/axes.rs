@@ -12,8 +12,7 @@
 use super::{layering, Config, BASELINES_TOML, DEFAULT_TOML};
 use crate::ConfigError;
 
-/// The most axes one config declares (the many-axes issue's capacity).
-pub const AXES_MAX: usize = 16;
+pub use crate::msg::AXES_MAX;
 
 /// The sections an axis may override.
 const PER_AXIS: [&str; 7] = ["nominal", "plant", "observer", "controller", "scenario", "supervisor", "drive"];

@@ -30,6 +30,9 @@ pub enum BenchKind {
         /// Round trips per transport.
         #[arg(long, default_value_t = 20_000)]
         samples: u64,
+        /// Measure a robot's exchange instead: a topic per axis against one fixed-capacity message, at 1 to 16 axes.
+        #[arg(long)]
+        axes: bool,
     },
     /// The real stack in realtime mode: latency per hop and end to end, misses, jitter, CPU.
     Pipeline {
@@ -39,6 +42,9 @@ pub enum BenchKind {
         /// Run length, s.
         #[arg(long, default_value_t = 10.0)]
         duration: f64,
+        /// Axes: a robot of this many copies of the config, every role running all of them.
+        #[arg(long, default_value_t = 1)]
+        axes: usize,
         /// Do not ask for SCHED_FIFO and locked memory.
         #[arg(long)]
         no_rt: bool,
@@ -124,7 +130,10 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
                 println!("observer + controller    {:8.1} ns", b.observer_plus_controller_ns);
             }
         }
-        BenchKind::Pipeline { rate, duration, no_rt, config } => {
+        BenchKind::Pipeline { rate, duration, axes, no_rt, config } => {
+            if !(1..=sea_core::config::AXES_MAX).contains(axes) {
+                return Err(UsageError(format!("--axes {axes}: must be 1 to {}", sea_core::config::AXES_MAX)).into());
+            }
             if !(rate.is_finite() && *rate >= 10.0 && *rate <= 50_000.0) {
                 return Err(UsageError(format!("--rate {rate}: must be between 10 and 50000 Hz")).into());
             }
@@ -132,12 +141,12 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
                 return Err(UsageError(format!("--duration {duration}: must be > 0 s")).into());
             }
             let base = config.load(&[])?;
-            let p = crate::bench_pipeline::pipeline(&base, &config.sets, *rate, *duration, !no_rt)?;
+            let p = crate::bench_pipeline::pipeline(&base, &config.sets, *rate, *duration, !no_rt, *axes)?;
             if args.json {
                 println!("{}", serde_json::to_string(&p)?);
             } else {
                 let f = &p.floor;
-                println!("machine: {cpu}; {} Hz, {} cycles", p.rate_hz, p.cycles);
+                println!("machine: {cpu}; {} Hz, {} axes, {} cycles", p.rate_hz, p.axes, p.cycles);
                 println!(
                     "floor ({} bare FIFO timer(s), {} wake-ups each) lateness us: p50 {:.1} p99 {:.1} p99.9 {:.1} max {:.1}; late (> {:.0} us) {:.2e} of cycles; stalls {:?}",
                     f.threads, f.cycles, f.late_us[0], f.late_us[1], f.late_us[2], f.late_us[3], f.deadline_us, f.late_fraction, f.stalls
@@ -191,8 +200,9 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
                 }
             }
         }
-        BenchKind::Ipc { samples } => {
-            let rows = crate::bench_ipc::ipc(*samples)?;
+        BenchKind::Ipc { samples, axes } => {
+            let rows =
+                if *axes { crate::bench_ipc::robot_round_trips(*samples)? } else { crate::bench_ipc::ipc(*samples)? };
             if args.json {
                 println!("{}", serde_json::to_string(&rows)?);
             } else {

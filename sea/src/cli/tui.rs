@@ -25,7 +25,7 @@ pub struct TuiArgs {
 
 /// Refuse a bad config with one line before the terminal is taken over, then run the dashboard.
 pub fn run(args: &TuiArgs) -> anyhow::Result<()> {
-    args.config.load(&[])?;
+    args.config.load_robot(&[])?;
     let log = args.log.clone().unwrap_or_else(|| std::env::temp_dir().join(format!("sea-tui-{}.log", args.prefix)));
     let common = ProcessArgs {
         prefix: args.prefix.clone(),
@@ -38,5 +38,5 @@ pub fn run(args: &TuiArgs) -> anyhow::Result<()> {
         log: Some(log),
     };
     let setup = common.setup(Role::Tui)?;
-    tui::run::run(&args.prefix, &setup.config, &setup.stop)
+    tui::run::run(&args.prefix, &setup.robot, &setup.stop)
 }
