@@ -151,11 +151,6 @@ fn run_on<A: Actuator>(
                 }
             }
         }
-        while let Some(h) = horizon_rx.try_next()? {
-            for (a, h) in axes.iter_mut().zip(h.as_slice()) {
-                a.drive.offer_horizon(h);
-            }
-        }
         for (a, s) in axes.iter_mut().zip(states.axes.iter_mut()) {
             *s = a.drive.sample(start, due);
             a.command = None;
@@ -167,6 +162,13 @@ fn run_on<A: Actuator>(
         // waiters at once (they poll from then on).
         if notify_at_once || k == 0 {
             state_tx.notify()?;
+        }
+        // The horizons (needed only if this cycle's command is missing), after
+        // the state: off the path from the sample to the command.
+        while let Some(h) = horizon_rx.try_next()? {
+            for (a, h) in axes.iter_mut().zip(h.as_slice()) {
+                a.drive.offer_horizon(h);
+            }
         }
         let deadline = (due + deadline_ns).max(start + MIN_WINDOW_NS);
         let window = Window { k, start, deadline, spin_ns, period_ns };

@@ -88,6 +88,15 @@ impl<M: AxisMessage> Axes<M> {
     pub fn get(&self, i: usize) -> Option<&M> {
         self.as_slice().get(i)
     }
+
+    /// A copy that reads only the used axes (the others are left default):
+    /// what a receiver copies out of shared memory.
+    pub fn compact_copy(&self) -> Self {
+        let mut out = Self::new(self.count as usize);
+        let n = out.count as usize;
+        out.axes[..n].copy_from_slice(&self.axes[..n]);
+        out
+    }
 }
 
 macro_rules! axis_messages {

@@ -28,6 +28,12 @@ pub trait Message: Debug + ZeroCopySend + Copy + 'static {
 pub trait Transported: Debug + ZeroCopySend + Copy + 'static {
     /// The topic.
     const TOPIC: Topic;
+
+    /// A copy of a received message (out of shared memory). [`Axes`] copies
+    /// only the axes it uses: the rest of its capacity is never read.
+    fn received(sample: &Self) -> Self {
+        *sample
+    }
 }
 
 /// Called once per recorded message type by [`visit_recorded`].
@@ -91,7 +97,14 @@ macro_rules! topics {
     (@recorded live) => { false };
     (@batched batched) => { true };
     (@batched single) => { false };
-    (@wire batched $variant:ident $ty:ty) => { impl Transported for Axes<$ty> { const TOPIC: Topic = Topic::$variant; } };
+    (@wire batched $variant:ident $ty:ty) => {
+        impl Transported for Axes<$ty> {
+            const TOPIC: Topic = Topic::$variant;
+            fn received(sample: &Self) -> Self {
+                sample.compact_copy()
+            }
+        }
+    };
     (@wire single $variant:ident $ty:ty) => { impl Transported for $ty { const TOPIC: Topic = Topic::$variant; } };
     (@visit batched $v:ident $ty:ty) => { $v.batched::<$ty>()? };
     (@visit single $v:ident $ty:ty) => { $v.single::<$ty>()? };

@@ -11,7 +11,7 @@ use crate::clock::now_ns;
 use crate::services::{Receiver, Sender, Stack};
 use anyhow::bail;
 use sea_core::msg::{
-    AckMsg, Axes, OperatorAction, OperatorMsg, ParamsMsg, Role, SafetyMsg, SetpointMsg, StateMsg, StatusMsg,
+    AckMsg, Axes, OperatorAction, OperatorMsg, ParamsMsg, Role, SafetyMsg, SetpointMsg, StateMsg, StatusMsg, AXIS_ALL,
     OPERATOR_REFUSED,
 };
 
@@ -159,33 +159,42 @@ impl Operator {
 
     /// Send a parameter request (request id filled in) and wait for the answers of observer and controller.
     pub fn params(&mut self, p: ParamsMsg, timeout: Duration) -> anyhow::Result<Vec<AckMsg>> {
+        self.params_on(p, 1, timeout)
+    }
+
+    /// [`Operator::params`] on a robot of `axes` axes: the answers of the
+    /// axis the request names, or of every axis for [`AXIS_ALL`].
+    pub fn params_on(&mut self, p: ParamsMsg, axes: usize, timeout: Duration) -> anyhow::Result<Vec<AckMsg>> {
         let id = self.send_params(p)?;
-        self.acks(id, &[Role::Observer, Role::Controller], timeout)
+        let on: Vec<u32> = if p.axis == AXIS_ALL { (0..axes as u32).collect() } else { vec![p.axis] };
+        self.acks(id, &[Role::Observer, Role::Controller], &on, timeout)
     }
 
     /// Send a setpoint request (request id filled in) and wait for the controller's answer.
     pub fn setpoint(&mut self, s: SetpointMsg, timeout: Duration) -> anyhow::Result<AckMsg> {
         let id = self.send_setpoint(s)?;
-        let mut acks = self.acks(id, &[Role::Controller], timeout)?;
+        let mut acks = self.acks(id, &[Role::Controller], &[s.axis], timeout)?;
         Ok(acks.remove(0))
     }
 
-    fn acks(&self, id: u64, from: &[Role], timeout: Duration) -> anyhow::Result<Vec<AckMsg>> {
+    /// The answers to request `id` of every role of `from` on every axis of `on`.
+    fn acks(&self, id: u64, from: &[Role], on: &[u32], timeout: Duration) -> anyhow::Result<Vec<AckMsg>> {
         let mut got: Vec<AckMsg> = Vec::new();
+        let has = |got: &[AckMsg], r: Role, axis: u32| got.iter().any(|g| g.role == r as u32 && g.axis == axis);
         let all = poll(timeout, || {
             while let Some(a) = self.ack.try_next()? {
-                if a.request_id == id && !got.iter().any(|g| g.role == a.role) {
+                if a.request_id == id && !got.iter().any(|g| g.role == a.role && g.axis == a.axis) {
                     got.push(a);
                 }
             }
-            Ok(from.iter().all(|r| got.iter().any(|g| g.role == *r as u32)).then_some(()))
+            Ok(from.iter().all(|r| on.iter().all(|x| has(&got, *r, *x))).then_some(()))
         })?;
         if all.is_some() {
-            got.sort_by_key(|a| a.role);
+            got.sort_by_key(|a| (a.axis, a.role));
             return Ok(got);
         }
         let missing: Vec<&str> =
-            from.iter().filter(|r| !got.iter().any(|g| g.role == **r as u32)).map(|r| r.name()).collect();
+            from.iter().filter(|r| !on.iter().all(|x| has(&got, **r, *x))).map(|r| r.name()).collect();
         bail!("no answer from {} within {timeout:?} (is the stack running?)", missing.join(", "))
     }
 }

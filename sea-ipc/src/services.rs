@@ -262,7 +262,7 @@ impl<T: Transported> Sender<T> {
 impl<T: Transported> Receiver<T> {
     /// The next unread message, if any.
     pub fn try_next(&self) -> Result<Option<T>, IpcError> {
-        Ok(self.subscriber.receive().map_err(|e| ice("receive", T::TOPIC.name(), e))?.map(|s| *s))
+        Ok(self.subscriber.receive().map_err(|e| ice("receive", T::TOPIC.name(), e))?.map(|s| T::received(&s)))
     }
 
     /// Drain the queue and return the newest message, if any.

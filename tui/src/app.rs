@@ -774,3 +774,82 @@ mod tests {
         assert_eq!(a.params.dob_bandwidth_rad_s, p.dob_bandwidth_rad_s);
     }
 }
+
+#[cfg(test)]
+mod robot_tests {
+    use super::*;
+    use sea_core::msg::{Text, STATE_FLAG_SAFE};
+
+    fn key(c: KeyCode) -> KeyEvent {
+        KeyEvent::new(c, KeyModifiers::NONE)
+    }
+
+    fn robot() -> App {
+        let text = "[[axis]]\nname = \"hip\"\n[[axis]]\nname = \"knee\"\n[axis.observer]\nbandwidth_rad_s = 700.0\n";
+        App::for_robot("t", &Robot::load(Some(text), &[]).unwrap())
+    }
+
+    fn ack(id: u64, role: Role, axis: u32) -> AckMsg {
+        AckMsg {
+            request_id: id,
+            role: role as u32,
+            axis,
+            accepted: 1,
+            dob_bandwidth_rad_s: 800.0,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn tab_shows_another_axis_and_requests_name_it_or_every_axis() {
+        let mut a = robot();
+        assert_eq!(a.axes.iter().map(|r| r.name.as_str()).collect::<Vec<_>>(), ["hip", "knee"]);
+        assert_eq!(a.on_key(key(KeyCode::Tab)), Action::None);
+        assert_eq!(a.selected, 1);
+        assert_eq!(a.params.dob_bandwidth_rad_s, 700.0, "the knee's own parameters");
+        let Action::Params(p) = a.on_key(key(KeyCode::Up)) else { panic!("params") };
+        assert_eq!(p.axis, 1, "to the shown axis");
+        let Action::Setpoint(s) = a.on_key(key(KeyCode::Char('s'))) else { panic!("setpoint") };
+        assert_eq!(s.axis, 1);
+        a.on_key(key(KeyCode::Char('a')));
+        let Action::Params(p) = a.on_key(key(KeyCode::Up)) else { panic!("params") };
+        assert_eq!(p.axis, AXIS_ALL, "to every axis");
+        // Pending until both roles of both axes have answered.
+        a.sent(7, &Action::Params(p));
+        for (role, axis) in [(Role::Observer, 0), (Role::Controller, 0), (Role::Observer, 1)] {
+            a.on_ack(&ack(7, role, axis));
+            assert!(a.pending.is_some(), "{role:?} of axis {axis} is not all");
+        }
+        a.on_ack(&ack(7, Role::Controller, 1));
+        assert!(a.pending.is_none() && matches!(&a.outcome, Some(Ok(m)) if m.contains("all axes")), "{:?}", a.outcome);
+        assert_eq!((a.axes[0].params.dob_bandwidth_rad_s, a.params.dob_bandwidth_rad_s), (800.0, 800.0));
+        assert_eq!(a.on_key(KeyEvent::new(KeyCode::BackTab, KeyModifiers::SHIFT)), Action::None);
+        assert_eq!(a.selected, 0);
+    }
+
+    #[test]
+    fn the_table_follows_every_axis_and_a_trip_is_logged_with_its_axis() {
+        let mut a = robot();
+        let mut states = Axes::<StateMsg>::new(2);
+        states.axes[1].x = [0.01, 0.0, 0.0, 0.0];
+        states.axes[1].flags = STATE_FLAG_SAFE;
+        a.on_states(&states);
+        let mut commands = Axes::<CommandMsg>::new(2);
+        commands.axes[1].f_des = [0.007, 0.0, 0.0];
+        commands.axes[1].u_nm = 0.002;
+        a.on_commands(&commands);
+        let knee = &a.axes[1];
+        assert!(knee.f_meas_nm > 0.0 && knee.force_error_nm() > 0.0 && knee.u_nm == 0.002);
+        assert!(knee.state_flags & STATE_FLAG_SAFE != 0);
+        assert!(a.history.u.iter().all(|(_, u)| *u == 0.0), "the charts are the hip's");
+        let mut beats = Axes::<SafetyMsg>::new(2);
+        beats.axes[0].enable = 1;
+        beats.axes[1] =
+            SafetyMsg { trip_code: 2, trip_seq: 9, text: Text::new("knee: torque command"), ..Default::default() };
+        a.on_safeties(&beats);
+        assert!(a.log.iter().any(|l| l == "TRIP at cycle 9: knee: torque command"), "{:?}", a.log);
+        assert!(a.enabled(), "the shown axis (the hip) is enabled");
+        a.select(1);
+        assert!(!a.enabled());
+    }
+}

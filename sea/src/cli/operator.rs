@@ -25,6 +25,9 @@ pub struct ParamArgs {
     /// Closed-loop poles, rad/s, e.g. `--poles=-75,-75,-100,-100` (default: from the config).
     #[arg(long, value_delimiter = ',', allow_hyphen_values = true, num_args = 1)]
     pub poles: Option<Vec<f64>>,
+    /// A robot (`[[axis]]`): the axis the request is for, by name, or `all` (default: the first).
+    #[arg(long)]
+    pub axis: Option<String>,
     /// The config the defaults come from (a request is always the full set).
     #[command(flatten)]
     pub config: ConfigArgs,
@@ -49,7 +52,21 @@ pub fn run(args: &OperatorArgs, action: sea_core::msg::OperatorAction) -> anyhow
 
 /// Send a parameter request and print every answer.
 pub fn param(args: &ParamArgs) -> anyhow::Result<()> {
-    let config = args.config.load(&[])?;
+    let robot = args.config.load_robot(&[])?;
+    let axis = match args.axis.as_deref() {
+        None => 0,
+        Some("all") => sea_core::msg::AXIS_ALL,
+        Some(name) => match robot.axes.iter().position(|a| a.name == name) {
+            Some(i) => i as u32,
+            None => {
+                let names: Vec<&str> = robot.axes.iter().map(|a| a.name.as_str()).collect();
+                return Err(
+                    UsageError(format!("--axis {name}: no such axis (the config has {})", names.join(", "))).into()
+                );
+            }
+        },
+    };
+    let config = &robot.axes.get(axis as usize).unwrap_or(&robot.axes[0]).config;
     let poles = match &args.poles {
         Some(p) if p.len() == 4 => [p[0], p[1], p[2], p[3]],
         Some(p) => return Err(UsageError(format!("--poles: 4 values needed, got {}", p.len())).into()),
@@ -58,13 +75,18 @@ pub fn param(args: &ParamArgs) -> anyhow::Result<()> {
     let request = sea_core::msg::ParamsMsg {
         dob_bandwidth_rad_s: args.dob_bandwidth.unwrap_or(config.observer.bandwidth_rad_s),
         poles_rad_s: poles,
-        ..sea_core::msg::ParamsMsg::from_config(&config)
+        axis,
+        ..sea_core::msg::ParamsMsg::from_config(config)
     };
     let mut op = crate::operator::Operator::connect(&args.prefix, &format!("operator{}", std::process::id()))?;
-    let acks = op.params(request, ANSWER_TIMEOUT)?;
+    let acks = op.params_on(request, robot.axes.len(), ANSWER_TIMEOUT)?;
     let mut refused = false;
     for a in &acks {
-        let who = crate::export::role_name(a.role);
+        let role = crate::export::role_name(a.role);
+        let who = match robot.axes.get(a.axis as usize).filter(|_| robot.declared) {
+            Some(x) => format!("{} {role}", x.name),
+            None => role.to_string(),
+        };
         if a.accepted == 1 {
             println!(
                 "{who}: applied at cycle {} (g = {} rad/s, poles {:?})",
