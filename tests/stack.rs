@@ -260,6 +260,21 @@ fn a_lockstep_robot_gives_each_axis_the_trace_of_sea_sim_of_that_axis_alone() {
         let (a, b) = (std::fs::read(&csv).unwrap(), std::fs::read(out.join("trace.csv")).unwrap());
         assert!(a == b, "{name}: the robot's lockstep trace differs from sea sim of the axis alone");
     }
+    // The robot's records as one MCAP: channels per axis, the robot's own once.
+    let mcap = dir.path().join("robot.mcap");
+    sea(&["export", rec.to_str().unwrap(), "--mcap", mcap.to_str().unwrap()]);
+    let bytes = std::fs::read(&mcap).unwrap();
+    let mut counts = std::collections::BTreeMap::<String, u64>::new();
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        *counts.entry(m.unwrap().channel.topic.clone()).or_default() += 1;
+    }
+    for name in AXES {
+        let record = sea::record::read(&rec.join(format!("{name}.rec"))).unwrap();
+        let states = record.frames.iter().filter(|f| matches!(f, sea::record::Frame::State(_))).count() as u64;
+        assert_eq!(counts.get(&format!("/{name}/sea/state")), Some(&states), "{counts:?}");
+        assert!(counts.contains_key(&format!("/{name}/sea/command")), "{counts:?}");
+    }
+    assert!(counts.contains_key("/sea/status") && !counts.contains_key("/hip/sea/status"), "{counts:?}");
 }
 
 /// The heartbeats and states of one axis's record.

@@ -8,9 +8,9 @@ use clap::Args;
 /// `sea export`.
 #[derive(Debug, Args)]
 pub struct ExportArgs {
-    /// The record file.
+    /// The record file, or a robot's record directory (`sea up --record DIR`: one `<axis>.rec` per axis).
     pub record: PathBuf,
-    /// Write trace.csv here.
+    /// Write trace.csv here (a robot: a directory with `<axis>.csv` per axis).
     #[arg(long, value_name = "OUT", required_unless_present = "mcap")]
     pub csv: Option<PathBuf>,
     /// Write an MCAP file here (every recorded topic a channel: ros2msg + CDR, for Foxglove and PlotJuggler).
@@ -18,9 +18,53 @@ pub struct ExportArgs {
     pub mcap: Option<PathBuf>,
 }
 
-/// Export the record.
+/// Export the record, or every axis's record of a robot's directory (in
+/// the order of their names).
 pub fn run(args: &ExportArgs) -> anyhow::Result<()> {
-    let record = crate::record::read(&args.record)?;
+    if !args.record.is_dir() {
+        return export_one(&args.record, args.csv.as_deref(), args.mcap.as_deref());
+    }
+    let mut files: Vec<PathBuf> = std::fs::read_dir(&args.record)
+        .with_context(|| format!("reading {}", args.record.display()))?
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.extension().is_some_and(|x| x == "rec"))
+        .collect();
+    files.sort();
+    anyhow::ensure!(
+        !files.is_empty(),
+        "{}: no .rec files (a robot's record directory has one per axis)",
+        args.record.display()
+    );
+    if let Some(dir) = &args.csv {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    let mut axes = Vec::new();
+    for f in &files {
+        let name = f.file_stem().map_or(String::new(), |s| s.to_string_lossy().into_owned());
+        eprintln!("axis {name}:");
+        let csv = args.csv.as_ref().map(|d| d.join(format!("{name}.csv")));
+        export_one(f, csv.as_deref(), None)?;
+        if args.mcap.is_some() {
+            axes.push((name, crate::record::read(f)?));
+        }
+    }
+    if let Some(path) = &args.mcap {
+        let file = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
+        let summary = crate::mcap_export::write_robot(&axes, file)?;
+        let total: u64 = summary.messages.values().sum();
+        println!("{total} messages on {} channels ({} axes) -> {}", summary.messages.len(), axes.len(), path.display());
+    }
+    Ok(())
+}
+
+/// Export one record.
+fn export_one(
+    path: &std::path::Path,
+    csv: Option<&std::path::Path>,
+    mcap: Option<&std::path::Path>,
+) -> anyhow::Result<()> {
+    let record = crate::record::read(path)?;
     let ex = crate::export::export(&record)?;
     for s in crate::export::last_statuses(&record) {
         eprintln!(
@@ -46,13 +90,13 @@ pub fn run(args: &ExportArgs) -> anyhow::Result<()> {
         c if c.is_empty() => String::new(),
         c => format!("; {c}"),
     };
-    if let Some(path) = &args.mcap {
+    if let Some(path) = mcap {
         let file = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
         let summary = crate::mcap_export::write(&record, file)?;
         let total: u64 = summary.messages.values().sum();
         println!("{total} messages on {} channels -> {}{condition}", summary.messages.len(), path.display());
     }
-    let Some(csv) = &args.csv else { return Ok(()) };
+    let Some(csv) = csv else { return Ok(()) };
     let file = std::fs::File::create(csv).with_context(|| format!("creating {}", csv.display()))?;
     crate::trace::write_csv(std::io::BufWriter::new(file), &ex.samples)?;
     println!(
