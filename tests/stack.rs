@@ -340,3 +340,58 @@ fn a_limit_trip_on_one_axis_stops_that_axis_or_every_axis_as_trip_scope_says() {
         }
     }
 }
+
+/// The pid of role `role` of stack `prefix` (`sea node ROLE --prefix P`), waiting up to 10 s.
+fn pid_of(role: &str, prefix: &str) -> Option<u32> {
+    let until = std::time::Instant::now() + std::time::Duration::from_secs(10);
+    let want = ["node", role, "--prefix", prefix];
+    while std::time::Instant::now() < until {
+        for e in std::fs::read_dir("/proc").unwrap().flatten() {
+            let Ok(cmd) = std::fs::read(e.path().join("cmdline")) else { continue };
+            let args: Vec<&[u8]> = cmd.split(|b| *b == 0).collect();
+            if args.windows(4).any(|w| w.iter().zip(want).all(|(a, b)| *a == b.as_bytes())) {
+                return e.file_name().to_string_lossy().parse().ok();
+            }
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    None
+}
+
+#[test]
+fn killing_a_process_of_a_robot_puts_every_axis_in_the_safe_state() {
+    let _one_at_a_time = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let p = prefix("robotkill");
+    let file = dir.path().join("robot.toml");
+    std::fs::write(&file, ROBOT).unwrap();
+    let rec = dir.path().join("rec");
+    let up = Command::new(sea_exe())
+        .args(["up", "--headless", "--duration", "4", "--prefix", &p, "--config", file.to_str().unwrap()])
+        .args(["--record", rec.to_str().unwrap()])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let controller = pid_of("controller", &p).expect("the controller runs");
+    std::thread::sleep(std::time::Duration::from_millis(2000));
+    // SAFETY: kill takes a pid and a signal number only.
+    #[allow(unsafe_code)]
+    let killed = unsafe { libc::kill(controller as i32, libc::SIGKILL) };
+    assert_eq!(killed, 0);
+    let out = up.wait_with_output().unwrap();
+    assert!(!out.status.success(), "sea up says a process died");
+    let mut trips = Vec::new();
+    for name in AXES {
+        let (beats, states) = safety_of(&rec, name);
+        let trip = beats.iter().find(|h| h.enable == 0).unwrap_or_else(|| panic!("{name} never tripped"));
+        let text = trip.text.as_string();
+        assert_eq!(trip.trip_code, 7, "{name}: {text}");
+        assert!(text.starts_with(&format!("{name}: controller silent")), "{name}: {text}");
+        let last = states.last().unwrap();
+        assert!(last.flags & sea_core::msg::STATE_FLAG_SAFE != 0, "{name} ends in its safe state");
+        trips.push(trip.seq);
+    }
+    assert!(trips.iter().all(|s| *s == trips[0]), "every axis trips in the same cycle: {trips:?}");
+    no_files_left(&p);
+}
