@@ -46,10 +46,11 @@ impl Answer for SoftDevice {
     }
 }
 
-/// Answer frames on `interface` until `stop` is requested; `ready` runs
-/// once the socket is open.
+/// Answer frames on `interface` until `stop` is requested, as a chain of
+/// SubDevices, one per config in order ([`SoftDevice::chain`]); `ready`
+/// runs once the socket is open.
 pub fn serve(
-    config: &Config,
+    configs: &[Config],
     interface: &str,
     schedule: &Schedule,
     stop: &StopFlag,
@@ -57,7 +58,7 @@ pub fn serve(
 ) -> Result<Served, LinkError> {
     let mut link = RawLink::open(interface, RECV_WAIT)?;
     ready();
-    let mut device = SoftDevice::new(config);
+    let mut device = SoftDevice::chain(configs);
     *device.faults_mut() = schedule.faults.clone();
     let mut buf = Vec::with_capacity(1536);
     let mut served = Served::default();

@@ -329,6 +329,14 @@ impl DeviceRegisters {
         mem[0x0110..0x0112].copy_from_slice(&0x5610u16.to_le_bytes());
     }
 
+    /// Open port 1 (a SubDevice with a next one on the line): link and
+    /// communication on it, its loop open.
+    pub fn open_port_1(mem: &mut [u8]) {
+        let v = u16::from_le_bytes([mem[0x0110], mem[0x0111]]);
+        let v = (v | 0x0020 | 0x0800) & !0x0400;
+        mem[0x0110..0x0112].copy_from_slice(&v.to_le_bytes());
+    }
+
     /// The current AL state (low nibble of the status); None if the nibble
     /// codes no state (only a master writing the status register makes one).
     pub fn al_state(mem: &[u8]) -> Option<AlState> {
@@ -436,6 +444,8 @@ impl Registers for DeviceRegisters {
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct DcClock {
     local_ns: u64,
+    /// Port 1 open: the frame comes back through it this long after it passed, ns.
+    return_ns: Option<u64>,
 }
 
 fn u64_at(mem: &[u8], at: u16) -> u64 {
@@ -458,6 +468,12 @@ impl DcClock {
     /// The device-local time of the frame being processed, ns.
     pub fn set_local_time(&mut self, now_ns: u64) {
         self.local_ns = now_ns;
+    }
+
+    /// A SubDevice with more of the chain behind port 1: the frame comes back
+    /// through port 1 `delay` ns after it passed port 0 (None: the end of the line).
+    pub fn set_return_delay(&mut self, delay: Option<u64>) {
+        self.return_ns = delay;
     }
 
     /// The device-local time, ns.
@@ -484,6 +500,9 @@ impl DcClock {
             let p = dc::REG_PORT_TIMES as usize;
             mem[p..p + 16].fill(0);
             mem[p..p + 4].copy_from_slice(&(self.local_ns as u32).to_le_bytes());
+            if let Some(back) = self.return_ns {
+                mem[p + 4..p + 8].copy_from_slice(&(self.local_ns.wrapping_add(back) as u32).to_le_bytes());
+            }
             put_u64(mem, dc::REG_RECEIVE_TIME_PU, self.local_ns);
         }
         if overlaps(addr, len, dc::REG_SYSTEM_TIME, 8) {

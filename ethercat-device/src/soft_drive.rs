@@ -6,7 +6,9 @@
 //! dictionary ([`crate::coe`]), the drive state machine
 //! ([`crate::cia402_drive::Drive`]) and [`SimPlant`], plus fault injection
 //! ([`Faults`]). Pure: no clock, no I/O; the device-local time comes in with
-//! each frame.
+//! each frame. [`SoftDevice::chain`] makes a line of such drives, one plant
+//! each, answering one frame in the order of the chain (the faults act on
+//! every one).
 //!
 //! The device is frame-triggered: every process-data exchange (a logical
 //! datagram through its FMMUs in Safe-Op or Op) advances the plant by exactly
@@ -285,20 +287,54 @@ impl Registers for Behaviour {
     }
 }
 
-/// The software EtherCAT device (one SubDevice).
+/// The software EtherCAT device: a chain of SubDevices (one for
+/// [`SoftDevice::new`]), each a drive with its own plant, answering every
+/// frame in the order of the chain (auto-increment addressing, working
+/// counters and logical process data along it, as on a real line).
 #[derive(Debug, Clone)]
 pub struct SoftDevice {
-    ring: [(Esc, Behaviour); 1],
+    ring: Vec<(Esc, Behaviour)>,
     faults: Faults,
     frames: u64,
     pd_frames: u64,
 }
+
+/// Device time a frame takes from one SubDevice of the chain to the next, ns
+/// (what the distributed clocks' propagation delays see).
+pub const HOP_NS: u64 = 100;
 
 impl SoftDevice {
     /// A device built from `config.drive.ethercat` (identity, scaling, PDO
     /// objects, DC requirement), `config.plant` and `config.timing`, in Init,
     /// with the CST mapping of [`ProcessImage::cst`].
     pub fn new(config: &Config) -> Self {
+        Self::chain(std::slice::from_ref(config))
+    }
+
+    /// A chain of SubDevices, one per config in order (the first is next to
+    /// the master; an empty slice gives one of `Config::default()`). Every
+    /// one but the last has its port 1 open to the next.
+    pub fn chain(configs: &[Config]) -> Self {
+        let default = [Config::default()];
+        let configs = if configs.is_empty() { &default[..] } else { configs };
+        let n = configs.len();
+        let ring = configs
+            .iter()
+            .enumerate()
+            .map(|(i, c)| {
+                let (mut esc, mut b) = Self::build(c);
+                if i + 1 < n {
+                    DeviceRegisters::open_port_1(esc.memory_mut());
+                    b.dc.set_return_delay(Some(2 * HOP_NS * (n - 1 - i) as u64));
+                }
+                (esc, b)
+            })
+            .collect();
+        Self { ring, faults: Faults::default(), frames: 0, pd_frames: 0 }
+    }
+
+    /// One SubDevice of `config`, in Init.
+    fn build(config: &Config) -> (Esc, Behaviour) {
         let e = &config.drive.ethercat;
         let mut identity = DeviceIdentity::default();
         if e.vendor_id != 0 {
@@ -361,7 +397,7 @@ impl SoftDevice {
             exchanges: 0,
             applied_nm: 0.0,
         };
-        Self { ring: [(esc, behaviour)], faults: Faults::default(), frames: 0, pd_frames: 0 }
+        (esc, behaviour)
     }
 
     /// Answer one Ethernet II frame (as the master sent it, without FCS) in
@@ -381,10 +417,11 @@ impl SoftDevice {
         if every(self.faults.drop_every, self.frames) {
             return false;
         }
-        let (esc, b) = &mut self.ring[0];
-        b.dc.set_local_time(now_ns);
-        b.injected = self.faults.drive_fault;
-        b.check_watchdog(esc.memory_mut());
+        for (i, (esc, b)) in self.ring.iter_mut().enumerate() {
+            b.dc.set_local_time(now_ns + i as u64 * HOP_NS);
+            b.injected = self.faults.drive_fault;
+            b.check_watchdog(esc.memory_mut());
+        }
         if esc::process_frame(&mut self.ring, frame).is_err() {
             return false;
         }
@@ -474,6 +511,36 @@ impl SoftDevice {
     /// The ESC address space (registers and process RAM).
     pub fn memory(&self) -> &[u8] {
         self.ring[0].0.memory()
+    }
+
+    /// SubDevices in the chain.
+    pub fn len(&self) -> usize {
+        self.ring.len()
+    }
+
+    /// Whether the chain is empty (never).
+    pub fn is_empty(&self) -> bool {
+        self.ring.is_empty()
+    }
+
+    /// AL state of SubDevice `i` of the chain (None: no such device, or no state coded).
+    pub fn al_state_at(&self, i: usize) -> Option<AlState> {
+        self.ring.get(i).and_then(|(esc, _)| DeviceRegisters::al_state(esc.memory()))
+    }
+
+    /// The CiA 402 state of SubDevice `i`'s drive.
+    pub fn cia402_state_at(&self, i: usize) -> Option<State> {
+        self.ring.get(i).map(|(_, b)| b.drive.state())
+    }
+
+    /// The simulated plant of SubDevice `i`.
+    pub fn plant_at(&self, i: usize) -> Option<&SimPlant> {
+        self.ring.get(i).map(|(_, b)| &b.plant)
+    }
+
+    /// Torque SubDevice `i` applied over the last period, N m.
+    pub fn applied_torque_nm_at(&self, i: usize) -> Option<f64> {
+        self.ring.get(i).map(|(_, b)| b.applied_nm)
     }
 }
 

@@ -100,11 +100,16 @@ fn shuttle(
 
 /// A MainDevice wired to a fresh SoftDevice.
 fn bench() -> (MainDevice<'static>, Bench) {
+    bench_of(SoftDevice::new(&Config::default()))
+}
+
+/// A MainDevice wired to `device` (of default configs).
+fn bench_of(device: SoftDevice) -> (MainDevice<'static>, Bench) {
     let storage: &'static PduStorage<MAX_FRAMES, MAX_PDU_DATA> = Box::leak(Box::new(PduStorage::new()));
     let (tx, rx, pdu_loop) = storage.try_split().expect("split once");
     let clock: &'static AtomicU64 = Box::leak(Box::new(AtomicU64::new(1_000_000_000)));
     let config = Config::default();
-    let device = Arc::new(Mutex::new(SoftDevice::new(&config)));
+    let device = Arc::new(Mutex::new(device));
     let stop = Arc::new(AtomicBool::new(false));
     let handle = shuttle(tx, rx, device.clone(), clock, stop.clone());
     let timeouts =
@@ -312,5 +317,108 @@ fn missing_outputs_trip_the_sync_manager_watchdog() {
         assert_eq!(State::from_statusword(i.statusword), State::Fault);
         assert_eq!(i.error_code, ERROR_WATCHDOG);
         assert_eq!(bench.device().applied_torque_nm(), 0.0);
+    });
+}
+
+type Chain = SubDeviceGroup<16, 512, DefaultLock, Op, HasDc>;
+
+/// One cycle of the chain: SubDevice i's outputs `o(i)`; every one's inputs and the working counter.
+async fn chain_cycle(
+    md: &MainDevice<'static>,
+    group: &Chain,
+    img: &ProcessImage,
+    o: impl Fn(usize) -> Outputs,
+) -> (Vec<Inputs>, u16) {
+    for i in 0..group.len() {
+        let sd = group.subdevice(md, i).expect("subdevice");
+        img.pack_outputs(&o(i), &mut sd.outputs_raw_mut());
+    }
+    let r = group.tx_rx(md).await.expect("tx_rx");
+    let inputs =
+        (0..group.len()).map(|i| img.unpack_inputs(&group.subdevice(md, i).expect("subdevice").inputs_raw())).collect();
+    (inputs, r.working_counter)
+}
+
+#[test]
+fn ethercrab_brings_a_chain_of_4_or_12_drives_to_op_together_and_each_plant_gets_its_own_torque() {
+    for chain in [4, 12] {
+        a_chain_of(chain);
+    }
+}
+
+fn a_chain_of(chain: usize) {
+    const CHAIN_MAX: usize = 16;
+    assert!(chain <= CHAIN_MAX);
+    let (md, bench) = bench_of(SoftDevice::chain(&vec![Config::default(); chain]));
+    block_on(async {
+        let clock = bench.clock;
+        let mut group = md.init_single_group::<16, 512>(move || clock.load(Ordering::SeqCst)).await.expect("init");
+        assert_eq!(group.len(), chain, "every SubDevice of the chain found");
+        let img = &bench.image;
+        let rx: Vec<u32> = img.rx.iter().map(|e| e.mapping()).collect();
+        let tx: Vec<u32> = img.tx.iter().map(|e| e.mapping()).collect();
+        for (i, sd) in group.iter(&md).enumerate() {
+            // Auto-increment addressing gave them their station addresses in chain order.
+            assert_eq!(sd.configured_address(), 0x1000 + i as u16);
+            sd.sdo_write(index::SM2_ASSIGN, 0, 0u8).await.expect("sdo");
+            sd.sdo_write_array(img.rx_pdo, &rx).await.expect("sdo");
+            sd.sdo_write(index::SM2_ASSIGN, 1, img.rx_pdo).await.expect("sdo");
+            sd.sdo_write(index::SM2_ASSIGN, 0, 1u8).await.expect("sdo");
+            sd.sdo_write(index::SM3_ASSIGN, 0, 0u8).await.expect("sdo");
+            sd.sdo_write_array(img.tx_pdo, &tx).await.expect("sdo");
+            sd.sdo_write(index::SM3_ASSIGN, 1, img.tx_pdo).await.expect("sdo");
+            sd.sdo_write(index::SM3_ASSIGN, 0, 1u8).await.expect("sdo");
+            sd.sdo_write(index::MODES_OF_OPERATION, 0, 10i8).await.expect("sdo");
+        }
+        for mut sd in group.iter_mut(&md) {
+            sd.set_dc_sync(DcSync::Sync0);
+        }
+        let group = group.into_pre_op_pdi(&md).await.expect("pre-op pdi");
+        let dc = DcConfiguration {
+            start_delay: Duration::from_millis(10),
+            sync0_period: Duration::from_micros(500),
+            sync0_shift: Duration::ZERO,
+        };
+        let group: Chain = group.configure_dc_sync(&md, dc).await.expect("dc").into_op(&md).await.expect("op");
+        for i in 0..chain {
+            assert_eq!(bench.device().al_state_at(i), Some(AlState::Op), "SubDevice {i}");
+        }
+        // Every drive's CiA 402 state machine stepped in the same cycles.
+        let steps = [
+            (cw::SHUTDOWN, State::ReadyToSwitchOn),
+            (cw::SWITCH_ON, State::SwitchedOn),
+            (cw::ENABLE_OPERATION, State::OperationEnabled),
+        ];
+        let mut cycles = 0;
+        for (controlword, want) in steps {
+            for _ in 0..10 {
+                let (inputs, wkc) = chain_cycle(&md, &group, img, |_| Outputs { controlword, target_torque: 0 }).await;
+                cycles += 1;
+                assert_eq!(wkc, 3 * chain as u16, "every SubDevice read and wrote");
+                if inputs.iter().all(|i| State::from_statusword(i.statusword) == want) {
+                    break;
+                }
+            }
+            for i in 0..chain {
+                assert_eq!(bench.device().cia402_state_at(i), Some(want), "SubDevice {i}");
+            }
+        }
+        assert!(cycles <= 6, "all {chain} enabled together in {cycles} cycles");
+        // Each drive its own torque, each plant its own motion.
+        let torque = |i: usize| 50 * (i as i16 + 1);
+        let mut last = Vec::new();
+        for _ in 0..200 {
+            let o = |i| Outputs { controlword: cw::ENABLE_OPERATION, target_torque: torque(i) };
+            last = chain_cycle(&md, &group, img, o).await.0;
+        }
+        let d = bench.device();
+        let applied: Vec<f64> = (0..chain).map(|i| d.applied_torque_nm_at(i).unwrap()).collect();
+        assert_eq!(last.len(), chain);
+        for (i, inputs) in last.iter().enumerate() {
+            assert_eq!(inputs.torque, torque(i), "SubDevice {i} echoes its own target");
+        }
+        assert!(applied.windows(2).all(|w| w[1] > w[0] && w[0] > 0.0), "{applied:?}");
+        let moved: Vec<f64> = (0..chain).map(|i| d.plant_at(i).unwrap().true_state().q1_rad).collect();
+        assert!(moved.windows(2).all(|w| w[1] > w[0]), "more torque, further: {moved:?}");
     });
 }

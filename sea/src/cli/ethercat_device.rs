@@ -45,7 +45,9 @@ fn parse_u16(s: &str) -> Result<u16, String> {
 pub fn run(args: &EthercatDeviceArgs) -> anyhow::Result<()> {
     use ethercat_device::device_server::{serve, Schedule};
     use ethercat_device::soft_drive::Faults;
-    let config = args.config.load(&[])?;
+    // A robot's config ([[axis]]): one SubDevice per axis, in order, on one line.
+    let robot = args.config.load_robot(&[])?;
+    let configs: Vec<sea_core::Config> = robot.axes.into_iter().map(|a| a.config).collect();
     if args.rt_priority != 0 {
         let req = sea_ipc::rt::RtRequest { fifo_priority: Some(args.rt_priority), lock_memory: true, cpu: None };
         for line in sea_ipc::rt::apply(&req).lines.iter().filter(|l| l.starts_with("not")) {
@@ -58,8 +60,9 @@ pub fn run(args: &EthercatDeviceArgs) -> anyhow::Result<()> {
         drive_fault_for: args.drive_fault_for,
     };
     let stop = sea_ipc::stop::StopFlag::install()?;
-    let ready = || eprintln!("software EtherCAT drive listening on {} (Ctrl-C stops)", args.interface);
-    let served = serve(&config, &args.interface, &schedule, &stop, ready)?;
+    let n = configs.len();
+    let ready = || eprintln!("software EtherCAT drive ({n} SubDevices) listening on {} (Ctrl-C stops)", args.interface);
+    let served = serve(&configs, &args.interface, &schedule, &stop, ready)?;
     eprintln!(
         "{} frames answered, {} not, {} process-data exchanges",
         served.answered, served.unanswered, served.exchanges
