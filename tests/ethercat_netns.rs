@@ -454,3 +454,111 @@ fn identify_over_ethercat_finds_the_software_drives_plant() {
         assert!((got / want - 1.0).abs() <= 0.20, "{name}: {got} vs {want}");
     }
 }
+
+/// Four axes with different links and gains, for the chain tests: the
+/// device serves one SubDevice per axis (its plant from the axis's config),
+/// the stack drives them as one segment.
+const CHAIN_ROBOT: &str = r#"
+[[axis]]
+name = "hip"
+
+[[axis]]
+name = "knee"
+[axis.plant.model]
+m2_kgm2 = 6.0e-6
+
+[[axis]]
+name = "ankle"
+[axis.controller]
+poles_rad_s = [-120.0, -120.0, -125.0, -125.0]
+
+[[axis]]
+name = "wrist"
+[axis.plant.model]
+m2_kgm2 = 3.0e-6
+"#;
+const CHAIN_AXES: [&str; 4] = ["hip", "knee", "ankle", "wrist"];
+
+/// Lockstep on a chain of the robot's drives and on the sim backend: every
+/// axis tracks within 1.3x of its sim run.
+fn chain_tracks_like_sim(tag: &str, robot_toml: &str, names: &[String]) {
+    require_privileges();
+    let _one = serial();
+    let link = Link::create(tag);
+    let dir = tempfile::tempdir().unwrap();
+    let robot = dir.path().join("robot.toml");
+    std::fs::write(&robot, robot_toml).unwrap();
+    let cfg = robot.to_str().unwrap();
+    let device = link.device_with(&["--config", cfg]);
+    let p = format!("e{}{tag}", std::process::id());
+    let (ec_rec, sim_rec) = (dir.path().join("ec"), dir.path().join("sim"));
+    let iface = link.master_if.clone();
+    let ec_args = ["--clock", "lockstep", "--duration", "4", "--backend", "ethercat", "--interface", &iface];
+    let ec = link.up(&up_args(&p, &ec_rec, &[&ec_args[..], &["--config", cfg]].concat())).output().unwrap();
+    stop(device);
+    check(&ec, "sea up --backend ethercat on a chain");
+    let sim_args = ["--clock", "lockstep", "--duration", "4", "--config", cfg];
+    let sim = link.up(&up_args(&p, &sim_rec, &sim_args)).output().unwrap();
+    check(&sim, "sea up (sim) of the robot");
+    for name in names {
+        let (ec_file, sim_file) = (ec_rec.join(format!("{name}.rec")), sim_rec.join(format!("{name}.rec")));
+        let (_, ec_states) = states(&ec_file);
+        let normal = ec_states.iter().filter(|s| s.flags & (STATE_FLAG_BUS_FAULT | STATE_FLAG_SAFE) == 0).count();
+        assert!(normal as f64 > 0.95 * ec_states.len() as f64, "{name}: {normal} of {} cycles normal", ec_states.len());
+        let ec_rms = rms_error(&ec_file, &dir.path().join(format!("ec-{name}.csv")));
+        let sim_rms = rms_error(&sim_file, &dir.path().join(format!("sim-{name}.csv")));
+        eprintln!("{name}: sine-1hz RMS ethercat {ec_rms:.3e} N m, sim {sim_rms:.3e} N m ({:.2}x)", ec_rms / sim_rms);
+        assert!(ec_rms <= 1.3 * sim_rms, "{name}: ethercat {ec_rms:.3e} vs sim {sim_rms:.3e} N m");
+    }
+}
+
+#[test]
+#[ignore = "needs root, iproute2 and network namespaces (veth); .ci/run runs it"]
+fn a_chain_of_four_drives_tracks_like_the_sim_backend_on_every_axis() {
+    let names: Vec<String> = CHAIN_AXES.iter().map(|n| n.to_string()).collect();
+    chain_tracks_like_sim("ch", CHAIN_ROBOT, &names);
+}
+
+#[test]
+#[ignore = "needs root, iproute2 and network namespaces (veth); .ci/run runs it"]
+fn a_chain_of_twelve_drives_tracks_like_the_sim_backend_on_every_axis() {
+    // Every third axis with a heavier link.
+    let names: Vec<String> = (0..12).map(|i| format!("j{i}")).collect();
+    let robot: String = names
+        .iter()
+        .enumerate()
+        .map(|(i, n)| {
+            let own = if i % 3 == 1 { "[axis.plant.model]\nm2_kgm2 = 6.0e-6\n" } else { "" };
+            format!("[[axis]]\nname = \"{n}\"\n{own}\n")
+        })
+        .collect();
+    chain_tracks_like_sim("c12", &robot, &names);
+}
+
+#[test]
+#[ignore = "needs root, iproute2 and network namespaces (veth); .ci/run runs it"]
+fn killing_the_device_of_a_chain_of_four_puts_every_axis_in_the_safe_state() {
+    require_privileges();
+    let _one = serial();
+    let link = Link::create("ck");
+    let dir = tempfile::tempdir().unwrap();
+    let robot = dir.path().join("robot.toml");
+    std::fs::write(&robot, CHAIN_ROBOT).unwrap();
+    let cfg = robot.to_str().unwrap();
+    let mut device = link.device_with(&["--config", cfg]);
+    let p = format!("e{}ck", std::process::id());
+    let rec = dir.path().join("rec");
+    let log = std::fs::File::create(dir.path().join("up.log")).unwrap();
+    let args = ["--duration", "4", "--backend", "ethercat", "--interface", &link.master_if, "--config", cfg];
+    let up = link.up(&up_args(&p, &rec, &args)).stdout(Stdio::null()).stderr(log).spawn().expect("sea up");
+    std::thread::sleep(Duration::from_millis(2200));
+    device.kill().unwrap();
+    device.wait().unwrap();
+    let status = wait_bounded(up);
+    let log = std::fs::read_to_string(dir.path().join("up.log")).unwrap_or_default();
+    assert!(status.success(), "sea up exits cleanly after the fault: {log}");
+    for name in CHAIN_AXES {
+        let (config, states) = states(&rec.join(format!("{name}.rec")));
+        assert_safe_after_the_break(&config, &states, &log);
+    }
+}

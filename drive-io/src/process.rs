@@ -19,9 +19,10 @@
 //! counts as a missed cycle (hold, then the safe state). Operator resets
 //! reach the drive as one fault-reset edge each.
 //!
-//! A robot (`[[axis]]`): one drive per axis (the simulated plant each), all
-//! sampled, published (one message), decided and applied in the same cycle,
-//! each axis on its own heartbeat.
+//! A robot (`[[axis]]`): one drive per axis (the simulated plant each, or
+//! one drive each on one EtherCAT segment, exchanged in one frame), all
+//! sampled in axis order, published (one message), decided and applied in
+//! the same cycle, each axis on its own heartbeat.
 
 use anyhow::Context;
 use sea_core::config::{DriveBackend, WaitMode};
@@ -57,23 +58,26 @@ pub fn run(setup: &Setup, prefix: &str, clock: ClockMode, cycles: u64) -> anyhow
             Ok(setup.robot.axes.iter().map(|a| DriveStage::new(&a.config)).collect())
         }),
         DriveBackend::Ethercat => run_on(setup, prefix, clock, cycles, || {
-            if setup.robot.axes.len() > 1 {
-                anyhow::bail!(
-                    "the EtherCAT backend drives one axis; this config has {} (use drive.backend = \"sim\")",
-                    setup.robot.axes.len()
-                );
-            }
+            // One segment: every axis's drive on the first axis's interface, in the order of the line.
             let e = &config.drive.ethercat;
+            let configs: Vec<_> = setup.robot.axes.iter().map(|a| a.config.drive.ethercat.clone()).collect();
             let link = RawLink::open(&e.interface, std::time::Duration::ZERO)?;
-            let bus = Bus::bring_up(e, config.timing.sample_period_s, link)
-                .with_context(|| format!("bringing the EtherCAT drive on {} up to OP", e.interface))?;
-            tracing::info!("EtherCAT drive on {} in OP", e.interface);
-            let mut actuator = EthercatActuator::new(bus, e, config.timing.sample_period_s);
+            let mut bus = Bus::bring_up_line(&configs, config.timing.sample_period_s, link).with_context(|| {
+                format!("bringing the {} EtherCAT drive(s) on {} up to OP", configs.len(), e.interface)
+            })?;
+            tracing::info!("{} EtherCAT drive(s) on {} in OP", configs.len(), e.interface);
             if clock == ClockMode::Lockstep {
                 // No wall-clock cycle to keep: wait for the reply as long as the drive's watchdog allows.
-                actuator.bus_mut().set_exchange_timeout_ns(LOCKSTEP_EXCHANGE_TIMEOUT_NS);
+                bus.set_exchange_timeout_ns(LOCKSTEP_EXCHANGE_TIMEOUT_NS);
             }
-            Ok(vec![DriveStage::with_actuator(config, actuator)])
+            let actuators = EthercatActuator::line(bus, &configs, config.timing.sample_period_s);
+            Ok(setup
+                .robot
+                .axes
+                .iter()
+                .zip(actuators)
+                .map(|(a, act)| DriveStage::with_actuator(&a.config, act))
+                .collect())
         }),
     }
 }

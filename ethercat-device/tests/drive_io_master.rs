@@ -33,8 +33,8 @@ fn stage(c: &Config) -> Stage {
     DriveStage::with_actuator(c, EthercatActuator::new(bus, &c.drive.ethercat, c.timing.sample_period_s))
 }
 
-fn device(s: &mut Stage) -> &mut SoftDevice {
-    s.actuator_mut().bus_mut().link_mut().device_mut()
+fn device(s: &mut Stage) -> std::cell::RefMut<'_, SoftDevice> {
+    std::cell::RefMut::map(s.actuator_mut().bus_mut(), |b| b.link_mut().device_mut())
 }
 
 /// One cycle with torque `u` (None: no enable); the state sampled at its
@@ -66,6 +66,7 @@ fn bring_up_maps_the_pdos_sets_cst_and_reaches_op() {
     let (rx, tx) = d.mapping();
     assert_eq!((rx, tx), (&image.rx[..], &image.tx[..]));
     assert_eq!(d.objects().mode, MODE_CST);
+    drop(d);
     // No enable yet: the drive is kept ready to switch on, torque off.
     for _ in 0..30 {
         cycle(&mut s, None);
@@ -188,4 +189,51 @@ fn without_an_enable_torque_goes_to_zero_at_once_then_the_drive_is_quick_stopped
         cycle(&mut s, Some(0.004));
     }
     assert_eq!(device(&mut s).cia402_state(), State::OperationEnabled);
+}
+
+/// A line of `n` drives (the software device as a chain), one stage each,
+/// all brought up in one group.
+fn line(c: &Config, n: usize) -> Vec<Stage> {
+    let configs = vec![c.clone(); n];
+    let link = InProcess::new(SoftDevice::chain(&configs));
+    let ethercat: Vec<_> = configs.iter().map(|c| c.drive.ethercat.clone()).collect();
+    let mut bus = Bus::bring_up_line(&ethercat, c.timing.sample_period_s, link).expect("bring-up to OP");
+    assert_eq!(bus.len(), n);
+    bus.set_exchange_timeout_ns(PATIENT_EXCHANGE_NS);
+    let actuators = EthercatActuator::line(bus, &ethercat, c.timing.sample_period_s);
+    actuators.into_iter().map(|a| DriveStage::with_actuator(c, a)).collect()
+}
+
+#[test]
+fn a_line_of_four_drives_is_one_exchange_per_cycle_and_each_axis_gets_its_own_torque_and_plant() {
+    let c = Config::default();
+    let n = 4;
+    let mut stages = line(&c, n);
+    let torque = |i: usize| 0.002 * (i as f64 + 1.0);
+    let mut states: Vec<Vec<StateMsg>> = vec![Vec::new(); n];
+    for _ in 0..300 {
+        // Sampled in order (the first exchanges every drive's data), then each decided and applied.
+        for (i, s) in stages.iter_mut().enumerate() {
+            let k = s.seq();
+            let state = s.sample(0, 0);
+            let lease = SafetyMsg { seq: k, enable: 1, lease_seq: k + 24, ..Default::default() };
+            let f = s.decide(Some((torque(i), 0.0)), Some(&lease));
+            s.finish(f);
+            states[i].push(state);
+        }
+    }
+    let permille = c.drive.ethercat.rated_torque_nm / 1000.0;
+    for (i, st) in states.iter().enumerate() {
+        // Every drive's state machine came up in the same cycles.
+        let on = st.iter().position(|s| s.u_applied_nm != 0.0).expect("torque applied");
+        assert!(on <= 8, "axis {i}: torque on after {on} cycles");
+        assert!((st[299].u_applied_nm - torque(i)).abs() <= permille / 2.0, "axis {i}: {}", st[299].u_applied_nm);
+        assert!(st.iter().all(|s| s.flags & STATE_FLAG_BUS_FAULT == 0), "axis {i}: a bus fault");
+    }
+    // More torque, further: each axis reads its own plant.
+    let moved: Vec<f64> = states.iter().map(|st| st[299].x[0] - st[0].x[0]).collect();
+    assert!(moved.windows(2).all(|w| w[1] > w[0] && w[0] > 0.0), "{moved:?}");
+    // One exchange per cycle for the whole line.
+    let exchanges = device(&mut stages[0]).exchanges();
+    assert!((299..=302).contains(&exchanges), "{exchanges} exchanges for 300 cycles");
 }

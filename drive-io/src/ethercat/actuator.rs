@@ -7,6 +7,9 @@
 //! exchange of cycle k+1 and acts from the drive's next SYNC0, one period
 //! later than with the simulated plant (which applies it on arrival).
 
+use std::cell::{RefCell, RefMut};
+use std::rc::Rc;
+
 use sea_core::config::EthercatConfig;
 use sea_core::filter::FilteredDifference;
 use sea_core::msg::{STATE_FLAG_BUS_FAULT, STATE_FLAG_DRIVE_FAULT, STATE_FLAG_SAFE};
@@ -59,9 +62,21 @@ impl Scaling {
     }
 }
 
+/// The bus of a segment shared by its drives' actuators (one per axis, in
+/// the order of the line): the first drive's sample makes the exchange of
+/// every drive, each apply writes its drive's outputs for the next one.
+struct SharedBus<T: Transport> {
+    bus: Bus<T>,
+    outputs: Vec<Outputs>,
+    inputs: Vec<Inputs>,
+    fault: Option<ExchangeFault>,
+}
+
 /// A CiA 402 drive in cyclic synchronous torque mode on EtherCAT.
 pub struct EthercatActuator<T: Transport> {
-    bus: Bus<T>,
+    shared: Rc<RefCell<SharedBus<T>>>,
+    /// This drive's place on the line.
+    index: usize,
     master: Master,
     scaling: Scaling,
     outputs: Outputs,
@@ -115,11 +130,32 @@ impl<T: Transport> std::fmt::Debug for EthercatActuator<T> {
 }
 
 impl<T: Transport> EthercatActuator<T> {
-    /// Around a bus already in OP.
+    /// Around a bus already in OP, with one drive.
     pub fn new(bus: Bus<T>, config: &EthercatConfig, period_s: f64) -> Self {
+        let mut line = Self::line(bus, std::slice::from_ref(config), period_s);
+        line.swap_remove(0)
+    }
+
+    /// One actuator per drive of a bus already in OP, drive i with
+    /// `configs[i]` (scaling, quick stop, filter). Every cycle they must be
+    /// sampled in order: the first one's sample exchanges every drive's data.
+    pub fn line(bus: Bus<T>, configs: &[EthercatConfig], period_s: f64) -> Vec<Self> {
+        let n = configs.len();
+        let first = Outputs { controlword: cia402::cw::SHUTDOWN, target_torque: 0 };
+        let shared = Rc::new(RefCell::new(SharedBus {
+            bus,
+            outputs: vec![first; n],
+            inputs: vec![Inputs::default(); n],
+            fault: None,
+        }));
+        configs.iter().enumerate().map(|(i, c)| Self::on(shared.clone(), i, c, period_s)).collect()
+    }
+
+    fn on(shared: Rc<RefCell<SharedBus<T>>>, index: usize, config: &EthercatConfig, period_s: f64) -> Self {
         let timeout_cycles = (config.bring_up_timeout_s / period_s).ceil() as u32;
         Self {
-            bus,
+            shared,
+            index,
             master: Master::new(timeout_cycles),
             scaling: Scaling::new(config),
             outputs: Outputs { controlword: cia402::cw::SHUTDOWN, target_torque: 0 },
@@ -149,9 +185,9 @@ impl<T: Transport> EthercatActuator<T> {
         self.last_fault
     }
 
-    /// The bus (e.g. to reach an in-process device).
-    pub fn bus_mut(&mut self) -> &mut Bus<T> {
-        &mut self.bus
+    /// The bus (shared by the drives of the line; e.g. to reach an in-process device).
+    pub fn bus_mut(&mut self) -> RefMut<'_, Bus<T>> {
+        RefMut::map(self.shared.borrow_mut(), |s| &mut s.bus)
     }
 
     /// Log a bring-up error once, then once per [`REPEAT_LOG_CYCLES`] while it repeats.
@@ -189,7 +225,18 @@ impl<T: Transport> EthercatActuator<T> {
 
 impl<T: Transport> Actuator for EthercatActuator<T> {
     fn sample(&mut self) -> Sample {
-        match self.bus.exchange(&self.outputs) {
+        let result = {
+            let mut shared = self.shared.borrow_mut();
+            if self.index == 0 {
+                let SharedBus { bus, outputs, inputs, fault } = &mut *shared;
+                *fault = bus.exchange_all(outputs, inputs).err();
+            }
+            match shared.fault {
+                None => Ok(shared.inputs.get(self.index).copied().unwrap_or_default()),
+                Some(f) => Err(f),
+            }
+        };
+        match result {
             Ok(inputs) => {
                 self.inputs = inputs;
                 self.last_fault = None;
@@ -230,6 +277,9 @@ impl<T: Transport> Actuator for EthercatActuator<T> {
         };
         let target = if allowed && self.last_fault.is_none() { self.scaling.target_permille(after_nm) } else { 0 };
         self.outputs = Outputs { controlword, target_torque: target };
+        if let Some(o) = self.shared.borrow_mut().outputs.get_mut(self.index) {
+            *o = self.outputs;
+        }
         let u = f64::from(target) * self.scaling.nm_per_permille;
         Applied {
             u_nm: u,

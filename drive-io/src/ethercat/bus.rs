@@ -1,7 +1,8 @@
-//! The EtherCAT master of drive-io: ethercrab bringing one CiA 402 drive
-//! up to OP (identity, PDO mapping, CST mode checked in 0x6061, drive
-//! limits, rated torque, distributed clocks with SYNC0 at the cycle period)
-//! and exchanging its process data once per cycle.
+//! The EtherCAT master of drive-io: ethercrab bringing the CiA 402 drives
+//! of one segment (one per axis, in the order of the line) up to OP in one
+//! group (identity, PDO mapping, CST mode checked in 0x6061, drive limits,
+//! rated torque, distributed clocks with SYNC0 at the cycle period) and
+//! exchanging the process data of all of them in one frame per cycle.
 //!
 //! ethercrab's futures are driven on the calling thread ([`drive`]): poll,
 //! send whatever frames became ready, read what came back, poll again, until
@@ -30,11 +31,11 @@ use super::objects::{index, Entry, Inputs, Outputs, ProcessImage};
 const MAX_FRAMES: usize = 16;
 /// PDU storage of one master.
 pub type Storage = PduStorage<MAX_FRAMES, { PduStorage::element_size(1100) }>;
-/// SubDevices a bus may hold (ethercrab needs a power of two > 1; one drive is used).
-const MAX_SUBDEVICES: usize = 2;
-/// Process-image bytes of the group.
-const MAX_PDI: usize = 64;
-/// Expected working counter of the cyclic LRW: the drive's inputs read (+1) and outputs written (+2).
+/// SubDevices a bus may hold: a robot's axes (ethercrab needs a power of two > 1).
+const MAX_SUBDEVICES: usize = sea_core::config::AXES_MAX;
+/// Process-image bytes of the group (16 drives of the CST image with room to spare).
+const MAX_PDI: usize = 512;
+/// Expected working counter of the cyclic LRW per drive: its inputs read (+1) and outputs written (+2).
 pub const EXPECTED_WKC: u16 = 3;
 /// How often the exchange loop looks again for a reply, ns.
 const POLL_STEP_NS: u64 = 10_000;
@@ -74,9 +75,14 @@ pub enum BringUpError {
     /// The PDU storage could not be split (it is in use).
     #[error("the ethercrab PDU storage is already in use")]
     Storage,
-    /// Not exactly one SubDevice on the segment.
-    #[error("found {0} EtherCAT SubDevices, expected exactly one drive")]
-    Count(usize),
+    /// Not as many SubDevices on the segment as drives configured.
+    #[error("found {found} EtherCAT SubDevices, expected {expected} (one drive per axis)")]
+    Count {
+        /// SubDevices found.
+        found: usize,
+        /// Drives configured.
+        expected: usize,
+    },
     /// The drive's identity is not the configured one.
     #[error(
         "drive identity vendor {vendor:#010x} product {product:#010x}, drive.ethercat expects {want_vendor:#010x} / {want_product:#010x}"
@@ -179,20 +185,21 @@ pub fn drive<F: Future, T: Transport>(
     }
 }
 
-/// An ethercrab master with one CiA 402 drive in OP.
+/// An ethercrab master with the CiA 402 drives of a segment in OP.
 pub struct Bus<T: Transport> {
     md: &'static MainDevice<'static>,
     tx: PduTx<'static>,
     rx: PduRx<'static>,
     link: T,
     group: Group,
-    image: ProcessImage,
+    /// Each drive's process image, in the order of the line.
+    images: Vec<ProcessImage>,
     exchange_timeout_ns: u64,
 }
 
 impl<T: Transport> std::fmt::Debug for Bus<T> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Bus").field("image", &self.image).finish()
+        f.debug_struct("Bus").field("images", &self.images).finish()
     }
 }
 
@@ -210,7 +217,15 @@ impl<T: Transport> Bus<T> {
     /// Bring the drive on `link` up to OP with zero outputs (the CiA 402
     /// state machine is stepped cyclically afterwards). The PDU storage and
     /// the ethercrab MainDevice live for the rest of the process.
-    pub fn bring_up(config: &EthercatConfig, period_s: f64, mut link: T) -> Result<Self, BringUpError> {
+    pub fn bring_up(config: &EthercatConfig, period_s: f64, link: T) -> Result<Self, BringUpError> {
+        Self::bring_up_line(std::slice::from_ref(config), period_s, link)
+    }
+
+    /// Bring the drives on `link` up to OP in one group, drive i with
+    /// `configs[i]` (the order of the line; the first config's timeouts and
+    /// distributed-clocks choice are the bus's).
+    pub fn bring_up_line(configs: &[EthercatConfig], period_s: f64, mut link: T) -> Result<Self, BringUpError> {
+        let config = configs.first().ok_or(BringUpError::Count { found: 0, expected: 0 })?;
         let storage: &'static Storage = Box::leak(Box::new(Storage::new()));
         let (mut tx, mut rx, pdu_loop) = storage.try_split().map_err(|()| BringUpError::Storage)?;
         let step_timeout = Duration::from_secs_f64(config.bring_up_timeout_s);
@@ -223,11 +238,11 @@ impl<T: Transport> Bus<T> {
         };
         let md_config = MainDeviceConfig { dc_static_sync_iterations: 100, retry_behaviour: RetryBehaviour::Count(3) };
         let md: &'static MainDevice<'static> = Box::leak(Box::new(MainDevice::new(pdu_loop, timeouts, md_config)));
-        let image = image_of(config);
+        let images: Vec<ProcessImage> = configs.iter().map(image_of).collect();
         let period = Duration::from_secs_f64(period_s);
         // Init, mapping and the AL transitions each wait at most their own timeouts.
         let whole = (step_timeout.as_nanos() as u64).saturating_mul(8);
-        let group = drive(configure(md, config, &image, period), &mut tx, &mut rx, &mut link, now_ns() + whole)?
+        let group = drive(configure(md, configs, &images, period), &mut tx, &mut rx, &mut link, now_ns() + whole)?
             .ok_or(BringUpError::Timeout { step: "bring-up to SAFE-OP", timeout_ms: whole / 1_000_000 })??;
         let mut bus = Self {
             md,
@@ -235,9 +250,11 @@ impl<T: Transport> Bus<T> {
             rx,
             link,
             group,
-            image,
+            images,
             exchange_timeout_ns: (config.exchange_timeout_fraction * period_s * 1e9) as u64,
         };
+        let zeros = vec![Outputs::default(); configs.len()];
+        let mut inputs = vec![Inputs::default(); configs.len()];
         // OP is reached while process data flows (as a real drive's SM watchdog wants).
         let period_ns = (period_s * 1e9) as u64;
         let until = now_ns() + step_timeout.as_nanos() as u64;
@@ -245,8 +262,8 @@ impl<T: Transport> Bus<T> {
         loop {
             due += period_ns;
             sleep_until(due);
-            match bus.exchange(&Outputs::default()) {
-                Ok(_) => return Ok(bus),
+            match bus.exchange_all(&zeros, &mut inputs) {
+                Ok(()) => return Ok(bus),
                 Err(_) if now_ns() < until => {}
                 Err(_) => {
                     return Err(BringUpError::Timeout {
@@ -264,26 +281,48 @@ impl<T: Transport> Bus<T> {
         self.exchange_timeout_ns = ns;
     }
 
-    /// The process image in use.
+    /// The process image of the first drive.
     pub fn image(&self) -> &ProcessImage {
-        &self.image
+        &self.images[0]
     }
 
-    /// One cycle: send `outputs`, bring back the inputs latched by the drive.
+    /// Drives on the bus.
+    pub fn len(&self) -> usize {
+        self.images.len()
+    }
+
+    /// Whether there are none (never: bring-up needs one).
+    pub fn is_empty(&self) -> bool {
+        self.images.is_empty()
+    }
+
+    /// One cycle of a one-drive bus: send `outputs`, bring back the inputs latched by the drive.
     pub fn exchange(&mut self, outputs: &Outputs) -> Result<Inputs, ExchangeFault> {
-        let Self { md, tx, rx, link, group, image, exchange_timeout_ns } = self;
+        let mut inputs = [Inputs::default()];
+        self.exchange_all(std::slice::from_ref(outputs), &mut inputs)?;
+        Ok(inputs[0])
+    }
+
+    /// One cycle of every drive in one frame: drive i gets `outputs[i]`,
+    /// its latched inputs go into `inputs[i]` (left as they were on a fault).
+    pub fn exchange_all(&mut self, outputs: &[Outputs], inputs: &mut [Inputs]) -> Result<(), ExchangeFault> {
+        let Self { md, tx, rx, link, group, images, exchange_timeout_ns } = self;
         let md: &'static MainDevice<'static> = md;
         let deadline = now_ns() + *exchange_timeout_ns;
-        let pack = |out: &mut [u8]| image.pack_outputs(outputs, out);
+        let expected = EXPECTED_WKC * images.len() as u16;
         let result = match group {
             Group::Dc(g) => {
-                let sd = g.subdevice(md, 0).map_err(|_| ExchangeFault::Bus)?;
-                pack(&mut sd.outputs_raw_mut());
+                for (i, (image, o)) in images.iter().zip(outputs).enumerate() {
+                    let sd = g.subdevice(md, i).map_err(|_| ExchangeFault::Bus)?;
+                    image.pack_outputs(o, &mut sd.outputs_raw_mut());
+                }
                 drive(async { g.tx_rx_dc(md).await.map(|r| (r.working_counter, r.all_op())) }, tx, rx, link, deadline)
             }
             Group::Free(g) => {
-                let sd = g.subdevice(md, 0).map_err(|_| ExchangeFault::Bus)?;
-                pack(&mut sd.outputs_raw_mut());
+                for (i, (image, o)) in images.iter().zip(outputs).enumerate() {
+                    let sd = g.subdevice(md, i).map_err(|_| ExchangeFault::Bus)?;
+                    image.pack_outputs(o, &mut sd.outputs_raw_mut());
+                }
                 drive(async { g.tx_rx(md).await.map(|r| (r.working_counter, r.all_op())) }, tx, rx, link, deadline)
             }
         };
@@ -293,17 +332,20 @@ impl<T: Transport> Bus<T> {
             Ok(Some(Err(ethercrab::error::Error::Timeout(_)))) => return Err(ExchangeFault::Lost),
             Ok(Some(Err(_))) | Err(_) => return Err(ExchangeFault::Bus),
         };
-        if wkc != EXPECTED_WKC {
-            return Err(ExchangeFault::WorkingCounter { got: wkc, want: EXPECTED_WKC });
+        if wkc != expected {
+            return Err(ExchangeFault::WorkingCounter { got: wkc, want: expected });
         }
         if !all_op {
             return Err(ExchangeFault::NotOp);
         }
-        let inputs = match group {
-            Group::Dc(g) => g.subdevice(md, 0).map(|sd| image.unpack_inputs(&sd.inputs_raw())),
-            Group::Free(g) => g.subdevice(md, 0).map(|sd| image.unpack_inputs(&sd.inputs_raw())),
-        };
-        inputs.map_err(|_| ExchangeFault::Bus)
+        for (i, (image, input)) in images.iter().zip(inputs.iter_mut()).enumerate() {
+            *input = match group {
+                Group::Dc(g) => g.subdevice(md, i).map(|sd| image.unpack_inputs(&sd.inputs_raw())),
+                Group::Free(g) => g.subdevice(md, i).map(|sd| image.unpack_inputs(&sd.inputs_raw())),
+            }
+            .map_err(|_| ExchangeFault::Bus)?;
+        }
+        Ok(())
     }
 
     /// The link (e.g. to inject faults into an in-process device).
@@ -315,16 +357,17 @@ impl<T: Transport> Bus<T> {
 /// PRE-OP configuration and the way to SAFE-OP, then request OP.
 async fn configure(
     md: &'static MainDevice<'static>,
-    config: &EthercatConfig,
-    image: &ProcessImage,
+    configs: &[EthercatConfig],
+    images: &[ProcessImage],
     period: Duration,
 ) -> Result<Group, BringUpError> {
     let mut group =
         md.init_single_group::<MAX_SUBDEVICES, MAX_PDI>(ethercrab::std::ethercat_now).await.map_err(bus("init"))?;
-    if group.len() != 1 {
-        return Err(BringUpError::Count(group.len()));
+    if group.len() != configs.len() {
+        return Err(BringUpError::Count { found: group.len(), expected: configs.len() });
     }
-    for mut sd in group.iter_mut(md) {
+    let dc = configs[0].distributed_clocks;
+    for (mut sd, (config, image)) in group.iter_mut(md).zip(configs.iter().zip(images)) {
         let id = sd.identity();
         let vendor_ok = config.vendor_id == 0 || config.vendor_id == id.vendor_id;
         let product_ok = config.product_code == 0 || config.product_code == id.product_id;
@@ -365,12 +408,12 @@ async fn configure(
         if mode != super::cia402::MODE_CST {
             return Err(BringUpError::Mode(mode));
         }
-        if config.distributed_clocks {
+        if dc {
             sd.set_dc_sync(DcSync::Sync0);
         }
     }
     let group = group.into_pre_op_pdi(md).await.map_err(bus("PRE-OP with process data"))?;
-    if config.distributed_clocks {
+    if dc {
         let dc = DcConfiguration {
             start_delay: Duration::from_millis(10),
             sync0_period: period,
