@@ -20,7 +20,7 @@
 //! complete estimate are logged once each, when they end.
 
 use sea_core::msg::{
-    AckMsg, Axes, CommandMsg, HorizonMsg, ParamsMsg, PredictionMsg, Role, SetpointMsg, StateMsg, AXIS_ALL,
+    names_axis, AckMsg, Axes, CommandMsg, HorizonMsg, ParamsMsg, PredictionMsg, Role, SetpointMsg, StateMsg,
     COMMAND_FLAG_NO_ESTIMATE,
 };
 use sea_ipc::clock::{now_ns, sleep_until};
@@ -44,11 +44,6 @@ struct Ports {
     params: Receiver<ParamsMsg>,
     setpoint: Receiver<SetpointMsg>,
     ack: Sender<AckMsg>,
-}
-
-/// Whether a request for `axis` (or all) is for axis `i`.
-fn for_axis(axis: u32, i: usize) -> bool {
-    axis == AXIS_ALL || axis == i as u32
 }
 
 impl Ports {
@@ -85,13 +80,13 @@ impl Ports {
     /// they take effect in cycle `seq`.
     fn requests(&self, stages: &mut [ControllerStage], seq: u64) -> anyhow::Result<()> {
         while let Some(p) = self.params.try_next()? {
-            for (i, stage) in stages.iter_mut().enumerate().filter(|(i, _)| for_axis(p.axis, *i)) {
+            for (i, stage) in stages.iter_mut().enumerate().filter(|(i, _)| names_axis(p.axis, *i)) {
                 let ack = stage.on_params(&p, seq, now_ns());
                 self.send_answer(AckMsg { axis: i as u32, ..ack })?;
             }
         }
         while let Some(s) = self.setpoint.try_next()? {
-            for (i, stage) in stages.iter_mut().enumerate().filter(|(i, _)| for_axis(s.axis, *i)) {
+            for (i, stage) in stages.iter_mut().enumerate().filter(|(i, _)| names_axis(s.axis, *i)) {
                 let ack = stage.on_setpoint(&s, seq, now_ns());
                 self.send_answer(AckMsg { axis: i as u32, ..ack })?;
             }

@@ -18,7 +18,7 @@
 //! a request names its axis or all, and each axis answers it.
 
 use sea_core::config::WaitMode;
-use sea_core::msg::{AckMsg, Axes, CommandMsg, ParamsMsg, PredictionMsg, Role, StateMsg, AXIS_ALL};
+use sea_core::msg::{names_axis, AckMsg, Axes, CommandMsg, ParamsMsg, PredictionMsg, Role, StateMsg};
 use sea_ipc::clock::now_ns;
 use sea_ipc::process::{ClockMode, Setup};
 use sea_ipc::services::{Stack, STAGE_BUFFER};
@@ -80,7 +80,7 @@ pub fn run(setup: &Setup, prefix: &str, clock: ClockMode) -> anyhow::Result<()> 
             prediction_tx.send(published)?;
         }
         while let Some(p) = params_rx.try_next()? {
-            for (i, stage) in stages.iter_mut().enumerate().filter(|(i, _)| p.axis == AXIS_ALL || p.axis == *i as u32) {
+            for (i, stage) in stages.iter_mut().enumerate().filter(|(i, _)| names_axis(p.axis, *i)) {
                 let mut ack = stage.on_params(&p, seq, now_ns());
                 ack.axis = i as u32;
                 if ack.accepted == 0 {

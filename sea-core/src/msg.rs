@@ -22,6 +22,11 @@ pub const AXES_MAX: usize = 16;
 /// A request's `axis` for every axis of the robot.
 pub const AXIS_ALL: u32 = u32::MAX;
 
+/// Whether a request naming `axis` (an index, or [`AXIS_ALL`]) is for axis `i`.
+pub fn names_axis(axis: u32, i: usize) -> bool {
+    axis == AXIS_ALL || u32::try_from(i).is_ok_and(|i| i == axis)
+}
+
 /// A per-axis message of a per-cycle topic: it travels in [`Axes`], every
 /// axis's in one message per cycle.
 pub trait AxisMessage: ZeroCopySend + Copy + Default + std::fmt::Debug + 'static {
@@ -680,6 +685,12 @@ mod tests {
         let t = Text::new(&long).as_string();
         assert_eq!(t.len(), 96);
         assert!(t.chars().all(|c| c == 'é'));
+    }
+
+    #[test]
+    fn a_request_names_one_axis_or_all() {
+        assert!(names_axis(2, 2) && !names_axis(2, 1) && !names_axis(0, 1));
+        assert!((0..AXES_MAX).all(|i| names_axis(AXIS_ALL, i)));
     }
 
     #[test]

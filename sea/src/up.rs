@@ -14,7 +14,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use sea_core::config::Robot;
-use sea_core::msg::{Axes, AxisMessage, Role, StatusMsg, AXIS_ALL};
+use sea_core::msg::{names_axis, Axes, AxisMessage, Role, StatusMsg};
 use sea_core::topic::{visit_recorded, Frame, Message, Transported, VisitRecorded};
 use sea_core::Config;
 use sea_ipc::process::ClockMode;
@@ -119,7 +119,7 @@ impl<T: Transported + Into<Frame>> Drain for Receiver<T> {
         while let Some(m) = self.try_next()? {
             let frame: Frame = m.into();
             for (i, w) in writers.iter_mut().enumerate() {
-                if frame.axis().is_none_or(|a| a == AXIS_ALL || a == i as u32) {
+                if frame.axis().is_none_or(|a| names_axis(a, i)) {
                     w.frame(&frame)?;
                     n += 1;
                 }
