@@ -22,7 +22,8 @@ pub struct ExportArgs {
 /// the order of their names).
 pub fn run(args: &ExportArgs) -> anyhow::Result<()> {
     if !args.record.is_dir() {
-        return export_one(&args.record, args.csv.as_deref(), args.mcap.as_deref());
+        let record = crate::record::read(&args.record)?;
+        return export_one(&record, args.csv.as_deref(), args.mcap.as_deref());
     }
     let mut files: Vec<PathBuf> = std::fs::read_dir(&args.record)
         .with_context(|| format!("reading {}", args.record.display()))?
@@ -44,9 +45,10 @@ pub fn run(args: &ExportArgs) -> anyhow::Result<()> {
         let name = f.file_stem().map_or(String::new(), |s| s.to_string_lossy().into_owned());
         eprintln!("axis {name}:");
         let csv = args.csv.as_ref().map(|d| d.join(format!("{name}.csv")));
-        export_one(f, csv.as_deref(), None)?;
+        let record = crate::record::read(f)?;
+        export_one(&record, csv.as_deref(), None)?;
         if args.mcap.is_some() {
-            axes.push((name, crate::record::read(f)?));
+            axes.push((name, record));
         }
     }
     if let Some(path) = &args.mcap {
@@ -60,13 +62,12 @@ pub fn run(args: &ExportArgs) -> anyhow::Result<()> {
 
 /// Export one record.
 fn export_one(
-    path: &std::path::Path,
+    record: &crate::record::Record,
     csv: Option<&std::path::Path>,
     mcap: Option<&std::path::Path>,
 ) -> anyhow::Result<()> {
-    let record = crate::record::read(path)?;
-    let ex = crate::export::export(&record)?;
-    for s in crate::export::last_statuses(&record) {
+    let ex = crate::export::export(record)?;
+    for s in crate::export::last_statuses(record) {
         eprintln!(
             "{}: {} cycles, {} misses, latency p50 {:.1} us, p99 {:.1} us, p99.9 {:.1} us, max {:.1} us",
             crate::export::role_name(s.role),
@@ -92,7 +93,7 @@ fn export_one(
     };
     if let Some(path) = mcap {
         let file = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
-        let summary = crate::mcap_export::write(&record, file)?;
+        let summary = crate::mcap_export::write(record, file)?;
         let total: u64 = summary.messages.values().sum();
         println!("{total} messages on {} channels -> {}{condition}", summary.messages.len(), path.display());
     }
