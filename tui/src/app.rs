@@ -173,8 +173,6 @@ pub struct App {
     pub period_s: f64,
     /// Largest bandwidth the observer accepts, rad/s.
     pub max_bandwidth_rad_s: f64,
-    /// The parameter set in effect (as acknowledged; from the config at start).
-    pub params: ParamsMsg,
     /// DOb bandwidth the estimates report, rad/s.
     pub bandwidth_in_effect_rad_s: Option<f64>,
     /// The selected scenario (index into `ScenarioName::ALL`).
@@ -183,8 +181,6 @@ pub struct App {
     pub repeat: bool,
     /// Rows in `Role` order: drive-io, observer, controller, supervisor.
     pub processes: [ProcessRow; 4],
-    /// The newest heartbeat.
-    pub safety: Option<SafetyMsg>,
     /// Chart data.
     pub history: History,
     /// What the bandwidth costs over the last 2 s (error, u noise, disturbance size).
@@ -205,11 +201,10 @@ pub struct App {
     pub now_ns: u64,
     /// Every axis (one for a plain config).
     pub axes: Vec<AxisRow>,
-    /// The axis the charts, the safety panel and the parameter panel show.
-    pub selected: usize,
+    /// The axis the charts, the safety panel and the parameter panel show (< `axes.len()`).
+    selected: usize,
     /// Requests go to every axis (else to the selected one).
     pub all_axes: bool,
-    model: sea_core::NominalModel,
     last_alive: [bool; 4],
 }
 
@@ -231,12 +226,10 @@ impl App {
             prefix: prefix.into(),
             period_s: t,
             max_bandwidth_rad_s: config.observer.max_bandwidth_rad_s(t),
-            params: ParamsMsg::from_config(config),
             bandwidth_in_effect_rad_s: None,
             scenario: ScenarioName::ALL.iter().position(|s| *s == config.scenario.name).unwrap_or(0),
             repeat: config.scenario.repeat,
             processes: [ProcessRow::default(); 4],
-            safety: None,
             history: History::default(),
             trade_off: crate::trade_off::TradeOff::new(t),
             seq: 0,
@@ -249,7 +242,6 @@ impl App {
             axes: robot.axes.iter().map(|a| AxisRow::new(&a.name, &a.config)).collect(),
             selected: 0,
             all_axes: false,
-            model: config.nominal,
             last_alive: [false; 4],
         }
     }
@@ -260,12 +252,29 @@ impl App {
             return;
         }
         self.selected = i;
-        self.params = self.axes[i].params;
-        self.model = self.axes[i].model;
         self.bandwidth_in_effect_rad_s = None;
         self.history.clear();
         self.trade_off.clear();
-        self.safety = self.axes[i].safety;
+    }
+
+    /// The axis shown.
+    pub fn selected(&self) -> usize {
+        self.selected
+    }
+
+    /// The row of the axis shown.
+    pub fn shown(&self) -> &AxisRow {
+        &self.axes[self.selected]
+    }
+
+    /// The parameter set in effect on the axis shown (as acknowledged; from its config at start).
+    pub fn params(&self) -> &ParamsMsg {
+        &self.shown().params
+    }
+
+    /// The newest heartbeat of the axis shown.
+    pub fn safety(&self) -> Option<&SafetyMsg> {
+        self.shown().safety.as_ref()
     }
 
     /// The axis a request goes to: the selected one, or [`AXIS_ALL`].
@@ -329,7 +338,6 @@ impl App {
         }
         if let Some(h) = all.get(self.selected) {
             self.answer_operator(h);
-            self.safety = Some(*h);
         }
     }
 
@@ -353,7 +361,7 @@ impl App {
             self.event(format!("drive-io restarted (cycle {})", s.seq));
         }
         self.seq = s.seq;
-        let f_meas = self.model.spring_torque_nm(&s.state());
+        let f_meas = self.shown().model.spring_torque_nm(&s.state());
         self.trade_off.on_state(s.seq, f_meas);
         if s.seq.is_multiple_of(DECIMATE) {
             let t = self.t(s.seq);
@@ -437,9 +445,6 @@ impl App {
                 }
                 _ => {}
             }
-            if a.axis as usize == self.selected {
-                self.params = row.params;
-            }
         }
         let Some(p) = self.pending.as_mut() else { return };
         if a.request_id != p.id || p.answers.iter().any(|o| o.role == a.role && o.axis == a.axis) {
@@ -505,13 +510,13 @@ impl App {
 
     fn describe_params(&self, p: &ParamsMsg) -> String {
         let mut parts = Vec::new();
-        if p.dob_bandwidth_rad_s != self.params.dob_bandwidth_rad_s {
+        if p.dob_bandwidth_rad_s != self.params().dob_bandwidth_rad_s {
             parts.push(format!("g = {:.0} rad/s", p.dob_bandwidth_rad_s));
         }
-        if p.poles_rad_s != self.params.poles_rad_s {
+        if p.poles_rad_s != self.params().poles_rad_s {
             parts.push(format!("poles {:?}", p.poles_rad_s));
         }
-        if p.controller != self.params.controller {
+        if p.controller != self.params().controller {
             parts.push(format!("controller {}", controller_name(p.controller)));
         }
         if parts.is_empty() {
@@ -523,12 +528,12 @@ impl App {
 
     /// Whether the force loop runs with torque enabled.
     pub fn enabled(&self) -> bool {
-        self.safety.is_some_and(|h| h.enable == 1)
+        self.safety().is_some_and(|h| h.enable == 1)
     }
 
     /// Degraded operation (observer lost, policy continue).
     pub fn degraded(&self) -> bool {
-        self.safety.is_some_and(|h| h.flags & SAFETY_FLAG_DEGRADED != 0)
+        self.safety().is_some_and(|h| h.flags & SAFETY_FLAG_DEGRADED != 0)
     }
 
     /// Handle one key press; a request goes to [`App::target`].
@@ -570,8 +575,8 @@ impl App {
                 Action::None
             }
             KeyCode::Char('c') => {
-                let next = (self.params.controller + 1) % ControllerKind::FORCE.len() as u32;
-                with(ParamsMsg { controller: next, ..self.params })
+                let next = (self.params().controller + 1) % ControllerKind::FORCE.len() as u32;
+                with(ParamsMsg { controller: next, ..*self.params() })
             }
             KeyCode::Char('s') => {
                 self.scenario = (self.scenario + 1) % ScenarioName::ALL.len();
@@ -601,8 +606,8 @@ impl App {
     }
 
     fn step(&mut self, steps: i32) -> Action {
-        let g = step_bandwidth(self.params.dob_bandwidth_rad_s, steps, self.max_bandwidth_rad_s);
-        Action::Params(ParamsMsg { request_id: 0, t_ns: 0, dob_bandwidth_rad_s: g, ..self.params })
+        let g = step_bandwidth(self.params().dob_bandwidth_rad_s, steps, self.max_bandwidth_rad_s);
+        Action::Params(ParamsMsg { request_id: 0, t_ns: 0, dob_bandwidth_rad_s: g, ..*self.params() })
     }
 
     fn on_typing_key(&mut self, typing: Typing, key: KeyEvent) -> Action {
@@ -642,7 +647,7 @@ impl App {
     fn parse_typed(&self, text: &str, is_bandwidth: bool) -> Result<ParamsMsg, String> {
         if is_bandwidth {
             let g = parse_bandwidth(text, self.max_bandwidth_rad_s).map_err(|e| e.to_string())?;
-            return Ok(ParamsMsg { request_id: 0, t_ns: 0, dob_bandwidth_rad_s: g, ..self.params });
+            return Ok(ParamsMsg { request_id: 0, t_ns: 0, dob_bandwidth_rad_s: g, ..*self.params() });
         }
         let values: Result<Vec<f64>, _> = text.split(',').map(|v| v.trim().parse::<f64>()).collect();
         let values = values.map_err(|_| format!("`{text}` is not four numbers separated by commas"))?;
@@ -652,7 +657,7 @@ impl App {
         if let Some(p) = poles.iter().find(|p| !limits::pole_ok(**p, self.period_s)) {
             return Err(format!("pole {p} rad/s is out of range: must be < 0 and >= -{pmax} rad/s"));
         }
-        Ok(ParamsMsg { request_id: 0, t_ns: 0, poles_rad_s: poles, ..self.params })
+        Ok(ParamsMsg { request_id: 0, t_ns: 0, poles_rad_s: poles, ..*self.params() })
     }
 }
 
@@ -762,7 +767,7 @@ mod tests {
         a.on_ack(&AckMsg { role: Role::Controller as u32, poles_rad_s: p.poles_rad_s, ..obs });
         assert!(a.pending.is_none());
         assert!(matches!(&a.outcome, Some(Ok(m)) if m.ends_with("applied at cycle 1200")), "{:?}", a.outcome);
-        assert_eq!(a.params.dob_bandwidth_rad_s, p.dob_bandwidth_rad_s);
+        assert_eq!(a.params().dob_bandwidth_rad_s, p.dob_bandwidth_rad_s);
         // A refused one keeps the values and shows the reason.
         let action = a.on_key(key(KeyCode::Up));
         a.sent(8, &action);
@@ -771,7 +776,7 @@ mod tests {
             a.on_ack(&AckMsg { request_id: 8, role: role as u32, accepted: 0, text: why, ..Default::default() });
         }
         assert!(matches!(&a.outcome, Some(Err(m)) if m.contains("refused")));
-        assert_eq!(a.params.dob_bandwidth_rad_s, p.dob_bandwidth_rad_s);
+        assert_eq!(a.params().dob_bandwidth_rad_s, p.dob_bandwidth_rad_s);
     }
 }
 
@@ -805,8 +810,8 @@ mod robot_tests {
         let mut a = robot();
         assert_eq!(a.axes.iter().map(|r| r.name.as_str()).collect::<Vec<_>>(), ["hip", "knee"]);
         assert_eq!(a.on_key(key(KeyCode::Tab)), Action::None);
-        assert_eq!(a.selected, 1);
-        assert_eq!(a.params.dob_bandwidth_rad_s, 700.0, "the knee's own parameters");
+        assert_eq!(a.selected(), 1);
+        assert_eq!(a.params().dob_bandwidth_rad_s, 700.0, "the knee's own parameters");
         let Action::Params(p) = a.on_key(key(KeyCode::Up)) else { panic!("params") };
         assert_eq!(p.axis, 1, "to the shown axis");
         let Action::Setpoint(s) = a.on_key(key(KeyCode::Char('s'))) else { panic!("setpoint") };
@@ -822,9 +827,9 @@ mod robot_tests {
         }
         a.on_ack(&ack(7, Role::Controller, 1));
         assert!(a.pending.is_none() && matches!(&a.outcome, Some(Ok(m)) if m.contains("all axes")), "{:?}", a.outcome);
-        assert_eq!((a.axes[0].params.dob_bandwidth_rad_s, a.params.dob_bandwidth_rad_s), (800.0, 800.0));
+        assert_eq!((a.axes[0].params.dob_bandwidth_rad_s, a.params().dob_bandwidth_rad_s), (800.0, 800.0));
         assert_eq!(a.on_key(KeyEvent::new(KeyCode::BackTab, KeyModifiers::SHIFT)), Action::None);
-        assert_eq!(a.selected, 0);
+        assert_eq!(a.selected(), 0);
     }
 
     #[test]

@@ -90,10 +90,10 @@ fn draw_processes(f: &mut Frame, app: &App, area: Rect) {
 /// The all-axes table: force error, u, state and trip per axis; the shown
 /// axis is marked, the window scrolls to it.
 fn draw_axes(f: &mut Frame, app: &App, area: Rect) {
-    let first = app.selected.saturating_sub(AXES_ROWS - 1);
+    let first = app.selected().saturating_sub(AXES_ROWS - 1);
     let mnm = |v: f64| if v.is_finite() { format!("{:.3}", v * 1e3) } else { "-".into() };
     let rows = app.axes.iter().enumerate().skip(first).take(AXES_ROWS).map(|(i, a)| {
-        let mark = if i == app.selected { ">" } else { " " };
+        let mark = if i == app.selected() { ">" } else { " " };
         let (state, color) = match a.safety {
             None => ("-".to_string(), Color::Yellow),
             Some(h) if h.enable == 0 => (format!("TRIP {}", h.trip_code), Color::Red),
@@ -126,7 +126,7 @@ fn draw_axes(f: &mut Frame, app: &App, area: Rect) {
 
 fn draw_safety(f: &mut Frame, app: &App, area: Rect) {
     let mut lines = Vec::new();
-    match app.safety {
+    match app.safety().copied() {
         None => lines.push(Line::styled("no heartbeat (supervisor?)", Style::new().fg(Color::Yellow))),
         Some(h) if h.enable == 1 => {
             lines.push(Line::styled("ENABLED", Style::new().fg(Color::Green).add_modifier(Modifier::BOLD)));
@@ -142,15 +142,14 @@ fn draw_safety(f: &mut Frame, app: &App, area: Rect) {
             lines.push(Line::from(h.text.as_string()));
         }
     }
-    if let Some(h) = app.safety {
+    if let Some(h) = app.safety().copied() {
         let stale: Vec<&str> = Role::ALL.iter().filter(|r| h.stale_roles & r.bit() != 0).map(|r| r.name()).collect();
         if !stale.is_empty() {
             lines.push(Line::styled(format!("stale: {}", stale.join(", ")), Style::new().fg(Color::Yellow)));
         }
     }
     lines.push(Line::from(format!("cycle {}  t = {:.2} s", app.seq, app.seq as f64 * app.period_s)));
-    let title =
-        if app.axes.len() > 1 { format!(" safety: {} ", app.axes[app.selected].name) } else { " safety ".into() };
+    let title = if app.axes.len() > 1 { format!(" safety: {} ", app.shown().name) } else { " safety ".into() };
     let p = Paragraph::new(lines).wrap(Wrap { trim: true }).block(Block::bordered().title(title));
     f.render_widget(p, area);
 }
@@ -226,7 +225,7 @@ fn draw_charts(f: &mut Frame, app: &App, area: Rect) {
 }
 
 fn draw_params(f: &mut Frame, app: &App, area: Rect) {
-    let p = &app.params;
+    let p = app.params();
     let g_effect = app.bandwidth_in_effect_rad_s.map_or("-".into(), |g| format!("{g:.0}"));
     let mut lines = vec![
         Line::from(format!("DOb g {:.0} rad/s (in effect {g_effect}) [Up/Down g]", p.dob_bandwidth_rad_s)),
@@ -255,8 +254,8 @@ fn draw_params(f: &mut Frame, app: &App, area: Rect) {
     }
     let title = match (app.axes.len() > 1, app.all_axes) {
         (false, _) => " parameters ".to_string(),
-        (true, false) => format!(" parameters: {} ", app.axes[app.selected].name),
-        (true, true) => format!(" parameters: {} (requests to all axes) ", app.axes[app.selected].name),
+        (true, false) => format!(" parameters: {} ", app.shown().name),
+        (true, true) => format!(" parameters: {} (requests to all axes) ", app.shown().name),
     };
     let w = Paragraph::new(lines).wrap(Wrap { trim: true }).block(Block::bordered().title(title));
     f.render_widget(w, area);
