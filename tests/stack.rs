@@ -338,6 +338,17 @@ fn a_limit_trip_on_one_axis_stops_that_axis_or_every_axis_as_trip_scope_says() {
                 }
             }
         }
+        // In process the robot trips the same way: `sea sim` of the robot gives
+        // every axis the stack's trace, byte for byte.
+        let sim = dir.path().join("sim");
+        let robot_toml = dir.path().join("robot.toml");
+        sea(&["sim", "--duration", "1", "--config", robot_toml.to_str().unwrap(), "--out", sim.to_str().unwrap()]);
+        for name in AXES {
+            let csv = dir.path().join(format!("{name}-robot.csv"));
+            sea(&["export", rec.join(format!("{name}.rec")).to_str().unwrap(), "--csv", csv.to_str().unwrap()]);
+            let (a, b) = (std::fs::read(&csv).unwrap(), std::fs::read(sim.join(name).join("trace.csv")).unwrap());
+            assert!(a == b, "{name} with trip_scope {scope}: sea sim of the robot differs from the stack");
+        }
     }
 }
 

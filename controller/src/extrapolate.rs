@@ -16,9 +16,14 @@
 //! of `derivatives` 1.9 / 1.9 / 1.2 mN m on sine-1hz / sine-5hz / steps, of
 //! a 32-cycle `fit` 0.06 / 0.18 / 0.04 mN m (16 cycles: 0.17 / 0.20 / 0.11).
 
+use std::cell::Cell;
+
 use sea_core::config::Extrapolation;
 use sea_core::limits::{FIT_WINDOW_MAX_CYCLES, FIT_WINDOW_MIN_CYCLES};
 use sea_core::model::DisturbanceTorques;
+
+/// A fit's lines for (d1, d2): each (value at the newest estimate, N m; slope, N m/s).
+type Lines = ((f64, f64), (f64, f64));
 
 /// Estimates a fit can hold, cycles.
 pub const FIT_CAPACITY: usize = FIT_WINDOW_MAX_CYCLES as usize;
@@ -35,9 +40,10 @@ pub struct DisturbanceHistory {
     len: usize,
     /// The newest complete estimate (derivatives included) and its cycle.
     last: Option<(u64, DisturbanceTorques)>,
-    /// The fit's lines at the newest estimate, computed once per push (the
-    /// horizon asks for dozens of cycles ahead every cycle).
-    fitted: ((f64, f64), (f64, f64)),
+    /// The fit's lines at the newest estimate, computed on the first ask
+    /// after a push (the horizon asks for dozens of cycles ahead every
+    /// cycle; a cycle with a fresh estimate and no horizon asks for none).
+    fitted: Cell<Option<Lines>>,
 }
 
 impl DisturbanceHistory {
@@ -51,7 +57,7 @@ impl DisturbanceHistory {
             head: 0,
             len: 0,
             last: None,
-            fitted: ((0.0, 0.0), (0.0, 0.0)),
+            fitted: Cell::new(None),
         }
     }
 
@@ -67,9 +73,7 @@ impl DisturbanceHistory {
         self.head = (self.head + 1) % FIT_CAPACITY;
         self.len = (self.len + 1).min(FIT_CAPACITY);
         self.last = Some((seq, d));
-        if self.how == Extrapolation::Fit {
-            self.fitted = self.fit(seq);
-        }
+        self.fitted.set(None);
     }
 
     /// The cycle of the newest complete estimate.
@@ -89,7 +93,11 @@ impl DisturbanceHistory {
                 d2_ddot_nm_s2: d.d2_ddot_nm_s2,
             }),
             Extrapolation::Fit => {
-                let ((l1, s1), (l2, s2)) = self.fitted;
+                let ((l1, s1), (l2, s2)) = self.fitted.get().unwrap_or_else(|| {
+                    let lines = self.fit(newest);
+                    self.fitted.set(Some(lines));
+                    lines
+                });
                 Some(DisturbanceTorques {
                     d1_nm: l1 + s1 * dt,
                     d2_nm: l2 + s2 * dt,
@@ -102,20 +110,30 @@ impl DisturbanceHistory {
 
     /// Least-squares lines through the last `window` (d1, d2): for each,
     /// (value at cycle `at`, slope per second).
-    fn fit(&self, at: u64) -> ((f64, f64), (f64, f64)) {
+    fn fit(&self, at: u64) -> Lines {
         let n = self.len.min(self.window);
-        let sample = |j: usize| self.ring[(self.head + FIT_CAPACITY - 1 - j) % FIT_CAPACITY];
-        // Time relative to `at`, s (keeps the sums well conditioned).
-        let t = |j: usize| -(at.saturating_sub(sample(j).0) as f64) * self.period_s;
-        let nf = n as f64;
-        let mean_t = (0..n).map(t).sum::<f64>() / nf;
-        let line = |v: &dyn Fn(usize) -> f64| {
-            let mean_v = (0..n).map(v).sum::<f64>() / nf;
-            let stt: f64 = (0..n).map(|j| (t(j) - mean_t).powi(2)).sum();
-            let slope =
-                if stt > 0.0 { (0..n).map(|j| (t(j) - mean_t) * (v(j) - mean_v)).sum::<f64>() / stt } else { 0.0 };
+        // Newest first; time relative to `at`, s (keeps the sums well conditioned).
+        let mut t = [0.0; FIT_CAPACITY];
+        let mut v1 = [0.0; FIT_CAPACITY];
+        let mut v2 = [0.0; FIT_CAPACITY];
+        for j in 0..n {
+            let (seq, d1, d2) = self.ring[(self.head + FIT_CAPACITY - 1 - j) % FIT_CAPACITY];
+            t[j] = -(at.saturating_sub(seq) as f64) * self.period_s;
+            v1[j] = d1;
+            v2[j] = d2;
+        }
+        let (t, nf) = (&t[..n], n as f64);
+        let mean_t = t.iter().sum::<f64>() / nf;
+        let stt: f64 = t.iter().map(|t| (t - mean_t).powi(2)).sum();
+        let line = |v: &[f64]| {
+            let mean_v = v.iter().sum::<f64>() / nf;
+            let slope = if stt > 0.0 {
+                t.iter().zip(v).map(|(t, v)| (t - mean_t) * (v - mean_v)).sum::<f64>() / stt
+            } else {
+                0.0
+            };
             (mean_v - slope * mean_t, slope)
         };
-        (line(&|j| sample(j).1), line(&|j| sample(j).2))
+        (line(&v1[..n]), line(&v2[..n]))
     }
 }

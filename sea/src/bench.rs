@@ -148,7 +148,7 @@ pub fn core(config: &Config, batches: usize) -> anyhow::Result<CoreBench> {
 }
 
 /// Time whole in-process closed-loop runs of `axes` copies of `config`'s
-/// axis in the same cycles (no trace kept beyond the harness's own).
+/// axis, as `sea sim` runs a robot (traces kept, axes over the cores).
 pub fn sim(config: &Config, axes: usize, runs: usize) -> anyhow::Result<SimBench> {
     let axis = |i: usize| sea_core::config::Axis { name: format!("a{i}"), config: config.clone() };
     let robot = sea_core::config::Robot { axes: (0..axes.max(1)).map(axis).collect(), declared: true };
@@ -159,12 +159,8 @@ pub fn sim(config: &Config, axes: usize, runs: usize) -> anyhow::Result<SimBench
         let mut h = crate::robot::RobotHarness::new(&robot)?;
         samples = h.samples();
         simulated = samples as f64 * config.timing.sample_period_s;
-        let mut cycle = vec![crate::harness::Sample::default(); h.len()];
         let start = Instant::now();
-        for _ in 0..samples {
-            h.cycle_into(&mut cycle);
-            black_box(&cycle);
-        }
+        black_box(h.run());
         walls.push(start.elapsed().as_secs_f64());
     }
     let best = walls.iter().copied().fold(f64::INFINITY, f64::min);

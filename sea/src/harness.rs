@@ -72,6 +72,7 @@ pub struct Harness {
     supervisor: supervisor::stage::SupervisorStage,
     /// The observer's prediction of the coming cycle.
     prediction: Option<PredictionMsg>,
+    /// The controller's newest horizon (made only when drive-io will need it).
     horizon: HorizonMsg,
     /// The newest heartbeat drive-io received.
     heartbeat: Option<SafetyMsg>,
@@ -81,6 +82,11 @@ pub struct Harness {
     /// Torques on their way to the plant (a transport delay of as many cycles
     /// as it holds, [`Harness::set_command_delay`]), oldest first; empty: none.
     torque_delay: std::collections::VecDeque<f64>,
+    /// The cycle whose heartbeat first carried a trip of this axis's own.
+    own_trip_seq: Option<u64>,
+    /// Another axis's trip, latched in this cycle's heartbeat round
+    /// (`supervisor.trip_scope = "all"`, [`Harness::spread_trip_at`]).
+    spread: Option<(u64, supervisor::Trip)>,
 }
 
 /// Messages the harness loses or delays on their way, by cycle: a stalled
@@ -191,19 +197,30 @@ pub fn sample_of(
 impl Harness {
     /// Assemble plant, observer and controller; everything starts at rest.
     pub fn new(config: &Config) -> Result<Self, HarnessError> {
+        Self::with_supervisor(config, supervisor::stage::SupervisorStage::new(config))
+    }
+
+    /// The loop of axis `name` of a robot: its trips and answers say so.
+    pub fn for_axis(config: &Config, name: &str) -> Result<Self, HarnessError> {
+        Self::with_supervisor(config, supervisor::stage::SupervisorStage::for_axis(config, name))
+    }
+
+    fn with_supervisor(config: &Config, supervisor: supervisor::stage::SupervisorStage) -> Result<Self, HarnessError> {
         Ok(Self {
             config: config.clone(),
             scenario: Scenario::from_config(&config.scenario),
             drive: DriveStage::new(config),
             observer: ObserverStage::new(config)?,
             controller: ControllerStage::new(config)?,
-            supervisor: supervisor::stage::SupervisorStage::new(config),
+            supervisor,
             prediction: None,
             horizon: HorizonMsg::default(),
             heartbeat: None,
             in_flight: std::collections::VecDeque::with_capacity(64),
             drops: Drops::default(),
             torque_delay: std::collections::VecDeque::new(),
+            own_trip_seq: None,
+            spread: None,
         })
     }
 
@@ -237,16 +254,24 @@ impl Harness {
         self.supervisor.on_operator(request);
     }
 
-    /// The controller's horizon after the last cycle.
-    pub fn horizon(&self) -> &HorizonMsg {
-        &self.horizon
-    }
-
     /// Delay every command by `cycles` on its way to the plant (a pure
     /// transport delay: the plant applies u(k - cycles) in cycle k, zero before
     /// the first arrives), to find the delay that destabilises the loop.
     pub fn set_command_delay(&mut self, cycles: usize) {
         self.torque_delay = std::iter::repeat_n(0.0, cycles).collect();
+    }
+
+    /// Latch `trip` in the heartbeat round of cycle `seq` unless this axis
+    /// has tripped by then: another axis of the robot tripped on its own in
+    /// that round (`supervisor.trip_scope = "all"`, as the supervisor
+    /// process spreads it).
+    pub fn spread_trip_at(&mut self, seq: u64, trip: supervisor::Trip) {
+        self.spread = Some((seq, trip));
+    }
+
+    /// The cycle whose heartbeat first carried a trip of this axis's own, if any.
+    pub fn own_trip_seq(&self) -> Option<u64> {
+        self.own_trip_seq
     }
 
     /// Lose these messages from now on (see [`Drops`]).
@@ -285,7 +310,15 @@ impl Harness {
     fn exchange(&mut self) -> (StateMsg, SafetyMsg, CommandMsg) {
         let t_ns = self.drive.seq() * (self.config.timing.sample_period_s * 1e9).round() as u64;
         let state = self.drive.sample(t_ns, t_ns);
-        let safety = self.supervisor.on_state(&state, t_ns);
+        let mut safety = self.supervisor.on_state(&state, t_ns);
+        if let Some((_, trip)) = self.spread.filter(|(at, _)| *at == state.seq) {
+            if self.supervisor.trip().is_none() {
+                safety = self.supervisor.trip_with(trip, &safety);
+            }
+        }
+        if self.own_trip_seq.is_none() && self.supervisor.tripped_on_its_own() {
+            self.own_trip_seq = Some(state.seq);
+        }
         let observing = !dropped(&self.drops.observer_stalls, state.seq);
         if !observing {
             self.prediction = None;
@@ -298,8 +331,15 @@ impl Harness {
         let prediction = self.prediction.filter(|_| !dropped(&self.drops.predictions, state.seq));
         let command = self.controller.on_inputs(&state, prediction.as_ref(), t_ns);
         self.supervisor.on_command(&command);
-        self.controller.horizon(state.seq, t_ns, &mut self.horizon);
-        if !dropped(&self.drops.commands, state.seq) {
+        // drive-io runs on a horizon only in a cycle whose command is lost,
+        // and then on the newest one it got: the horizon of a delivered
+        // command is made only when the next command is lost (in process a
+        // command always comes at the start of its period, so the horizon's
+        // provisional torque is never applied either). Making it every cycle
+        // changes no trace; it was a third of the loop's time.
+        let k = state.seq;
+        if !dropped(&self.drops.commands, k) && dropped(&self.drops.commands, k + 1) {
+            self.controller.horizon(k, t_ns, &mut self.horizon);
             self.drive.offer_horizon(&self.horizon);
         }
         if observing {

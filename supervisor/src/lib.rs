@@ -14,6 +14,20 @@ use sea_core::model::DisturbanceTorques;
 use sea_core::msg::Role;
 use sea_core::State;
 
+/// The name of a robot's axis for the whole process's life, as
+/// [`Trip::OtherAxis`] names it (trips are plain `Copy` values): each
+/// distinct name is stored once.
+pub fn axis_label(name: &str) -> &'static str {
+    static NAMES: std::sync::Mutex<Vec<&'static str>> = std::sync::Mutex::new(Vec::new());
+    let mut names = NAMES.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+    if let Some(n) = names.iter().find(|n| **n == name) {
+        return n;
+    }
+    let n: &'static str = Box::leak(name.to_owned().into_boxed_str());
+    names.push(n);
+    n
+}
+
 /// Why the supervisor tripped (values in SI units).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Trip {
@@ -265,6 +279,14 @@ impl Latch {
 mod tests {
     use super::*;
     use sea_core::Config;
+
+    #[test]
+    fn an_axis_label_is_stored_once_per_name() {
+        let a = axis_label("knee");
+        assert_eq!(a, "knee");
+        assert!(std::ptr::eq(a, axis_label(&String::from("knee"))));
+        assert!(!std::ptr::eq(a, axis_label("hip")));
+    }
 
     fn limits() -> SupervisorConfig {
         Config::default().supervisor

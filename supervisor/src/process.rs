@@ -88,8 +88,7 @@ pub fn run(setup: &Setup, prefix: &str, clock: ClockMode) -> anyhow::Result<()> 
         .axes
         .iter()
         .map(|a| Axis {
-            // Leaked once per axis at start: trips are plain values that name it.
-            name: Box::leak(a.name.clone().into_boxed_str()),
+            name: crate::axis_label(&a.name),
             stage: if robot.declared {
                 SupervisorStage::for_axis(&a.config, &a.name)
             } else {
@@ -170,8 +169,7 @@ pub fn run(setup: &Setup, prefix: &str, clock: ClockMode) -> anyhow::Result<()> 
 /// axis with a heartbeat this round in the safe state too (latched: a reset
 /// clears it once that axis's own condition is clear).
 fn spread_trip(axes: &mut [Axis], beats: &mut Axes<SafetyMsg>) {
-    let own = |a: &Axis| a.stage.trip().is_some_and(|(_, t)| !matches!(t, Trip::OtherAxis { .. }));
-    let Some(first) = axes.iter().position(own) else { return };
+    let Some(first) = axes.iter().position(|a| a.stage.tripped_on_its_own()) else { return };
     let name = axes[first].name;
     for (i, (a, h)) in axes.iter_mut().zip(beats.axes.iter_mut()).enumerate() {
         if i != first && a.stage.trip().is_none() {

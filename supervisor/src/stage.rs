@@ -150,6 +150,12 @@ impl SupervisorStage {
         self.latch.trip().map(|t| (self.trip_seq, t))
     }
 
+    /// Whether the latched trip is this axis's own (not [`Trip::OtherAxis`]):
+    /// the trip `supervisor.trip_scope = "all"` spreads to the other axes.
+    pub fn tripped_on_its_own(&self) -> bool {
+        self.trip().is_some_and(|(_, t)| !matches!(t, Trip::OtherAxis { .. }))
+    }
+
     /// A stale spell that ended below its budget (no trip), once, as soon as
     /// the process has said how late it woke (or a status period has passed).
     pub fn take_stall(&mut self) -> Option<Stall> {
