@@ -268,9 +268,9 @@ fn the_ethercat_stack_tracks_like_the_sim_backend_and_only_drive_io_config_diffe
     assert!(ec_rms <= 1.3 * sim_rms, "ethercat {ec_rms:.3e} vs sim {sim_rms:.3e} N m");
 }
 
-/// Run 4 s on EtherCAT, `fault` after 2.2 s (start-up and bring-up take
-/// 0.3-0.7 s here, the check wants 1 s of tracking before the fault); the
-/// states from then on.
+/// Run 5 s on EtherCAT, `fault` after 3 s (start-up and bring-up take
+/// 0.3-0.7 s here, more under load; the check wants 1 s of tracking before
+/// the fault); the states from then on.
 fn run_and_break(tag: &str, fault: impl FnOnce(&Link, Child) -> Option<Child>) -> (Config, Vec<StateMsg>, String) {
     let _one = serial();
     let link = Link::create(tag);
@@ -278,8 +278,8 @@ fn run_and_break(tag: &str, fault: impl FnOnce(&Link, Child) -> Option<Child>) -
     let device = link.device();
     let p = format!("e{}{tag}", std::process::id());
     let rec = dir.path().join("run.rec");
-    let up = spawn_up(&link, &p, &rec, "4");
-    std::thread::sleep(Duration::from_millis(2200));
+    let up = spawn_up(&link, &p, &rec, "5");
+    std::thread::sleep(Duration::from_millis(3000));
     let device = fault(&link, device);
     let status = wait_bounded(up);
     if let Some(d) = device {
@@ -340,13 +340,16 @@ fn a_drive_fault_trips_with_its_code_and_one_reset_brings_torque_back() {
     let _one = serial();
     let link = Link::create("f");
     let dir = tempfile::tempdir().unwrap();
-    // The fault after 1 s of exchanges; its cause is gone 50 ms later, the drive stays in Fault.
+    // The fault after 1 s of exchanges; its cause is gone 50 ms later, the
+    // drive stays in Fault. The reset 3 s after the start: start-up and
+    // bring-up take 0.3-0.7 s here (more under load), so the fault came at
+    // least a second before it.
     let device =
         link.device_with(&["--drive-fault-after", "2000", "--drive-fault-for", "100", "--drive-fault-code", "0x2310"]);
     let p = format!("e{}f", std::process::id());
     let rec = dir.path().join("run.rec");
-    let up = spawn_up(&link, &p, &rec, "4");
-    std::thread::sleep(Duration::from_millis(2000));
+    let up = spawn_up(&link, &p, &rec, "5");
+    std::thread::sleep(Duration::from_millis(3000));
     let reset = link.reset(&p);
     let status = wait_bounded(up);
     stop(device);
@@ -549,9 +552,10 @@ fn killing_the_device_of_a_chain_of_four_puts_every_axis_in_the_safe_state() {
     let p = format!("e{}ck", std::process::id());
     let rec = dir.path().join("rec");
     let log = std::fs::File::create(dir.path().join("up.log")).unwrap();
-    let args = ["--duration", "4", "--backend", "ethercat", "--interface", &link.master_if, "--config", cfg];
+    // As in [`run_and_break`]: 5 s, the device killed after 3 s.
+    let args = ["--duration", "5", "--backend", "ethercat", "--interface", &link.master_if, "--config", cfg];
     let up = link.up(&up_args(&p, &rec, &args)).stdout(Stdio::null()).stderr(log).spawn().expect("sea up");
-    std::thread::sleep(Duration::from_millis(2200));
+    std::thread::sleep(Duration::from_millis(3000));
     device.kill().unwrap();
     device.wait().unwrap();
     let status = wait_bounded(up);

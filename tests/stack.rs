@@ -332,7 +332,7 @@ fn a_limit_trip_on_one_axis_stops_that_axis_or_every_axis_as_trip_scope_says() {
                     let off = off.unwrap_or_else(|| panic!("{name} stays enabled with trip_scope all"));
                     assert_eq!(off.trip_code, 13, "{}", off.text.as_string());
                     assert_eq!(off.text.as_string(), format!("{name}: axis `knee` tripped (trip_scope all)"));
-                    assert!(off.seq <= trip.seq + 1, "{name} stopped at cycle {}, the knee at {}", off.seq, trip.seq);
+                    assert_eq!(off.seq, trip.seq, "{name} stops in the knee's cycle");
                     let safe = states.last().unwrap().flags & sea_core::msg::STATE_FLAG_SAFE != 0;
                     assert!(safe, "{name} ends in its safe state");
                 }

@@ -109,6 +109,9 @@ pub fn run(setup: &Setup, prefix: &str, clock: ClockMode) -> anyhow::Result<()> 
         // only shortens the silence measured, never invents one).
         let looked = now_ns();
         let decided = if let Some(states) = ports.state.try_next()? {
+            // Whatever was sent before this state is in now (a command of the
+            // last cycle that came while the state was being taken).
+            ports.drain_side_inputs(&mut axes)?;
             let now = now_ns();
             last_state_at = Some(states.axes[0].t_ns);
             silent_published = 0;

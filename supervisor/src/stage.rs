@@ -64,9 +64,14 @@ pub struct SupervisorStage {
     /// First cycle of the current drive-io run (ages count from it before a first message).
     run_start: u64,
     last_state: Option<StateMsg>,
-    /// A violation found in a message since the last cycle.
-    pending: Option<Trip>,
-    last_command_u_nm: f64,
+    /// A violation found in a message, and the first cycle whose heartbeat
+    /// latches it: the one after the message's own (0: the next heartbeat).
+    /// So what is latched when does not depend on whether a message came
+    /// just before or just after the state (the harness's order, and
+    /// lockstep's, byte for byte).
+    pending: Option<(u64, Trip)>,
+    /// The newest two commands, newest first: (seq, torque N m).
+    commands: [Option<(u64, f64)>; 2],
     miss_streak: u32,
     operator_request_id: u64,
     operator_result: u32,
@@ -114,7 +119,7 @@ impl SupervisorStage {
             run_start: 0,
             last_state: None,
             pending: None,
-            last_command_u_nm: 0.0,
+            commands: [None; 2],
             miss_streak: 0,
             operator_request_id: 0,
             operator_result: 0,
@@ -164,10 +169,25 @@ impl SupervisorStage {
         self.stalls[i].take().map(|(st, _)| st)
     }
 
-    fn note(&mut self, violation: Option<Trip>) {
+    /// Note `violation`, to be latched by the heartbeat of cycle `from` or later.
+    fn note(&mut self, from: u64, violation: Option<Trip>) {
         if self.pending.is_none() {
-            self.pending = violation;
+            self.pending = violation.map(|v| (from, v));
         }
+    }
+
+    /// The pending violation the heartbeat of cycle `k` latches, if any.
+    fn take_pending(&mut self, k: u64) -> Option<Trip> {
+        let (from, trip) = self.pending?;
+        (from <= k).then(|| {
+            self.pending = None;
+            trip
+        })
+    }
+
+    /// The torque of the newest command before cycle `k` (0 before any), N m.
+    fn command_before(&self, k: u64) -> f64 {
+        self.commands.iter().flatten().find(|(seq, _)| *seq < k).map_or(0.0, |(_, u)| *u)
     }
 
     /// A prediction arrived (the observer's sign of life; its values are
@@ -175,7 +195,7 @@ impl SupervisorStage {
     pub fn on_prediction(&mut self, p: &PredictionMsg) {
         self.prediction_seq = Some(self.prediction_seq.map_or(p.seq, |s| s.max(p.seq)));
         if !p.is_finite() {
-            self.note(Some(Trip::NonFinite("disturbance prediction")));
+            self.note(p.seq + 1, Some(Trip::NonFinite("disturbance prediction")));
         }
     }
 
@@ -184,14 +204,19 @@ impl SupervisorStage {
         self.command_seq = Some(self.command_seq.map_or(c.seq, |s| s.max(c.seq)));
         let head = [c.u_nm, c.y_rad];
         let mut values = head.iter().chain(&c.f_des).chain(&c.x_ref);
+        let from = c.seq + 1;
         if c.fault != 0 {
-            self.note(Some(Trip::ControllerFault));
+            self.note(from, Some(Trip::ControllerFault));
         } else if values.any(|v| !v.is_finite()) {
-            self.note(Some(Trip::NonFinite("torque command")));
+            self.note(from, Some(Trip::NonFinite("torque command")));
         } else {
-            self.note(check_torque(&self.limits, c.u_nm).or_else(|| check_disturbance(&self.limits, &c.torques())));
+            let violation =
+                check_torque(&self.limits, c.u_nm).or_else(|| check_disturbance(&self.limits, &c.torques()));
+            self.note(from, violation);
         }
-        self.last_command_u_nm = c.u_nm;
+        if self.commands[0].is_none_or(|(seq, _)| c.seq > seq) {
+            self.commands = [Some((c.seq, c.u_nm)), self.commands[0]];
+        }
     }
 
     /// A process status arrived: how late it woke explains a silence.
@@ -220,7 +245,7 @@ impl SupervisorStage {
         match r.action {
             a if a == OperatorAction::EStop as u32 => {
                 self.estop = true;
-                self.note(Some(Trip::EStop));
+                self.note(0, Some(Trip::EStop));
                 self.operator_result = OPERATOR_DONE;
                 self.operator_text = Text::new(&format!("{}e-stop latched", self.label));
             }
@@ -300,7 +325,8 @@ impl SupervisorStage {
             return Some(Trip::Stale { role: Role::DriveIo, cycles: self.silent_cycles, woke_late_us: 0 });
         }
         let state = self.last_state?;
-        let inputs = Inputs { x: state.state(), u_nm: self.last_command_u_nm, disturbance: None };
+        let u_nm = self.commands[0].map_or(0.0, |(_, u)| u);
+        let inputs = Inputs { x: state.state(), u_nm, disturbance: None };
         check(&self.limits, &inputs).or(drive_fault(&state)).or(self.stale_now(state.seq).0)
     }
 
@@ -329,18 +355,23 @@ impl SupervisorStage {
             self.run_start = k;
             self.prediction_seq = None;
             self.command_seq = None;
+            self.commands = [None; 2];
+            // A violation of the old run is latched now, not at its old seq.
+            if let Some((from, _)) = &mut self.pending {
+                *from = 0;
+            }
         } else if self.last_state.is_none() {
             self.run_start = k;
             if k > u64::from(self.limits.stale_cycles) {
-                self.note(Some(Trip::StartedMidRun { seq: k }));
+                self.note(0, Some(Trip::StartedMidRun { seq: k }));
             }
         }
         let silence = self.silent_cycles;
         self.last_state = Some(*state);
         self.silent_cycles = 0;
         self.miss_streak = if state.flags & STATE_FLAG_FALLBACK != 0 { self.miss_streak + 1 } else { 0 };
-        let inputs = Inputs { x: state.state(), u_nm: self.last_command_u_nm, disturbance: None };
-        let mut condition = self.pending.take();
+        let inputs = Inputs { x: state.state(), u_nm: self.command_before(k), disturbance: None };
+        let mut condition = self.take_pending(k);
         if !state.u_applied_nm.is_finite() {
             condition = condition.or(Some(Trip::NonFinite("applied torque")));
         }
@@ -394,7 +425,7 @@ impl SupervisorStage {
         let cycles = if ended { 0 } else { cycles };
         self.silent_cycles = cycles;
         let k = self.last_state.map_or(0, |s| s.seq);
-        let condition = self.pending.take().or_else(|| {
+        let condition = self.take_pending(u64::MAX).or_else(|| {
             (cycles > self.budgets[0]).then_some(Trip::Stale { role: Role::DriveIo, cycles, woke_late_us: 0 })
         });
         let stale = if cycles > u64::from(self.limits.stale_cycles) { Role::DriveIo.bit() } else { 0 };
@@ -505,6 +536,30 @@ mod tests {
             }
         }
         last
+    }
+
+    #[test]
+    fn a_command_latches_in_the_next_cycle_whether_it_came_before_or_after_that_state() {
+        let c = config();
+        let bad = |seq| CommandMsg { seq, u_nm: 2.0 * c.supervisor.torque_max_nm, ..Default::default() };
+        // In order: state 10, its command (over the limit), state 11.
+        let mut in_order = SupervisorStage::new(&c);
+        run(&mut in_order, 0, 10, true, true);
+        assert_eq!(in_order.on_state(&state(10), 10).enable, 1);
+        in_order.on_prediction(&prediction_after(10));
+        in_order.on_command(&bad(10));
+        let h = in_order.on_state(&state(11), 11);
+        assert_eq!((h.enable, h.trip_code), (0, 2), "the torque trip in the heartbeat of cycle 11");
+        // The command of cycle 11 came before state 11 was looked at: it latches with state 12.
+        let mut early = SupervisorStage::new(&c);
+        run(&mut early, 0, 11, true, true);
+        early.on_prediction(&prediction_after(11));
+        early.on_command(&bad(11));
+        let h = early.on_state(&state(11), 11);
+        assert_eq!((h.enable, h.trip_code), (1, 0), "not yet at cycle 11: {}", h.text.as_string());
+        let h = early.on_state(&state(12), 12);
+        assert_eq!((h.enable, h.trip_code), (0, 2), "the torque trip in the heartbeat of cycle 12");
+        assert_eq!(early.trip().map(|(k, _)| k), Some(12));
     }
 
     #[test]
