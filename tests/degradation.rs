@@ -36,6 +36,19 @@ fn worst(t: &[Sample], range: std::ops::Range<usize>) -> f64 {
 const FROM: u64 = 1300;
 
 #[test]
+fn commands_lost_from_the_next_cycle_on_run_on_the_same_horizon_whenever_the_drops_are_set() {
+    let c = config("sine-5hz");
+    let lost = FROM..FROM + 24;
+    let from_the_start = run(&c, Drops::commands_in(lost.clone()), 1400);
+    let mut h = Harness::new(&c).unwrap();
+    let mut late: Vec<Sample> = (0..FROM).map(|_| h.cycle()).collect();
+    h.set_drops(Drops::commands_in(lost));
+    late.extend((FROM..1400).map(|_| h.cycle()));
+    assert!(late[FROM as usize..].iter().any(|s| s.period_flags & STATE_FLAG_HORIZON != 0), "ran on the horizon");
+    assert_eq!(late, from_the_start, "drops set just before the lost commands: the same run");
+}
+
+#[test]
 fn a_controller_stall_within_its_budget_runs_on_the_horizon_at_a_small_error() {
     for scenario in ["sine-1hz", "sine-5hz"] {
         let c = config(scenario);

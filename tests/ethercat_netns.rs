@@ -342,8 +342,8 @@ fn a_drive_fault_trips_with_its_code_and_one_reset_brings_torque_back() {
     let dir = tempfile::tempdir().unwrap();
     // The fault after 1 s of exchanges; its cause is gone 50 ms later, the
     // drive stays in Fault. The reset 3 s after the start: start-up and
-    // bring-up take 0.3-0.7 s here (more under load), so the fault came at
-    // least a second before it.
+    // bring-up take 0.3-0.7 s here, so the fault (1 s after bring-up) comes
+    // well before it, with room for a slower bring-up under load.
     let device =
         link.device_with(&["--drive-fault-after", "2000", "--drive-fault-for", "100", "--drive-fault-code", "0x2310"]);
     let p = format!("e{}f", std::process::id());

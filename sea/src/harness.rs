@@ -274,9 +274,24 @@ impl Harness {
         self.own_trip_seq
     }
 
-    /// Lose these messages from now on (see [`Drops`]).
+    /// Lose these messages from now on (see [`Drops`]). If the next command
+    /// is now lost, the horizon of the last one is made now (the cycle made
+    /// it only for a command it knew the next one of lost).
     pub fn set_drops(&mut self, drops: Drops) {
+        let next = self.drive.seq();
+        if let Some(last) = next.checked_sub(1) {
+            let lost = |d: &Drops, k| dropped(&d.commands, k);
+            if !lost(&self.drops, last) && !lost(&self.drops, next) && lost(&drops, next) {
+                self.controller.horizon(last, self.t_ns(last), &mut self.horizon);
+                self.drive.offer_horizon(&self.horizon);
+            }
+        }
         self.drops = drops;
+    }
+
+    /// The time stamp of cycle `k`, ns.
+    fn t_ns(&self, k: u64) -> u64 {
+        k * (self.config.timing.sample_period_s * 1e9).round() as u64
     }
 
     /// Run one cycle and return its sample.
@@ -308,7 +323,7 @@ impl Harness {
     /// The messages of the current cycle (drive-io sample, heartbeat, command);
     /// the prediction of the next cycle is kept for it.
     fn exchange(&mut self) -> (StateMsg, SafetyMsg, CommandMsg) {
-        let t_ns = self.drive.seq() * (self.config.timing.sample_period_s * 1e9).round() as u64;
+        let t_ns = self.t_ns(self.drive.seq());
         let state = self.drive.sample(t_ns, t_ns);
         let mut safety = self.supervisor.on_state(&state, t_ns);
         if let Some((_, trip)) = self.spread.filter(|(at, _)| *at == state.seq) {

@@ -57,7 +57,8 @@ impl RobotHarness {
         self.axes.iter().map(|(_, h)| h.samples()).max().unwrap_or(0)
     }
 
-    /// Run [`Self::samples`] cycles: each axis's trace, as long as that axis's own run.
+    /// Run [`Self::samples`] cycles: each axis's trace, as long as that
+    /// axis's own run. Once per harness (build a new one for another run).
     pub fn run(&mut self) -> Vec<Vec<Sample>> {
         let n = self.samples();
         let start = (self.scope == TripScope::All && self.axes.len() > 1).then(|| self.axes.clone());

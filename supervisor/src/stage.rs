@@ -169,10 +169,26 @@ impl SupervisorStage {
         self.stalls[i].take().map(|(st, _)| st)
     }
 
-    /// Note `violation`, to be latched by the heartbeat of cycle `from` or later.
+    /// Note `violation`, to be latched by the heartbeat of cycle `from` or
+    /// later. The one due soonest is kept (one due later never holds back an
+    /// e-stop or a violation of an earlier cycle; the latch keeps the first
+    /// trip anyway).
     fn note(&mut self, from: u64, violation: Option<Trip>) {
-        if self.pending.is_none() {
-            self.pending = violation.map(|v| (from, v));
+        let Some(v) = violation else { return };
+        if self.pending.is_none_or(|(due, _)| from < due) {
+            self.pending = Some((from, v));
+        }
+    }
+
+    /// The first cycle whose heartbeat latches a violation in a message of
+    /// cycle `seq`: the next one, unless `seq` is more than two cycles ahead
+    /// of the newest state, which a message of this run cannot be in
+    /// lockstep (a late one from before a drive-io restart, or one the
+    /// supervisor is far behind on after a stall): latched at once.
+    fn due_after(&self, seq: u64) -> u64 {
+        match self.last_state {
+            Some(s) if seq > s.seq + 2 => 0,
+            _ => seq + 1,
         }
     }
 
@@ -195,7 +211,7 @@ impl SupervisorStage {
     pub fn on_prediction(&mut self, p: &PredictionMsg) {
         self.prediction_seq = Some(self.prediction_seq.map_or(p.seq, |s| s.max(p.seq)));
         if !p.is_finite() {
-            self.note(p.seq + 1, Some(Trip::NonFinite("disturbance prediction")));
+            self.note(self.due_after(p.seq), Some(Trip::NonFinite("disturbance prediction")));
         }
     }
 
@@ -204,7 +220,7 @@ impl SupervisorStage {
         self.command_seq = Some(self.command_seq.map_or(c.seq, |s| s.max(c.seq)));
         let head = [c.u_nm, c.y_rad];
         let mut values = head.iter().chain(&c.f_des).chain(&c.x_ref);
-        let from = c.seq + 1;
+        let from = self.due_after(c.seq);
         if c.fault != 0 {
             self.note(from, Some(Trip::ControllerFault));
         } else if values.any(|v| !v.is_finite()) {
@@ -214,7 +230,8 @@ impl SupervisorStage {
                 check_torque(&self.limits, c.u_nm).or_else(|| check_disturbance(&self.limits, &c.torques()));
             self.note(from, violation);
         }
-        if self.commands[0].is_none_or(|(seq, _)| c.seq > seq) {
+        // Only commands of this run that are not far ahead (see `due_after`) are kept for the torque check.
+        if from > 0 && self.commands[0].is_none_or(|(seq, _)| c.seq > seq) {
             self.commands = [Some((c.seq, c.u_nm)), self.commands[0]];
         }
     }
@@ -560,6 +577,38 @@ mod tests {
         let h = early.on_state(&state(12), 12);
         assert_eq!((h.enable, h.trip_code), (0, 2), "the torque trip in the heartbeat of cycle 12");
         assert_eq!(early.trip().map(|(k, _)| k), Some(12));
+    }
+
+    #[test]
+    fn an_e_stop_is_not_held_back_by_a_violation_due_later() {
+        let c = config();
+        let mut s = SupervisorStage::new(&c);
+        run(&mut s, 0, 11, true, true);
+        // The prediction of cycle 12 is bad (latched with state 12), then the e-stop.
+        s.on_prediction(&PredictionMsg { dis: [f64::NAN; 4], ..prediction_after(11) });
+        s.on_operator(&OperatorMsg { request_id: 1, action: OperatorAction::EStop as u32, ..Default::default() });
+        let h = s.on_state(&state(11), 11);
+        assert_eq!((h.enable, h.trip_code), (0, 9), "the e-stop in the next heartbeat: {}", h.text.as_string());
+    }
+
+    #[test]
+    fn a_late_command_from_before_a_drive_io_restart_does_not_blind_the_new_run() {
+        let c = config();
+        let over = 2.0 * c.supervisor.torque_max_nm;
+        let mut s = SupervisorStage::new(&c);
+        run(&mut s, 0, 50, true, true);
+        // drive-io restarts at 0; the old run's last command (cycle 49) comes at cycle 5.
+        run(&mut s, 0, 5, true, true);
+        s.on_command(&CommandMsg { seq: 49, u_nm: 0.001, ..Default::default() });
+        run(&mut s, 5, 20, true, true);
+        s.on_command(&CommandMsg { seq: 20, u_nm: over, ..Default::default() });
+        let h = s.on_state(&state(21), 21);
+        assert_eq!((h.enable, h.trip_code), (0, 2), "{}", h.text.as_string());
+        // The new run's newest command is still over the limit: a reset is refused.
+        reset(&mut s, 7);
+        let h = s.on_state(&state(22), 22);
+        assert_eq!(h.enable, 0, "{}", h.text.as_string());
+        assert_eq!(h.operator_result, OPERATOR_REFUSED, "{}", h.text.as_string());
     }
 
     #[test]
