@@ -244,14 +244,21 @@ fn robot_run(dir: &Path, robot: &str, duration: &str, p: &str) -> std::path::Pat
     rec
 }
 
+/// `sea export REC --csv DIR/csv` of a robot's records: the folder of `<axis>.csv`.
+fn export_csvs(dir: &Path, rec: &Path) -> std::path::PathBuf {
+    let csvs = dir.join("csv");
+    sea(&["export", rec.to_str().unwrap(), "--csv", csvs.to_str().unwrap()]);
+    csvs
+}
+
 #[test]
 fn a_lockstep_robot_gives_each_axis_the_trace_of_sea_sim_of_that_axis_alone() {
     let _one_at_a_time = serial();
     let dir = tempfile::tempdir().unwrap();
     let rec = robot_run(dir.path(), ROBOT, "1", &prefix("robot"));
+    let csvs = export_csvs(dir.path(), &rec);
     for name in AXES {
-        let csv = dir.path().join(format!("{name}.csv"));
-        sea(&["export", rec.join(format!("{name}.rec")).to_str().unwrap(), "--csv", csv.to_str().unwrap()]);
+        let csv = csvs.join(format!("{name}.csv"));
         let config = dir.path().join(format!("{name}.toml"));
         std::fs::write(&config, alone(name)).unwrap();
         let out = dir.path().join(name);
@@ -311,6 +318,7 @@ fn a_limit_trip_on_one_axis_stops_that_axis_or_every_axis_as_trip_scope_says() {
         assert!(trip.text.as_string().starts_with("knee: torque command"), "{}", trip.text.as_string());
         let last = knee_states.last().unwrap();
         assert!(last.flags & sea_core::msg::STATE_FLAG_SAFE != 0, "the knee ends in its safe state");
+        let csvs = export_csvs(dir.path(), &rec);
         for name in ["hip", "ankle", "wrist"] {
             let (beats, states) = safety_of(&rec, name);
             let off = beats.iter().find(|h| h.enable == 0);
@@ -318,8 +326,7 @@ fn a_limit_trip_on_one_axis_stops_that_axis_or_every_axis_as_trip_scope_says() {
                 "axis" => {
                     assert!(off.is_none(), "{name} was disabled with trip_scope axis: {off:?}");
                     // Untouched by the knee: the very trace of the axis alone.
-                    let csv = dir.path().join(format!("{name}.csv"));
-                    sea(&["export", rec.join(format!("{name}.rec")).to_str().unwrap(), "--csv", csv.to_str().unwrap()]);
+                    let csv = csvs.join(format!("{name}.csv"));
                     let config = dir.path().join(format!("{name}.toml"));
                     std::fs::write(&config, alone(name)).unwrap();
                     let out = dir.path().join(name);
@@ -344,8 +351,7 @@ fn a_limit_trip_on_one_axis_stops_that_axis_or_every_axis_as_trip_scope_says() {
         let robot_toml = dir.path().join("robot.toml");
         sea(&["sim", "--duration", "1", "--config", robot_toml.to_str().unwrap(), "--out", sim.to_str().unwrap()]);
         for name in AXES {
-            let csv = dir.path().join(format!("{name}-robot.csv"));
-            sea(&["export", rec.join(format!("{name}.rec")).to_str().unwrap(), "--csv", csv.to_str().unwrap()]);
+            let csv = csvs.join(format!("{name}.csv"));
             let (a, b) = (std::fs::read(&csv).unwrap(), std::fs::read(sim.join(name).join("trace.csv")).unwrap());
             assert!(a == b, "{name} with trip_scope {scope}: sea sim of the robot differs from the stack");
         }

@@ -82,8 +82,6 @@ pub struct Harness {
     /// Torques on their way to the plant (a transport delay of as many cycles
     /// as it holds, [`Harness::set_command_delay`]), oldest first; empty: none.
     torque_delay: std::collections::VecDeque<f64>,
-    /// The cycle whose heartbeat first carried a trip of this axis's own.
-    own_trip_seq: Option<u64>,
     /// Another axis's trip, latched in this cycle's heartbeat round
     /// (`supervisor.trip_scope = "all"`, [`Harness::spread_trip_at`]).
     spread: Option<(u64, supervisor::Trip)>,
@@ -219,7 +217,6 @@ impl Harness {
             in_flight: std::collections::VecDeque::with_capacity(64),
             drops: Drops::default(),
             torque_delay: std::collections::VecDeque::new(),
-            own_trip_seq: None,
             spread: None,
         })
     }
@@ -269,9 +266,10 @@ impl Harness {
         self.spread = Some((seq, trip));
     }
 
-    /// The cycle whose heartbeat first carried a trip of this axis's own, if any.
+    /// The cycle of the latched trip if it is this axis's own (not another
+    /// axis's, [`Self::spread_trip_at`]).
     pub fn own_trip_seq(&self) -> Option<u64> {
-        self.own_trip_seq
+        self.supervisor.trip().filter(|_| self.supervisor.tripped_on_its_own()).map(|(seq, _)| seq)
     }
 
     /// Lose these messages from now on (see [`Drops`]). If the next command
@@ -282,11 +280,16 @@ impl Harness {
         if let Some(last) = next.checked_sub(1) {
             let lost = |d: &Drops, k| dropped(&d.commands, k);
             if !lost(&self.drops, last) && !lost(&self.drops, next) && lost(&drops, next) {
-                self.controller.horizon(last, self.t_ns(last), &mut self.horizon);
-                self.drive.offer_horizon(&self.horizon);
+                self.offer_horizon(last);
             }
         }
         self.drops = drops;
+    }
+
+    /// The controller's horizon after its command of cycle `k` (the last), to drive-io.
+    fn offer_horizon(&mut self, k: u64) {
+        self.controller.horizon(k, self.t_ns(k), &mut self.horizon);
+        self.drive.offer_horizon(&self.horizon);
     }
 
     /// The time stamp of cycle `k`, ns.
@@ -331,9 +334,6 @@ impl Harness {
                 safety = self.supervisor.trip_with(trip, &safety);
             }
         }
-        if self.own_trip_seq.is_none() && self.supervisor.tripped_on_its_own() {
-            self.own_trip_seq = Some(state.seq);
-        }
         let observing = !dropped(&self.drops.observer_stalls, state.seq);
         if !observing {
             self.prediction = None;
@@ -354,8 +354,7 @@ impl Harness {
         // changes no trace; it was a third of the loop's time.
         let k = state.seq;
         if !dropped(&self.drops.commands, k) && dropped(&self.drops.commands, k + 1) {
-            self.controller.horizon(k, t_ns, &mut self.horizon);
-            self.drive.offer_horizon(&self.horizon);
+            self.offer_horizon(k);
         }
         if observing {
             self.prediction = self.observer.predict(Some(&command), t_ns);

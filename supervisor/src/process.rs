@@ -103,15 +103,15 @@ pub fn run(setup: &Setup, prefix: &str, clock: ClockMode) -> anyhow::Result<()> 
     let mut last_state_at: Option<u64> = None;
     let mut silent_published = 0;
     while !setup.stop.requested() {
-        ports.drain_side_inputs(&mut axes)?;
         // The clock first, then the queue: silence is judged only at an instant
         // after which no state was waiting (being descheduled in between then
         // only shortens the silence measured, never invents one).
         let looked = now_ns();
-        let decided = if let Some(states) = ports.state.try_next()? {
-            // Whatever was sent before this state is in now (a command of the
-            // last cycle that came while the state was being taken).
-            ports.drain_side_inputs(&mut axes)?;
+        let state = ports.state.try_next()?;
+        // The side inputs after the state: whatever was sent before it is in
+        // (a command of the last cycle that came while the state was taken).
+        ports.drain_side_inputs(&mut axes)?;
+        let decided = if let Some(states) = state {
             let now = now_ns();
             last_state_at = Some(states.axes[0].t_ns);
             silent_published = 0;
