@@ -91,10 +91,37 @@ pub enum ObserverError {
 }
 
 /// The matrices of one sampled update, recomputed when g changes.
+/// A 12x12 matrix of 3x3 blocks that are each diagonal (4x4): the shape of
+/// `exp(F3 t) (x) I4`, the observer's own dynamics. Its product takes the
+/// 36 entries that can be non-zero, in the order a dense product adds them.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+struct BlockDiagonal([[[f64; 4]; 3]; 3]);
+
+impl BlockDiagonal {
+    /// `m` in this shape, if every entry outside the blocks' diagonals is zero.
+    fn of(m: &M12) -> Option<Self> {
+        let off = (0..12).flat_map(|r| (0..12).map(move |c| (r, c))).filter(|(r, c)| r % 4 != c % 4);
+        if off.into_iter().any(|(r, c)| m[(r, c)] != 0.0) {
+            return None;
+        }
+        Some(Self(std::array::from_fn(|i| std::array::from_fn(|j| std::array::from_fn(|c| m[(4 * i + c, 4 * j + c)])))))
+    }
+
+    fn mul(&self, w: &V12) -> V12 {
+        V12::from_fn(|r, _| {
+            let (i, c) = (r / 4, r % 4);
+            let b = &self.0[i];
+            b[0][c] * w[c] + b[1][c] * w[4 + c] + b[2][c] * w[8 + c]
+        })
+    }
+}
+
 #[derive(Debug, Clone, Default)]
 struct Update {
     /// w(k) = phi_w w(k-1) + ... (the observer's own dynamics).
     phi_w: M12,
+    /// `phi_w` in its block-diagonal shape, when it has it (always, to rounding zeros).
+    phi_w_blocks: Option<BlockDiagonal>,
     /// Response of w to the state at the start of the sample (held, or as the model moves it).
     from_x0: M12x4,
     /// Response of w to the torque over the sample.
@@ -167,7 +194,8 @@ impl Completion {
     /// applied over the last period, N m.
     pub fn estimate(&self, p: &Prediction, x: &State, u_applied_nm: f64) -> Estimate {
         let dx = x.vector() - p.x_ref.vector();
-        let v = stack16(&p.estimate) + self.m * dx + self.n * (u_applied_nm - p.u_assumed_nm);
+        let du = u_applied_nm - p.u_assumed_nm;
+        let v = stack16(&p.estimate) + self.m * dx + self.n * du;
         unstack16(&v, self.state)
     }
 }
@@ -270,6 +298,7 @@ impl DisturbanceObserver {
         let (phi, gam) = sample_polynomial(&fw, &gxu, t, 1);
         let mut m = Update {
             phi_w: block::<12, 12>(&phi, 0, 0),
+            phi_w_blocks: BlockDiagonal::of(&block::<12, 12>(&phi, 0, 0)),
             from_x0: block::<12, 4>(&gam[0], 0, 0),
             from_u: block::<12, 1>(&gam[0], 0, 4),
             ramp: block::<12, 4>(&gam[1], 0, 0),
@@ -337,7 +366,7 @@ impl DisturbanceObserver {
         if !u_assumed_nm.is_finite() {
             return Err(ObserverError::NonFinite);
         }
-        let w_pred = self.step(&self.x_prev, u_assumed_nm);
+        let w_pred = self.step(None, u_assumed_nm);
         self.pending = Some((w_pred, u_assumed_nm));
         let x_ref = self.x_prev;
         Ok(Prediction { estimate: self.output_of(&w_pred, &x_ref), x_ref: State::from_vector(&x_ref), u_assumed_nm })
@@ -361,14 +390,19 @@ impl DisturbanceObserver {
     }
 
     /// w(k) from w(k-1), x(k-1) and the estimate of k-1, for a newest state
-    /// `x1` and the torque `u` over the period (the sequential update).
-    fn step(&self, x1: &Vector4<f64>, u: f64) -> V12 {
+    /// `x1` (None: x(k-1) itself, as a prediction assumes) and the torque `u`
+    /// over the period (the sequential update).
+    fn step(&self, x1: Option<&Vector4<f64>>, u: f64) -> V12 {
         let x0 = self.x_prev;
+        let x1 = x1.unwrap_or(&x0);
         let m = &self.m;
-        let mut w = m.phi_w * self.w + m.from_x0 * x0 + m.from_u * u;
+        let own = m.phi_w_blocks.map_or_else(|| m.phi_w * self.w, |b| b.mul(&self.w));
+        let mut w = own + m.from_x0 * x0 + m.from_u * u;
         match self.hold {
             StateHold::Zoh => {}
-            StateHold::Foh => w += m.ramp * (x1 - x0),
+            // Without a newest state the ramp is zero, and adding it changes nothing.
+            StateHold::Foh if x1 != &x0 => w += m.ramp * (x1 - x0),
+            StateHold::Foh => {}
             StateHold::Model => {
                 let est = stack(&self.estimate);
                 w += m.from_est * est;
@@ -387,7 +421,7 @@ impl DisturbanceObserver {
             return Err(ObserverError::NonFinite);
         }
         self.pending = None;
-        let w = self.step(&x1, u_prev_nm);
+        let w = self.step(Some(&x1), u_prev_nm);
         self.w = w;
         self.x_prev = x1;
         self.estimate = self.output(&x1);

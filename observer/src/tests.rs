@@ -424,3 +424,20 @@ fn the_stage_answers_parameter_requests() {
     assert_eq!((ack.accepted, ack.dob_bandwidth_rad_s), (0, 300.0));
     assert!(ack.text.as_string().contains("dob_bandwidth_rad_s"), "{}", ack.text.as_string());
 }
+
+#[test]
+fn the_own_dynamics_are_block_diagonal_and_their_product_is_the_dense_one_bit_for_bit() {
+    let model = Config::default().nominal;
+    for hold in [StateHold::Zoh, StateHold::Foh, StateHold::Model] {
+        for g in [50.0, 500.0, 2000.0] {
+            let dob = DisturbanceObserver::new(&model, T, &config(g, hold)).expect("observer");
+            let blocks = dob.m.phi_w_blocks.expect("exp(F3 t) (x) I4 has the block shape");
+            for k in 0..200u32 {
+                // Values over many magnitudes and both signs.
+                let w = V12::from_fn(|i, _| ((k * 12 + i as u32) as f64 * 0.7).sin() * 10f64.powi((i as i32 % 7) - 3));
+                let (fast, dense) = (blocks.mul(&w), dob.m.phi_w * w);
+                assert_eq!(fast.map(f64::to_bits), dense.map(f64::to_bits), "g {g} {hold:?}");
+            }
+        }
+    }
+}

@@ -3,6 +3,7 @@
 //! estimates). drive-io's sim backend, the software EtherCAT device and the
 //! in-process harness all run this one plant.
 
+mod piecewise;
 pub mod sensing;
 pub mod sim;
 

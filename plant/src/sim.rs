@@ -1,4 +1,5 @@
-//! The simulated two-mass SEA: RK4 with substeps between samples, true
+//! The simulated two-mass SEA: RK4 with substeps between samples (a whole
+//! period in closed form where the dynamics are affine, [`crate::piecewise`]), true
 //! parameters independent of the nominal ones, Coulomb/Stribeck friction on
 //! the motor, optional backlash, torque saturation and link-side contact.
 
@@ -6,6 +7,7 @@ use nalgebra::Vector4;
 use sea_core::config::{EnvironmentConfig, EnvironmentKind, PlantConfig};
 use sea_core::{NominalModel, State};
 
+use crate::piecewise::{AffineShape, Pieces};
 use crate::sensing::Sensors;
 
 /// A fault the plant saw in its input; the plant stays safe (zero torque).
@@ -88,6 +90,28 @@ impl Dynamics {
             + pad(e.metal_q2_rad, e.metal_stiffness_nm_per_rad, e.metal_damping_nms_per_rad)
     }
 
+    /// The affine pieces of these dynamics, if they have no friction (the
+    /// only part that is not piecewise affine).
+    fn affine_shape(&self) -> Option<AffineShape> {
+        if self.coulomb_nm != 0.0 || self.stribeck_extra_nm != 0.0 {
+            return None;
+        }
+        let e = &self.environment;
+        let pads = (e.kind != EnvironmentKind::Free).then_some([
+            (e.sponge_q2_rad, e.sponge_stiffness_nm_per_rad, e.sponge_damping_nms_per_rad),
+            (e.metal_q2_rad, e.metal_stiffness_nm_per_rad, e.metal_damping_nms_per_rad),
+        ]);
+        Some(AffineShape {
+            k_nm_per_rad: self.model.k_nm_per_rad,
+            half_backlash_rad: self.half_backlash_rad,
+            b1_nms_per_rad: self.model.b1_nms_per_rad,
+            b2_nms_per_rad: self.model.b2_nms_per_rad,
+            inv_m1: self.inv_m1,
+            inv_m2: self.inv_m2,
+            pads,
+        })
+    }
+
     #[inline]
     fn derivative(&self, x: &[f64; 4], u: f64) -> [f64; 4] {
         let m = &self.model;
@@ -109,30 +133,36 @@ pub struct SimPlant {
     x: Vector4<f64>,
     time_s: f64,
     fault: Option<PlantFault>,
+    /// The closed-form substeps where the dynamics are affine (no friction).
+    pieces: Option<Pieces>,
 }
 
 impl SimPlant {
     /// A plant at rest at the origin, sampled every `period_s`.
     pub fn new(config: &PlantConfig, period_s: f64) -> Self {
+        let dynamics = Dynamics {
+            model: config.model,
+            coulomb_nm: config.coulomb_nm,
+            stribeck_extra_nm: config.breakaway_nm - config.coulomb_nm,
+            stribeck_velocity_rad_s: config.stribeck_velocity_rad_s,
+            smoothing_rad_s: config.friction_smoothing_rad_s,
+            half_backlash_rad: 0.5 * config.backlash_rad,
+            environment: config.environment.clone(),
+            inv_m1: 1.0 / config.model.m1_kgm2,
+            inv_m2: 1.0 / config.model.m2_kgm2,
+        };
+        let substeps = config.substeps.max(1);
+        let pieces = dynamics.affine_shape().map(|shape| Pieces::new(shape, period_s, substeps));
         Self {
-            dynamics: Dynamics {
-                model: config.model,
-                coulomb_nm: config.coulomb_nm,
-                stribeck_extra_nm: config.breakaway_nm - config.coulomb_nm,
-                stribeck_velocity_rad_s: config.stribeck_velocity_rad_s,
-                smoothing_rad_s: config.friction_smoothing_rad_s,
-                half_backlash_rad: 0.5 * config.backlash_rad,
-                environment: config.environment.clone(),
-                inv_m1: 1.0 / config.model.m1_kgm2,
-                inv_m2: 1.0 / config.model.m2_kgm2,
-            },
+            dynamics,
             sensors: Sensors::new(&config.encoder, period_s),
             period_s,
-            substeps: config.substeps.max(1),
+            substeps,
             tau_max_nm: config.tau_max_nm,
             x: Vector4::zeros(),
             time_s: 0.0,
             fault: None,
+            pieces,
         }
     }
 
@@ -178,9 +208,16 @@ impl SimPlant {
         let before = self.sanitise(before_nm);
         let after = self.sanitise(after_nm);
         let fraction = if fraction.is_finite() { fraction.clamp(0.0, 1.0) } else { 0.0 };
-        let n = self.substeps;
+        let mut n = self.substeps;
         let h = self.period_s / n as f64;
         let switch = fraction * n as f64;
+        // One torque for the whole period: in closed form where that is the same RK4.
+        let whole = if switch <= 0.0 { Some(after.u_nm) } else { (switch >= n as f64).then_some(before.u_nm) };
+        let closed = whole.zip(self.pieces.as_ref()).and_then(|(u, p)| p.period(&self.x.into(), u));
+        if let Some(next) = closed {
+            self.x = next.into();
+            n = 0;
+        }
         for i in 0..n {
             let i = i as f64;
             if i + 1.0 <= switch {
@@ -297,6 +334,67 @@ mod tests {
         }
         assert!(plant.true_state().q1_rad - stuck_at > 0.01, "{:?}", plant.true_state());
         assert!(plant.spring_torque_nm() > 1.4e-3, "{}", plant.spring_torque_nm());
+    }
+
+    /// A torque profile that presses into the sponge, onto the metal stop,
+    /// lets go, pulls away and comes back: every switch crossed many times.
+    fn pressing(k: usize) -> f64 {
+        let t = k as f64 * 5e-4;
+        let slow = 0.012 * (2.0 * std::f64::consts::PI * 1.5 * t).sin() + 0.006;
+        let buzz = 0.004 * (2.0 * std::f64::consts::PI * 37.0 * t).sin();
+        slow + buzz
+    }
+
+    fn closed_form_against_rk4(plant: &PlantConfig, closed_at_least: usize) {
+        let period = 5e-4;
+        let mut fast = SimPlant::new(plant, period);
+        let mut rk4 = SimPlant::new(plant, period);
+        assert!(fast.pieces.is_some(), "this plant is piecewise affine");
+        rk4.pieces = None;
+        let (mut closed, mut contacts) = (0, 0);
+        for k in 0..8000 {
+            let before = fast.x;
+            fast.step(pressing(k));
+            rk4.step(pressing(k));
+            let one_rk4 = {
+                let mut p = fast.clone();
+                p.x = before;
+                p.pieces = None;
+                p.step(pressing(k));
+                p.x
+            };
+            closed += usize::from(fast.pieces.as_ref().and_then(|p| p.period(&before.into(), pressing(k))).is_some());
+            contacts += usize::from(fast.contact_torque_nm() > 0.0);
+            // Each period is RK4's up to rounding ...
+            let scale = before.abs().max() + 1.0;
+            assert!((fast.x - one_rk4).abs().max() < 1e-13 * scale, "period {k}: {:?} vs {:?}", fast.x, one_rk4);
+        }
+        // ... and so is the whole run.
+        let err = (fast.x - rk4.x).abs().max();
+        assert!(err < 1e-9, "{err}: {:?} vs {:?}", fast.x, rk4.x);
+        assert!(closed >= closed_at_least, "the closed form ran in {closed} of 8000 periods");
+        assert!(contacts > 1000 && contacts < 7000, "in contact {contacts} of 8000");
+    }
+
+    #[test]
+    fn closed_form_periods_are_rk4_through_every_contact() {
+        let c = Config::default();
+        closed_form_against_rk4(&c.plant, 5000);
+    }
+
+    #[test]
+    fn closed_form_periods_are_rk4_through_backlash() {
+        let mut c = Config::default();
+        c.plant.backlash_rad = 0.01;
+        closed_form_against_rk4(&c.plant, 3000);
+    }
+
+    #[test]
+    fn friction_is_always_rk4() {
+        let mut c = Config::default();
+        c.plant.coulomb_nm = 1e-3;
+        c.plant.breakaway_nm = 1e-3;
+        assert!(SimPlant::new(&c.plant, 5e-4).pieces.is_none());
     }
 
     #[test]

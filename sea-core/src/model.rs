@@ -89,8 +89,18 @@ impl State {
 
     /// True when every component is finite.
     pub fn is_finite(&self) -> bool {
-        self.vector().iter().all(|v| v.is_finite())
+        all_finite(&[self.q1_rad, self.dq1_rad_s, self.q2_rad, self.dq2_rad_s])
     }
+}
+
+/// True when no value is NaN or infinite: no exponent field is all ones.
+/// Adding one to the exponent field carries into the sign bit exactly for
+/// those, so the OR of the sums has its top bit set when one is not finite
+/// (integer operations without a branch that vectorise: a check in every cycle).
+#[inline]
+pub fn all_finite(values: &[f64]) -> bool {
+    const EXPONENT: u64 = 0x7ff << 52;
+    values.iter().fold(0u64, |any, v| any | ((v.to_bits() & EXPONENT) + (1 << 52))) >> 63 == 0
 }
 
 /// Output of the disturbance observer: `dis^` and its first two derivatives
@@ -135,12 +145,10 @@ impl Estimate {
     /// True when every component is finite.
     pub fn is_finite(&self) -> bool {
         let state = self.state.unwrap_or_default();
-        self.dis
-            .iter()
-            .chain(self.dis_dot.iter())
-            .chain(self.dis_ddot.iter())
-            .chain(state.iter())
-            .all(|v| v.is_finite())
+        all_finite(self.dis.as_slice())
+            & all_finite(self.dis_dot.as_slice())
+            & all_finite(self.dis_ddot.as_slice())
+            & all_finite(state.as_slice())
     }
 }
 
@@ -172,5 +180,19 @@ mod tests {
         assert!((xd[1] - q1dd).abs() < 1e-9 * q1dd.abs());
         assert_eq!(xd[2], x[3]);
         assert!((xd[3] - q2dd).abs() < 1e-9 * q2dd.abs());
+    }
+
+    proptest::proptest! {
+        #[test]
+        fn all_finite_is_every_is_finite(bits in proptest::collection::vec(proptest::num::u64::ANY, 0..24), at in 0usize..24, odd in 0usize..6) {
+            let mut values: Vec<f64> = bits.into_iter().map(f64::from_bits).collect();
+            // Plant the edge cases too: the infinities, NaNs, the largest finite and subnormal values.
+            let special = [f64::INFINITY, f64::NEG_INFINITY, f64::NAN, f64::MAX, -f64::MIN_POSITIVE / 2.0, -0.0];
+            if !values.is_empty() {
+                let i = at % values.len();
+                values[i] = special[odd];
+            }
+            proptest::prop_assert_eq!(all_finite(&values), values.iter().all(|v| v.is_finite()));
+        }
     }
 }

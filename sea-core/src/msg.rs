@@ -624,15 +624,14 @@ impl PredictionMsg {
 
     /// Every value is finite.
     pub fn is_finite(&self) -> bool {
+        use crate::model::all_finite;
         let head = [self.u_assumed_nm, self.bandwidth_rad_s];
-        self.dis
-            .iter()
-            .chain(&self.dis_dot)
-            .chain(&self.dis_ddot)
-            .chain(&self.x_ref)
-            .chain(&self.x_hat)
-            .chain(&head)
-            .all(|v| v.is_finite())
+        all_finite(&self.dis)
+            & all_finite(&self.dis_dot)
+            & all_finite(&self.dis_ddot)
+            & all_finite(&self.x_ref)
+            & all_finite(&self.x_hat)
+            & all_finite(&head)
     }
 }
 

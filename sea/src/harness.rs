@@ -302,7 +302,13 @@ impl Harness {
         let (state, safety, command) = self.exchange();
         let k = state.seq;
         if !dropped(&self.drops.heartbeats, k) {
-            self.in_flight.push_back((k + self.drops.heartbeat_delay(k), safety));
+            let at = k + self.drops.heartbeat_delay(k);
+            if at <= k && self.in_flight.is_empty() {
+                // Nothing on its way ahead of it: it arrives now.
+                self.heartbeat = Some(safety);
+            } else {
+                self.in_flight.push_back((at, safety));
+            }
         }
         // Messages arrive in the order they were sent: a late one holds back those after it.
         while self.in_flight.front().is_some_and(|(at, _)| *at <= k) {
@@ -325,6 +331,7 @@ impl Harness {
 
     /// The messages of the current cycle (drive-io sample, heartbeat, command);
     /// the prediction of the next cycle is kept for it.
+    #[inline(always)]
     fn exchange(&mut self) -> (StateMsg, SafetyMsg, CommandMsg) {
         let t_ns = self.t_ns(self.drive.seq());
         let state = self.drive.sample(t_ns, t_ns);
@@ -343,8 +350,8 @@ impl Harness {
         if let Some(p) = &self.prediction {
             self.supervisor.on_prediction(p);
         }
-        let prediction = self.prediction.filter(|_| !dropped(&self.drops.predictions, state.seq));
-        let command = self.controller.on_inputs(&state, prediction.as_ref(), t_ns);
+        let prediction = self.prediction.as_ref().filter(|_| !dropped(&self.drops.predictions, state.seq));
+        let command = self.controller.on_inputs(&state, prediction, t_ns);
         self.supervisor.on_command(&command);
         // drive-io runs on a horizon only in a cycle whose command is lost,
         // and then on the newest one it got: the horizon of a delivered

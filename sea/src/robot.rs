@@ -100,13 +100,10 @@ fn run_each(axes: &mut [(String, Harness)], n: u64) -> Vec<Vec<Sample>> {
 
 /// `n` cycles of one axis; the trace keeps the first [`Harness::samples`].
 fn run_axis(h: &mut Harness, n: u64) -> Vec<Sample> {
-    let keep = h.samples().min(n) as usize;
-    let mut trace = Vec::with_capacity(keep);
-    for _ in 0..n {
-        let s = h.cycle();
-        if trace.len() < keep {
-            trace.push(s);
-        }
+    let keep = h.samples().min(n);
+    let trace = (0..keep).map(|_| h.cycle()).collect();
+    for _ in keep..n {
+        h.cycle();
     }
     trace
 }
