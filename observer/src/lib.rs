@@ -93,7 +93,8 @@ pub enum ObserverError {
 /// The matrices of one sampled update, recomputed when g changes.
 /// A 12x12 matrix of 3x3 blocks that are each diagonal (4x4): the shape of
 /// `exp(F3 t) (x) I4`, the observer's own dynamics. Its product takes the
-/// 36 entries that can be non-zero, in the order a dense product adds them.
+/// 36 entries that can be non-zero, in the order a dense product adds them:
+/// the dense product's result for finite values (a zero's sign aside).
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 struct BlockDiagonal([[[f64; 4]; 3]; 3]);
 

@@ -16,9 +16,11 @@
 //! on: each deciding switch function keeps its sign at both ends with a
 //! margin of twice its change plus the period times its rates at the two
 //! ends (a path that reverses its way toward the switch inside the period
-//! is caught by that rate term). Any other period, one whose torque changes
-//! inside it, and every period with friction, is the plain RK4 of
-//! [`crate::sim`].
+//! is caught by that rate term), and the piece's fastest mode turns less
+//! than a radian in a period (else a path can swing across a switch and
+//! back between two ends that look alike). Any other period, one whose
+//! torque changes inside it, and every period with friction, is the plain
+//! RK4 of [`crate::sim`].
 
 use nalgebra::{Matrix4, Vector4};
 
@@ -67,6 +69,9 @@ struct Piece {
     /// The right-hand side's row of q2'' (x' = a x + b u + c; the torque does not enter it).
     a3: [f64; 4],
     c3: f64,
+    /// Its fastest mode turns less than a radian in a period (|λ|max T <= 1),
+    /// so the margin covers the path between the ends (see [`Pieces::period`]).
+    slow_enough: bool,
 }
 
 /// The closed-form periods of every piece, for one period and substep count.
@@ -115,6 +120,9 @@ impl Pieces {
             }
         }
         let p = &self.pieces[Side { spring, pads }.index()];
+        if !p.slow_enough {
+            return None;
+        }
         let next: [f64; 4] = std::array::from_fn(|i| {
             let m = &p.map[i];
             (m[0] * x[0] + m[1] * x[1]) + (m[2] * x[2] + m[3] * x[3]) + (p.input[i] * u_nm + p.offset[i])
@@ -203,5 +211,37 @@ fn piece(s: &AffineShape, side: Side, period_s: f64, substeps: u32) -> Piece {
         offset: (sum * p * c).into(),
         a3: [a[(3, 0)], a[(3, 1)], a[(3, 2)], a[(3, 3)]],
         c3: c[3],
+        slow_enough: a.complex_eigenvalues().iter().fold(0.0, |r: f64, l| r.max(l.norm())) * period_s <= 1.0,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn shape(metal_nm_per_rad: f64) -> AffineShape {
+        AffineShape {
+            k_nm_per_rad: 0.14,
+            half_backlash_rad: 0.0,
+            b1_nms_per_rad: 1.18e-4,
+            b2_nms_per_rad: 9.85e-5,
+            inv_m1: 1.0 / 2.2e-6,
+            inv_m2: 1.0 / 4e-6,
+            pads: Some([(0.0, 0.2, 2e-4), (0.02, metal_nm_per_rad, 5e-4)]),
+        }
+    }
+
+    #[test]
+    fn a_piece_whose_fastest_mode_swings_within_a_period_is_never_closed_form() {
+        let pushing_metal = |p: &Pieces| p.pieces[Side { spring: 2, pads: [true, true] }.index()].slow_enough;
+        // The default stop: 1155 rad/s, 0.58 rad a period.
+        assert!(Pieces::new(shape(5.0), 5e-4, 8).pieces.iter().all(|p| p.slow_enough));
+        // 606 N m/rad: 12 300 rad/s, about a whole swing a period.
+        let stiff = Pieces::new(shape(606.0), 5e-4, 8);
+        assert!(!pushing_metal(&stiff));
+        let pressed = [0.021, 0.0, 0.021, 0.0];
+        assert_eq!(stiff.period(&pressed, 0.0), None);
+        // The link off both pads is as slow as ever.
+        assert!(stiff.pieces[Side { spring: 2, pads: [false, false] }.index()].slow_enough);
     }
 }

@@ -390,6 +390,27 @@ mod tests {
     }
 
     #[test]
+    fn a_stop_too_stiff_for_the_margin_is_rk4() {
+        // 606 N m/rad turns the link on the stop 0.77 rad a substep (RK4 is
+        // stable) and about a whole swing a period: the link can bounce off
+        // inside one period between ends that look alike (found by review).
+        // Such a piece is never taken in closed form (`piecewise` tests).
+        let mut c = Config::default();
+        c.plant.environment.metal_stiffness_nm_per_rad = 606.0;
+        let mut fast = SimPlant::new(&c.plant, 5e-4);
+        let pressed = c.plant.environment.metal_q2_rad + 1e-3;
+        fast.x = Vector4::new(pressed, 0.0, pressed, 0.0);
+        assert!(fast.pieces.as_ref().and_then(|p| p.period(&fast.x.into(), 0.0)).is_none());
+        let mut rk4 = fast.clone();
+        rk4.pieces = None;
+        for _ in 0..20 {
+            fast.step(0.0);
+            rk4.step(0.0);
+            assert!((fast.x - rk4.x).abs().max() < 1e-12 * (rk4.x.abs().max() + 1.0), "{:?} vs {:?}", fast.x, rk4.x);
+        }
+    }
+
+    #[test]
     fn friction_is_always_rk4() {
         let mut c = Config::default();
         c.plant.coulomb_nm = 1e-3;
