@@ -90,7 +90,6 @@ pub enum ObserverError {
     NonFinite,
 }
 
-/// The matrices of one sampled update, recomputed when g changes.
 /// A 12x12 matrix of 3x3 blocks that are each diagonal (4x4): the shape of
 /// `exp(F3 t) (x) I4`, the observer's own dynamics. Its product takes the
 /// 36 entries that can be non-zero, in the order a dense product adds them:
@@ -117,6 +116,7 @@ impl BlockDiagonal {
     }
 }
 
+/// The matrices of one sampled update, recomputed when g changes.
 #[derive(Debug, Clone, Default)]
 struct Update {
     /// w(k) = phi_w w(k-1) + ... (the observer's own dynamics).
@@ -195,8 +195,7 @@ impl Completion {
     /// applied over the last period, N m.
     pub fn estimate(&self, p: &Prediction, x: &State, u_applied_nm: f64) -> Estimate {
         let dx = x.vector() - p.x_ref.vector();
-        let du = u_applied_nm - p.u_assumed_nm;
-        let v = stack16(&p.estimate) + self.m * dx + self.n * du;
+        let v = stack16(&p.estimate) + self.m * dx + self.n * (u_applied_nm - p.u_assumed_nm);
         unstack16(&v, self.state)
     }
 }
@@ -297,9 +296,10 @@ impl DisturbanceObserver {
         gxu.view_mut((0, 0), (12, 4)).copy_from(&gx);
         gxu.view_mut((0, 4), (12, 1)).copy_from(&gu);
         let (phi, gam) = sample_polynomial(&fw, &gxu, t, 1);
+        let phi_w = block::<12, 12>(&phi, 0, 0);
         let mut m = Update {
-            phi_w: block::<12, 12>(&phi, 0, 0),
-            phi_w_blocks: BlockDiagonal::of(&block::<12, 12>(&phi, 0, 0)),
+            phi_w,
+            phi_w_blocks: BlockDiagonal::of(&phi_w),
             from_x0: block::<12, 4>(&gam[0], 0, 0),
             from_u: block::<12, 1>(&gam[0], 0, 4),
             ramp: block::<12, 4>(&gam[1], 0, 0),

@@ -46,7 +46,7 @@ pub(crate) struct AffineShape {
 
 /// Which side of each switch: spring (0 slack below, 1 dead band, 2 taut
 /// above) and whether each pad pushes.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy)]
 struct Side {
     spring: usize,
     pads: [bool; 2],

@@ -208,27 +208,13 @@ impl SimPlant {
         let before = self.sanitise(before_nm);
         let after = self.sanitise(after_nm);
         let fraction = if fraction.is_finite() { fraction.clamp(0.0, 1.0) } else { 0.0 };
-        let mut n = self.substeps;
-        let h = self.period_s / n as f64;
+        let n = self.substeps;
         let switch = fraction * n as f64;
         // One torque for the whole period: in closed form where that is the same RK4.
         let whole = if switch <= 0.0 { Some(after.u_nm) } else { (switch >= n as f64).then_some(before.u_nm) };
-        let closed = whole.zip(self.pieces.as_ref()).and_then(|(u, p)| p.period(&self.x.into(), u));
-        if let Some(next) = closed {
-            self.x = next.into();
-            n = 0;
-        }
-        for i in 0..n {
-            let i = i as f64;
-            if i + 1.0 <= switch {
-                self.rk4(before.u_nm, h);
-            } else if i >= switch {
-                self.rk4(after.u_nm, h);
-            } else {
-                let first = (switch - i) * h;
-                self.rk4(before.u_nm, first);
-                self.rk4(after.u_nm, h - first);
-            }
+        match whole.zip(self.pieces.as_ref()).and_then(|(u, p)| p.period(&self.x.into(), u)) {
+            Some(next) => self.x = next.into(),
+            None => self.rk4_substeps(before.u_nm, after.u_nm, switch),
         }
         self.time_s += self.period_s;
         Applied {
@@ -236,6 +222,24 @@ impl SimPlant {
             u_nm: fraction * before.u_nm + (1.0 - fraction) * after.u_nm,
             clipped: before.clipped || after.clipped,
             rejected: before.rejected || after.rejected,
+        }
+    }
+
+    /// The period's RK4 substeps: `before_nm` up to `switch` substeps in, `after_nm` from there.
+    fn rk4_substeps(&mut self, before_nm: f64, after_nm: f64, switch: f64) {
+        let n = self.substeps;
+        let h = self.period_s / n as f64;
+        for i in 0..n {
+            let i = i as f64;
+            if i + 1.0 <= switch {
+                self.rk4(before_nm, h);
+            } else if i >= switch {
+                self.rk4(after_nm, h);
+            } else {
+                let first = (switch - i) * h;
+                self.rk4(before_nm, first);
+                self.rk4(after_nm, h - first);
+            }
         }
     }
 

@@ -331,7 +331,6 @@ impl Harness {
 
     /// The messages of the current cycle (drive-io sample, heartbeat, command);
     /// the prediction of the next cycle is kept for it.
-    #[inline(always)]
     fn exchange(&mut self) -> (StateMsg, SafetyMsg, CommandMsg) {
         let t_ns = self.t_ns(self.drive.seq());
         let state = self.drive.sample(t_ns, t_ns);

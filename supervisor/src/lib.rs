@@ -10,7 +10,7 @@ pub mod process;
 pub mod stage;
 
 use sea_core::config::SupervisorConfig;
-use sea_core::model::DisturbanceTorques;
+use sea_core::model::{all_finite, DisturbanceTorques};
 use sea_core::msg::Role;
 use sea_core::State;
 
@@ -219,7 +219,7 @@ pub fn check_torque(limits: &SupervisorConfig, u_nm: f64) -> Option<Trip> {
 
 /// A disturbance estimate that is not finite or implausibly large.
 pub fn check_disturbance(limits: &SupervisorConfig, d: &DisturbanceTorques) -> Option<Trip> {
-    if [d.d1_nm, d.d2_nm, d.d2_dot_nm_s, d.d2_ddot_nm_s2].iter().any(|v| !v.is_finite()) {
+    if !all_finite(&[d.d1_nm, d.d2_nm, d.d2_dot_nm_s, d.d2_ddot_nm_s2]) {
         return Some(Trip::NonFinite("disturbance estimate"));
     }
     let worst = if d.d1_nm.abs() > d.d2_nm.abs() { d.d1_nm } else { d.d2_nm };

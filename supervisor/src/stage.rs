@@ -19,6 +19,7 @@
 //! ([`SupervisorStage::take_stall`]).
 
 use sea_core::config::{ObserverLoss, SupervisorConfig};
+use sea_core::model::all_finite;
 use sea_core::msg::{
     CommandMsg, OperatorAction, OperatorMsg, PredictionMsg, Role, SafetyMsg, StateMsg, StatusMsg, Text, OPERATOR_DONE,
     OPERATOR_REFUSED, SAFETY_FLAG_DEGRADED, SAFETY_FLAG_ESTOP, STATE_FLAG_DRIVE_FAULT, STATE_FLAG_END,
@@ -218,12 +219,11 @@ impl SupervisorStage {
     /// A command arrived.
     pub fn on_command(&mut self, c: &CommandMsg) {
         self.command_seq = Some(self.command_seq.map_or(c.seq, |s| s.max(c.seq)));
-        let head = [c.u_nm, c.y_rad];
-        let mut values = head.iter().chain(&c.f_des).chain(&c.x_ref);
+        let finite = all_finite(&[c.u_nm, c.y_rad]) & all_finite(&c.f_des) & all_finite(&c.x_ref);
         let from = self.due_after(c.seq);
         if c.fault != 0 {
             self.note(from, Some(Trip::ControllerFault));
-        } else if values.any(|v| !v.is_finite()) {
+        } else if !finite {
             self.note(from, Some(Trip::NonFinite("torque command")));
         } else {
             let violation =
