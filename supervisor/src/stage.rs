@@ -64,6 +64,8 @@ pub struct SupervisorStage {
     command_seq: Option<u64>,
     /// First cycle of the current drive-io run (ages count from it before a first message).
     run_start: u64,
+    /// Sample instant of that cycle, monotonic ns (what tells a message of an old run).
+    run_start_t_ns: u64,
     last_state: Option<StateMsg>,
     /// A violation found in a message, and the first cycle whose heartbeat
     /// latches it: the one after the message's own (0: the next heartbeat).
@@ -118,6 +120,7 @@ impl SupervisorStage {
             prediction_seq: None,
             command_seq: None,
             run_start: 0,
+            run_start_t_ns: 0,
             last_state: None,
             pending: None,
             commands: [None; 2],
@@ -207,10 +210,23 @@ impl SupervisorStage {
         self.commands.iter().flatten().find(|(seq, _)| *seq < k).map_or(0.0, |(_, u)| *u)
     }
 
+    /// Whether a message of cycle `seq` published at `t_ns` is from a run of
+    /// drive-io before the current one: more than two cycles ahead of the
+    /// newest state and published before this run's first sample. (Ahead
+    /// alone is also a supervisor that is behind after a stall: it takes one
+    /// state, then every message sent since.) Such a message is no sign of
+    /// life: its seq would hide a silence of the new run until the new run
+    /// caught up with it.
+    fn from_an_old_run(&self, seq: u64, t_ns: u64) -> bool {
+        self.last_state.is_some_and(|s| seq > s.seq + 2) && t_ns < self.run_start_t_ns
+    }
+
     /// A prediction arrived (the observer's sign of life; its values are
     /// checked for being finite, the compensation itself in the command).
     pub fn on_prediction(&mut self, p: &PredictionMsg) {
-        self.prediction_seq = Some(self.prediction_seq.map_or(p.seq, |s| s.max(p.seq)));
+        if !self.from_an_old_run(p.seq, p.t_ns) {
+            self.prediction_seq = Some(self.prediction_seq.map_or(p.seq, |s| s.max(p.seq)));
+        }
         if !p.is_finite() {
             self.note(self.due_after(p.seq), Some(Trip::NonFinite("disturbance prediction")));
         }
@@ -218,7 +234,9 @@ impl SupervisorStage {
 
     /// A command arrived.
     pub fn on_command(&mut self, c: &CommandMsg) {
-        self.command_seq = Some(self.command_seq.map_or(c.seq, |s| s.max(c.seq)));
+        if !self.from_an_old_run(c.seq, c.t_ns) {
+            self.command_seq = Some(self.command_seq.map_or(c.seq, |s| s.max(c.seq)));
+        }
         let finite = all_finite(&[c.u_nm, c.y_rad]) & all_finite(&c.f_des) & all_finite(&c.x_ref);
         let from = self.due_after(c.seq);
         if c.fault != 0 {
@@ -370,6 +388,7 @@ impl SupervisorStage {
         if self.last_state.is_some_and(|s| k <= s.seq) {
             // drive-io restarted: a new run, the others re-seed and answer again.
             self.run_start = k;
+            self.run_start_t_ns = state.t_ns;
             self.prediction_seq = None;
             self.command_seq = None;
             self.commands = [None; 2];
@@ -379,6 +398,7 @@ impl SupervisorStage {
             }
         } else if self.last_state.is_none() {
             self.run_start = k;
+            self.run_start_t_ns = state.t_ns;
             if k > u64::from(self.limits.stale_cycles) {
                 self.note(0, Some(Trip::StartedMidRun { seq: k }));
             }
@@ -609,6 +629,71 @@ mod tests {
         let h = s.on_state(&state(22), 22);
         assert_eq!(h.enable, 0, "{}", h.text.as_string());
         assert_eq!(h.operator_result, OPERATOR_REFUSED, "{}", h.text.as_string());
+    }
+
+    /// State `seq` sampled at `t_ns`.
+    fn state_at(seq: u64, t_ns: u64) -> StateMsg {
+        StateMsg { t_ns, ..state(seq) }
+    }
+
+    #[test]
+    fn a_late_message_from_before_a_drive_io_restart_hides_no_silence_of_the_new_run() {
+        let c = config();
+        let (stale, budget) = (u64::from(c.supervisor.stale_cycles), u64::from(c.drive.command_budget_cycles));
+        let mut s = SupervisorStage::new(&c);
+        // The old run: cycles 0..500 sampled at 1000 + k ns.
+        for k in 0..500 {
+            s.on_state(&state_at(k, 1000 + k), k);
+            s.on_prediction(&prediction_after(k));
+            s.on_command(&command(k));
+        }
+        // drive-io restarts (first sample at 100 000 ns); the old run's last
+        // command and prediction, published before that, come in cycle 2.
+        for k in 0..3 {
+            s.on_state(&state_at(k, 100_000 + k), k);
+            s.on_prediction(&prediction_after(k));
+            s.on_command(&command(k));
+        }
+        s.on_command(&CommandMsg { seq: 499, t_ns: 1499, ..command(499) });
+        s.on_prediction(&PredictionMsg { t_ns: 1499, ..prediction_after(499) });
+        // Then controller and observer fall silent: flagged after `stale`, tripped beyond the budget.
+        let mut flagged = None;
+        let mut tripped = None;
+        for k in 3..3 + budget + 4 {
+            let h = s.on_state(&state_at(k, 100_000 + k), k);
+            if h.stale_roles != 0 && flagged.is_none() {
+                flagged = Some((k, h.stale_roles));
+            }
+            if h.enable == 0 && tripped.is_none() {
+                tripped = Some((k, h.trip_code));
+            }
+        }
+        let both = Role::Controller.bit() | Role::Observer.bit();
+        // The newest answers are the command of cycle 2 and the prediction of 3: ages k - 3.
+        assert_eq!(flagged, Some((4 + stale, both)), "the old messages are no sign of life");
+        assert_eq!(tripped, Some((4 + budget, 7)), "a silence beyond the budget trips");
+    }
+
+    #[test]
+    fn a_supervisor_behind_counts_messages_ahead_of_it_as_signs_of_life() {
+        let c = config();
+        let budget = u64::from(c.drive.command_budget_cycles);
+        let mut s = SupervisorStage::new(&c);
+        for k in 0..20 {
+            s.on_state(&state_at(k, 1000 + k), k);
+            s.on_prediction(&prediction_after(k));
+            s.on_command(&command(k));
+        }
+        // The supervisor stalls for more than the budget; the others ran on and
+        // published (after the run's first sample) for cycles up to 20 + 2 budget.
+        let ahead = 20 + 2 * budget;
+        s.on_command(&CommandMsg { t_ns: 1000 + ahead, ..command(ahead) });
+        s.on_prediction(&PredictionMsg { t_ns: 1000 + ahead, ..prediction_after(ahead) });
+        // Now it takes the queued states one by one: nobody was silent.
+        for k in 20..ahead {
+            let h = s.on_state(&state_at(k, 1000 + k), k);
+            assert_eq!((h.enable, h.stale_roles), (1, 0), "cycle {k}: {}", h.text.as_string());
+        }
     }
 
     #[test]
