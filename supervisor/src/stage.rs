@@ -217,14 +217,14 @@ impl SupervisorStage {
     /// state, then every message sent since.) Such a message is no sign of
     /// life: its seq would hide a silence of the new run until the new run
     /// caught up with it.
-    fn from_an_old_run(&self, seq: u64, t_ns: u64) -> bool {
+    fn is_from_an_old_run(&self, seq: u64, t_ns: u64) -> bool {
         self.last_state.is_some_and(|s| seq > s.seq + 2) && t_ns < self.run_start_t_ns
     }
 
     /// A prediction arrived (the observer's sign of life; its values are
     /// checked for being finite, the compensation itself in the command).
     pub fn on_prediction(&mut self, p: &PredictionMsg) {
-        if !self.from_an_old_run(p.seq, p.t_ns) {
+        if !self.is_from_an_old_run(p.seq, p.t_ns) {
             self.prediction_seq = Some(self.prediction_seq.map_or(p.seq, |s| s.max(p.seq)));
         }
         if !p.is_finite() {
@@ -234,7 +234,7 @@ impl SupervisorStage {
 
     /// A command arrived.
     pub fn on_command(&mut self, c: &CommandMsg) {
-        if !self.from_an_old_run(c.seq, c.t_ns) {
+        if !self.is_from_an_old_run(c.seq, c.t_ns) {
             self.command_seq = Some(self.command_seq.map_or(c.seq, |s| s.max(c.seq)));
         }
         let finite = all_finite(&[c.u_nm, c.y_rad]) & all_finite(&c.f_des) & all_finite(&c.x_ref);
