@@ -185,14 +185,13 @@ impl SupervisorStage {
     }
 
     /// The first cycle whose heartbeat latches a violation in a message of
-    /// cycle `seq`: the next one, unless `seq` is more than two cycles ahead
-    /// of the newest state, which a message of this run cannot be in
-    /// lockstep (a late one from before a drive-io restart, or one the
-    /// supervisor is far behind on after a stall): latched at once.
+    /// cycle `seq`: the next one, unless the message is [`Self::far_ahead`]:
+    /// latched at once.
     fn due_after(&self, seq: u64) -> u64 {
-        match self.last_state {
-            Some(s) if seq > s.seq + 2 => 0,
-            _ => seq + 1,
+        if self.far_ahead(seq) {
+            0
+        } else {
+            seq + 1
         }
     }
 
@@ -210,23 +209,32 @@ impl SupervisorStage {
         self.commands.iter().flatten().find(|(seq, _)| *seq < k).map_or(0.0, |(_, u)| *u)
     }
 
-    /// Whether a message of cycle `seq` published at `t_ns` is from a run of
-    /// drive-io before the current one: more than two cycles ahead of the
-    /// newest state and published before this run's first sample. (Ahead
-    /// alone is also a supervisor that is behind after a stall: it takes one
-    /// state, then every message sent since.) Such a message is no sign of
-    /// life: its seq would hide a silence of the new run until the new run
+    /// Whether a message of cycle `seq` is more than two cycles ahead of the
+    /// newest state, which a message of this run cannot be in lockstep (a
+    /// late one from before a drive-io restart, or one the supervisor is far
+    /// behind on after a stall).
+    fn far_ahead(&self, seq: u64) -> bool {
+        self.last_state.is_some_and(|s| seq > s.seq + 2)
+    }
+
+    /// The newest seq seen from a process (`seen`) after its message of
+    /// cycle `seq`, published at `t_ns`. A message of a run of drive-io
+    /// before the current one (far ahead, and published before this run's
+    /// first sample; far ahead alone is also a supervisor behind after a
+    /// stall: it takes one state, then every message sent since) is no sign
+    /// of life: its seq would hide a silence of the new run until the new run
     /// caught up with it.
-    fn is_from_an_old_run(&self, seq: u64, t_ns: u64) -> bool {
-        self.last_state.is_some_and(|s| seq > s.seq + 2) && t_ns < self.run_start_t_ns
+    fn newest_seen(&self, seen: Option<u64>, seq: u64, t_ns: u64) -> Option<u64> {
+        if self.far_ahead(seq) && t_ns < self.run_start_t_ns {
+            return seen;
+        }
+        Some(seen.map_or(seq, |s| s.max(seq)))
     }
 
     /// A prediction arrived (the observer's sign of life; its values are
     /// checked for being finite, the compensation itself in the command).
     pub fn on_prediction(&mut self, p: &PredictionMsg) {
-        if !self.is_from_an_old_run(p.seq, p.t_ns) {
-            self.prediction_seq = Some(self.prediction_seq.map_or(p.seq, |s| s.max(p.seq)));
-        }
+        self.prediction_seq = self.newest_seen(self.prediction_seq, p.seq, p.t_ns);
         if !p.is_finite() {
             self.note(self.due_after(p.seq), Some(Trip::NonFinite("disturbance prediction")));
         }
@@ -234,9 +242,7 @@ impl SupervisorStage {
 
     /// A command arrived.
     pub fn on_command(&mut self, c: &CommandMsg) {
-        if !self.is_from_an_old_run(c.seq, c.t_ns) {
-            self.command_seq = Some(self.command_seq.map_or(c.seq, |s| s.max(c.seq)));
-        }
+        self.command_seq = self.newest_seen(self.command_seq, c.seq, c.t_ns);
         let finite = all_finite(&[c.u_nm, c.y_rad]) & all_finite(&c.f_des) & all_finite(&c.x_ref);
         let from = self.due_after(c.seq);
         if c.fault != 0 {
