@@ -119,7 +119,7 @@ pub fn run(setup: &Setup, prefix: &str, clock: ClockMode) -> anyhow::Result<()> 
         setpoint: stack.receiver(4)?,
         ack: stack.sender()?,
     };
-    let period_ns = (setup.config.timing.sample_period_s * 1e9).round() as u64;
+    let period_ns = setup.config.timing.period_ns();
     let mut status = StatusReporter::new(&stack, Role::Controller, period_ns)?;
     status.ready()?;
     let prediction_wait_ns = ((setup.config.stack.prediction_wait_us * 1e3) as u64).min(period_ns);

@@ -110,7 +110,7 @@ fn run_on<A: Actuator>(
     let horizon_rx = stack.receiver::<Axes<HorizonMsg>>(4)?;
     let mut safety = Heartbeats { rx: stack.receiver::<Axes<SafetyMsg>>(STAGE_BUFFER)?, newest: None };
     let operator_rx = stack.receiver::<OperatorMsg>(STAGE_BUFFER)?;
-    let period_ns = (setup.config.timing.sample_period_s * 1e9).round() as u64;
+    let period_ns = setup.config.timing.period_ns();
     let mut status = StatusReporter::new(&stack, Role::DriveIo, period_ns)?;
     let mut axes: Vec<Axis<A>> =
         make_drives()?.into_iter().map(|drive| Axis { drive, command: None, finish: None }).collect();
@@ -197,10 +197,14 @@ fn run_on<A: Actuator>(
             }
             a.drive.finish(finish);
         }
+        // Every cycle counts, in the safe state too (the rate the dashboard
+        // shows is drive-io's, tripped or not); a latency only where a command came.
+        match fraction {
+            Some(f) if !missed => status.cycle((f * period_ns as f64) as u64),
+            _ => status.cycle_unmeasured(),
+        }
         if missed {
             status.miss();
-        } else if let Some(f) = fraction {
-            status.cycle((f * period_ns as f64) as u64);
         }
         if !notify_at_once {
             state_tx.notify()?;

@@ -42,7 +42,7 @@ pub fn run(setup: &Setup, prefix: &str, clock: ClockMode) -> anyhow::Result<()> 
     let params_rx = stack.receiver::<ParamsMsg>(4)?;
     let prediction_tx = stack.sender::<Axes<PredictionMsg>>()?;
     let ack_tx = stack.sender::<AckMsg>()?;
-    let period_ns = (setup.config.timing.sample_period_s * 1e9).round() as u64;
+    let period_ns = setup.config.timing.period_ns();
     let mut status = StatusReporter::new(&stack, Role::Observer, period_ns)?;
     status.ready()?;
     let wait_for_command = match clock {

@@ -425,6 +425,12 @@ pub struct SafetyMsg {
 pub const SAFETY_FLAG_DEGRADED: u32 = 1;
 /// The operator e-stop is latched.
 pub const SAFETY_FLAG_ESTOP: u32 = 2;
+/// Arming: no trip, but torque waits until every role has kept its
+/// deadlines for `supervisor.arm_cycles` (or, `arm = "on_reset"`, for a reset).
+pub const SAFETY_FLAG_ARMING: u32 = 4;
+/// The latched trip is a silence or a miss streak explained by a measured
+/// stall beyond its budget (the host, not the stack).
+pub const SAFETY_FLAG_EXPLAINED: u32 = 8;
 
 /// Operator request outcome: handled.
 pub const OPERATOR_DONE: u32 = 1;

@@ -59,7 +59,7 @@ pub struct Setup {
     pub config: Config,
     /// Every axis (one for a config without `[[axis]]`).
     pub robot: Robot,
-    /// Set by SIGINT/SIGTERM.
+    /// Set by SIGINT, SIGTERM or SIGHUP.
     pub stop: StopFlag,
 }
 
@@ -90,7 +90,7 @@ impl ProcessArgs {
                 tracing::info!(process = role.name(), "{line}");
             }
         }
-        let stop = StopFlag::install().context("installing the SIGINT/SIGTERM handler")?;
+        let stop = StopFlag::install().context("installing the SIGINT/SIGTERM/SIGHUP handler")?;
         // Stop with the launcher; one that died before this line left us to init.
         if !crate::rt::terminate_with_parent() {
             tracing::warn!(process = role.name(), "the process will not stop with its parent");

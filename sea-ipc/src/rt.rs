@@ -33,6 +33,18 @@ pub fn terminate_with_parent() -> bool {
     unsafe { libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM as libc::c_ulong, 0, 0, 0) == 0 }
 }
 
+/// Whether this process may lock its memory: mlockall tried, then undone at once.
+pub fn can_lock_memory() -> bool {
+    // SAFETY: mlockall and munlockall take flags only and touch no memory of ours.
+    unsafe {
+        let ok = libc::mlockall(libc::MCL_CURRENT) == 0;
+        if ok {
+            libc::munlockall();
+        }
+        ok
+    }
+}
+
 /// Apply `req` to the calling process (all threads created later inherit it).
 pub fn apply(req: &RtRequest) -> RtReport {
     let mut lines = Vec::new();

@@ -63,6 +63,12 @@ impl StatusReporter {
         self.histogram.record(latency_ns);
     }
 
+    /// One cycle run without a latency to record (drive-io in the safe state,
+    /// or its command missed): the cycle count, and so the rate, goes on.
+    pub fn cycle_unmeasured(&mut self) {
+        self.cycles += 1;
+    }
+
     /// One miss (late or missing input).
     pub fn miss(&mut self) {
         self.misses += 1;

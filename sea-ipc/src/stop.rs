@@ -1,5 +1,6 @@
-//! A termination flag set by SIGINT or SIGTERM (signal-hook), checked by
-//! every loop between cycles.
+//! A termination flag set by SIGINT, SIGTERM or SIGHUP (signal-hook),
+//! checked by every loop between cycles: every stop signal is an orderly
+//! stop (SIGHUP: the terminal closed).
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -9,10 +10,10 @@ use std::sync::Arc;
 pub struct StopFlag(Arc<AtomicBool>);
 
 impl StopFlag {
-    /// Register SIGINT and SIGTERM handlers that set the flag.
+    /// Register SIGINT, SIGTERM and SIGHUP handlers that set the flag.
     pub fn install() -> std::io::Result<Self> {
         let flag = Arc::new(AtomicBool::new(false));
-        for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM, signal_hook::consts::SIGHUP] {
             signal_hook::flag::register(sig, Arc::clone(&flag))?;
         }
         Ok(Self(flag))

@@ -79,7 +79,7 @@ fn us(h: &Histogram) -> [f64; 4] {
 }
 
 /// The timers of the floor: one per CPU of drive-io and the controller, at their priorities.
-fn floor_threads(config: &Config, realtime: bool) -> Vec<TimerThread> {
+pub fn floor_threads(config: &Config, realtime: bool) -> Vec<TimerThread> {
     let (p, c) = (&config.stack.priority, &config.stack.cpu);
     let cpu = |v: i32| usize::try_from(v).ok();
     let prio = |v: i32| realtime.then_some(v);

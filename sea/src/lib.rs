@@ -16,6 +16,7 @@ pub mod export;
 pub mod faults;
 pub mod fields;
 pub mod harness;
+pub mod host;
 pub mod identify;
 pub mod identify_run;
 pub mod mcap_export;

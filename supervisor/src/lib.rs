@@ -84,6 +84,9 @@ pub enum Trip {
     MissStreak {
         /// Consecutive misses.
         count: u32,
+        /// The longest stall measured over the streak, µs: how late drive-io
+        /// woke for a cycle, or how late the controller reported waking (0: none).
+        woke_late_us: u64,
     },
     /// The operator pressed e-stop.
     EStop,
@@ -112,6 +115,21 @@ impl Trip {
     pub fn silent_role(&self) -> Option<Role> {
         match self {
             Trip::Stale { role, .. } => Some(*role),
+            _ => None,
+        }
+    }
+
+    /// A silence or a miss streak: the trips a stall of the host can cause.
+    pub fn is_timing(&self) -> bool {
+        matches!(self, Trip::Stale { .. } | Trip::MissStreak { .. })
+    }
+
+    /// The stall a timing trip names, µs (None: not a timing trip, or no stall reported).
+    pub fn stall_us(&self) -> Option<u64> {
+        match self {
+            Trip::Stale { woke_late_us, .. } | Trip::MissStreak { woke_late_us, .. } if *woke_late_us > 0 => {
+                Some(*woke_late_us)
+            }
             _ => None,
         }
     }
@@ -156,7 +174,14 @@ impl std::fmt::Display for Trip {
                 role.name(),
                 *woke_late_us as f64 / 1e3
             ),
-            Trip::MissStreak { count } => write!(f, "drive-io missed {count} deadlines in a row"),
+            Trip::MissStreak { count, woke_late_us: 0 } => {
+                write!(f, "drive-io missed {count} deadlines in a row (no stall reported)")
+            }
+            Trip::MissStreak { count, woke_late_us } => write!(
+                f,
+                "drive-io missed {count} deadlines in a row: a stall of {:.1} ms (a late wake of drive-io or the controller)",
+                *woke_late_us as f64 / 1e3
+            ),
             Trip::EStop => write!(f, "operator e-stop"),
             Trip::ControllerFault => write!(f, "controller refused its input"),
             Trip::StartedMidRun { seq } => write!(f, "supervisor started mid-run (cycle {seq}): reset to enable"),
@@ -248,12 +273,15 @@ impl Latch {
         self.trip
     }
 
-    /// A silence trip of `role` learns how late the process woke when it came back, µs.
+    /// A timing trip learns how late `role` woke, µs: a silence of that
+    /// role, or a miss streak (drive-io's own lateness or the controller's).
     pub fn explain_silence(&mut self, role: Role, woke_late_us: u64) {
-        if let Some(Trip::Stale { role: r, woke_late_us: late, .. }) = &mut self.trip {
-            if *r == role {
-                *late = (*late).max(woke_late_us);
+        match &mut self.trip {
+            Some(Trip::Stale { role: r, woke_late_us: late, .. }) if *r == role => *late = (*late).max(woke_late_us),
+            Some(Trip::MissStreak { woke_late_us: late, .. }) if matches!(role, Role::DriveIo | Role::Controller) => {
+                *late = (*late).max(woke_late_us)
             }
+            _ => {}
         }
     }
 

@@ -21,9 +21,10 @@
 //! axis with `"all"` ([`Trip::OtherAxis`]). The operator's answer is the
 //! robot's (the first refusal, naming its axis).
 
-use sea_core::config::TripScope;
+use sea_core::config::{Arm, TripScope};
 use sea_core::msg::{
     Axes, CommandMsg, OperatorMsg, PredictionMsg, Role, SafetyMsg, StateMsg, StatusMsg, Text, OPERATOR_REFUSED,
+    SAFETY_FLAG_ARMING,
 };
 use sea_ipc::clock::{now_ns, sleep_until};
 use sea_ipc::process::{ClockMode, Setup};
@@ -48,6 +49,19 @@ struct Axis {
     name: &'static str,
     stage: SupervisorStage,
     latched: Option<(u32, Text)>,
+    /// The arming text last logged (None: armed, or nothing said yet).
+    arming: Option<Text>,
+}
+
+/// A realtime stack arms (torque once every role has kept its deadlines);
+/// lockstep has no deadline to miss and arms only to wait for a reset
+/// (`supervisor.arm = "on_reset"`).
+fn arming(stage: SupervisorStage, clock: ClockMode, arm: Arm) -> SupervisorStage {
+    if clock == ClockMode::Realtime || arm == Arm::OnReset {
+        stage.arming()
+    } else {
+        stage
+    }
 }
 
 impl Ports {
@@ -80,7 +94,7 @@ pub fn run(setup: &Setup, prefix: &str, clock: ClockMode) -> anyhow::Result<()> 
         status: stack.receiver(64)?,
         safety: stack.sender()?,
     };
-    let period_ns = (setup.config.timing.sample_period_s * 1e9).round() as u64;
+    let period_ns = setup.config.timing.period_ns();
     let mut status = StatusReporter::new(&stack, Role::Supervisor, period_ns)?;
     status.ready()?;
     let robot = &setup.robot;
@@ -89,12 +103,13 @@ pub fn run(setup: &Setup, prefix: &str, clock: ClockMode) -> anyhow::Result<()> 
         .iter()
         .map(|a| Axis {
             name: crate::axis_label(&a.name),
-            stage: if robot.declared {
-                SupervisorStage::for_axis(&a.config, &a.name)
-            } else {
-                SupervisorStage::new(&a.config)
-            },
+            stage: arming(
+                if robot.declared { SupervisorStage::for_axis(&a.config, &a.name) } else { SupervisorStage::new(&a.config) },
+                clock,
+                a.config.supervisor.arm,
+            ),
             latched: None,
+            arming: None,
         })
         .collect();
     let scope = setup.config.supervisor.trip_scope;
@@ -144,6 +159,7 @@ pub fn run(setup: &Setup, prefix: &str, clock: ClockMode) -> anyhow::Result<()> 
             let mut stall_logged = false;
             for (a, h) in axes.iter_mut().zip(beats.as_slice()) {
                 log_transition(&mut a.latched, h, a.name);
+                log_arming(&mut a.arming, h, a.name);
                 // A process's stall is the same on every axis: said once.
                 if let Some(stall) = a.stage.take_stall().filter(|_| !stall_logged) {
                     stall_logged = true;
@@ -202,10 +218,26 @@ fn robot_answer(beats: &mut Axes<SafetyMsg>, answered: &mut u64) {
     }
 }
 
+/// Log what holds arming back each time it changes, and the arming itself.
+fn log_arming(said: &mut Option<Text>, h: &SafetyMsg, axis: &str) {
+    let arming = h.flags & SAFETY_FLAG_ARMING != 0;
+    match (arming, *said) {
+        (true, s) if s != Some(h.text) => {
+            tracing::info!(seq = h.seq, axis, "{}", h.text.as_string());
+            *said = Some(h.text);
+        }
+        (false, Some(_)) if h.enable == 1 => {
+            tracing::info!(seq = h.seq, axis, "armed: torque enabled at cycle {}", h.seq);
+            *said = None;
+        }
+        _ => {}
+    }
+}
+
 /// Log a trip when it latches, again when its text changes (a silent
 /// process came back and said how late it woke), and when it clears.
 fn log_transition(latched: &mut Option<(u32, Text)>, h: &SafetyMsg, axis: &str) {
-    let now = (h.enable == 0).then_some((h.trip_code, h.text));
+    let now = (h.enable == 0 && h.trip_code != 0).then_some((h.trip_code, h.text));
     if now != *latched {
         match (now, *latched) {
             (Some((code, _)), Some((was, _))) if code == was => {

@@ -18,12 +18,12 @@
 //! (a hang or a death), and a stale spell below the budget is reported once
 //! ([`SupervisorStage::take_stall`]).
 
-use sea_core::config::{ObserverLoss, SupervisorConfig};
+use sea_core::config::{Arm, ObserverLoss, SupervisorConfig};
 use sea_core::model::all_finite;
 use sea_core::msg::{
     CommandMsg, OperatorAction, OperatorMsg, PredictionMsg, Role, SafetyMsg, StateMsg, StatusMsg, Text, OPERATOR_DONE,
-    OPERATOR_REFUSED, SAFETY_FLAG_DEGRADED, SAFETY_FLAG_ESTOP, STATE_FLAG_DRIVE_FAULT, STATE_FLAG_END,
-    STATE_FLAG_FALLBACK,
+    OPERATOR_REFUSED, SAFETY_FLAG_ARMING, SAFETY_FLAG_DEGRADED, SAFETY_FLAG_ESTOP, SAFETY_FLAG_EXPLAINED,
+    STATE_FLAG_DRIVE_FAULT, STATE_FLAG_END, STATE_FLAG_FALLBACK,
 };
 use sea_core::Config;
 
@@ -43,6 +43,16 @@ pub struct Stall {
     pub woke_late_us: u64,
 }
 
+impl Stall {
+    /// What an arming wait says of it: how late the role woke if it said, else its silence.
+    fn arming_text(&self) -> String {
+        match self.woke_late_us {
+            0 => format!("{} silent for {} cycles", self.role.name(), self.cycles),
+            us => format!("{} woke {:.1} ms late", self.role.name(), us as f64 / 1e3),
+        }
+    }
+}
+
 impl std::fmt::Display for Stall {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(f, "{} was silent for {} cycles", self.role.name(), self.cycles)?;
@@ -51,6 +61,21 @@ impl std::fmt::Display for Stall {
             us => write!(f, ": it woke {:.1} ms late", us as f64 / 1e3),
         }
     }
+}
+
+/// Where the stage is in arming: torque waits until every role has kept
+/// its deadlines for `supervisor.arm_cycles` in a row.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Arming {
+    /// Torque is enabled while nothing is latched (today's rules).
+    Armed,
+    /// Counting clean cycles since this cycle (None: from the first state).
+    Arming {
+        /// The first cycle of the current clean run.
+        since: Option<u64>,
+    },
+    /// `arm = "on_reset"`: waiting for an operator reset.
+    AwaitingReset,
 }
 
 /// The supervisor's per-cycle logic.
@@ -97,6 +122,18 @@ pub struct SupervisorStage {
     reset_waiting: Option<(u64, u64)>,
     /// Put before the texts of trips and answers: the axis's name in a robot (`"knee: "`), else empty.
     label: String,
+    /// Arming (armed from the start unless [`Self::arming`] asks for it).
+    arming: Arming,
+    /// Clean cycles in a row that arm.
+    arm_cycles: u64,
+    /// The stall that last restarted arming (its text is the heartbeat's while arming).
+    arm_wait: Option<Stall>,
+    /// The cycle torque was last armed at.
+    armed_seq: Option<u64>,
+    /// The sample period, µs (stalls are judged against budgets in time).
+    period_us: f64,
+    /// The longest stall measured over the current miss streak, µs.
+    streak_late_us: u64,
 }
 
 /// Cycles a stall waits for the process's lateness report (a status period at 2 kHz).
@@ -137,7 +174,58 @@ impl SupervisorStage {
             stalls: [None; 3],
             reset_waiting: None,
             label: String::new(),
+            arming: Arming::Armed,
+            arm_cycles: u64::from(config.supervisor.arm_cycles),
+            arm_wait: None,
+            armed_seq: None,
+            period_us: config.timing.sample_period_s * 1e6,
+            streak_late_us: 0,
         }
+    }
+
+    /// The same stage, arming as `supervisor.arm` says: torque only once
+    /// every role has kept its deadlines for `arm_cycles` (and, with
+    /// `on_reset`, after a reset). For a realtime stack; the in-process
+    /// harness and lockstep have no deadlines to miss.
+    pub fn arming(self) -> Self {
+        let arming = match self.limits.arm {
+            Arm::Auto => Arming::Arming { since: None },
+            Arm::OnReset => Arming::AwaitingReset,
+        };
+        Self { arming, ..self }
+    }
+
+    /// Where the stage is in arming.
+    pub fn arming_state(&self) -> Arming {
+        self.arming
+    }
+
+    /// The cycle torque was last armed at (None: not yet).
+    pub fn armed_seq(&self) -> Option<u64> {
+        self.armed_seq
+    }
+
+    /// Whether the latched trip is explained by a measured stall beyond its
+    /// budget: a silence or a miss streak whose stall is at least the
+    /// budget less the staleness detection's slack (`stale_cycles`).
+    pub fn explained(&self, trip: &Trip) -> bool {
+        let budget = match trip {
+            Trip::Stale { role, .. } => watched(*role).map_or(0, |i| self.budgets[i]),
+            Trip::MissStreak { .. } => u64::from(self.limits.miss_streak_max),
+            _ => return false,
+        };
+        let needed_us = budget.saturating_sub(u64::from(self.limits.stale_cycles)) as f64 * self.period_us;
+        trip.stall_us().is_some_and(|us| us as f64 >= needed_us)
+    }
+
+    /// The budget a timing trip exceeded, ms (None: not a timing trip).
+    pub fn budget_ms(&self, trip: &Trip) -> Option<f64> {
+        let cycles = match trip {
+            Trip::Stale { role, .. } => watched(*role).map(|i| self.budgets[i])?,
+            Trip::MissStreak { .. } => u64::from(self.limits.miss_streak_max),
+            _ => return None,
+        };
+        Some(cycles as f64 * self.period_us / 1e3)
     }
 
     /// The supervisor of axis `name` of a robot: its trips and answers say so.
@@ -267,6 +355,16 @@ impl SupervisorStage {
         if let Some((stall, _)) = &mut self.stalls[i] {
             stall.woke_late_us = stall.woke_late_us.max(late_us);
         }
+        if let Some(w) = self.arm_wait.as_mut().filter(|w| w.role == WATCHED[i]) {
+            w.woke_late_us = w.woke_late_us.max(late_us);
+        }
+        let streak_role = matches!(WATCHED[i], Role::DriveIo | Role::Controller);
+        if streak_role && self.miss_streak > 0 {
+            self.streak_late_us = self.streak_late_us.max(late_us);
+        }
+        if streak_role && matches!(self.latch.trip(), Some(Trip::MissStreak { .. })) {
+            self.latch.explain_silence(WATCHED[i], late_us);
+        }
         let tripped = self.latch.trip().is_some_and(|t| t.silent_role() == Some(WATCHED[i]));
         if self.stale_since[i] > 0 || tripped {
             self.late_us[i] = self.late_us[i].max(late_us);
@@ -296,7 +394,8 @@ impl SupervisorStage {
                     Ok(()) => {
                         self.pending = None;
                         self.operator_result = OPERATOR_DONE;
-                        self.operator_text = Text::new(&format!("{}reset: torque enabled", self.label));
+                        let text = self.rearm("torque enabled");
+                        self.operator_text = Text::new(&format!("{}reset: {text}", self.label));
                     }
                     Err(Trip::DriveFault { .. }) => {
                         // Answered once the drive has left Fault (or the wait is over).
@@ -412,7 +511,11 @@ impl SupervisorStage {
         let silence = self.silent_cycles;
         self.last_state = Some(*state);
         self.silent_cycles = 0;
-        self.miss_streak = if state.flags & STATE_FLAG_FALLBACK != 0 { self.miss_streak + 1 } else { 0 };
+        let missed = state.flags & STATE_FLAG_FALLBACK != 0;
+        self.miss_streak = if missed { self.miss_streak + 1 } else { 0 };
+        // How late drive-io woke for this cycle (its sample instant after its due time), µs.
+        let late_us = state.t_ns.saturating_sub(state.due_ns) / 1000;
+        self.streak_late_us = if missed { self.streak_late_us.max(late_us) } else { 0 };
         let inputs = Inputs { x: state.state(), u_nm: self.command_before(k), disturbance: None };
         let mut condition = self.take_pending(k);
         if !state.u_applied_nm.is_finite() {
@@ -422,11 +525,25 @@ impl SupervisorStage {
         let (stale, stale_roles, degraded) = self.stale_now(k);
         condition = condition.or(stale);
         if self.miss_streak >= self.limits.miss_streak_max {
-            condition = condition.or(Some(Trip::MissStreak { count: self.miss_streak }));
+            let trip = Trip::MissStreak { count: self.miss_streak, woke_late_us: self.streak_late_us };
+            condition = condition.or(Some(trip));
         }
         let ages = [silence, self.age(self.prediction_seq, k), self.age(self.command_seq, k.saturating_sub(1))];
         self.track_stale(k, stale_roles, ages);
         self.resolve_waiting_reset(k);
+        // A deadline kept this cycle: no stale role, no miss, drive-io on time.
+        let drive_late = late_us as f64 > self.period_us;
+        let kept = stale_roles == 0 && !missed && !drive_late;
+        let wait = match (stale, drive_late) {
+            (Some(Trip::Stale { role, cycles, .. }), _) => Some(Stall { role, cycles, woke_late_us: 0 }),
+            (_, true) => Some(Stall { role: Role::DriveIo, cycles: 0, woke_late_us: late_us }),
+            _ => WATCHED.iter().find(|r| stale_roles & r.bit() != 0).map(|&role| Stall {
+                role,
+                cycles: ages[watched(role).unwrap_or(0)],
+                woke_late_us: 0,
+            }),
+        };
+        let condition = self.arm(k, condition, kept, wait);
         self.heartbeat(k, t_ns, condition, stale_roles, degraded)
     }
 
@@ -449,7 +566,8 @@ impl SupervisorStage {
             None => {
                 self.pending = None;
                 self.operator_result = OPERATOR_DONE;
-                self.operator_text = Text::new(&format!("{}reset: torque enabled (the drive left Fault)", self.label));
+                let text = self.rearm("torque enabled");
+                self.operator_text = Text::new(&format!("{}reset: {text} (the drive left Fault)", self.label));
             }
             Some(text) => {
                 self.operator_result = OPERATOR_REFUSED;
@@ -475,9 +593,66 @@ impl SupervisorStage {
         if stale != 0 {
             self.stale_since[0] = self.stale_since[0].max(cycles);
         }
+        let wait = Stall { role: Role::DriveIo, cycles, woke_late_us: 0 };
+        let condition = self.arm(k, condition, stale == 0, (stale != 0).then_some(wait));
         let mut h = self.heartbeat(k, t_ns, condition, stale, false);
         h.silent_cycles = cycles.min(u64::from(u32::MAX)) as u32;
         h
+    }
+
+    /// Arming at cycle `k`: a timing condition (a silence, a miss streak)
+    /// before torque was armed is not latched; it restarts the count, as
+    /// does any cycle whose deadlines were not `kept` (`wait` says which
+    /// role). Returns the condition to latch.
+    fn arm(&mut self, k: u64, condition: Option<Trip>, kept: bool, wait: Option<Stall>) -> Option<Trip> {
+        let Arming::Arming { since } = self.arming else {
+            return match self.arming {
+                Arming::AwaitingReset => condition.filter(|t| !t.is_timing()),
+                _ => condition,
+            };
+        };
+        let timing = condition.is_some_and(|t| t.is_timing());
+        if timing || !kept {
+            if let Some(w) = wait {
+                let same = self.arm_wait.is_some_and(|a| a.role == w.role);
+                let late = if same { self.arm_wait.map_or(0, |a| a.woke_late_us) } else { 0 };
+                self.arm_wait = Some(Stall { woke_late_us: late.max(w.woke_late_us), ..w });
+            }
+            self.arming = Arming::Arming { since: Some(k + 1) };
+            return condition.filter(|t| !t.is_timing());
+        }
+        let since = since.unwrap_or(k);
+        self.arming = Arming::Arming { since: Some(since) };
+        if condition.is_none() && self.latch.trip().is_none() && k + 1 >= since + self.arm_cycles {
+            self.arming = Arming::Armed;
+            self.armed_seq = Some(k);
+            self.arm_wait = None;
+        }
+        condition
+    }
+
+    /// After a successful reset: arm again (with arming on), and what that means.
+    fn rearm(&mut self, enabled: &str) -> String {
+        if self.arming == Arming::Armed && self.armed_seq.is_none() {
+            // Armed from the start: no arming at all (in process, lockstep).
+            return enabled.to_string();
+        }
+        self.arming = Arming::Arming { since: None };
+        self.arm_wait = None;
+        format!("arming ({}: torque once every role has kept its deadlines for {:.0} ms)", enabled, self.arm_ms())
+    }
+
+    /// The arming time, ms.
+    fn arm_ms(&self) -> f64 {
+        self.arm_cycles as f64 * self.period_us / 1e3
+    }
+
+    /// What the heartbeat says while arming with nothing in the way.
+    fn arm_hint(&self) -> String {
+        match self.arming {
+            Arming::AwaitingReset => "arming: waiting for `sea reset` (supervisor.arm = \"on_reset\")".to_string(),
+            _ => format!("arming: torque once every role has kept its deadlines for {:.0} ms", self.arm_ms()),
+        }
     }
 
     fn heartbeat(&mut self, k: u64, t_ns: u64, condition: Option<Trip>, stale_roles: u32, degraded: bool) -> SafetyMsg {
@@ -487,7 +662,9 @@ impl SupervisorStage {
         if was.is_none() && trip.is_some() {
             self.trip_seq = k;
         }
-        if trip.is_none() && self.silent_cycles == 0 {
+        let armed = self.arming == Arming::Armed;
+        let enable = trip.is_none() && armed;
+        if enable && self.silent_cycles == 0 {
             // Only a state extends the lease.
             self.lease_seq = k + u64::from(self.limits.lease_cycles);
         }
@@ -498,17 +675,25 @@ impl SupervisorStage {
         if self.estop {
             flags |= SAFETY_FLAG_ESTOP;
         }
-        let text = match trip {
-            Some(t) => Text::new(&format!("{}{t}", self.label)),
-            None => self.operator_text,
+        if trip.is_none() && !armed {
+            flags |= SAFETY_FLAG_ARMING;
+        }
+        if trip.is_some_and(|t| self.explained(&t)) {
+            flags |= SAFETY_FLAG_EXPLAINED;
+        }
+        let text = match (trip, self.arm_wait) {
+            (Some(t), _) => Text::new(&format!("{}{t}", self.label)),
+            (None, Some(w)) if !armed => Text::new(&format!("{}arming: {}, waiting", self.label, w.arming_text())),
+            (None, None) if !armed && self.operator_request_id == 0 => Text::new(&format!("{}{}", self.label, self.arm_hint())),
+            _ => self.operator_text,
         };
         SafetyMsg {
             seq: k,
             t_ns,
-            enable: u32::from(trip.is_none()),
+            enable: u32::from(enable),
             trip_code: trip.map_or(0, |t| u32::from(t.code())),
             trip_seq: if trip.is_some() { self.trip_seq } else { 0 },
-            lease_seq: if trip.is_none() { self.lease_seq } else { 0 },
+            lease_seq: if enable { self.lease_seq } else { 0 },
             stale_roles,
             flags,
             operator_request_id: self.operator_request_id,
@@ -918,5 +1103,121 @@ mod tests {
             s.on_command(&command(k));
         }
         assert_eq!((h.enable, h.trip_code), (0, 8));
+        assert_eq!(h.flags & SAFETY_FLAG_EXPLAINED, 0, "no stall measured");
+        assert!(h.text.as_string().ends_with("(no stall reported)"), "{}", h.text.as_string());
+    }
+
+    #[test]
+    fn a_streak_of_misses_after_a_late_wake_of_drive_io_is_explained_by_it() {
+        let c = config();
+        let mut s = SupervisorStage::new(&c);
+        run(&mut s, 0, 5, true, true);
+        let streak = u64::from(c.supervisor.miss_streak_max);
+        let mut h = SafetyMsg::default();
+        for k in 5..5 + streak {
+            // drive-io woke 40 ms late for cycle 5 and catches up on the others.
+            let late_ns = if k == 5 { 40_000_000 } else { 0 };
+            let st = StateMsg { flags: STATE_FLAG_FALLBACK, t_ns: k * 500_000 + late_ns, due_ns: k * 500_000, ..state(k) };
+            h = s.on_state(&st, 0);
+            s.on_prediction(&prediction_after(k));
+            s.on_command(&command(k));
+        }
+        assert_eq!((h.enable, h.trip_code), (0, 8));
+        assert_ne!(h.flags & SAFETY_FLAG_EXPLAINED, 0, "a 40 ms stall is beyond the streak's budget");
+        assert!(h.text.as_string().contains("a stall of 40.0 ms"), "{}", h.text.as_string());
+    }
+
+    /// Arming on, 10 clean cycles to arm.
+    fn arming_stage(extra: &[&str]) -> (Config, SupervisorStage) {
+        let mut sets = vec!["supervisor.arm_cycles=10"];
+        sets.extend_from_slice(extra);
+        let c = config_with(&sets);
+        let s = SupervisorStage::new(&c).arming();
+        (c, s)
+    }
+
+    #[test]
+    fn torque_waits_until_every_role_has_kept_its_deadlines_for_the_arming_time() {
+        let (_, mut s) = arming_stage(&[]);
+        let h = run(&mut s, 0, 9, true, true);
+        assert_eq!((h.enable, h.trip_code, h.lease_seq), (0, 0, 0));
+        assert_ne!(h.flags & SAFETY_FLAG_ARMING, 0);
+        assert!(h.text.as_string().starts_with("arming: torque once"), "{}", h.text.as_string());
+        let h = run(&mut s, 9, 10, true, true);
+        assert_eq!((h.enable, h.flags & SAFETY_FLAG_ARMING, h.lease_seq), (1, 0, 9 + 5));
+        assert_eq!((s.arming_state(), s.armed_seq()), (Arming::Armed, Some(9)));
+    }
+
+    #[test]
+    fn a_stall_before_arming_delays_it_and_is_reported_not_latched() {
+        let (c, mut s) = arming_stage(&[]);
+        let budget = u64::from(c.supervisor.observer_budget_cycles);
+        // The observer's first answer comes late: silent beyond its budget.
+        let h = run(&mut s, 0, 12 + budget, false, true);
+        assert_eq!((h.enable, h.trip_code), (0, 0), "no trip before arming");
+        assert!(h.text.as_string().starts_with("arming: observer silent for"), "{}", h.text.as_string());
+        s.on_status(&StatusMsg { role: Role::Observer as u32, worst_late_ns: 28_800_000, ..Default::default() });
+        let h = run(&mut s, 12 + budget, 13 + budget, true, true);
+        assert_eq!(h.text.as_string(), "arming: observer woke 28.8 ms late, waiting");
+        assert_eq!(s.trip(), None);
+        // Armed only after a clean run as long as the arming time.
+        let back = 13 + budget;
+        let h = run(&mut s, back, back + 9, true, true);
+        assert_eq!(h.enable, 0);
+        let h = run(&mut s, back + 9, back + 10, true, true);
+        assert_eq!(h.enable, 1, "armed after 10 clean cycles");
+        // Armed, the same stall trips as it always did.
+        let k = back + 10;
+        let h = run(&mut s, k, k + budget + 2, false, true);
+        assert_eq!((h.enable, h.trip_code), (0, 7));
+    }
+
+    #[test]
+    fn a_late_wake_of_drive_io_restarts_arming() {
+        let (_, mut s) = arming_stage(&[]);
+        run(&mut s, 0, 5, true, true);
+        let late = StateMsg { t_ns: 5_000_000 + 3_000_000, due_ns: 5_000_000, ..state(5) };
+        let h = s.on_state(&late, 0);
+        assert_eq!(h.text.as_string(), "arming: drive-io woke 3.0 ms late, waiting");
+        s.on_prediction(&prediction_after(5));
+        s.on_command(&command(5));
+        let h = run(&mut s, 6, 15, true, true);
+        assert_eq!(h.enable, 0, "9 clean cycles since");
+        assert_eq!(run(&mut s, 15, 16, true, true).enable, 1);
+    }
+
+    #[test]
+    fn arm_on_reset_waits_for_a_reset_then_arms() {
+        let (_, mut s) = arming_stage(&["supervisor.arm=\"on_reset\""]);
+        let h = run(&mut s, 0, 50, true, true);
+        assert_eq!((h.enable, h.trip_code), (0, 0));
+        assert!(h.text.as_string().contains("waiting for `sea reset`"), "{}", h.text.as_string());
+        reset(&mut s, 1);
+        let h = run(&mut s, 50, 51, true, true);
+        assert_eq!((h.enable, h.operator_result), (0, OPERATOR_DONE));
+        assert!(h.text.as_string().starts_with("reset: arming"), "{}", h.text.as_string());
+        assert_eq!(run(&mut s, 51, 60, true, true).enable, 1);
+    }
+
+    #[test]
+    fn a_reset_after_a_trip_arms_again() {
+        let (_, mut s) = arming_stage(&[]);
+        run(&mut s, 0, 20, true, true);
+        s.on_operator(&OperatorMsg { request_id: 1, action: OperatorAction::EStop as u32, ..Default::default() });
+        assert_eq!(run(&mut s, 20, 22, true, true).trip_code, 9);
+        reset(&mut s, 2);
+        let h = run(&mut s, 22, 23, true, true);
+        assert_eq!((h.enable, h.trip_code, h.flags & SAFETY_FLAG_ARMING), (0, 0, SAFETY_FLAG_ARMING));
+        assert_eq!(run(&mut s, 23, 40, true, true).enable, 1);
+    }
+
+    #[test]
+    fn a_limit_violation_before_arming_latches_as_always() {
+        let (c, mut s) = arming_stage(&[]);
+        run(&mut s, 0, 3, true, true);
+        let bad = StateMsg { x: [c.supervisor.deflection_max_rad * 2.0, 0.0, 0.0, 0.0], ..state(3) };
+        let h = s.on_state(&bad, 0);
+        assert_eq!((h.enable, h.trip_code), (0, 3));
+        assert_eq!(h.flags & SAFETY_FLAG_ARMING, 0, "tripped, not arming");
     }
 }

@@ -30,8 +30,10 @@ pub const LOG_LINES: usize = 200;
 pub enum Action {
     /// Nothing to send.
     None,
-    /// Leave the dashboard.
+    /// Leave the dashboard (the stack keeps running).
     Quit,
+    /// Leave the dashboard and stop the whole stack (Ctrl-C, as in a terminal).
+    StopStack,
     /// Send this parameter request (the full set).
     Params(ParamsMsg),
     /// Send this setpoint request.
@@ -112,6 +114,11 @@ impl ProcessRow {
     /// Alive: a status within [`ALIVE_NS`] of `now_ns`.
     pub fn alive(&self, now_ns: u64) -> bool {
         self.status.is_some_and(|s| now_ns.saturating_sub(s.t_ns) < ALIVE_NS)
+    }
+
+    /// Age of the newest status at `now_ns`, s (None: none yet).
+    pub fn age_s(&self, now_ns: u64) -> Option<f64> {
+        self.status.map(|s| now_ns.saturating_sub(s.t_ns) as f64 * 1e-9)
     }
 
     /// Cycles per second between the last two statuses.
@@ -490,7 +497,7 @@ impl App {
             Action::Params(p) => (self.describe_params(p), vec![Role::Observer, Role::Controller]),
             Action::Setpoint(s) => (describe_setpoint(s), vec![Role::Controller]),
             Action::Operator(a) => (format!("{a:?}"), Vec::new()),
-            Action::None | Action::Quit => return,
+            Action::None | Action::Quit | Action::StopStack => return,
         };
         let target = match action {
             Action::Params(p) => p.axis,
@@ -548,7 +555,7 @@ impl App {
 
     fn key_action(&mut self, key: KeyEvent) -> Action {
         if key.modifiers.contains(KeyModifiers::CONTROL) && key.code == KeyCode::Char('c') {
-            return Action::Quit;
+            return Action::StopStack;
         }
         if let Some(typing) = self.typing.take() {
             return self.on_typing_key(typing, key);
@@ -698,7 +705,7 @@ mod tests {
     fn keys_map_to_actions() {
         let mut a = app();
         assert_eq!(a.on_key(key(KeyCode::Char('q'))), Action::Quit);
-        assert_eq!(a.on_key(KeyEvent::new(KeyCode::Char('c'), KeyModifiers::CONTROL)), Action::Quit);
+        assert_eq!(a.on_key(KeyEvent::new(KeyCode::Char('c'), KeyModifiers::CONTROL)), Action::StopStack);
         assert_eq!(a.on_key(key(KeyCode::Char('e'))), Action::Operator(OperatorAction::EStop));
         assert_eq!(a.on_key(key(KeyCode::Char('r'))), Action::Operator(OperatorAction::Reset));
         let Action::Params(up) = a.on_key(key(KeyCode::Up)) else { panic!("params") };

@@ -67,14 +67,23 @@ fn send(op: &mut Operator, app: &mut App, action: Action) -> anyhow::Result<()> 
         Action::Params(p) => op.send_params(p)?,
         Action::Setpoint(s) => op.send_setpoint(s)?,
         Action::Operator(a) => op.send_operator(a)?,
-        Action::None | Action::Quit => return Ok(()),
+        Action::None | Action::Quit | Action::StopStack => return Ok(()),
     };
     app.sent(id, &action);
     Ok(())
 }
 
-/// Run the dashboard on stack `prefix` (running every axis of `robot`) until `q` or a stop request.
-pub fn run(prefix: &str, robot: &Robot, stop: &StopFlag) -> anyhow::Result<()> {
+/// How the dashboard ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Exit {
+    /// `q`, or a stop request of this process: the stack keeps running.
+    Quit,
+    /// Ctrl-C: the user wants the whole stack stopped.
+    StopStack,
+}
+
+/// Run the dashboard on stack `prefix` (running every axis of `robot`) until `q`, Ctrl-C or a stop request.
+pub fn run(prefix: &str, robot: &Robot, stop: &StopFlag) -> anyhow::Result<Exit> {
     let name = format!("tui{}", std::process::id());
     let feed = Feed::connect(prefix, &name)?;
     let mut op = Operator::connect(prefix, &format!("{name}op"))?;
@@ -82,7 +91,7 @@ pub fn run(prefix: &str, robot: &Robot, stop: &StopFlag) -> anyhow::Result<()> {
     app.event(format!("dashboard on stack `{prefix}`; ? for keys"));
     let mut terminal = ratatui::init();
     let frame = Duration::from_micros(1_000_000 / FPS);
-    let result = (|| -> anyhow::Result<()> {
+    let result = (|| -> anyhow::Result<Exit> {
         while !stop.requested() {
             let start = Instant::now();
             app.now_ns = now_ns();
@@ -99,13 +108,14 @@ pub fn run(prefix: &str, robot: &Robot, stop: &StopFlag) -> anyhow::Result<()> {
                         continue;
                     }
                     match app.on_key(key) {
-                        Action::Quit => return Ok(()),
+                        Action::Quit => return Ok(Exit::Quit),
+                        Action::StopStack => return Ok(Exit::StopStack),
                         a => send(&mut op, &mut app, a)?,
                     }
                 }
             }
         }
-        Ok(())
+        Ok(Exit::Quit)
     })();
     ratatui::restore();
     result

@@ -9,7 +9,7 @@ use ratatui::text::{Line, Span};
 use ratatui::widgets::{Axis, Block, Chart, Clear, Dataset, GraphType, Paragraph, Row, Table, Wrap};
 use ratatui::Frame;
 use sea_core::config::ScenarioName;
-use sea_core::msg::Role;
+use sea_core::msg::{Role, SAFETY_FLAG_ARMING};
 
 use crate::app::{controller_name, App, Series, Typing, HISTORY_S};
 
@@ -23,11 +23,12 @@ pub const HELP: &[(&str, &str)] = &[
     ("s", "next scenario (blended in over 0.5 s)"),
     ("l", "repeat the scenario when it finishes: on / off"),
     ("e / Space", "E-STOP: trip the supervisor (latched)"),
-    ("r", "reset: clear the trip if every condition is clear"),
+    ("r", "reset: clear the trip if every condition is clear (then arming)"),
     ("Tab / S-Tab", "a robot: show the next / previous axis (charts, safety, parameters)"),
     ("a", "a robot: requests go to the shown axis / to every axis"),
     ("?", "this help (any key closes it)"),
     ("q / Esc", "quit the dashboard (the stack keeps running)"),
+    ("Ctrl-C", "stop the whole stack (under `sea up`): safe state, records finished"),
 ];
 
 /// Rows of the all-axes table shown at most (it scrolls to the selected axis).
@@ -58,12 +59,13 @@ fn draw_processes(f: &mut Frame, app: &App, area: Rect) {
     let rows = app.processes.iter().enumerate().map(|(i, p)| {
         let name = Role::ALL[i].name();
         let alive = p.alive(app.now_ns);
-        let state = if alive {
-            Span::styled("alive", Style::new().fg(Color::Green))
-        } else {
-            Span::styled("DEAD", Style::new().fg(Color::Red))
+        let state = match p.age_s(app.now_ns) {
+            _ if alive => Span::styled("alive", Style::new().fg(Color::Green)),
+            // Its newest status is over a second old: say how old, not its old numbers.
+            Some(age) => Span::styled(format!("silent {age:.1} s"), Style::new().fg(Color::Red)),
+            None => Span::styled("no status", Style::new().fg(Color::Red)),
         };
-        let (rate, misses, p99) = match p.status {
+        let (rate, misses, p99) = match p.status.filter(|_| alive) {
             Some(s) => (
                 p.rate_hz().map_or("-".into(), |r| format!("{r:.0}")),
                 s.misses.to_string(),
@@ -75,10 +77,10 @@ fn draw_processes(f: &mut Frame, app: &App, area: Rect) {
     });
     let widths = [
         Constraint::Length(10),
+        Constraint::Length(12),
+        Constraint::Length(5),
         Constraint::Length(6),
         Constraint::Length(6),
-        Constraint::Length(7),
-        Constraint::Length(7),
     ];
     let header =
         Row::new(["process", "state", "Hz", "misses", "p99 us"]).style(Style::new().add_modifier(Modifier::BOLD));
@@ -96,6 +98,7 @@ fn draw_axes(f: &mut Frame, app: &App, area: Rect) {
         let mark = if i == app.selected() { ">" } else { " " };
         let (state, color) = match a.safety {
             None => ("-".to_string(), Color::Yellow),
+            Some(h) if h.flags & SAFETY_FLAG_ARMING != 0 => ("ARMING".into(), Color::Yellow),
             Some(h) if h.enable == 0 => (format!("TRIP {}", h.trip_code), Color::Red),
             Some(_) if a.state_flags & sea_core::msg::STATE_FLAG_SAFE != 0 => ("safe".into(), Color::Yellow),
             Some(_) if a.state_flags & sea_core::msg::STATE_FLAG_HORIZON != 0 => ("horizon".into(), Color::Yellow),
@@ -133,6 +136,10 @@ fn draw_safety(f: &mut Frame, app: &App, area: Rect) {
             if app.degraded() {
                 lines.push(Line::styled("degraded: observer lost", Style::new().fg(Color::Yellow)));
             }
+        }
+        Some(h) if h.flags & SAFETY_FLAG_ARMING != 0 => {
+            lines.push(Line::styled("ARMING", Style::new().fg(Color::Yellow).add_modifier(Modifier::BOLD)));
+            lines.push(Line::from(h.text.as_string()));
         }
         Some(h) => {
             lines.push(Line::styled(
@@ -345,5 +352,33 @@ mod tests {
         app.help = false;
         let screen = format!("{}", render(&app, 120, 40).backend());
         assert!(screen.contains("TRIPPED (code 9)") && screen.contains("operator e-stop"), "{screen}");
+    }
+
+    #[test]
+    fn arming_shows_what_it_waits_for() {
+        let mut app = fixed_app();
+        let text = "arming: observer woke 28.8 ms late, waiting";
+        app.on_safety(&SafetyMsg {
+            seq: 8000,
+            flags: sea_core::msg::SAFETY_FLAG_ARMING,
+            text: Text::new(text),
+            ..Default::default()
+        });
+        let screen = format!("{}", render(&app, 100, 30).backend());
+        assert!(screen.contains("ARMING") && screen.contains("observer woke 28.8 ms"), "{screen}");
+        assert!(!screen.contains("TRIPPED"), "{screen}");
+    }
+
+    #[test]
+    fn a_row_whose_status_is_old_says_how_old_instead_of_its_numbers() {
+        let mut app = fixed_app();
+        let last = app.processes[0].status.expect("demo status").t_ns;
+        app.now_ns = last + 3_200_000_000;
+        let screen = format!("{}", render(&app, 80, 24).backend());
+        // The process table is the left part of the top row.
+        let row: String = screen.lines().find(|l| l.contains("drive-io")).expect("drive-io row").chars().take(44).collect();
+        assert!(row.contains("silent 3.2 s"), "{row}");
+        let numbers = row.split_whitespace().filter(|w| w.chars().all(|c| c.is_ascii_digit())).count();
+        assert_eq!(numbers, 0, "old numbers shown: {row}");
     }
 }

@@ -39,7 +39,7 @@ pub use observer::{ObserverConfig, ObserverKind, StateHold, ESO_RATIO_MAX};
 pub use plant::{EncoderConfig, EnvironmentConfig, EnvironmentKind, PlantConfig, VelocitySource};
 pub use scenario::{ScenarioConfig, ScenarioName};
 pub use stack::{RoleCpus, RolePriorities, StackConfig, WaitMode};
-pub use supervisor::{ObserverLoss, SupervisorConfig, TripScope};
+pub use supervisor::{Arm, ObserverLoss, SupervisorConfig, TripScope};
 pub use timing::TimingConfig;
 
 /// The longest `controller.fit_window_cycles` (the extrapolation's fixed history);
@@ -152,6 +152,7 @@ impl Config {
             format!("supervisor.drive_io_budget_cycles={}", cycles(sv.drive_io_budget_cycles)),
             format!("supervisor.observer_budget_cycles={}", cycles(sv.observer_budget_cycles)),
             format!("supervisor.miss_streak_max={}", cycles(sv.miss_streak_max)),
+            format!("supervisor.arm_cycles={}", cycles(sv.arm_cycles)),
             format!("controller.extrapolation_cycles={}", cycles(ct.extrapolation_cycles)),
             format!(
                 "controller.fit_window_cycles={}",

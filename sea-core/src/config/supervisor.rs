@@ -29,6 +29,17 @@ pub enum TripScope {
     All,
 }
 
+/// When a realtime stack enables torque after start-up.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Arm {
+    /// On its own, once every role has kept its deadlines for `arm_cycles`
+    /// in a row (and again after every reset).
+    Auto,
+    /// Only after an operator reset (`sea reset`), then as `auto`.
+    OnReset,
+}
+
 /// Safety limits the supervisor rules check every cycle.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -68,6 +79,12 @@ pub struct SupervisorConfig {
     /// state (the robot's key: an axis cannot set it). A dead or hung process
     /// stops every axis whatever it says.
     pub trip_scope: TripScope,
+    /// When torque is enabled after start-up: `auto` or `on_reset`.
+    pub arm: Arm,
+    /// Arming: torque is enabled once every role has kept its deadlines for
+    /// this many cycles in a row (after start-up and after each reset). A
+    /// stall meanwhile restarts the count; it is reported, not latched.
+    pub arm_cycles: u32,
 }
 
 impl SupervisorConfig {
@@ -90,6 +107,7 @@ impl SupervisorConfig {
             ("supervisor.drive_io_budget_cycles", self.drive_io_budget_cycles),
             ("supervisor.observer_budget_cycles", self.observer_budget_cycles),
             ("supervisor.miss_streak_max", self.miss_streak_max),
+            ("supervisor.arm_cycles", self.arm_cycles),
         ] {
             check(key, f64::from(v), (1..=CYCLES_MAX).contains(&v), &format!("an integer in 1..={CYCLES_MAX}"))?;
         }

@@ -14,6 +14,11 @@ pub struct TimingConfig {
 }
 
 impl TimingConfig {
+    /// The sample period in whole nanoseconds (rounded), ns.
+    pub fn period_ns(&self) -> u64 {
+        (self.sample_period_s * 1e9).round() as u64
+    }
+
     /// Check `timing.sample_period_s`: > 0 and <= 0.1 s.
     pub fn validate(&self) -> Result<(), ConfigError> {
         let t = self.sample_period_s;

@@ -8,6 +8,7 @@
 pub mod args;
 pub mod bench;
 pub mod bode;
+pub mod doctor;
 pub mod ethercat_device;
 pub mod experiment;
 pub mod export;
@@ -59,6 +60,8 @@ pub enum Command {
     Bench(bench::BenchArgs),
     /// Start the whole stack (supervisor, observer, controller, drive-io; each its own process).
     Up(up::UpArgs),
+    /// Check this machine against the config: RT allowed, timer floor, CPU steal, a verdict per budget.
+    Doctor(doctor::DoctorArgs),
     /// Convert a record to trace.csv (the columns of `sea sim`).
     Export(export::ExportArgs),
     /// Re-run the observer's and controller's stages on a record's inputs and compare with what they published.
@@ -128,6 +131,7 @@ pub fn main() -> ExitCode {
         Command::Sweep(a) => sweep::run(a),
         Command::Identify(a) => identify::run(a),
         Command::Up(a) => up::run(a),
+        Command::Doctor(a) => doctor::run(a),
         Command::Export(a) => export::run(a),
         Command::Replay(a) => replay::run(a),
         Command::Estop(a) => operator::run(a, sea_core::msg::OperatorAction::EStop),

@@ -22,7 +22,7 @@ pub enum NodeRole {
         /// Flags every role takes.
         #[command(flatten)]
         common: ProcessArgs,
-        /// Stop after this many cycles (0 = until SIGINT/SIGTERM).
+        /// Stop after this many cycles (0 = until SIGINT, SIGTERM or SIGHUP).
         #[arg(long, default_value_t = 0)]
         cycles: u64,
     },

@@ -38,5 +38,12 @@ pub fn run(args: &TuiArgs) -> anyhow::Result<()> {
         log: Some(log),
     };
     let setup = common.setup(Role::Tui)?;
-    tui::run::run(&args.prefix, &setup.robot, &setup.stop)
+    match tui::run::run(&args.prefix, &setup.robot, &setup.stop)? {
+        tui::run::Exit::Quit => Ok(()),
+        // Under `sea up`, this exit code asks the launcher to stop the stack.
+        tui::run::Exit::StopStack => std::process::exit(STOP_STACK_EXIT_CODE),
+    }
 }
+
+/// The dashboard's exit code for Ctrl-C (as a shell reports SIGINT): `sea up` then stops every process.
+pub const STOP_STACK_EXIT_CODE: i32 = 130;
