@@ -1,4 +1,4 @@
-//! Closed-loop behaviour of the in-process harness (the numbers of CONTROL.md
+//! Closed-loop behaviour of the in-process harness (the numbers of docs/design/control.md
 //! section 5, as assertions).
 
 use sea::experiment::{REGULATION_POLES, TRACKING_POLES};

@@ -4,7 +4,7 @@
 //!   `tools/reference.py` (exact rational coefficient matching with sympy; the
 //!   unscaled 12-state z-form observer discretised with scipy's expm).
 //! - The differential-flatness references against a forward simulation of
-//!   the plant equations of CONTROL.md driven by the continuous u_ref(t).
+//!   the plant equations of docs/design/control.md section 1 driven by the continuous u_ref(t).
 
 use observer::DisturbanceObserver;
 use sea_core::config::{ObserverConfig, StateHold};
@@ -89,7 +89,7 @@ fn observer_matches_the_unscaled_z_form_discretised_by_scipy() {
 
 #[test]
 fn flatness_references_drive_the_forward_model_along_the_force_goal() {
-    // Integrate the plant of CONTROL.md section 1 (written out here, not the
+    // Integrate the plant of docs/design/control.md section 1 (written out here, not the
     // drive-io plant) with u(t) = u_ref(t) evaluated continuously from the DF
     // map, y integrated alongside from y'' = (F - d2 - b2 y')/m2, with a known
     // constant link disturbance d2 and collocated d1 fed to both sides.

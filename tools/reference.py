@@ -4,13 +4,13 @@
 Run: python3 tools/reference.py > tests/data/reference.json
 Needs numpy, scipy and sympy (pip install numpy scipy sympy). Nothing in the
 Rust code is reused: the model, the gains and the observer are rebuilt here
-from CONTROL.md.
+from docs/design/control.md section 1.
 
 1. State-feedback gains by exact rational coefficient matching (sympy):
    det(sI - A + B K) is affine in K for one input, so the four coefficients
    give a linear system for K. Independent of Ackermann's formula.
 2. The disturbance observer in its unscaled 12-state z-form exactly as
-   CONTROL.md writes it, discretised with scipy.linalg.expm of the Van Loan
+   docs/design/control.md section 1 writes it, discretised with scipy.linalg.expm of the Van Loan
    matrix [[F T, G T, 0], [0, 0, I], [0, 0, 0]] (state linear between samples,
    torque held), driven by a fixed input sequence.
 """

@@ -1,4 +1,4 @@
-//! Differential-flatness reference generation + state feedback (CONTROL.md 3-4).
+//! Differential-flatness reference generation + state feedback (docs/design/control.md sections 3-4).
 
 use nalgebra::{DMatrix, Matrix2, RowVector4, Vector2, Vector4};
 use sea_core::config::GainDesign;

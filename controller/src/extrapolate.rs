@@ -4,7 +4,7 @@
 //!
 //! Two ways (`controller.extrapolation`):
 //! - `derivatives`: the observer's own model, `d + iT d' + (iT)^2/2 d''`
-//!   (CONTROL.md section 2);
+//!   (docs/design/control.md section 2);
 //! - `fit` (default): a least-squares line through the last
 //!   `controller.fit_window_cycles` estimates of d1^ and d2^; its slope is
 //!   d2^', d2^'' is zero.

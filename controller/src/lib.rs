@@ -1,4 +1,4 @@
-//! Force controllers for the SEA (CONTROL.md sections 3-4) and the baselines
+//! Force controllers for the SEA (docs/design/control.md sections 3-4) and the baselines
 //! they are compared with, all behind [`ForceController`].
 //!
 //! Every controller is a pure state machine: no clock, no I/O, no allocation

@@ -6,7 +6,7 @@
 //! velocities and the disturbances together from the angles, so that noise
 //! reaches the estimates only through the observer's own poles.
 //!
-//! Model (CONTROL.md section 1, `x' = A x + B u - dis` with the disturbance
+//! Model (docs/design/control.md section 1, `x' = A x + B u - dis` with the disturbance
 //! in the two acceleration channels, `a1 = d1/m1`, `a2 = d2/m2`, each a
 //! polynomial of degree two):
 //!

@@ -1,4 +1,4 @@
-//! Second-order state-space disturbance observer (CONTROL.md section 2).
+//! Second-order state-space disturbance observer (docs/design/control.md section 2).
 //!
 //! It estimates `dis`, `dis'` and `dis''` in all four channels of
 //! `x' = A x + B u - dis` from the measured state and the applied torque only.
@@ -44,7 +44,7 @@
 //!
 //! where `p(k)` is the estimate the update gives for `x(k) = x(k-1)` and
 //! `ū = u_a`: it uses only data up to cycle k-1. This is the affine form
-//! `p + M x(k) + N (ū - u_a)` of CONTROL.md with `M x(k-1)` moved into `p`,
+//! `p + M x(k) + N (ū - u_a)` of docs/design/control.md section 2 with `M x(k-1)` moved into `p`,
 //! so that the completion adds small increments to an estimate-sized value
 //! (rounding stays that of the sequential update whatever the angles are).
 //!
@@ -141,7 +141,7 @@ struct Update {
     split_x1: M12x4,
 }
 
-/// The second-order DOb of CONTROL.md section 2.
+/// The second-order DOb of docs/design/control.md section 2.
 #[derive(Debug, Clone)]
 pub struct DisturbanceObserver {
     a: Matrix4<f64>,

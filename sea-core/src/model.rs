@@ -1,4 +1,4 @@
-//! The nominal two-mass spring model of CONTROL.md section 1 and the value
+//! The nominal two-mass spring model of docs/design/control.md section 1 and the value
 //! types that flow between plant, observer and controller.
 
 use nalgebra::{Matrix4, Vector4};
@@ -21,7 +21,7 @@ pub struct NominalModel {
 }
 
 impl Default for NominalModel {
-    /// The laboratory actuator of CONTROL.md section 1.
+    /// The laboratory actuator of docs/design/control.md section 1.
     fn default() -> Self {
         Self { m1_kgm2: 2.2e-6, m2_kgm2: 4.0e-6, k_nm_per_rad: 0.14, b1_nms_per_rad: 1.18e-4, b2_nms_per_rad: 9.85e-5 }
     }

@@ -4,8 +4,8 @@
 use std::collections::BTreeMap;
 
 use sea_core::msg::{
-    CommandMsg, PredictionMsg, SafetyMsg, StateMsg, STATE_FLAG_DISABLED, STATE_FLAG_FALLBACK, STATE_FLAG_HORIZON,
-    STATE_FLAG_LIMIT, STATE_FLAG_SAFE,
+    CommandMsg, PredictionMsg, SafetyMsg, StateMsg, SAFETY_FLAG_ARMING, STATE_FLAG_DISABLED, STATE_FLAG_FALLBACK,
+    STATE_FLAG_HORIZON, STATE_FLAG_LIMIT, STATE_FLAG_SAFE,
 };
 use sea_core::Config;
 
@@ -135,7 +135,8 @@ pub fn export(record: &Record) -> anyhow::Result<Exported> {
         missing_by_kind[2] += u64::from(!commands.contains_key(&k));
         match (states.get(&k), commands.get(&k), states.get(&(k + 1))) {
             (Some(s), Some(c), Some(next)) => {
-                let tripped = safeties.get(&k).is_some_and(|h| h.enable == 0);
+                // The safe state of a trip; arming (torque not yet enabled) is not one.
+                let tripped = safeties.get(&k).is_some_and(|h| h.enable == 0 && h.flags & SAFETY_FLAG_ARMING == 0);
                 samples.push(sample_of(s, c, (next.u_applied_nm, next.flags), &config.nominal, tripped, period));
             }
             _ => missing.push(k),

@@ -1,5 +1,5 @@
 //! The in-process closed loop: the same plant, observer and controller code
-//! the processes run, called in the cycle order of SYSTEM.md with no IPC.
+//! the processes run, called in the cycle order of docs/design/system.md section 2 with no IPC.
 //!
 //! Cycle k: the plant's sensors give x(k); the supervisor answers it with the
 //! heartbeat of cycle k (having checked the prediction and command of k-1);

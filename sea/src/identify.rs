@@ -9,7 +9,7 @@
 //!    estimator: noise that is not periodic averages out of both), the
 //!    spread of the periods their standard deviation.
 //! 2. **Start.** The two equations of motion are linear in the parameters
-//!    (CONTROL.md section 1, environment `k_e q2 + b_e q2'` with the link in
+//!    (docs/design/control.md section 1, environment `k_e q2 + b_e q2'` with the link in
 //!    contact): a weighted linear least-squares fit of
 //!    `(m1 s^2 + b1 s + k) Q1 - k Q2 = U` and `(m2 s^2 + b2 s + k) Q2 - k Q1 = -F_ext`,
 //!    the zero-order hold of u as `e^{-sT/2} sinc`.

@@ -276,11 +276,27 @@ pub fn read(path: &Path) -> Result<Record, RecordError> {
 
 /// [`read`] on bytes already in memory; `path` names them in errors.
 pub fn parse(data: &[u8], path: &Path) -> Result<Record, RecordError> {
+    let mut frames = Vec::new();
+    let record = parse_with(data, path, &mut |f| frames.push(f))?;
+    Ok(Record { frames, ..record })
+}
+
+/// Read a record and hand each intact message frame to `sink` in the order
+/// written, without keeping them (a long run's record is gigabytes of
+/// frames): the [`Record`] returned has no frames, only what the reader
+/// found besides them.
+pub fn visit(path: &Path, sink: &mut dyn FnMut(Frame)) -> Result<Record, RecordError> {
+    let data = std::fs::read(path).map_err(|source| RecordError::Io { path: path.into(), source })?;
+    parse_with(&data, path, sink)
+}
+
+/// [`visit`] on bytes in memory.
+fn parse_with(data: &[u8], path: &Path, sink: &mut dyn FnMut(Frame)) -> Result<Record, RecordError> {
     if data.is_empty() {
         return Err(RecordError::Empty { path: path.into() });
     }
     match data.get(..8) {
-        Some(m) if m == MAGIC_V1 => return parse_v1(data, path),
+        Some(m) if m == MAGIC_V1 => return parse_v1(data, path, sink),
         // Another version, unless a v2 frame follows (a damaged magic).
         Some(m) if m.starts_with(b"SEAREC") && m != MAGIC && frame_at(data, 8).is_none() => {
             return Err(RecordError::Version { path: path.into(), found: String::from_utf8_lossy(m).into_owned() })
@@ -300,7 +316,7 @@ pub fn parse(data: &[u8], path: &Path) -> Result<Record, RecordError> {
             None => return Err(RecordError::NotARecord { path: path.into(), bytes: data.len() }),
         }
     }
-    let (mut header, mut header_copies, mut frames, mut torn, mut complete) = (None, 0, Vec::new(), false, false);
+    let (mut header, mut header_copies, mut torn, mut complete) = (None, 0, false, false);
     let mut header_skipped = false;
     while pos < data.len() {
         let Some((kind, payload, next)) = frame_at(data, pos) else {
@@ -325,7 +341,7 @@ pub fn parse(data: &[u8], path: &Path) -> Result<Record, RecordError> {
                 }
             }
             KIND_MESSAGE => match bincode::serde::decode_from_slice::<Frame, _>(payload, config()) {
-                Ok((f, _)) => frames.push(f),
+                Ok((f, _)) => sink(f),
                 // Checksum right, contents not a message of this build: skipped, and said.
                 Err(_) => damage.push(Damage { offset: pos, bytes: next - pos, frames: 1 }),
             },
@@ -337,7 +353,7 @@ pub fn parse(data: &[u8], path: &Path) -> Result<Record, RecordError> {
     Ok(Record {
         version: 2,
         header,
-        frames,
+        frames: Vec::new(),
         torn,
         complete,
         damage,
@@ -346,7 +362,7 @@ pub fn parse(data: &[u8], path: &Path) -> Result<Record, RecordError> {
 }
 
 /// Format v1: `[u32 length][payload]` frames, the first the header.
-fn parse_v1(data: &[u8], path: &Path) -> Result<Record, RecordError> {
+fn parse_v1(data: &[u8], path: &Path, sink: &mut dyn FnMut(Frame)) -> Result<Record, RecordError> {
     /// The payload at `pos` and the position after it.
     fn at(data: &[u8], pos: usize) -> Option<(&[u8], usize)> {
         let len = u32::from_le_bytes(data.get(pos..pos + 4)?.try_into().ok()?) as usize;
@@ -355,15 +371,15 @@ fn parse_v1(data: &[u8], path: &Path) -> Result<Record, RecordError> {
     let (h, mut pos) = at(data, 8).ok_or_else(|| RecordError::NoHeader { path: path.into() })?;
     let (header, _) = bincode::serde::decode_from_slice::<Header, _>(h, config())
         .map_err(|_| RecordError::NoHeader { path: path.into() })?;
-    let mut frames = Vec::new();
     let torn = loop {
         let Some((bytes, next)) = at(data, pos) else { break pos < data.len() };
         match bincode::serde::decode_from_slice::<Frame, _>(bytes, config()) {
-            Ok((f, _)) => frames.push(f),
+            Ok((f, _)) => sink(f),
             Err(_) => break true,
         }
         pos = next;
     };
+    let frames = Vec::new();
     Ok(Record { version: 1, header, frames, torn, complete: false, damage: Vec::new(), header_repaired: false })
 }
 

@@ -682,7 +682,11 @@ impl SupervisorStage {
             flags |= SAFETY_FLAG_EXPLAINED;
         }
         let text = match (trip, self.arm_wait) {
-            (Some(t), _) => Text::new(&format!("{}{t}", self.label)),
+            // A timing trip says the budget its stall is measured against.
+            (Some(t), _) => match self.budget_ms(&t) {
+                Some(b) => Text::new(&format!("{}{t} (budget {b:.1} ms)", self.label)),
+                None => Text::new(&format!("{}{t}", self.label)),
+            },
             (None, Some(w)) if !armed => Text::new(&format!("{}arming: {}, waiting", self.label, w.arming_text())),
             (None, None) if !armed && self.operator_request_id == 0 => Text::new(&format!("{}{}", self.label, self.arm_hint())),
             _ => self.operator_text,
@@ -919,7 +923,7 @@ mod tests {
         assert_eq!(h.lease_seq, 0, "no lease while tripped");
         assert_eq!(
             h.text.as_string(),
-            format!("controller silent for {} cycles (no stall reported: hung or dead)", budget + 1)
+            format!("controller silent for {} cycles (no stall reported: hung or dead) (budget 3.0 ms)", budget + 1)
         );
         // It comes back and says how late it woke: the trip says so; still latched until a reset.
         s.on_status(&StatusMsg { role: Role::Controller as u32, worst_late_ns: 4_200_000, ..Default::default() });
@@ -927,7 +931,7 @@ mod tests {
         assert_eq!(h.enable, 0);
         assert_eq!(
             h.text.as_string(),
-            format!("controller silent for {} cycles: it woke 4.2 ms late (stalled or stopped)", budget + 1)
+            format!("controller silent for {} cycles: it woke 4.2 ms late (stalled or stopped) (budget 3.0 ms)", budget + 1)
         );
         reset(&mut s, 1);
         let h = run(&mut s, 20, 21, true, true);
@@ -1104,7 +1108,7 @@ mod tests {
         }
         assert_eq!((h.enable, h.trip_code), (0, 8));
         assert_eq!(h.flags & SAFETY_FLAG_EXPLAINED, 0, "no stall measured");
-        assert!(h.text.as_string().ends_with("(no stall reported)"), "{}", h.text.as_string());
+        assert!(h.text.as_string().contains("(no stall reported) (budget"), "{}", h.text.as_string());
     }
 
     #[test]

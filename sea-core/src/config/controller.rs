@@ -47,7 +47,7 @@ impl ControllerKind {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Extrapolation {
-    /// The observer's own model: `d + iT d' + (iT)^2/2 d''` (CONTROL.md section 2).
+    /// The observer's own model: `d + iT d' + (iT)^2/2 d''` (docs/design/control.md section 2).
     Derivatives,
     /// A least-squares line through the last `fit_window_cycles` estimates.
     Fit,

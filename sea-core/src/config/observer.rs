@@ -29,7 +29,7 @@ pub const ESO_RATIO_MAX: f64 = 10.0;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum ObserverKind {
-    /// The seed's second-order DOb (CONTROL.md section 2): measured angles
+    /// The seed's second-order DOb (docs/design/control.md section 2): measured angles
     /// and velocities in, `dis^, dis^', dis^''` of all four channels out
     /// (triple pole at -g).
     Dob,

@@ -1,4 +1,4 @@
-//! `sea experiment`: the experiment sets (CONTROL.md section 5) and their report.
+//! `sea experiment`: the experiment sets (docs/design/control.md section 5) and their report.
 
 use std::path::PathBuf;
 
@@ -18,7 +18,7 @@ pub struct ExperimentArgs {
 /// The experiment sets.
 #[derive(Debug, Subcommand)]
 pub enum ExperimentKind {
-    /// Every experiment of CONTROL.md section 5: regulation, tracking, robustness, baselines.
+    /// Every experiment of docs/design/control.md section 5: regulation, tracking, robustness, baselines.
     Paper {
         /// Output directory (report.md, results.json, figures).
         #[arg(long, value_name = "DIR")]

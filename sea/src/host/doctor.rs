@@ -155,7 +155,10 @@ pub fn verdicts(config: &Config, worst_stall_ms: f64) -> Vec<Verdict> {
             } else {
                 Outlook::Ok
             };
-            let seen = format!("stalls up to {worst_stall_ms:.1} ms seen; the {}'s budget ({key}) is {budget_ms:.1} ms", role.name());
+            let seen = format!(
+                "stalls up to {worst_stall_ms:.1} ms seen; the {}'s budget ({key}) is {budget_ms:.1} ms",
+                role.name()
+            );
             let text = match outlook {
                 Outlook::Ok => format!("ok: {seen}"),
                 Outlook::AtRisk => format!("at risk: {seen}: a stall a little longer trips"),
@@ -245,7 +248,10 @@ mod tests {
         let c = Config::default();
         let fits = profile_fits(&c, 3.0);
         assert_eq!(fits.len(), PROFILES.len(), "every profile is a valid config");
-        assert_eq!(fits.iter().map(|f| (f.name, f.supported)).collect::<Vec<_>>(), [("quiet-rt", false), ("shared-vm", true)]);
+        assert_eq!(
+            fits.iter().map(|f| (f.name, f.supported)).collect::<Vec<_>>(),
+            [("quiet-rt", false), ("shared-vm", true)]
+        );
         assert!(profile_fits(&c, 0.3).iter().all(|f| f.supported));
         assert!(profile_fits(&c, 50.0).iter().all(|f| !f.supported));
     }
