@@ -382,9 +382,11 @@ fn soem_python() -> std::path::PathBuf {
 /// device up as it would any CoE drive: config_init (one device, its SII
 /// identity), SDOs (0x1000, 0x6060, 0x1C00, the PDO assignment and mapping,
 /// an abort for a missing object), config_dc, config_map, SAFE-OP, SYNC0, OP,
-/// 500 cycles of process data each with the working counter SOEM expects
-/// (outputs x 2 + inputs = 3), CiA 402 to Operation enabled, back to INIT
-/// (`tests/soem/bringup.py`).
+/// 500 cycles of process data, CiA 402 to Operation enabled and a target
+/// torque reported back, back to INIT (`tests/soem/bringup.py`). Every cycle
+/// that comes back has the working counter SOEM expects (outputs x 2 + inputs
+/// = 3) and correct inputs; a cycle lost to a host stall is counted, not a failure
+/// (unless there are more than a few).
 #[test]
 #[ignore = "needs root, network namespaces (veth) and PyPI for pysoem (SOEM); .ci/run runs it"]
 fn soem_brings_the_software_device_up_to_op_with_process_data() {
@@ -410,7 +412,16 @@ fn soem_brings_the_software_device_up_to_op_with_process_data() {
     assert_eq!(summary["found"], 1, "{line}");
     assert_eq!(summary["identity"]["name"], "sea software CiA 402 drive", "{line}");
     assert_eq!(summary["expected_wkc"], 3, "{line}");
-    assert_eq!(summary["wkc_counts"], serde_json::json!({ "3": 500 }), "every cycle with the expected working counter");
+    // A cycle may be lost to a stall of this host longer than the script's
+    // receive timeout (100 ms); every cycle that came back had the expected
+    // working counter and correct process data (the script checks both, and
+    // allows at most a few lost cycles).
+    let lost = summary["lost_cycles"].as_array().expect("lost_cycles").len() as u64;
+    eprintln!("SOEM: {} of 500 cycles answered, {lost} lost: {}", summary["answered"], summary["lost_cycles"]);
+    assert_eq!(summary["answered"].as_u64().expect("answered") + lost, 500, "{line}");
+    let counts = summary["wkc_counts"].as_object().expect("wkc_counts");
+    assert!(counts.keys().all(|w| w == "3" || w == "-1"), "only the expected working counter or no frame: {line}");
+    assert_eq!(summary["checks"]["process_data"], true, "{line}");
     assert_eq!(summary["sdo"]["0x1C00"], serde_json::json!([1, 2, 3, 4]), "sync manager communication types");
     assert_eq!(summary["cia402"], "operation enabled", "{line}");
 }

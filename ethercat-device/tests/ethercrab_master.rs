@@ -112,14 +112,25 @@ fn bench_of(device: SoftDevice) -> (MainDevice<'static>, Bench) {
     let device = Arc::new(Mutex::new(device));
     let stop = Arc::new(AtomicBool::new(false));
     let handle = shuttle(tx, rx, device.clone(), clock, stop.clone());
-    let timeouts =
-        Timeouts { pdu: Duration::from_millis(20), state_transition: Duration::from_secs(2), ..Timeouts::default() };
+    // ethercrab's timers are wall-clock (only the device time is virtual):
+    // the bring-up timeouts of the config, which ride out a stall of this
+    // test's threads on a loaded machine (ethercrab's own EEPROM default,
+    // 10 ms, does not).
+    let e = &config.drive.ethercat;
+    let ms = |v: u32| Duration::from_millis(u64::from(v));
+    let timeouts = Timeouts {
+        pdu: ms(e.bring_up_pdu_timeout_ms),
+        eeprom: ms(e.bring_up_eeprom_timeout_ms),
+        mailbox_echo: ms(e.bring_up_mailbox_timeout_ms),
+        mailbox_response: ms(e.bring_up_mailbox_timeout_ms),
+        state_transition: Duration::from_secs_f64(e.bring_up_timeout_s),
+        ..Timeouts::default()
+    };
     let md = MainDevice::new(
         pdu_loop,
         timeouts,
         MainDeviceConfig { dc_static_sync_iterations: 10, ..MainDeviceConfig::default() },
     );
-    let e = &config.drive.ethercat;
     let link = Entry::new(e.link_encoder_index, e.link_encoder_subindex, 32);
     let image = ProcessImage::cst(e.rx_pdo_index, e.tx_pdo_index, link);
     (md, Bench { device, clock, stop, shuttle: Some(handle), image })

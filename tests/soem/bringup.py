@@ -16,10 +16,14 @@ SOEM through pysoem: config_init (one device, its SII identity), SDO uploads
 of 0x1000, 0x6060 and the PDO mapping objects (and of a missing object, which
 must come back as an SDO abort) (0x1C00, 0x1C12/0x1C13 and the
 PDOs they assign), a download of 0x6060 = 10 (CST), config_dc, config_map,
-Safe-Op, SYNC0 at the device's cycle time, Op, ~500 cycles of process data
-(each with the working counter SOEM expects: outputsWKC * 2 + inputsWKC)
-that also take the CiA 402 state machine to Operation enabled at zero torque,
-then Init. Prints one JSON line; exit code 0 only if every check passed.
+Safe-Op, SYNC0 at the device's cycle time, Op, 500 cycles of process data
+that take the CiA 402 state machine to Operation enabled and then apply a
+small target torque, then Init. Every cycle that comes back has the working
+counter SOEM expects (outputsWKC * 2 + inputsWKC) and correct process data
+(no error code, a valid state, the torque of the exchange before); a cycle
+lost to a host stall longer than the receive timeout is counted, and only
+more than a few of them fail. Prints one JSON line; exit code 0 only if
+every check passed.
 """
 
 import json
@@ -32,6 +36,22 @@ import pysoem
 CYCLES = 500
 CYCLE_S = 0.0005  # the device's period (config timing.sample_period_s)
 STATE_WAIT_S = 2.0  # bound on each AL transition
+# How long receive_processdata waits for a cycle's frame, us. The frame's
+# round trip is ~0.1 ms on the veth pair, but this process or the device's
+# can be descheduled for tens of ms on a shared VM (each vCPU stalls 1-7 ms
+# about ten times a minute, sometimes 10-40 ms): 2 ms lost cycles there.
+# 100 ms outlasts such a stall and stays below the device's 100 ms
+# process-data watchdog plus a period.
+RECEIVE_TIMEOUT_US = 100_000
+# Cycles whose frame may still come back too late (a stall beyond the receive
+# timeout): counted and reported, never a wrong answer. More than this many
+# is not a host stall but a device that does not answer.
+MAX_LOST_CYCLES = 10
+# Target torque from this cycle on (Operation enabled since cycle ~41), per
+# mille of the rated torque: the device reports it back as 0x6077 from the
+# exchange after the one that brought it.
+TORQUE_FROM_CYCLE = 60
+TARGET_TORQUE = 100
 STATES = {
     pysoem.INIT_STATE: "INIT",
     pysoem.PREOP_STATE: "PRE-OP",
@@ -81,7 +101,7 @@ def main(ifname):
         while True:
             if cycle:
                 m.send_processdata()
-                m.receive_processdata(2000)
+                m.receive_processdata(RECEIVE_TIMEOUT_US)
             if m.read_state() == want:
                 return True
             if time.monotonic() > deadline:
@@ -166,32 +186,54 @@ def main(ifname):
         if has_dc:
             s.dc_sync(True, int(CYCLE_S * 1e9))
         m.send_processdata()
-        m.receive_processdata(2000)
+        m.receive_processdata(RECEIVE_TIMEOUT_US)
         m.state = pysoem.OP_STATE
         m.write_state()
         if not check("op", wait_state(pysoem.OP_STATE, cycle=True), al_report(s)):
             return out
 
-        bad_wkc, wkcs = 0, {}
+        # Each cycle either comes back with the expected working counter and
+        # correct process data, or (a host stall beyond the receive timeout)
+        # not at all: a lost cycle, counted. A frame that comes back wrong fails.
+        wkcs, lost, bad_data = {}, [], []
         sw = 0
         for k in range(CYCLES):
-            # CiA 402: shutdown, switch on, enable operation; zero target torque throughout.
+            # CiA 402: shutdown, switch on, enable operation; then a small target torque.
             controlword = 0x06 if k < 20 else 0x07 if k < 40 else 0x0F
-            s.output = struct.pack("<Hh", controlword, 0)
+            torque = TARGET_TORQUE if k >= TORQUE_FROM_CYCLE else 0
+            s.output = struct.pack("<Hh", controlword, torque)
             m.send_processdata()
-            wkc = m.receive_processdata(2000)
+            wkc = m.receive_processdata(RECEIVE_TIMEOUT_US)
             wkcs[wkc] = wkcs.get(wkc, 0) + 1
-            if wkc != m.expected_wkc:
-                bad_wkc += 1
-            sw = u("H", s.input[:2])
+            if wkc < 0:
+                lost.append(k)  # no frame back within the timeout
+            elif wkc == m.expected_wkc:
+                sw, _pos, _vel, actual, _link, error = struct.unpack("<HiihiH", s.input)
+                state = cia402_state(sw)
+                # The torque of the exchange before (the device's inputs are
+                # measured after it); if that frame was lost, the device may or
+                # may not have had it.
+                want = {TARGET_TORQUE if k > TORQUE_FROM_CYCLE else 0}
+                if k - 1 == TORQUE_FROM_CYCLE and lost and lost[-1] == k - 1:
+                    want = {0, TARGET_TORQUE}
+                ok = error == 0 and not state.startswith(("fault", "unknown")) and actual in want
+                if k > TORQUE_FROM_CYCLE:
+                    ok = ok and state == "operation enabled"
+                if not ok:
+                    bad_data.append({"cycle": k, "statusword": f"{sw:#06x}", "torque": actual, "error": error})
             time.sleep(CYCLE_S)
         out["cycles"] = CYCLES
         out["wkc_counts"] = {str(k): v for k, v in sorted(wkcs.items())}
+        out["answered"] = wkcs.get(m.expected_wkc, 0)
+        out["lost_cycles"] = lost
         out["statusword"] = f"{sw:#06x}"
         out["cia402"] = cia402_state(sw)
         statusword, position, velocity, torque, link, error = struct.unpack("<HiihiH", s.input)
         out["inputs"] = {"position": position, "velocity": velocity, "torque": torque, "link": link, "error": error}
-        check("wkc", bad_wkc == 0, f"{bad_wkc} of {CYCLES} cycles with a wrong working counter: {wkcs}")
+        wrong = {w: n for w, n in wkcs.items() if w >= 0 and w != m.expected_wkc}
+        check("wkc", not wrong, f"cycles answered with a wrong working counter: {wrong}")
+        check("lost_cycles", len(lost) <= MAX_LOST_CYCLES, f"{len(lost)} of {CYCLES} cycles lost: {lost}")
+        check("process_data", not bad_data, bad_data[:5])
         check("still_op", m.read_state() == pysoem.OP_STATE, al_report(s))
         check("cia402_enabled", out["cia402"] == "operation enabled", out["cia402"])
 

@@ -147,6 +147,21 @@ pub fn drive<F: Future, T: Transport>(
     let mut cx = Context::from_waker(Waker::noop());
     let start = now_ns();
     loop {
+        // Replies first: one that came in while this thread was not running
+        // (a stall of the host) is handed to ethercrab before its timers are
+        // looked at, so the stall alone does not time the frame out.
+        let mut received = false;
+        while let Some(bytes) = link.recv()? {
+            // Late replies to dropped futures and our own frames are refused: harmless.
+            let _ = rx.receive_frame(bytes);
+            received = true;
+        }
+        let now = now_ns();
+        // Past the deadline is lost even if a reply is at hand (the cyclic
+        // exchange's budget is the drive's, not the host's).
+        if now >= deadline_ns {
+            return Ok(None);
+        }
         if let Poll::Ready(v) = fut.as_mut().poll(&mut cx) {
             return Ok(Some(v));
         }
@@ -164,16 +179,6 @@ pub fn drive<F: Future, T: Transport>(
             }
             // A refused frame is put back by ethercrab and times out in its future.
             let _ = sent;
-        }
-        let mut received = false;
-        while let Some(bytes) = link.recv()? {
-            // Late replies to dropped futures and our own frames are refused: harmless.
-            let _ = rx.receive_frame(bytes);
-            received = true;
-        }
-        let now = now_ns();
-        if now >= deadline_ns {
-            return Ok(None);
         }
         if !received {
             if now.saturating_sub(start) < SPIN_NS {
@@ -209,6 +214,23 @@ pub fn image_of(config: &EthercatConfig) -> ProcessImage {
     ProcessImage::cst(config.rx_pdo_index, config.tx_pdo_index, link)
 }
 
+/// ethercrab's timeouts for the bring-up `config` asks for: every one a
+/// host stall of tens of ms can hit (PDU, EEPROM, mailbox, AL state
+/// transition) from `drive.ethercat.bring_up_*`. The cyclic exchange is
+/// bounded by its own deadline ([`Bus::exchange_all`]), well inside these.
+pub fn timeouts_of(config: &EthercatConfig) -> Timeouts {
+    let ms = |v: u32| Duration::from_millis(u64::from(v));
+    let mailbox = ms(config.bring_up_mailbox_timeout_ms);
+    Timeouts {
+        state_transition: Duration::from_secs_f64(config.bring_up_timeout_s),
+        pdu: ms(config.bring_up_pdu_timeout_ms),
+        eeprom: ms(config.bring_up_eeprom_timeout_ms),
+        wait_loop_delay: Duration::from_micros(200),
+        mailbox_echo: mailbox,
+        mailbox_response: mailbox,
+    }
+}
+
 fn bus(step: &'static str) -> impl Fn(ethercrab::error::Error) -> BringUpError {
     move |error| BringUpError::Bus { step, error }
 }
@@ -229,13 +251,7 @@ impl<T: Transport> Bus<T> {
         let storage: &'static Storage = Box::leak(Box::new(Storage::new()));
         let (mut tx, mut rx, pdu_loop) = storage.try_split().map_err(|()| BringUpError::Storage)?;
         let step_timeout = Duration::from_secs_f64(config.bring_up_timeout_s);
-        let timeouts = Timeouts {
-            state_transition: step_timeout,
-            pdu: Duration::from_millis(50),
-            mailbox_response: step_timeout,
-            wait_loop_delay: Duration::from_micros(200),
-            ..Timeouts::default()
-        };
+        let timeouts = timeouts_of(config);
         let md_config = MainDeviceConfig { dc_static_sync_iterations: 100, retry_behaviour: RetryBehaviour::Count(3) };
         let md: &'static MainDevice<'static> = Box::leak(Box::new(MainDevice::new(pdu_loop, timeouts, md_config)));
         let images: Vec<ProcessImage> = configs.iter().map(image_of).collect();

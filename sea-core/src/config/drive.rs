@@ -120,8 +120,20 @@ pub struct EthercatConfig {
     pub link_velocity_filter_hz: f64,
     /// Distributed clocks with SYNC0 at the cycle period.
     pub distributed_clocks: bool,
-    /// Time each bring-up step (AL transition, CiA 402 state) may take, s.
+    /// Time each bring-up step may take, s: every AL state transition
+    /// (ethercrab's state-transition timeout), the way to OP while process
+    /// data flows, and each CiA 402 step of the enable sequence.
     pub bring_up_timeout_s: f64,
+    /// Bring-up: how long one PDU (EtherCAT frame) waits for its reply before
+    /// ethercrab resends it (3 tries), ms. Not the cyclic exchange's budget
+    /// (`exchange_timeout_fraction`).
+    pub bring_up_pdu_timeout_ms: u32,
+    /// Bring-up: how long one SII EEPROM access may wait for the EEPROM's
+    /// busy flag to clear (each wait is at least one PDU round trip), ms.
+    pub bring_up_eeprom_timeout_ms: u32,
+    /// Bring-up: how long a CoE mailbox exchange (an SDO) may wait for the
+    /// device's mailbox to take the request, and again for its response, ms.
+    pub bring_up_mailbox_timeout_ms: u32,
     /// Time the cyclic exchange may take before the cycle counts as lost, as a fraction of the period.
     pub exchange_timeout_fraction: f64,
     /// Cycles of zero torque before a quick stop when torque is not enabled.
@@ -166,6 +178,14 @@ impl EthercatConfig {
         below_nyquist("drive.ethercat.link_velocity_filter_hz", e.link_velocity_filter_hz, period_s)?;
         let b = e.bring_up_timeout_s;
         check("drive.ethercat.bring_up_timeout_s", b, b > 0.0 && b <= 60.0, "> 0 and <= 60 s")?;
+        for (key, ms, max) in [
+            ("drive.ethercat.bring_up_pdu_timeout_ms", e.bring_up_pdu_timeout_ms, 10_000),
+            ("drive.ethercat.bring_up_eeprom_timeout_ms", e.bring_up_eeprom_timeout_ms, 10_000),
+            ("drive.ethercat.bring_up_mailbox_timeout_ms", e.bring_up_mailbox_timeout_ms, 60_000),
+        ] {
+            let v = f64::from(ms);
+            check(key, v, (1.0..=f64::from(max)).contains(&v), &format!("an integer in 1..={max} (ms)"))?;
+        }
         let x = e.exchange_timeout_fraction;
         check("drive.ethercat.exchange_timeout_fraction", x, x > 0.0 && x < 1.0, "> 0 and < 1 (of the period)")?;
         let q = f64::from(e.quick_stop_after_cycles);
@@ -197,12 +217,34 @@ mod tests {
             ("drive.ethercat.motor_counts_per_rev=0", "drive.ethercat.motor_counts_per_rev"),
             ("drive.ethercat.max_torque_permille=0", "drive.ethercat.max_torque_permille"),
             ("drive.ethercat.bring_up_timeout_s=0", "drive.ethercat.bring_up_timeout_s"),
+            ("drive.ethercat.bring_up_pdu_timeout_ms=0", "drive.ethercat.bring_up_pdu_timeout_ms"),
+            ("drive.ethercat.bring_up_eeprom_timeout_ms=10001", "drive.ethercat.bring_up_eeprom_timeout_ms"),
+            ("drive.ethercat.bring_up_mailbox_timeout_ms=0", "drive.ethercat.bring_up_mailbox_timeout_ms"),
             ("drive.ethercat.link_velocity_filter_hz=5000", "drive.ethercat.link_velocity_filter_hz"),
             ("drive.backend=\"can\"", "drive.backend"),
             ("drive.ethercat.interfce=\"x\"", "drive.ethercat.interfce"),
         ] {
             let e = Config::load(None, &[set.into()]).unwrap_err().to_string();
             assert!(e.contains(key), "{set}: {e}");
+        }
+    }
+
+    #[test]
+    fn the_bring_up_timeouts_ride_out_a_host_stall_and_a_refusal_names_key_value_and_range() {
+        let e = Config::load(None, &[]).unwrap().drive.ethercat;
+        // The defaults: well above the tens of ms a shared VM stalls.
+        assert!(e.bring_up_pdu_timeout_ms >= 200, "{}", e.bring_up_pdu_timeout_ms);
+        assert!(e.bring_up_eeprom_timeout_ms >= 200, "{}", e.bring_up_eeprom_timeout_ms);
+        assert!(e.bring_up_mailbox_timeout_ms >= 200, "{}", e.bring_up_mailbox_timeout_ms);
+        let c = Config::load(None, &["drive.ethercat.bring_up_pdu_timeout_ms=500".into()]).unwrap();
+        assert_eq!(c.drive.ethercat.bring_up_pdu_timeout_ms, 500);
+        let err = Config::load(None, &["drive.ethercat.bring_up_pdu_timeout_ms=20000".into()]).unwrap_err().to_string();
+        for part in ["drive.ethercat.bring_up_pdu_timeout_ms", "20000", "1..=10000"] {
+            assert!(err.contains(part), "{part} in {err}");
+        }
+        let err = Config::load(None, &["drive.ethercat.bring_up_mailbox_timeout_ms=0".into()]).unwrap_err().to_string();
+        for part in ["drive.ethercat.bring_up_mailbox_timeout_ms", "= 0", "1..=60000"] {
+            assert!(err.contains(part), "{part} in {err}");
         }
     }
 }
