@@ -38,8 +38,8 @@ use sea_ipc::wait::BySeq;
 
 use crate::ethercat::actuator::EthercatActuator;
 use crate::ethercat::bus::Bus;
-use crate::ethercat::link::RawLink;
 use crate::stage::{Actuator, DriveStage, Finish};
+use ethercat_wire::link::RawLink;
 
 /// After the polling window, look again every this often (absolute sleeps), ns.
 const POLL_STEP_NS: u64 = 10_000;

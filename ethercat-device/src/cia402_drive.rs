@@ -1,12 +1,13 @@
 //! The drive side of the CiA 402 (IEC 61800-7-201) state machine: what a
 //! servo drive does with controlword 0x6040 and reports in statusword
-//! 0x6041. Pure code, one step per fieldbus cycle. The tests run it against
-//! drive-io's master ([`drive_io::ethercat::cia402::Master`]).
+//! 0x6041 (the words are `ethercat_wire::cia402`'s). Pure code, one step per
+//! fieldbus cycle. The tests run it against drive-io's master
+//! (`drive_io::ethercat::cia402::Master`, a dev-dependency).
 //!
 //! Rules: a fault is reset only on a rising edge of controlword bit 7, and
 //! only with the fault condition gone.
 
-use drive_io::ethercat::cia402::{cw, Command, State};
+use ethercat_wire::cia402::{cw, Command, State};
 
 /// The drive side: one step per cycle from the controlword and whether a
 /// fault condition is present.
@@ -94,15 +95,6 @@ mod tests {
 
     fn drive_in(state: State, qs_option: i16) -> Drive {
         Drive { state, last_controlword: 0, quick_stop_option: qs_option }
-    }
-
-    #[test]
-    fn statuswords_round_trip_through_the_standard_masks() {
-        for s in State::ALL {
-            assert_eq!(State::from_statusword(s.statusword()), s, "{s:?}");
-        }
-        // Manufacturer bits (warning, target reached, internal limit) do not change the state.
-        assert_eq!(State::from_statusword(OperationEnabled.statusword() | 0x0080 | 0x0400 | 0x0800), OperationEnabled);
     }
 
     #[test]

@@ -10,7 +10,7 @@
 //! upload (every object fits the read mailbox).
 
 use crate::esc_device::{sync_manager, AlState};
-use drive_io::ethercat::objects::{image_bytes, index, Entry};
+use ethercat_wire::objects::{image_bytes, index, Entry};
 
 /// SDO abort codes (CiA 301; 0x0601_0003 from ETG.1000.6) the server answers with.
 #[repr(u32)]
@@ -416,7 +416,7 @@ impl Dictionary {
             index::CONTROLWORD => v.controlword = x as u16,
             index::TARGET_TORQUE => v.target_torque = x as i16,
             index::MAX_TORQUE if x <= i64::from(i16::MAX) => v.max_torque = x as u16,
-            index::MODES_OF_OPERATION if x == i64::from(drive_io::ethercat::cia402::MODE_CST) => v.mode = x as i8,
+            index::MODES_OF_OPERATION if x == i64::from(ethercat_wire::cia402::MODE_CST) => v.mode = x as i8,
             index::QUICK_STOP_OPTION => v.quick_stop_option = x as i16,
             index::FAULT_REACTION_OPTION => v.fault_reaction_option = x as i16,
             _ => return Err(SdoAbort::ValueRangeExceeded),
@@ -693,7 +693,7 @@ impl Mailbox {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use drive_io::ethercat::objects::ProcessImage;
+    use ethercat_wire::objects::ProcessImage;
 
     fn dict() -> Dictionary {
         let link = Entry::new(index::ADDITIONAL_POSITION, 1, 32);

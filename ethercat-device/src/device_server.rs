@@ -11,7 +11,7 @@ use sea_ipc::clock::now_ns;
 use sea_ipc::stop::StopFlag;
 
 use crate::soft_drive::{Faults, SoftDevice};
-use drive_io::ethercat::link::{Answer, LinkError, RawLink, Transport};
+use ethercat_wire::link::{Answer, LinkError, RawLink, Transport};
 
 /// How long one receive waits before the stop flag is looked at again.
 const RECV_WAIT: Duration = Duration::from_millis(20);

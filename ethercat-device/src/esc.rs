@@ -15,7 +15,7 @@
 
 use thiserror::Error;
 
-pub use drive_io::ethercat::link::ETHERTYPE;
+pub use ethercat_wire::link::ETHERTYPE;
 /// Size of the ESC address space (registers and process RAM), bytes.
 pub const MEMORY_SIZE: usize = 0x1_0000;
 /// Configured station address register.

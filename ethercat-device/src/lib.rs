@@ -7,9 +7,10 @@
 //! ([`soft_drive`]) and the server that answers frames on a network
 //! interface ([`device_server`], `sea ethercat-device`).
 //!
-//! It shares only the wire-level definitions with the master (drive-io's
-//! `ethercat::{objects, cia402, link}`: object indices, process image,
-//! controlword/statusword, frame transport).
+//! It shares only the wire-level definitions with the master (the
+//! `ethercat-wire` crate: object indices, process image,
+//! controlword/statusword, frame transport); drive-io is a dev-dependency,
+//! for the tests against its master.
 
 pub mod cia402_drive;
 pub mod coe;

@@ -25,7 +25,7 @@ use std::f64::consts::TAU;
 
 use sea_core::Config;
 
-use drive_io::ethercat::cia402::{self, State};
+use ethercat_wire::cia402::{self, State};
 
 use crate::cia402_drive::Drive;
 use crate::coe::{self, Dictionary, Direction, DriveObjects, Mailbox, Pdo};
@@ -34,7 +34,7 @@ use crate::esc_device::{
     overlaps, sync_manager, AlState, AlStatusCode, DcClock, DeviceIdentity, DeviceRegisters, AL_STATE_MASK,
     REG_AL_CONTROL, REG_AL_STATUS,
 };
-use drive_io::ethercat::objects::{index, is_signed, pack, unpack, Entry, ProcessImage};
+use ethercat_wire::objects::{index, is_signed, pack, unpack, Entry, ProcessImage};
 use plant::SimPlant;
 
 /// Sync-manager (process data) watchdog time, ns of device time.
@@ -548,8 +548,8 @@ impl SoftDevice {
 mod tests {
     use super::*;
     use crate::esc_device::AL_ERROR_FLAG;
-    use drive_io::ethercat::cia402::cw;
-    use drive_io::ethercat::objects::{Inputs, Outputs};
+    use ethercat_wire::cia402::cw;
+    use ethercat_wire::objects::{Inputs, Outputs};
 
     const STATION: u16 = 0x1000;
     const MS: u64 = 1_000_000;

@@ -7,11 +7,11 @@
 
 use drive_io::ethercat::actuator::EthercatActuator;
 use drive_io::ethercat::bus::{image_of, Bus, ExchangeFault};
-use drive_io::ethercat::cia402::{State, MODE_CST};
-use drive_io::ethercat::link::InProcess;
 use drive_io::stage::{Actuator, DriveStage, Finish};
 use ethercat_device::esc_device::AlState;
 use ethercat_device::soft_drive::SoftDevice;
+use ethercat_wire::cia402::{State, MODE_CST};
+use ethercat_wire::link::InProcess;
 use plant::SimPlant;
 use sea_core::msg::{
     HorizonMsg, SafetyMsg, StateMsg, HORIZON_CAPACITY, STATE_FLAG_BUS_FAULT, STATE_FLAG_DRIVE_FAULT,

@@ -9,10 +9,10 @@ use std::task::{Wake, Waker};
 use std::thread::{self, JoinHandle};
 use std::time::Duration;
 
-use drive_io::ethercat::cia402::{cw, State};
-use drive_io::ethercat::objects::{index, Entry, Inputs, Outputs, ProcessImage};
 use ethercat_device::esc_device::{AlState, AlStatusCode, AL_ERROR_FLAG};
 use ethercat_device::soft_drive::{SoftDevice, ERROR_WATCHDOG, WATCHDOG_NS};
+use ethercat_wire::cia402::{cw, State};
+use ethercat_wire::objects::{index, Entry, Inputs, Outputs, ProcessImage};
 use ethercrab::error::Error;
 use ethercrab::subdevice_group::{DcConfiguration, HasDc, Op};
 use ethercrab::{

@@ -16,10 +16,11 @@ use sea_core::msg::{STATE_FLAG_BUS_FAULT, STATE_FLAG_DRIVE_FAULT, STATE_FLAG_SAF
 use sea_core::State;
 
 use super::bus::{Bus, ExchangeFault};
-use super::cia402::{self, Master, Request};
-use super::link::Transport;
-use super::objects::{Inputs, Outputs};
+use super::cia402::{Cia402Error, Master, Request};
 use crate::stage::{Actuator, Sample};
+use ethercat_wire::cia402;
+use ethercat_wire::link::Transport;
+use ethercat_wire::objects::{Inputs, Outputs};
 use plant::Applied;
 
 const TAU: f64 = 2.0 * std::f64::consts::PI;
@@ -191,8 +192,8 @@ impl<T: Transport> EthercatActuator<T> {
     }
 
     /// Log a bring-up error once, then once per [`REPEAT_LOG_CYCLES`] while it repeats.
-    fn note_bring_up_error(&mut self, e: cia402::Cia402Error) {
-        let cia402::Cia402Error::Timeout { state, .. } = e;
+    fn note_bring_up_error(&mut self, e: Cia402Error) {
+        let Cia402Error::Timeout { state, .. } = e;
         match self.stuck.note(state) {
             Some(1) => tracing::warn!("{e}"),
             Some(n) => tracing::warn!("{e} (repeated for {n} cycles)"),

@@ -24,8 +24,9 @@ use sea_core::config::EthercatConfig;
 use sea_ipc::clock::{now_ns, sleep_until};
 use thiserror::Error;
 
-use super::link::{LinkError, Transport};
-use super::objects::{index, Entry, Inputs, Outputs, ProcessImage};
+use ethercat_wire::cia402::MODE_CST;
+use ethercat_wire::link::{LinkError, Transport};
+use ethercat_wire::objects::{index, Entry, Inputs, Outputs, ProcessImage};
 
 /// Frames in flight at most.
 const MAX_FRAMES: usize = 16;
@@ -419,9 +420,9 @@ async fn configure(
         if (f64::from(rated) - config_mnm).abs() > 0.01 * config_mnm.max(1.0) {
             return Err(BringUpError::RatedTorque { drive_mnm: rated, config_nm: config.rated_torque_nm });
         }
-        sd.sdo_write(index::MODES_OF_OPERATION, 0, super::cia402::MODE_CST).await.map_err(bus("mode (0x6060)"))?;
+        sd.sdo_write(index::MODES_OF_OPERATION, 0, MODE_CST).await.map_err(bus("mode (0x6060)"))?;
         let mode: i8 = sd.sdo_read(index::MODES_DISPLAY, 0).await.map_err(bus("mode display (0x6061)"))?;
-        if mode != super::cia402::MODE_CST {
+        if mode != MODE_CST {
             return Err(BringUpError::Mode(mode));
         }
         if dc {

@@ -1,8 +1,9 @@
 //! Moving EtherCAT frames: the [`Transport`] the master's exchange loop
-//! uses, over a raw Ethernet socket ([`RawLink`], pnet_datalink's
-//! `AF_PACKET` channel; needs root or CAP_NET_RAW) or in process
-//! ([`InProcess`]: a function answers each frame at once, e.g. the software
-//! device). Only frames with the EtherCAT ethertype are handed on.
+//! uses and the device's server answers on, over a raw Ethernet socket
+//! ([`RawLink`], pnet_datalink's `AF_PACKET` channel; needs root or
+//! CAP_NET_RAW) or in process ([`InProcess`]: an [`Answer`]er answers each
+//! frame at once, e.g. the software device). Only frames with the EtherCAT
+//! ethertype are handed on. Everything here but [`RawLink`] is pure.
 
 use std::io;
 use std::time::Duration;
