@@ -4,13 +4,13 @@
 Usage: bringup.py IFNAME   (root; the device answers on the other end of IFNAME)
 
 Setup (root; pysoem's wheel carries SOEM):
-    python3 -m venv /work/soem-venv && /work/soem-venv/bin/pip install pysoem
+    python3 -m venv soem-venv && soem-venv/bin/pip install pysoem   (from the repository root)
     ip netns add sm; ip netns add sd
     ip link add ecm type veth peer name ecd
     ip link set ecm netns sm; ip link set ecd netns sd
     ip netns exec sm ip link set ecm up; ip netns exec sd ip link set ecd up
     ip netns exec sd target/release/sea ethercat-device --interface ecd &
-    ip netns exec sm /work/soem-venv/bin/python tests/soem/bringup.py ecm
+    ip netns exec sm soem-venv/bin/python tests/soem/bringup.py ecm
 
 SOEM through pysoem: config_init (one device, its SII identity), SDO uploads
 of 0x1000, 0x6060 and the PDO mapping objects (and of a missing object, which
@@ -52,6 +52,12 @@ MAX_LOST_CYCLES = 10
 # exchange after the one that brought it.
 TORQUE_FROM_CYCLE = 60
 TARGET_TORQUE = 100
+# SOEM's own bring-up timeouts, us (pysoem.settings.timeouts; SOEM's
+# defaults are ret 2 ms, safe/eeprom/tx_mailbox 20 ms): each must outlast a
+# host stall of tens of ms, as drive-io's bring-up timeouts do
+# ([drive.ethercat] bring_up_*_timeout_ms). `ret` is one frame's wait before
+# SOEM resends it, the others bound a whole operation.
+SOEM_TIMEOUTS_US = {"ret": 50_000, "safe": 250_000, "eeprom": 250_000, "tx_mailbox": 250_000, "rx_mailbox": 1_000_000}
 STATES = {
     pysoem.INIT_STATE: "INIT",
     pysoem.PREOP_STATE: "PRE-OP",
@@ -112,6 +118,9 @@ def main(ifname):
         m.read_state()  # refreshes every device's state and AL status code
         return f"state {s.state:#04x}, AL status code {s.al_status:#06x} ({pysoem.al_status_code_to_string(s.al_status)})"
 
+    for name, us in SOEM_TIMEOUTS_US.items():
+        setattr(pysoem.settings.timeouts, name, us)
+    out["soem_timeouts_us"] = {name: getattr(pysoem.settings.timeouts, name) for name in SOEM_TIMEOUTS_US}
     m = pysoem.Master()
     m.open(ifname)
     try:
