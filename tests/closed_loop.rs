@@ -1,8 +1,8 @@
 //! Closed-loop behaviour of the in-process harness (the numbers of CONTROL.md
 //! section 5, as assertions).
 
-use sea::experiment::{REGULATION_POLES, TRACKING_POLES};
-use sea::run::{run, Run};
+use sea::lab::experiment::{REGULATION_POLES, TRACKING_POLES};
+use sea::sim::run::{run, Run};
 use sea_core::config::{ControllerKind, EnvironmentKind, ScenarioName, StateHold, VelocitySource};
 use sea_core::Config;
 
@@ -155,7 +155,7 @@ fn runs_are_deterministic() {
 #[test]
 fn a_bandwidth_change_mid_run_does_not_kick_the_force() {
     let c = config(ScenarioName::Sine1Hz, ControllerKind::Dfdob, 100.0, TRACKING_POLES);
-    let mut h = sea::harness::Harness::new(&c).unwrap();
+    let mut h = sea::sim::harness::Harness::new(&c).unwrap();
     let mut trace = Vec::new();
     for k in 0..8000 {
         if k == 4000 {

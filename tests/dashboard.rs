@@ -9,7 +9,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use portable_pty::{native_pty_system, CommandBuilder, PtySize};
-use sea::faults::runs;
+use sea::stack::faults::runs;
 mod support;
 use support::sea_exe;
 

@@ -8,7 +8,7 @@
 //! a fit: measured against the true contact torque.
 
 use controller::extrapolate::DisturbanceHistory;
-use sea::harness::{Drops, Harness, Sample};
+use sea::sim::harness::{Drops, Harness, Sample};
 use sea_core::config::Extrapolation;
 use sea_core::msg::{HorizonMsg, PredictionMsg, SafetyMsg, STATE_FLAG_HORIZON, STATE_FLAG_SAFE};
 use sea_core::Config;

@@ -28,11 +28,11 @@
 //! - |applied torque| never above `drive.torque_limit_nm`;
 //! - after recovery and reset: torque back with a force kick below 0.5 mN m
 //!   (the error growth over 25 ms beyond the error at that instant and the
-//!   ringing the spring was already in, see `sea::faults::KillReport`).
+//!   ringing the spring was already in, see `sea::stack::faults::KillReport`).
 
 use std::time::Duration;
 
-use sea::faults::{analyse, degraded_after, runs, Kill, KillReport, Run, Session, SessionOptions};
+use sea::stack::faults::{analyse, degraded_after, runs, Kill, KillReport, Run, Session, SessionOptions};
 use sea_core::msg::{Role, StateMsg, STATE_FLAG_DISABLED, STATE_FLAG_SAFE};
 use sea_core::Config;
 mod support;

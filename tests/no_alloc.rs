@@ -136,7 +136,7 @@ fn count(robot: &Robot, tag: &str) -> (u64, u64, String) {
     }
     drop(rx);
     drop(probe);
-    sea::up::remove_stack_files(&prefix);
+    sea::stack::remove_stack_files(&prefix);
     let traces = ELSEWHERE_TRACES.lock().unwrap_or_else(|e| e.into_inner()).join("\n-----\n");
     (IN_PUBLISH.load(Ordering::Relaxed), ELSEWHERE.load(Ordering::Relaxed), traces)
 }

@@ -7,8 +7,8 @@
 use std::process::Command;
 use std::time::Duration;
 
-use sea::faults::{runs, Session, SessionOptions};
 use sea::operator::Answer;
+use sea::stack::faults::{runs, Session, SessionOptions};
 use sea_core::msg::{
     Axes, OperatorAction, ParamsMsg, PredictionMsg, Role, StateMsg, PREDICTION_FLAG_VALID, STATE_FLAG_DISABLED,
 };
@@ -72,9 +72,9 @@ fn out_of_range_parameter_requests_are_refused_everywhere_with_the_reason() {
     assert!(predictions.iter().all(|p| p.bandwidth_rad_s == if p.seq < from { 500.0 } else { 800.0 }));
     // The stages re-run on the record's inputs, the requests at the cycles the answers name, compute
     // exactly what the processes published.
-    let replay = sea::replay::replay(&record, 0).unwrap();
+    let replay = sea::record::replay::replay(&record, 0).unwrap();
     for r in [&replay.observer, &replay.controller] {
-        assert!(r.divergence.is_none() && r.compared > from, "{} (change at {from})", sea::replay::describe(r));
+        assert!(r.divergence.is_none() && r.compared > from, "{} (change at {from})", sea::record::replay::describe(r));
     }
 }
 
@@ -186,5 +186,5 @@ fn a_binary_with_another_message_layout_is_refused_at_connect() {
     drop(_wrong);
     drop(other);
     drop(me);
-    sea::up::remove_stack_files(&prefix);
+    sea::stack::remove_stack_files(&prefix);
 }

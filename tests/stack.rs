@@ -103,7 +103,7 @@ fn a_realtime_run_exits_cleanly_with_a_complete_record() {
     assert!(record.complete && !record.torn && record.damage.is_empty(), "{}", record.condition());
     let tripped = record.frames.iter().find(|f| matches!(f, sea::record::Frame::Safety(h) if h.trip_code != 0));
     assert!(tripped.is_none(), "a heartbeat of the clean run carries a trip: {tripped:?}");
-    let cycles = sea::export::cycles(&record);
+    let cycles = sea::record::export::cycles(&record);
     let first = *cycles.commands.keys().next().expect("commands");
     let last = *cycles.states.keys().next_back().unwrap();
     let unanswered: Vec<u64> = (first..last).filter(|k| !cycles.commands.contains_key(k)).collect();

@@ -1,34 +1,19 @@
-//! The `sea` command's library: the in-process harness, metrics, traces,
-//! figures, experiments, tuning, benchmarks, the launcher and every role as
-//! a subcommand (`cli`). `main.rs` only parses the
-//! command line and dispatches here.
+//! The `sea` command's library: every role of the stack as a subcommand
+//! ([`cli`]; `main.rs` only parses the command line and dispatches here)
+//! and the lab around it, in folders:
+//!
+//! - [`sim`]: the in-process harness (one axis, a robot), metrics, traces, figures;
+//! - [`record`]: the record format, the recorder, export (trace, MCAP) and replay;
+//! - [`stack`]: the launcher (`sea up`), recorded runs of the stack, fault injection;
+//! - [`lab`]: identification, Bode, sweeps, tuning, the scorecard, experiments;
+//! - [`bench`]: the benchmarks;
+//! - [`cli`]: one module per subcommand.
 
 pub mod bench;
-pub mod bench_faults;
-pub mod bench_floor;
-pub mod bench_ipc;
-pub mod bench_pipeline;
-pub mod bench_tracking;
-pub mod bode;
 pub mod cli;
-pub mod experiment;
-pub mod export;
-pub mod faults;
-pub mod fields;
-pub mod harness;
-pub mod identify;
-pub mod identify_run;
-pub mod mcap_export;
-pub mod metrics;
-pub use sea_ipc::operator;
-pub mod plots;
-pub mod quality;
+pub mod lab;
 pub mod record;
-pub mod recorded_run;
-pub mod replay;
-pub mod robot;
-pub mod run;
-pub mod sweep;
-pub mod trace;
-pub mod tune;
-pub mod up;
+pub mod sim;
+pub mod stack;
+
+pub use sea_ipc::operator;

@@ -141,7 +141,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
                 return Err(UsageError(format!("--duration {duration}: must be > 0 s")).into());
             }
             let base = config.load(&[])?;
-            let p = crate::bench_pipeline::pipeline(&base, &config.sets, *rate, *duration, !no_rt, *axes)?;
+            let p = crate::bench::pipeline::pipeline(&base, &config.sets, *rate, *duration, !no_rt, *axes)?;
             if args.json {
                 println!("{}", serde_json::to_string(&p)?);
             } else {
@@ -170,7 +170,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
                 return Err(UsageError(format!("--duration {duration}: must be > 0 and <= 3600 s")).into());
             }
             let base = config.load(&[format!("scenario.name={}", toml_value(scenario.as_str()))])?;
-            let t = crate::bench_tracking::tracking(&base, *duration, !no_rt)?;
+            let t = crate::bench::tracking::tracking(&base, *duration, !no_rt)?;
             if args.json {
                 println!("{}", serde_json::to_string(&t)?);
             } else {
@@ -202,7 +202,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
         }
         BenchKind::Ipc { samples, axes } => {
             let rows =
-                if *axes { crate::bench_ipc::robot_round_trips(*samples)? } else { crate::bench_ipc::ipc(*samples)? };
+                if *axes { crate::bench::ipc::robot_round_trips(*samples)? } else { crate::bench::ipc::ipc(*samples)? };
             if args.json {
                 println!("{}", serde_json::to_string(&rows)?);
             } else {
@@ -222,13 +222,13 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
             config.load(&[])?;
             let mut rows = Vec::new();
             for role in [Role::Controller, Role::Supervisor, Role::Observer, Role::DriveIo] {
-                rows.push(crate::bench_faults::role(role, *kills, &config.sets, *seed, !no_rt)?);
+                rows.push(crate::bench::faults::role(role, *kills, &config.sets, *seed, !no_rt)?);
             }
             if args.json {
                 println!("{}", serde_json::to_string(&rows)?);
             } else {
                 println!("machine: {cpu}; {kills} kills per process (cycles of 0.5 ms; min / median / max)");
-                let f = |s: &Option<crate::bench_faults::Spread>, scale: f64| {
+                let f = |s: &Option<crate::bench::faults::Spread>, scale: f64| {
                     s.map_or("-".to_string(), |s| {
                         format!("{:.1} / {:.1} / {:.1}", s.min * scale, s.median * scale, s.max * scale)
                     })

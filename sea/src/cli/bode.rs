@@ -9,8 +9,8 @@ use clap::Args;
 use serde_json::json;
 
 use super::args::{toml_value, ConfigArgs, UsageError};
-use crate::bode::{measure, BodeOptions, Runner};
-use crate::plots::{bode_chart, colors, Series};
+use crate::lab::bode::{measure, BodeOptions, Runner};
+use crate::sim::plots::{bode_chart, colors, Series};
 
 /// `sea bode`.
 #[derive(Debug, Args)]
@@ -89,7 +89,7 @@ pub fn run(args: &BodeArgs) -> anyhow::Result<()> {
         }
     }
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
-    std::fs::write(args.out.join("bode.csv"), crate::bode::csv(&curves))?;
+    std::fs::write(args.out.join("bode.csv"), crate::lab::bode::csv(&curves))?;
     let summary = json!({
         "runner": if args.stack { format!("stack ({:?})", args.clock).to_lowercase() } else { "in-process".to_string() },
         "amplitude_nm": args.amplitude,
@@ -110,7 +110,7 @@ pub fn run(args: &BodeArgs) -> anyhow::Result<()> {
         .iter()
         .map(|c| if c.controller == "dfdob" { format!("dfdob g = {}", c.g_rad_s) } else { c.controller.clone() })
         .collect();
-    let series = |f: fn(&crate::bode::BodePoint) -> f64| -> Vec<Series> {
+    let series = |f: fn(&crate::lab::bode::BodePoint) -> f64| -> Vec<Series> {
         curves
             .iter()
             .zip(&labels)

@@ -44,14 +44,14 @@ pub fn run(args: &ExperimentArgs) -> anyhow::Result<()> {
     match &args.which {
         ExperimentKind::Paper { out, config } => {
             let base = config.load(&[])?;
-            let results = crate::experiment::paper(&base, out)?;
+            let results = crate::lab::experiment::paper(&base, out)?;
             println!("{} runs -> {}", results.runs.len(), out.join("report.md").display());
         }
         ExperimentKind::Quality { out, config } => {
             let base = config.load(&[])?;
-            let card = crate::quality::scorecard(&base)?;
+            let card = crate::lab::quality::scorecard(&base)?;
             std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-            let md = crate::quality::markdown(&card);
+            let md = crate::lab::quality::markdown(&card);
             std::fs::write(out.join("quality.md"), &md)?;
             std::fs::write(out.join("quality.json"), serde_json::to_string_pretty(&card)?)?;
             print!("{md}");

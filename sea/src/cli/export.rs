@@ -53,7 +53,7 @@ pub fn run(args: &ExportArgs) -> anyhow::Result<()> {
     }
     if let Some(path) = &args.mcap {
         let file = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
-        let summary = crate::mcap_export::write_robot(&axes, file)?;
+        let summary = crate::record::mcap::write_robot(&axes, file)?;
         let total: u64 = summary.messages.values().sum();
         println!("{total} messages on {} channels ({} axes) -> {}", summary.messages.len(), axes.len(), path.display());
     }
@@ -66,11 +66,11 @@ fn export_one(
     csv: Option<&std::path::Path>,
     mcap: Option<&std::path::Path>,
 ) -> anyhow::Result<()> {
-    let ex = crate::export::export(record)?;
-    for s in crate::export::last_statuses(record) {
+    let ex = crate::record::export::export(record)?;
+    for s in crate::record::export::last_statuses(record) {
         eprintln!(
             "{}: {} cycles, {} misses, latency p50 {:.1} us, p99 {:.1} us, p99.9 {:.1} us, max {:.1} us",
-            crate::export::role_name(s.role),
+            crate::stack::role_name(s.role),
             s.cycles,
             s.misses,
             s.latency_ns[0] as f64 / 1e3,
@@ -93,13 +93,13 @@ fn export_one(
     };
     if let Some(path) = mcap {
         let file = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
-        let summary = crate::mcap_export::write(record, file)?;
+        let summary = crate::record::mcap::write(record, file)?;
         let total: u64 = summary.messages.values().sum();
         println!("{total} messages on {} channels -> {}{condition}", summary.messages.len(), path.display());
     }
     let Some(csv) = csv else { return Ok(()) };
     let file = std::fs::File::create(csv).with_context(|| format!("creating {}", csv.display()))?;
-    crate::trace::write_csv(std::io::BufWriter::new(file), &ex.samples)?;
+    crate::sim::trace::write_csv(std::io::BufWriter::new(file), &ex.samples)?;
     println!(
         "{} cycles -> {}{}{condition}",
         ex.samples.len(),

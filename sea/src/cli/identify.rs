@@ -8,9 +8,9 @@ use clap::Args;
 use sea_core::config::{DriveBackend, EnvironmentKind};
 
 use super::args::{BackendArgs, ConfigArgs, UsageError};
-use crate::identify::Link;
-use crate::identify_run::{identify, write, IdentifyOptions};
-use crate::recorded_run::Runner;
+use crate::lab::identify::Link;
+use crate::lab::identify_run::{identify, write, IdentifyOptions};
+use crate::stack::recorded_run::Runner;
 
 /// What the fit assumes about the link, on the command line.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]

@@ -83,7 +83,7 @@ fn is_usage(e: &anyhow::Error) -> bool {
         c.is::<UsageError>()
             || c.is::<ConfigError>()
             || c.is::<sea_core::ModelError>()
-            || c.is::<crate::identify_run::Refused>()
+            || c.is::<crate::lab::identify_run::Refused>()
     })
 }
 

@@ -82,7 +82,7 @@ pub fn param(args: &ParamArgs) -> anyhow::Result<()> {
     let acks = op.params_on(request, robot.axes.len(), ANSWER_TIMEOUT)?;
     let mut refused = false;
     for a in &acks {
-        let role = crate::export::role_name(a.role);
+        let role = crate::stack::role_name(a.role);
         let who = match robot.axes.get(a.axis as usize).filter(|_| robot.declared) {
             Some(x) => format!("{} {role}", x.name),
             None => role.to_string(),

@@ -27,9 +27,9 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
     if !condition.is_empty() {
         eprintln!("record: {condition}");
     }
-    let r = crate::replay::replay(&record, args.from_cycle)?;
+    let r = crate::record::replay::replay(&record, args.from_cycle)?;
     for role in [&r.observer, &r.controller] {
-        println!("{}", crate::replay::describe(role));
+        println!("{}", crate::record::replay::describe(role));
     }
     if r.observer.divergence.is_some() || r.controller.divergence.is_some() {
         return Err(Diverged.into());

@@ -8,7 +8,7 @@ use anyhow::Context;
 use clap::Args;
 
 use super::args::LoopArgs;
-use crate::run::Run;
+use crate::sim::run::Run;
 
 /// `sea sim`.
 #[derive(Debug, Args)]
@@ -26,14 +26,15 @@ pub fn run(args: &SimArgs) -> anyhow::Result<()> {
     let robot = args.run.load_robot()?;
     if !robot.declared {
         let config = &robot.axes[0].config;
-        let run = crate::run::run(config)?;
-        crate::run::write_run(&args.out, config, &run).with_context(|| format!("writing {}", args.out.display()))?;
+        let run = crate::sim::run::run(config)?;
+        crate::sim::run::write_run(&args.out, config, &run)
+            .with_context(|| format!("writing {}", args.out.display()))?;
         report("", &run, &args.out);
         return Ok(());
     }
-    for ((name, run), axis) in crate::robot::run_robot(&robot)?.iter().zip(&robot.axes) {
+    for ((name, run), axis) in crate::sim::robot::run_robot(&robot)?.iter().zip(&robot.axes) {
         let dir = args.out.join(name);
-        crate::run::write_run(&dir, &axis.config, run).with_context(|| format!("writing {}", dir.display()))?;
+        crate::sim::run::write_run(&dir, &axis.config, run).with_context(|| format!("writing {}", dir.display()))?;
         report(&format!("{name}: "), run, &dir);
     }
     Ok(())

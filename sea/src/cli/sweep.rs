@@ -7,8 +7,8 @@ use anyhow::Context;
 use clap::{Args, Subcommand};
 
 use super::args::{ConfigArgs, UsageError};
-use crate::plots::{colors, line_chart, Series};
-use crate::sweep::{csv, row, suggest, u_noise_nm, RULE};
+use crate::lab::sweep::{csv, row, suggest, u_noise_nm, RULE};
+use crate::sim::plots::{colors, line_chart, Series};
 
 /// `sea sweep`.
 #[derive(Debug, Args)]
@@ -52,7 +52,7 @@ pub fn run(args: &SweepArgs) -> anyhow::Result<()> {
     if !(1..=50).contains(points) {
         return Err(UsageError(format!("--points {points}: must be 1..=50")).into());
     }
-    let gs = crate::bode::frequencies(*from, *to, *points);
+    let gs = crate::lab::bode::frequencies(*from, *to, *points);
     let mut rows = Vec::with_capacity(gs.len());
     for g in gs {
         rows.push(row(&base, (g * 10.0).round() / 10.0)?);
@@ -60,7 +60,7 @@ pub fn run(args: &SweepArgs) -> anyhow::Result<()> {
     let reference_noise_nm = u_noise_nm(&base, base.observer.bandwidth_rad_s)?;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     std::fs::write(out.join("sweep.csv"), csv(&rows))?;
-    let mnm = |f: fn(&crate::sweep::SweepRow) -> f64| -> Vec<(f64, f64)> {
+    let mnm = |f: fn(&crate::lab::sweep::SweepRow) -> f64| -> Vec<(f64, f64)> {
         rows.iter().map(|r| (r.g_rad_s.log10(), f(r) * 1e3)).collect()
     };
     line_chart(

@@ -38,7 +38,7 @@ pub fn run(args: &TuneArgs) -> anyhow::Result<()> {
     let mut tuned = Vec::new();
     for kind in kinds {
         let start = std::time::Instant::now();
-        let t = crate::tune::tune(&base, kind, args.points as usize)?;
+        let t = crate::lab::tune::tune(&base, kind, args.points as usize)?;
         eprintln!(
             "{}: objective {:.4} after {} candidates in {:.1} s",
             kind.name(),
@@ -48,7 +48,7 @@ pub fn run(args: &TuneArgs) -> anyhow::Result<()> {
         );
         tuned.push(t);
     }
-    let text = crate::tune::baselines_toml(&base, &tuned);
+    let text = crate::lab::tune::baselines_toml(&base, &tuned);
     match &args.write {
         Some(path) => std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))?,
         None => print!("{text}"),

@@ -75,7 +75,7 @@ impl RestartPolicy {
             Self::Observer => vec![Role::Observer],
             Self::Controller => vec![Role::Controller],
             Self::Supervisor => vec![Role::Supervisor],
-            Self::All => crate::up::ROLES.to_vec(),
+            Self::All => crate::stack::ROLES.to_vec(),
         }
     }
 }
@@ -90,7 +90,7 @@ pub fn run(args: &UpArgs) -> anyhow::Result<()> {
         }
     }
     let stop = sea_ipc::stop::StopFlag::install()?;
-    let opts = crate::up::UpOptions {
+    let opts = crate::stack::UpOptions {
         prefix: args.prefix.clone(),
         clock: args.clock,
         headless: args.headless,
@@ -100,10 +100,10 @@ pub fn run(args: &UpArgs) -> anyhow::Result<()> {
         config_file: args.config.config.clone(),
         sets,
         realtime_setup: !args.no_rt,
-        exe: crate::up::this_exe()?,
+        exe: crate::stack::this_exe()?,
         restart: args.restart.iter().flat_map(|r| r.roles()).collect(),
     };
-    let outcome = crate::up::up_robot(&opts, &robot, &stop)?;
+    let outcome = crate::stack::up_robot(&opts, &robot, &stop)?;
     for (role, code) in &outcome.exits {
         if *code != Some(0) {
             eprintln!("{} exited with {:?}", role.name(), code);

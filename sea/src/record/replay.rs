@@ -27,7 +27,7 @@ use sea_core::msg::{
 use sea_core::Config;
 use serde::Serialize;
 
-use crate::fields::{flatten, Value};
+use crate::record::fields::{flatten, Value};
 use crate::record::{Frame, Record};
 
 /// The first output that differs.

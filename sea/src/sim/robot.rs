@@ -17,8 +17,8 @@
 use sea_core::config::{Robot, TripScope};
 use supervisor::Trip;
 
-use crate::harness::{Harness, HarnessError, Sample};
-use crate::run::{summarised, Run};
+use crate::sim::harness::{Harness, HarnessError, Sample};
+use crate::sim::run::{summarised, Run};
 
 /// The closed loops of every axis of a robot.
 #[derive(Debug, Clone)]

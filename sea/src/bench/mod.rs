@@ -1,4 +1,12 @@
-//! `sea bench core|sim`: timing of the pure cores (benchmarks, never tests).
+//! The benchmarks (timing; results belong in the README, never in tests).
+//! Here: `sea bench core|sim`, timing of the pure cores; the stack's in
+//! `faults`, `floor`, `ipc`, `pipeline` and `tracking`.
+
+pub(crate) mod faults;
+pub(crate) mod floor;
+pub(crate) mod ipc;
+pub(crate) mod pipeline;
+pub(crate) mod tracking;
 
 use std::hint::black_box;
 use std::time::Instant;
@@ -9,7 +17,7 @@ use sea_core::scenario::Scenario;
 use sea_core::{Config, State};
 use serde::Serialize;
 
-use crate::harness::Harness;
+use crate::sim::harness::Harness;
 
 /// Result of `sea bench core`.
 #[derive(Debug, Serialize)]
@@ -156,7 +164,7 @@ pub fn sim(config: &Config, axes: usize, runs: usize) -> anyhow::Result<SimBench
     let mut samples = 0u64;
     let mut simulated = 0.0;
     for _ in 0..runs {
-        let mut h = crate::robot::RobotHarness::new(&robot)?;
+        let mut h = crate::sim::robot::RobotHarness::new(&robot)?;
         samples = h.samples();
         simulated = samples as f64 * config.timing.sample_period_s;
         let start = Instant::now();

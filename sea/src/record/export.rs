@@ -9,8 +9,8 @@ use sea_core::msg::{
 };
 use sea_core::Config;
 
-use crate::harness::{sample_of, Sample};
 use crate::record::{Frame, Record};
+use crate::sim::harness::{sample_of, Sample};
 
 /// A record's cycles as trace samples.
 #[derive(Debug, Clone)]
@@ -154,9 +154,4 @@ pub fn last_statuses(record: &Record) -> Vec<sea_core::msg::StatusMsg> {
         }
     }
     last.into_values().collect()
-}
-
-/// Process name of a status message's role number.
-pub fn role_name(role: u32) -> &'static str {
-    sea_core::msg::Role::from_u32(role).map_or("unknown", sea_core::msg::Role::name)
 }

@@ -15,8 +15,8 @@ use nalgebra::{Matrix3, Vector3};
 use sea_core::Config;
 use serde::Serialize;
 
-use crate::recorded_run::trace_of;
-pub use crate::recorded_run::Runner;
+use crate::stack::recorded_run::trace_of;
+pub use crate::stack::recorded_run::Runner;
 
 /// One frequency of a response.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]

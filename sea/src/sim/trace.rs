@@ -5,7 +5,7 @@
 
 use std::io::{self, BufRead, Write};
 
-use crate::harness::Sample;
+use crate::sim::harness::Sample;
 
 /// The header row (column order of every trace file).
 pub const HEADER: &str = "t_s,f_des_nm,f_spring_nm,u_nm,d1_hat_nm,d2_hat_nm,y_rad,q1_rad,q2_rad,dq1_rad_s,dq2_rad_s,f_ext_nm,f_meas_nm,saturated,fault,tripped";

@@ -3,15 +3,15 @@
 //! inertia mismatch (k exact) and on the combined perturbation (m2 +50 %,
 //! k -20 %, friction; the sensed error there, since a k error is a
 //! calibration error no controller can see), the u noise, the force
-//! bandwidth ([`crate::bode`]) and a robustness margin: the smallest command
+//! bandwidth ([`crate::lab::bode`]) and a robustness margin: the smallest command
 //! transport delay that destabilises the loop.
 
 use sea_core::Config;
 use serde::Serialize;
 
-use crate::bode::{measure, BodeOptions, Runner};
-use crate::harness::Harness;
-use crate::metrics::summarize;
+use crate::lab::bode::{measure, BodeOptions, Runner};
+use crate::sim::harness::Harness;
+use crate::sim::metrics::summarize;
 
 /// Friction and inertia mismatch with k exact: m2 +50 %, Coulomb 0.5 mN m.
 pub const FRICTION_INERTIA: &[&str] =

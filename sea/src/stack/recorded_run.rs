@@ -8,9 +8,9 @@ use sea_core::Config;
 use sea_ipc::process::ClockMode;
 use sea_ipc::stop::StopFlag;
 
-use crate::harness::{Harness, Sample};
-use crate::record::{read, Record};
-use crate::up::{record_paths, up_robot, UpOptions};
+use crate::record::{read, record_paths, Record};
+use crate::sim::harness::{Harness, Sample};
+use crate::stack::{up_robot, UpOptions};
 
 /// Run the stack on `config` for `duration_s` (realtime, SCHED_FIFO and
 /// pinning if `realtime_setup`) under the stack prefix `prefix`; the record.
@@ -64,7 +64,7 @@ pub fn run_text(
         config_file: Some(config_file),
         sets: Vec::new(),
         realtime_setup,
-        exe: crate::up::this_exe()?,
+        exe: crate::stack::this_exe()?,
         restart: Vec::new(),
     };
     let outcome = up_robot(&opts, &robot, &StopFlag::manual());
@@ -109,7 +109,7 @@ pub fn trace_of(config: &Config, runner: Runner) -> anyhow::Result<Vec<Sample>> 
         Runner::Stack { clock, realtime_setup } => {
             let duration_s = config.scenario.duration_s;
             let record = run_clocked(config, clock, duration_s, realtime_setup, "run")?;
-            let exported = crate::export::export(&record)?;
+            let exported = crate::record::export::export(&record)?;
             if exported.samples.iter().any(|s| s.tripped) {
                 anyhow::bail!("the supervisor tripped on the stack; a smaller --amplitude stays within the limits");
             }

@@ -1,6 +1,6 @@
 //! `sea identify` from config to files: the excitation run (the `excite`
 //! controller on a multisine, the supervisor active), its whole periods,
-//! the fit ([`crate::identify`]) and `identified.toml`, `summary.json`,
+//! the fit ([`crate::lab::identify`]) and `identified.toml`, `summary.json`,
 //! `fit.png`.
 
 use std::path::Path;
@@ -11,10 +11,10 @@ use sea_core::scenario::{Multisine, Scenario};
 use sea_core::{Config, NominalModel};
 use serde_json::json;
 
-use crate::harness::Sample;
-use crate::identify::{estimate, fit, peaks_per_nm, Fit, Frf, Link};
-use crate::plots::{bode_chart, colors, Series};
-use crate::recorded_run::{trace_of, Runner};
+use crate::lab::identify::{estimate, fit, peaks_per_nm, Fit, Frf, Link};
+use crate::sim::harness::Sample;
+use crate::sim::plots::{bode_chart, colors, Series};
+use crate::stack::recorded_run::{trace_of, Runner};
 
 /// How `sea identify` excites and what it assumes.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -4,7 +4,7 @@ use sea_core::filter::HighPass3;
 use sea_core::scenario::Scenario;
 use serde::Serialize;
 
-use crate::harness::Sample;
+use crate::sim::harness::Sample;
 
 pub use sea_core::filter::U_NOISE_CUTOFF_HZ;
 /// Settling band: the larger of this fraction of the step and [`SETTLE_FLOOR_NM`].

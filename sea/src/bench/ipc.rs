@@ -265,7 +265,7 @@ pub fn robot_round_trips(n: u64) -> anyhow::Result<Vec<RoundTrip>> {
         for (layout, name) in [(Layout::TopicPerAxis, "topic per axis"), (Layout::FixedCapacity, "fixed capacity 16")] {
             let prefix = format!("benchr{}{axes}{}", std::process::id(), layout == Layout::FixedCapacity);
             let h = robot_round_trip(&prefix, axes, layout, n);
-            crate::up::remove_stack_files(&prefix);
+            crate::stack::remove_stack_files(&prefix);
             out.push(summary(&format!("{axes} axes, {name}"), &h?));
         }
     }
@@ -283,7 +283,7 @@ pub fn ipc(n: u64) -> anyhow::Result<Vec<RoundTrip>> {
         summary("Unix datagram socket pair", &unix_socket(n)?),
         summary("timer wake-up lateness", &timer(n)),
     ];
-    crate::up::remove_stack_files(&format!("{prefix}e"));
-    crate::up::remove_stack_files(&format!("{prefix}p"));
+    crate::stack::remove_stack_files(&format!("{prefix}e"));
+    crate::stack::remove_stack_files(&format!("{prefix}p"));
     Ok(out)
 }

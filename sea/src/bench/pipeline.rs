@@ -15,8 +15,9 @@ use sea_ipc::histogram::Histogram;
 use sea_ipc::process::ClockMode;
 use serde::Serialize;
 
-use crate::bench_floor::{measure, Floor, TimerThread};
-use crate::export::{last_statuses, role_name};
+use crate::bench::floor::{measure, Floor, TimerThread};
+use crate::record::export::last_statuses;
+use crate::stack::role_name;
 
 /// Result of one pipeline run (times in µs).
 #[derive(Debug, Clone, Serialize)]
@@ -107,10 +108,11 @@ pub fn pipeline(
     all.extend_from_slice(sets);
     let config = base.with_sets(&all)?;
     let floor = measure(rate_hz, duration_s, config.drive.deadline_fraction, &floor_threads(&config, realtime_setup));
-    let text = if axes > 1 { crate::recorded_run::robot_toml(&config, axes) } else { config.to_toml() };
-    let records = crate::recorded_run::run_text(&text, ClockMode::Realtime, duration_s, realtime_setup, "bench")?;
-    let exported: Vec<_> = records.iter().map(crate::export::export).collect::<Result<_, _>>()?;
-    let indexed: Vec<_> = records.iter().map(crate::export::cycles).collect();
+    let text = if axes > 1 { crate::stack::recorded_run::robot_toml(&config, axes) } else { config.to_toml() };
+    let records =
+        crate::stack::recorded_run::run_text(&text, ClockMode::Realtime, duration_s, realtime_setup, "bench")?;
+    let exported: Vec<_> = records.iter().map(crate::record::export::export).collect::<Result<_, _>>()?;
+    let indexed: Vec<_> = records.iter().map(crate::record::export::cycles).collect();
     let states = &indexed[0].states;
     let (mut e2e, mut obs, mut late) = (Histogram::default(), Histogram::default(), Histogram::default());
     let period_ns = 1e9 / rate_hz;

@@ -21,9 +21,10 @@ use sea_ipc::process::ClockMode;
 use sea_ipc::stop::StopFlag;
 use serde::Serialize;
 
+use super::signal;
 use crate::operator::{poll, Answer, Operator};
 use crate::record::{Frame, Record};
-use crate::up::{up, UpOptions, UpOutcome};
+use crate::stack::{up, UpOptions, UpOutcome};
 
 /// How a fault session is set up.
 #[derive(Debug, Clone)]
@@ -36,7 +37,7 @@ pub struct SessionOptions {
     pub duration_s: f64,
     /// Processes `sea up` restarts.
     pub restart: Vec<Role>,
-    /// The `sea` executable the roles run (see [`crate::up::UpOptions::exe`]).
+    /// The `sea` executable the roles run (see `UpOptions::exe` of the launcher).
     pub exe: PathBuf,
     /// SCHED_FIFO and locked memory for the processes.
     pub realtime_setup: bool,
@@ -257,14 +258,6 @@ impl Drop for Session {
             let _ = h.join();
         }
         let _ = std::fs::remove_dir_all(&self.dir);
-    }
-}
-
-#[allow(unsafe_code)]
-fn signal(pid: u32, sig: libc::c_int) {
-    // SAFETY: kill() sends a signal; pid is a child of our `sea up` thread.
-    unsafe {
-        libc::kill(pid as libc::pid_t, sig);
     }
 }
 

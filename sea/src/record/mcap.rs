@@ -8,7 +8,7 @@
 //! message's fixed fields back to back with natural alignment: a state is
 //! about 150 bytes, and zstd chunks shrink a 2 kHz, 9-topic run further.
 //! Both the schema and the message bytes come from one pass over the
-//! message's serde form ([`crate::fields`]), so a new field needs no code here.
+//! message's serde form ([`crate::record::fields`]), so a new field needs no code here.
 //! Log and publish time are the message's own `t_ns` (monotonic ns); the
 //! config is the metadata record `sea.config` (key `config.toml`), with the
 //! record's prefix, clock and contract version.
@@ -16,7 +16,7 @@
 use std::collections::BTreeMap;
 use std::io::{BufWriter, Seek, Write};
 
-use crate::fields::flatten;
+use crate::record::fields::flatten;
 use crate::record::Record;
 
 /// What the export wrote.

@@ -9,7 +9,7 @@ use std::time::Duration;
 use sea_core::msg::Role;
 use serde::Serialize;
 
-use crate::faults::{analyse, runs, KillReport, Session, SessionOptions};
+use crate::stack::faults::{analyse, runs, KillReport, Session, SessionOptions};
 
 /// min / median / max of a set of values (None when the set is empty).
 #[derive(Debug, Clone, Copy, Serialize)]
@@ -89,7 +89,7 @@ pub fn role(role: Role, kills: usize, sets: &[String], seed: u64, realtime_setup
         sets: sets.to_vec(),
         duration_s: 2.0 + kills as f64 * 0.8,
         restart: vec![role],
-        exe: crate::up::this_exe()?,
+        exe: crate::stack::this_exe()?,
         realtime_setup,
     };
     let mut session = Session::start(&opts)?;

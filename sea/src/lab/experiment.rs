@@ -11,8 +11,8 @@ use sea_core::config::{ControllerKind, ObserverKind, ScenarioName};
 use sea_core::Config;
 use serde::Serialize;
 
-use crate::plots::{colors, line_chart, Series};
-use crate::run::{points, run, Run, RunSummary};
+use crate::sim::plots::{colors, line_chart, Series};
+use crate::sim::run::{points, run, Run, RunSummary};
 
 /// Regulation poles of the paper, rad/s.
 pub const REGULATION_POLES: [f64; 4] = [-75.0, -75.0, -100.0, -100.0];
@@ -283,12 +283,12 @@ pub fn paper(base: &Config, dir: &Path) -> anyhow::Result<Results> {
             });
         }
         let (hi, lo) = (trace_of(&runs, 0), trace_of(&runs, 1));
-        let tail = |t: &[crate::harness::Sample]| -> Vec<crate::harness::Sample> {
+        let tail = |t: &[crate::sim::harness::Sample]| -> Vec<crate::sim::harness::Sample> {
             let end = t.last().map(|s| s.t_s).unwrap_or(0.0);
             t.iter().filter(|s| s.t_s >= end - 2.0).copied().collect()
         };
         let (hi, lo) = (tail(&hi), tail(&lo));
-        type Column = fn(&crate::harness::Sample) -> f64;
+        type Column = fn(&crate::sim::harness::Sample) -> f64;
         let figures: [(&str, &str, &str, Column); 3] = [
             ("force", "spring torque", "torque [mN m]", |s| s.f_spring_nm * 1e3),
             ("u", "control torque u", "u [mN m]", |s| s.u_nm * 1e3),

@@ -18,8 +18,8 @@ use sea_core::config::{ControllerKind, FeedbackState, ObserverKind, ScenarioName
 use sea_core::Config;
 use serde::Serialize;
 
-use crate::run::run;
-use crate::sweep::{COMBINED, FRICTION_INERTIA};
+use crate::lab::sweep::{COMBINED, FRICTION_INERTIA};
+use crate::sim::run::run;
 
 /// DF+DOb's error on the nominal plant may be at most this times the best baseline's.
 pub const NOMINAL_WITHIN: f64 = 1.2;

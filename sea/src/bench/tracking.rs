@@ -10,7 +10,7 @@ use sea_core::msg::{COMMAND_FLAG_NO_ESTIMATE, STATE_FLAG_FALLBACK};
 use sea_core::Config;
 use serde::Serialize;
 
-use crate::harness::simulate;
+use crate::sim::harness::simulate;
 
 /// Result of one tracking comparison.
 #[derive(Debug, Clone, Serialize)]
@@ -51,7 +51,7 @@ pub struct Tracking {
 }
 
 /// RMS of `f_spring - f_des` over the samples, N m.
-fn rms(samples: &[crate::harness::Sample]) -> f64 {
+fn rms(samples: &[crate::sim::harness::Sample]) -> f64 {
     let n = samples.len().max(1) as f64;
     (samples.iter().map(|s| (s.f_des_nm - s.f_spring_nm).powi(2)).sum::<f64>() / n).sqrt()
 }
@@ -61,10 +61,10 @@ pub fn tracking(config: &Config, duration_s: f64, realtime_setup: bool) -> anyho
     let mut c = config.clone();
     c.scenario.duration_s = duration_s;
     let in_process = rms(&simulate(&c)?);
-    let rec = crate::recorded_run::run(&c, duration_s, realtime_setup, "track")?;
-    let exported = crate::export::export(&rec)?;
+    let rec = crate::stack::recorded_run::run(&c, duration_s, realtime_setup, "track")?;
+    let exported = crate::record::export::export(&rec)?;
     let realtime = rms(&exported.samples);
-    let cycles = crate::export::cycles(&rec);
+    let cycles = crate::record::export::cycles(&rec);
     let periods = &exported.periods;
     let mut trips: Vec<String> = Vec::new();
     for h in cycles.safeties.values().filter(|h| h.enable == 0 && h.trip_code != 0) {
@@ -91,13 +91,13 @@ pub fn tracking(config: &Config, duration_s: f64, realtime_setup: bool) -> anyho
     let mut lateness: BTreeMap<String, (f64, u64)> = BTreeMap::new();
     for f in &rec.frames {
         if let crate::record::Frame::Status(st) = f {
-            let e = lateness.entry(crate::export::role_name(st.role).to_string()).or_insert((0.0, 0));
+            let e = lateness.entry(crate::stack::role_name(st.role).to_string()).or_insert((0.0, 0));
             e.0 = e.0.max(st.worst_late_ns as f64 / 1e6);
             e.1 = e.1.max(st.stalls);
         }
     }
     let no_estimate = cycles.commands.values().filter(|c| c.flags & COMMAND_FLAG_NO_ESTIMATE != 0).count();
-    let misses = crate::export::last_statuses(&rec)
+    let misses = crate::record::export::last_statuses(&rec)
         .iter()
         .find(|s| s.role == sea_core::msg::Role::DriveIo as u32)
         .map_or(0, |s| s.misses);

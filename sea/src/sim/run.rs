@@ -9,10 +9,10 @@ use anyhow::Context;
 use sea_core::Config;
 use serde::Serialize;
 
-use crate::harness::{Harness, Sample};
-use crate::metrics::{summarize, Summary};
-use crate::plots::{colors, decimate, line_chart, Series};
-use crate::trace::write_csv;
+use crate::sim::harness::{Harness, Sample};
+use crate::sim::metrics::{summarize, Summary};
+use crate::sim::plots::{colors, decimate, line_chart, Series};
+use crate::sim::trace::write_csv;
 
 /// What `summary.json` holds: the run's identity and its metrics.
 #[derive(Debug, Clone, Serialize)]

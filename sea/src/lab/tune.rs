@@ -15,7 +15,7 @@ use std::fmt::Write as _;
 use sea_core::config::{CascadeGains, ControllerKind, PidGains, ScenarioName, VdobGains};
 use sea_core::Config;
 
-use crate::run::run;
+use crate::sim::run::run;
 
 /// Result of tuning one baseline.
 #[derive(Debug, Clone)]
