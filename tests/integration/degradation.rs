@@ -13,6 +13,8 @@ use sea_core::config::Extrapolation;
 use sea_core::msg::{HorizonMsg, PredictionMsg, SafetyMsg, STATE_FLAG_HORIZON, STATE_FLAG_SAFE};
 use sea_core::Config;
 
+use crate::support::shared;
+
 fn config(scenario: &str) -> Config {
     Config::load(None, &[format!("scenario.name=\"{scenario}\"")]).unwrap()
 }
@@ -37,6 +39,7 @@ const FROM: u64 = 1300;
 
 #[test]
 fn commands_lost_from_the_next_cycle_on_run_on_the_same_horizon_whenever_the_drops_are_set() {
+    let _g = shared();
     let c = config("sine-5hz");
     let lost = FROM..FROM + 24;
     let from_the_start = run(&c, Drops::commands_in(lost.clone()), 1400);
@@ -50,6 +53,7 @@ fn commands_lost_from_the_next_cycle_on_run_on_the_same_horizon_whenever_the_dro
 
 #[test]
 fn a_controller_stall_within_its_budget_runs_on_the_horizon_at_a_small_error() {
+    let _g = shared();
     for scenario in ["sine-1hz", "sine-5hz"] {
         let c = config(scenario);
         let budget = u64::from(c.drive.command_budget_cycles);
@@ -69,6 +73,7 @@ fn a_controller_stall_within_its_budget_runs_on_the_horizon_at_a_small_error() {
 
 #[test]
 fn a_controller_lost_beyond_its_budget_puts_drive_io_in_the_safe_state_at_once() {
+    let _g = shared();
     let c = config("sine-1hz");
     let budget = u64::from(c.drive.command_budget_cycles);
     let t = run(&c, Drops::commands_in(FROM..FROM + 100), 1500);
@@ -84,6 +89,7 @@ fn a_controller_lost_beyond_its_budget_puts_drive_io_in_the_safe_state_at_once()
 
 #[test]
 fn an_observer_stall_within_its_budget_is_extrapolated_at_a_small_error() {
+    let _g = shared();
     for scenario in ["sine-1hz", "sine-5hz"] {
         let c = config(scenario);
         let budget = u64::from(c.supervisor.observer_budget_cycles);
@@ -99,6 +105,7 @@ fn an_observer_stall_within_its_budget_is_extrapolated_at_a_small_error() {
 
 #[test]
 fn a_supervisor_stall_within_the_lease_costs_nothing_and_beyond_it_the_safe_state() {
+    let _g = shared();
     let c = config("sine-1hz");
     let lease = u64::from(c.supervisor.lease_cycles);
     let clean = run(&c, Drops::default(), 1500);
@@ -117,6 +124,7 @@ fn a_supervisor_stall_within_the_lease_costs_nothing_and_beyond_it_the_safe_stat
 /// quadratic term amplifies) with this sensing.
 #[test]
 fn late_heartbeats_within_the_lease_cost_nothing_and_beyond_it_the_safe_state() {
+    let _g = shared();
     let c = config("sine-1hz");
     let lease = u64::from(c.supervisor.lease_cycles);
     let clean = run(&c, Drops::default(), 2200);
@@ -138,6 +146,7 @@ fn late_heartbeats_within_the_lease_cost_nothing_and_beyond_it_the_safe_state() 
 
 #[test]
 fn the_fit_extrapolates_the_disturbance_far_better_than_the_derivatives() {
+    let _g = shared();
     for scenario in ["sine-1hz", "sine-5hz", "steps"] {
         let c = config(scenario);
         let t = c.timing.sample_period_s;
@@ -198,6 +207,7 @@ fn the_fit_extrapolates_the_disturbance_far_better_than_the_derivatives() {
 ///   sponge onto the stop: max |u| 11 mN m, error 0.08 mN m.
 #[test]
 fn impacts_on_the_metal_stop_stay_off_the_torque_clamp_with_a_bounded_force_error() {
+    let _g = shared();
     use sea_core::msg::{OperatorAction, OperatorMsg};
     let c = config("sine-1hz");
     let (u_max, stop) = (c.controller.u_max_nm, c.plant.environment.metal_q2_rad);

@@ -6,6 +6,8 @@ use sea::sim::run::{run, Run};
 use sea_core::config::{ControllerKind, EnvironmentKind, ScenarioName, StateHold, VelocitySource};
 use sea_core::Config;
 
+use crate::support::shared;
+
 fn config(scenario: ScenarioName, kind: ControllerKind, g: f64, poles: [f64; 4]) -> Config {
     let mut c = Config::default();
     c.scenario.name = scenario;
@@ -45,6 +47,7 @@ fn go(c: &Config) -> Run {
 
 #[test]
 fn nominal_plant_without_noise_tracks_sinusoids_to_sampling_precision() {
+    let _g = shared();
     for scenario in [ScenarioName::Sine1Hz, ScenarioName::Sine5Hz] {
         let c = ideal(config(scenario, ControllerKind::Dfdob, 1000.0, TRACKING_POLES));
         let r = go(&c);
@@ -59,6 +62,7 @@ fn nominal_plant_without_noise_tracks_sinusoids_to_sampling_precision() {
 
 #[test]
 fn remaining_ideal_error_is_second_order_in_the_sample_period() {
+    let _g = shared();
     // Halving T divides the residual by about four: it is the sampled-data
     // (zero-order hold) residue, not a modelling or algebra error.
     let err = |t: f64| {
@@ -73,6 +77,7 @@ fn remaining_ideal_error_is_second_order_in_the_sample_period() {
 
 #[test]
 fn perturbed_plant_stays_stable_and_beats_every_tuned_baseline_at_5_hz() {
+    let _g = shared();
     let df = go(&perturbed(config(ScenarioName::Sine5Hz, ControllerKind::Dfdob, 1000.0, TRACKING_POLES)));
     let dm = &df.summary.metrics;
     assert!(dm.stable, "DF+DOb unstable");
@@ -103,6 +108,7 @@ fn perturbed_plant_stays_stable_and_beats_every_tuned_baseline_at_5_hz() {
 
 #[test]
 fn contact_with_sponge_and_metal_stays_stable_in_the_regulation_steps() {
+    let _g = shared();
     for g in [100.0, 1000.0] {
         let r = go(&config(ScenarioName::Steps, ControllerKind::Dfdob, g, REGULATION_POLES));
         let m = &r.summary.metrics;
@@ -117,6 +123,7 @@ fn contact_with_sponge_and_metal_stays_stable_in_the_regulation_steps() {
 
 #[test]
 fn d2_estimate_tracks_the_contact_torque() {
+    let _g = shared();
     let r = go(&config(ScenarioName::Steps, ControllerKind::Dfdob, 1000.0, REGULATION_POLES));
     // Mean over the second half of every hold, where the contact torque is steady.
     let hold = Config::default().scenario.hold_s;
@@ -132,6 +139,7 @@ fn d2_estimate_tracks_the_contact_torque() {
 
 #[test]
 fn higher_bandwidth_tracks_5_hz_better_with_a_noisier_control_and_a_smaller_flat_output() {
+    let _g = shared();
     let hi = go(&config(ScenarioName::Sine5Hz, ControllerKind::Dfdob, 1000.0, TRACKING_POLES)).summary.metrics;
     let lo = go(&config(ScenarioName::Sine5Hz, ControllerKind::Dfdob, 100.0, TRACKING_POLES)).summary.metrics;
     assert!(hi.rms_error_nm < 0.6 * lo.rms_error_nm, "error {} vs {}", hi.rms_error_nm, lo.rms_error_nm);
@@ -146,6 +154,7 @@ fn higher_bandwidth_tracks_5_hz_better_with_a_noisier_control_and_a_smaller_flat
 
 #[test]
 fn runs_are_deterministic() {
+    let _g = shared();
     let c = config(ScenarioName::Chirp, ControllerKind::Dfdob, 500.0, TRACKING_POLES);
     let (a, b) = (go(&c), go(&c));
     assert_eq!(a.trace.len(), b.trace.len());
@@ -154,6 +163,7 @@ fn runs_are_deterministic() {
 
 #[test]
 fn a_bandwidth_change_mid_run_does_not_kick_the_force() {
+    let _g = shared();
     let c = config(ScenarioName::Sine1Hz, ControllerKind::Dfdob, 100.0, TRACKING_POLES);
     let mut h = sea::sim::harness::Harness::new(&c).unwrap();
     let mut trace = Vec::new();
@@ -181,6 +191,7 @@ fn a_bandwidth_change_mid_run_does_not_kick_the_force() {
 
 #[test]
 fn a_limit_violation_trips_the_supervisor_and_the_torque_stays_zero() {
+    let _g = shared();
     // A free link under 7 mN m runs away and leaves the position window.
     let mut c = config(ScenarioName::Sine1Hz, ControllerKind::Dfdob, 1000.0, TRACKING_POLES);
     c.plant.environment.kind = EnvironmentKind::Free;
@@ -194,6 +205,7 @@ fn a_limit_violation_trips_the_supervisor_and_the_torque_stays_zero() {
 
 #[test]
 fn flat_output_does_not_wind_up_while_the_torque_saturates() {
+    let _g = shared();
     // 12 mN m of torque cannot hold the 13 and 15 mN m steps; afterwards the
     // DF controller must recover as fast as a PID with anti-windup.
     let sat = |kind| {

@@ -16,8 +16,8 @@ use std::time::{Duration, Instant};
 use sea::record::{read, Frame, Record};
 use sea_core::msg::{StateMsg, STATE_FLAG_BUS_FAULT, STATE_FLAG_DRIVE_FAULT, STATE_FLAG_SAFE};
 use sea_core::Config;
-mod support;
-use support::{sea_exe, serial};
+
+use crate::support::{self, sea_exe, serial};
 
 /// Both ends of a veth pair, each in its own namespace; removed on drop.
 struct Link {

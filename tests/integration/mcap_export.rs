@@ -7,11 +7,11 @@
 use std::collections::BTreeMap;
 use std::process::Command;
 
-mod support;
-use support::{python_with, sea_exe};
+use crate::support::{python_with, sea_exe, serial};
 
 #[test]
 fn the_mcap_export_reads_back_with_an_independent_reader() {
+    let _g = serial();
     let dir = tempfile::tempdir().unwrap();
     let (rec, csv, mcap) = (dir.path().join("run.rec"), dir.path().join("run.csv"), dir.path().join("run.mcap"));
     let prefix = format!("mcap{}", std::process::id());

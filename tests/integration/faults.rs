@@ -35,8 +35,8 @@ use std::time::Duration;
 use sea::stack::faults::{analyse, degraded_after, runs, Kill, KillReport, Run, Session, SessionOptions};
 use sea_core::msg::{Role, StateMsg, STATE_FLAG_DISABLED, STATE_FLAG_SAFE};
 use sea_core::Config;
-mod support;
-use support::{sea_exe, serial};
+
+use crate::support::{sea_exe, serial};
 
 const KICK_BOUND_NM: f64 = 0.5e-3;
 /// A hang: longer than every budget (12 ms) by far.

@@ -1,28 +1,38 @@
-//! What the cross-process tests share. These tests are integration tests of
+//! What the cross-process tests share. These tests are an integration test of
 //! the `sea` package (see sea/Cargo.toml), so Cargo builds the `sea`
 //! executable before them and names it in `CARGO_BIN_EXE_sea`: nothing here
 //! builds anything.
 
 use std::path::PathBuf;
-use std::sync::{Mutex, MutexGuard};
+use std::sync::{RwLock, RwLockReadGuard, RwLockWriteGuard};
 
 /// The `sea` executable Cargo built for these tests; every role of the stack runs it.
 pub fn sea_exe() -> PathBuf {
     PathBuf::from(env!("CARGO_BIN_EXE_sea"))
 }
 
-/// Stacks in one test binary run one at a time: each one is timing-sensitive
-/// on two CPUs. Hold the guard for the test's duration.
-#[allow(dead_code)]
-pub fn serial() -> MutexGuard<'static, ()> {
-    static SERIAL: Mutex<()> = Mutex::new(());
-    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+/// Who runs beside whom in this binary: a test that starts a stack holds
+/// [`serial`] (exclusive), every other test holds [`shared`].
+static CPU: RwLock<()> = RwLock::new(());
+
+/// A test that starts a stack (realtime or lockstep) holds this for its
+/// duration: it then runs alone in this binary, since a stack is
+/// timing-sensitive on two CPUs and no other test may take them from it.
+/// (Not reentrant: take it once per test, in the test or in its helper.)
+pub fn serial() -> RwLockWriteGuard<'static, ()> {
+    CPU.write().unwrap_or_else(|e| e.into_inner())
+}
+
+/// A test that starts no stack (in-process runs, refused starts) holds
+/// this for its duration: such tests run beside each other, never beside a
+/// stack. (The lock prefers writers: a waiting stack test is let in next.)
+pub fn shared() -> RwLockReadGuard<'static, ()> {
+    CPU.read().unwrap_or_else(|e| e.into_inner())
 }
 
 /// A Python 3 with `packages` (pip names) importable as `module`, in a venv
 /// made once under Cargo's target tmp dir (`CARGO_TARGET_TMPDIR/NAME`):
 /// the test installs what it needs itself.
-#[allow(dead_code)]
 pub fn python_with(name: &str, packages: &[&str], module: &str) -> PathBuf {
     use std::process::Command;
     let venv = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join(name);

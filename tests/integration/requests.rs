@@ -13,8 +13,8 @@ use sea_core::msg::{
     Axes, OperatorAction, ParamsMsg, PredictionMsg, Role, StateMsg, PREDICTION_FLAG_VALID, STATE_FLAG_DISABLED,
 };
 use sea_ipc::services::{IpcError, Stack, Topic, Transported};
-mod support;
-use support::{sea_exe, serial};
+
+use crate::support::{sea_exe, serial, shared};
 
 fn session(name: &str) -> Session {
     let opts = SessionOptions {
@@ -144,6 +144,7 @@ fn estop_and_reset_from_the_sea_command() {
 
 #[test]
 fn an_invalid_config_refuses_to_start_with_one_line() {
+    let _g = shared();
     for role in ["drive-io", "observer", "controller", "supervisor"] {
         let out = Command::new(sea_exe())
             .args(["node", role, "--prefix", "badcfg", "--set", "supervisor.torque_max_nm=-1"])
@@ -159,6 +160,7 @@ fn an_invalid_config_refuses_to_start_with_one_line() {
 
 #[test]
 fn a_binary_with_another_message_layout_is_refused_at_connect() {
+    let _g = shared();
     let prefix = format!("r{}layout", std::process::id());
     // A service `sea/state` created with another layout stands for an older binary.
     use iceoryx2::prelude::ZeroCopySend;

@@ -4,8 +4,7 @@
 use std::path::Path;
 use std::process::{Command, Output};
 
-mod support;
-use support::{sea_exe, serial};
+use crate::support::{sea_exe, serial};
 
 fn sea(args: &[&str]) -> Output {
     let out = Command::new(sea_exe()).args(args).output().expect("run sea");

@@ -10,8 +10,8 @@ use std::time::{Duration, Instant};
 
 use portable_pty::{native_pty_system, CommandBuilder, PtySize};
 use sea::stack::faults::runs;
-mod support;
-use support::sea_exe;
+
+use crate::support::{sea_exe, serial};
 
 /// The u noise the trade-off line shows (`err E noise N d^ D mNm rms 2s`), mN m.
 fn u_noise_on(screen: &Arc<Mutex<vt100::Parser>>) -> Option<f64> {
@@ -35,6 +35,7 @@ fn wait_for(screen: &Arc<Mutex<vt100::Parser>>, text: &str, timeout: Duration) -
 
 #[test]
 fn the_dashboard_raises_the_bandwidth_without_a_kick_then_estops_and_resets() {
+    let _g = serial();
     let prefix = format!("d{}", std::process::id());
     let dir = tempfile::tempdir().unwrap();
     let record = dir.path().join("dash.rec");

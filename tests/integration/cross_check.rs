@@ -10,6 +10,8 @@ use observer::DisturbanceObserver;
 use sea_core::config::{ObserverConfig, StateHold};
 use sea_core::{Config, NominalModel, State};
 
+use crate::support::shared;
+
 fn reference() -> serde_json::Value {
     let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../tests/data/reference.json"))
         .expect("reference.json");
@@ -22,6 +24,7 @@ fn floats(v: &serde_json::Value) -> Vec<f64> {
 
 #[test]
 fn gains_match_exact_coefficient_matching() {
+    let _g = shared();
     let r = reference();
     let model = NominalModel::default();
     for case in r["gains"].as_array().unwrap() {
@@ -36,6 +39,7 @@ fn gains_match_exact_coefficient_matching() {
 
 #[test]
 fn observer_matches_the_unscaled_z_form_discretised_by_scipy() {
+    let _g = shared();
     let r = reference();
     let model = NominalModel::default();
     let t = r["sample_period_s"].as_f64().unwrap();
@@ -89,6 +93,7 @@ fn observer_matches_the_unscaled_z_form_discretised_by_scipy() {
 
 #[test]
 fn flatness_references_drive_the_forward_model_along_the_force_goal() {
+    let _g = shared();
     // Integrate the plant of CONTROL.md section 1 (written out here, not the
     // drive-io plant) with u(t) = u_ref(t) evaluated continuously from the DF
     // map, y integrated alongside from y'' = (F - d2 - b2 y')/m2, with a known
