@@ -104,7 +104,11 @@ pub fn run(setup: &Setup, prefix: &str, clock: ClockMode) -> anyhow::Result<()> 
         .map(|a| Axis {
             name: crate::axis_label(&a.name),
             stage: arming(
-                if robot.declared { SupervisorStage::for_axis(&a.config, &a.name) } else { SupervisorStage::new(&a.config) },
+                if robot.declared {
+                    SupervisorStage::for_axis(&a.config, &a.name)
+                } else {
+                    SupervisorStage::new(&a.config)
+                },
                 clock,
                 a.config.supervisor.arm,
             ),

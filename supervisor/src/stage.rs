@@ -44,10 +44,11 @@ pub struct Stall {
 }
 
 impl Stall {
-    /// What an arming wait says of it: how late the role woke if it said, else its silence.
+    /// What an arming wait says of it: how late the role woke if it said, else
+    /// that it is silent (without a count, so the text changes only with the reason).
     fn arming_text(&self) -> String {
         match self.woke_late_us {
-            0 => format!("{} silent for {} cycles", self.role.name(), self.cycles),
+            0 => format!("{} silent", self.role.name()),
             us => format!("{} woke {:.1} ms late", self.role.name(), us as f64 / 1e3),
         }
     }
@@ -142,6 +143,11 @@ const STALL_REPORT_WAIT_CYCLES: u64 = 200;
 /// Cycles a reset waits for the drive to leave Fault (drive-io sends it the
 /// fault-reset edge on the same request), 25 ms at 2 kHz.
 const DRIVE_RESET_WAIT_CYCLES: u64 = 50;
+
+/// The first cycles of a run in which nobody can have answered yet.
+fn limit_of(limits: &SupervisorConfig) -> u64 {
+    u64::from(limits.stale_cycles).max(1)
+}
 
 fn watched(role: Role) -> Option<usize> {
     WATCHED.iter().position(|r| *r == role)
@@ -531,18 +537,20 @@ impl SupervisorStage {
         let ages = [silence, self.age(self.prediction_seq, k), self.age(self.command_seq, k.saturating_sub(1))];
         self.track_stale(k, stale_roles, ages);
         self.resolve_waiting_reset(k);
-        // A deadline kept this cycle: no stale role, no miss, drive-io on time.
-        let drive_late = late_us as f64 > self.period_us;
-        let kept = stale_roles == 0 && !missed && !drive_late;
-        let wait = match (stale, drive_late) {
-            (Some(Trip::Stale { role, cycles, .. }), _) => Some(Stall { role, cycles, woke_late_us: 0 }),
-            (_, true) => Some(Stall { role: Role::DriveIo, cycles: 0, woke_late_us: late_us }),
-            _ => WATCHED.iter().find(|r| stale_roles & r.bit() != 0).map(|&role| Stall {
-                role,
-                cycles: ages[watched(role).unwrap_or(0)],
-                woke_late_us: 0,
-            }),
+        // Deadlines kept this cycle, for arming: no role silent for more than
+        // half its budget, drive-io not late by more than half its miss
+        // streak's (a stall that long just after arming would leave less than
+        // half a budget for the next one), no miss.
+        let half_streak_us = f64::from(self.limits.miss_streak_max) * self.period_us / 2.0;
+        let drive_late = late_us as f64 > half_streak_us;
+        let long =
+            (0..WATCHED.len()).find(|&i| ages[i] > self.budgets[i] / 2 && k >= self.run_start + limit_of(&self.limits));
+        let wait = match (long, drive_late) {
+            (Some(i), _) => Some(Stall { role: WATCHED[i], cycles: ages[i], woke_late_us: 0 }),
+            (None, true) => Some(Stall { role: Role::DriveIo, cycles: 0, woke_late_us: late_us }),
+            (None, false) => None,
         };
+        let kept = wait.is_none() && !missed;
         let condition = self.arm(k, condition, kept, wait);
         self.heartbeat(k, t_ns, condition, stale_roles, degraded)
     }
@@ -593,8 +601,9 @@ impl SupervisorStage {
         if stale != 0 {
             self.stale_since[0] = self.stale_since[0].max(cycles);
         }
+        let long = cycles > self.budgets[0] / 2;
         let wait = Stall { role: Role::DriveIo, cycles, woke_late_us: 0 };
-        let condition = self.arm(k, condition, stale == 0, (stale != 0).then_some(wait));
+        let condition = self.arm(k, condition, !long, long.then_some(wait));
         let mut h = self.heartbeat(k, t_ns, condition, stale, false);
         h.silent_cycles = cycles.min(u64::from(u32::MAX)) as u32;
         h
@@ -688,7 +697,9 @@ impl SupervisorStage {
                 None => Text::new(&format!("{}{t}", self.label)),
             },
             (None, Some(w)) if !armed => Text::new(&format!("{}arming: {}, waiting", self.label, w.arming_text())),
-            (None, None) if !armed && self.operator_request_id == 0 => Text::new(&format!("{}{}", self.label, self.arm_hint())),
+            (None, None) if !armed && self.operator_request_id == 0 => {
+                Text::new(&format!("{}{}", self.label, self.arm_hint()))
+            }
             _ => self.operator_text,
         };
         SafetyMsg {
@@ -931,7 +942,10 @@ mod tests {
         assert_eq!(h.enable, 0);
         assert_eq!(
             h.text.as_string(),
-            format!("controller silent for {} cycles: it woke 4.2 ms late (stalled or stopped) (budget 3.0 ms)", budget + 1)
+            format!(
+                "controller silent for {} cycles: it woke 4.2 ms late (stalled or stopped) (budget 3.0 ms)",
+                budget + 1
+            )
         );
         reset(&mut s, 1);
         let h = run(&mut s, 20, 21, true, true);
@@ -1121,7 +1135,8 @@ mod tests {
         for k in 5..5 + streak {
             // drive-io woke 40 ms late for cycle 5 and catches up on the others.
             let late_ns = if k == 5 { 40_000_000 } else { 0 };
-            let st = StateMsg { flags: STATE_FLAG_FALLBACK, t_ns: k * 500_000 + late_ns, due_ns: k * 500_000, ..state(k) };
+            let st =
+                StateMsg { flags: STATE_FLAG_FALLBACK, t_ns: k * 500_000 + late_ns, due_ns: k * 500_000, ..state(k) };
             h = s.on_state(&st, 0);
             s.on_prediction(&prediction_after(k));
             s.on_command(&command(k));
@@ -1159,7 +1174,7 @@ mod tests {
         // The observer's first answer comes late: silent beyond its budget.
         let h = run(&mut s, 0, 12 + budget, false, true);
         assert_eq!((h.enable, h.trip_code), (0, 0), "no trip before arming");
-        assert!(h.text.as_string().starts_with("arming: observer silent for"), "{}", h.text.as_string());
+        assert_eq!(h.text.as_string(), "arming: observer silent, waiting");
         s.on_status(&StatusMsg { role: Role::Observer as u32, worst_late_ns: 28_800_000, ..Default::default() });
         let h = run(&mut s, 12 + budget, 13 + budget, true, true);
         assert_eq!(h.text.as_string(), "arming: observer woke 28.8 ms late, waiting");
@@ -1180,9 +1195,10 @@ mod tests {
     fn a_late_wake_of_drive_io_restarts_arming() {
         let (_, mut s) = arming_stage(&[]);
         run(&mut s, 0, 5, true, true);
-        let late = StateMsg { t_ns: 5_000_000 + 3_000_000, due_ns: 5_000_000, ..state(5) };
+        // Late by more than half the miss streak's budget (40 ms by default).
+        let late = StateMsg { t_ns: 5_000_000 + 30_000_000, due_ns: 5_000_000, ..state(5) };
         let h = s.on_state(&late, 0);
-        assert_eq!(h.text.as_string(), "arming: drive-io woke 3.0 ms late, waiting");
+        assert_eq!(h.text.as_string(), "arming: drive-io woke 30.0 ms late, waiting");
         s.on_prediction(&prediction_after(5));
         s.on_command(&command(5));
         let h = run(&mut s, 6, 15, true, true);

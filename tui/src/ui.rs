@@ -376,7 +376,8 @@ mod tests {
         app.now_ns = last + 3_200_000_000;
         let screen = format!("{}", render(&app, 80, 24).backend());
         // The process table is the left part of the top row.
-        let row: String = screen.lines().find(|l| l.contains("drive-io")).expect("drive-io row").chars().take(44).collect();
+        let row: String =
+            screen.lines().find(|l| l.contains("drive-io")).expect("drive-io row").chars().take(44).collect();
         assert!(row.contains("silent 3.2 s"), "{row}");
         let numbers = row.split_whitespace().filter(|w| w.chars().all(|c| c.is_ascii_digit())).count();
         assert_eq!(numbers, 0, "old numbers shown: {row}");

@@ -82,6 +82,24 @@ pub enum BenchKind {
         #[command(flatten)]
         config: ConfigArgs,
     },
+    /// A long realtime run of the whole stack: RSS per role, every trip with its explanation, floor and steal before and after, the record's condition.
+    Soak {
+        /// Run length, s.
+        #[arg(long, default_value_t = 600.0)]
+        duration: f64,
+        /// How long the floor runs before and after, s.
+        #[arg(long, default_value_t = 10.0)]
+        floor: f64,
+        /// Reset after each trip explained by a stall, so the run arms again and goes on (the soak only).
+        #[arg(long)]
+        rearm: bool,
+        /// Do not ask for SCHED_FIFO and locked memory.
+        #[arg(long)]
+        no_rt: bool,
+        /// Config file and overrides.
+        #[command(flatten)]
+        config: ConfigArgs,
+    },
     /// The dashboard's frame time (messages folded in + full draw, off screen).
     Dashboard {
         /// Terminal columns.
@@ -141,7 +159,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
                 return Err(UsageError(format!("--duration {duration}: must be > 0 s")).into());
             }
             let base = config.load(&[])?;
-            let p = crate::bench_pipeline::pipeline(&base, &config.sets, *rate, *duration, !no_rt, *axes)?;
+            let p = crate::bench::pipeline::pipeline(&base, &config.sets, *rate, *duration, !no_rt, *axes)?;
             if args.json {
                 println!("{}", serde_json::to_string(&p)?);
             } else {
@@ -170,7 +188,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
                 return Err(UsageError(format!("--duration {duration}: must be > 0 and <= 3600 s")).into());
             }
             let base = config.load(&[format!("scenario.name={}", toml_value(scenario.as_str()))])?;
-            let t = crate::bench_tracking::tracking(&base, *duration, !no_rt)?;
+            let t = crate::bench::tracking::tracking(&base, *duration, !no_rt)?;
             if args.json {
                 println!("{}", serde_json::to_string(&t)?);
             } else {
@@ -202,7 +220,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
         }
         BenchKind::Ipc { samples, axes } => {
             let rows =
-                if *axes { crate::bench_ipc::robot_round_trips(*samples)? } else { crate::bench_ipc::ipc(*samples)? };
+                if *axes { crate::bench::ipc::robot_round_trips(*samples)? } else { crate::bench::ipc::ipc(*samples)? };
             if args.json {
                 println!("{}", serde_json::to_string(&rows)?);
             } else {
@@ -222,13 +240,13 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
             config.load(&[])?;
             let mut rows = Vec::new();
             for role in [Role::Controller, Role::Supervisor, Role::Observer, Role::DriveIo] {
-                rows.push(crate::bench_faults::role(role, *kills, &config.sets, *seed, !no_rt)?);
+                rows.push(crate::bench::faults::role(role, *kills, &config.sets, *seed, !no_rt)?);
             }
             if args.json {
                 println!("{}", serde_json::to_string(&rows)?);
             } else {
                 println!("machine: {cpu}; {kills} kills per process (cycles of 0.5 ms; min / median / max)");
-                let f = |s: &Option<crate::bench_faults::Spread>, scale: f64| {
+                let f = |s: &Option<crate::bench::faults::Spread>, scale: f64| {
                     s.map_or("-".to_string(), |s| {
                         format!("{:.1} / {:.1} / {:.1}", s.min * scale, s.median * scale, s.max * scale)
                     })
@@ -257,6 +275,29 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
                         println!("{:10} trips between kills (reset before the next): {:?}", "", r.trips_between_kills);
                     }
                 }
+            }
+        }
+        BenchKind::Soak { duration, floor, rearm, no_rt, config } => {
+            if !(duration.is_finite() && *duration >= 10.0 && *duration <= 86_400.0) {
+                return Err(UsageError(format!("--duration {duration}: must be >= 10 and <= 86400 s")).into());
+            }
+            if !(floor.is_finite() && *floor > 0.0 && *floor <= 600.0) {
+                return Err(UsageError(format!("--floor {floor}: must be > 0 and <= 600 s")).into());
+            }
+            let s = crate::bench::soak::soak(&config.load(&[])?, *duration, *floor, *rearm, !no_rt)?;
+            if args.json {
+                println!("{}", serde_json::to_string(&s)?);
+            } else {
+                println!("machine: {cpu}");
+                for line in crate::bench::soak::lines(&s) {
+                    println!("{line}");
+                }
+            }
+            if !s.sound() {
+                anyhow::bail!(
+                    "the soak found {} unexplained trip(s) or an incomplete record / lost frames",
+                    s.unexplained_trips
+                );
             }
         }
         BenchKind::Dashboard { cols, rows } => {

@@ -32,6 +32,9 @@ pub struct UpArgs {
     /// Do not ask for SCHED_FIFO priorities and locked memory.
     #[arg(long)]
     pub no_rt: bool,
+    /// Skip the one-second preflight (`sea doctor`) a realtime stack runs before it starts.
+    #[arg(long)]
+    pub skip_doctor: bool,
     /// Restart this process when it dies (repeatable; `all` for every one).
     #[arg(long, value_enum, value_name = "PROCESS")]
     pub restart: Vec<RestartPolicy>,
@@ -75,7 +78,7 @@ impl RestartPolicy {
             Self::Observer => vec![Role::Observer],
             Self::Controller => vec![Role::Controller],
             Self::Supervisor => vec![Role::Supervisor],
-            Self::All => crate::up::ROLES.to_vec(),
+            Self::All => crate::stack::ROLES.to_vec(),
         }
     }
 }
@@ -90,7 +93,7 @@ pub fn run(args: &UpArgs) -> anyhow::Result<()> {
         }
     }
     let stop = sea_ipc::stop::StopFlag::install()?;
-    let opts = crate::up::UpOptions {
+    let opts = crate::stack::UpOptions {
         prefix: args.prefix.clone(),
         clock: args.clock,
         headless: args.headless,
@@ -100,17 +103,20 @@ pub fn run(args: &UpArgs) -> anyhow::Result<()> {
         config_file: args.config.config.clone(),
         sets,
         realtime_setup: !args.no_rt,
-        exe: crate::up::this_exe()?,
+        exe: crate::stack::this_exe()?,
         restart: args.restart.iter().flat_map(|r| r.roles()).collect(),
+        skip_doctor: args.skip_doctor,
     };
-    let outcome = crate::up::up_robot(&opts, &robot, &stop)?;
+    let outcome = crate::stack::up_robot(&opts, &robot, &stop)?;
+    // The terminal may be gone (SIGHUP): what cannot be written is dropped, never a panic.
+    use std::io::Write;
     for (role, code) in &outcome.exits {
         if *code != Some(0) {
-            eprintln!("{} exited with {:?}", role.name(), code);
+            let _ = writeln!(std::io::stderr(), "{} exited with {:?}", role.name(), code);
         }
     }
     if let Some(path) = &args.record {
-        println!("{} frames -> {}", outcome.frames, path.display());
+        let _ = writeln!(std::io::stdout(), "{} frames -> {}", outcome.frames, path.display());
     }
     if outcome.clean() {
         Ok(())

@@ -11,7 +11,7 @@ use sea_core::Config;
 use serde::Serialize;
 
 use super::{capabilities, Capabilities, StealMeter};
-use crate::bench_floor::{measure, Floor};
+use crate::bench::floor::{measure, Floor};
 
 /// How a budget fares against the stalls seen.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -206,7 +206,7 @@ pub fn run(config: &Config, duration_s: f64, realtime: bool) -> Report {
     let mut missing_cpus: Vec<usize> = pinned.iter().map(|p| p.1).filter(|c| *c >= machine.cpus).collect();
     missing_cpus.dedup();
     let rate_hz = 1.0 / config.timing.sample_period_s;
-    let threads = crate::bench_pipeline::floor_threads(config, realtime && machine.rt_priority);
+    let threads = crate::bench::pipeline::floor_threads(config, realtime && machine.rt_priority);
     let steal = StealMeter::start();
     let floor = measure(rate_hz, duration_s, config.drive.deadline_fraction, &threads);
     let steal_pct = steal.percent();

@@ -4,7 +4,7 @@
 //! benchmark reports the steal of its own run beside its floor, and
 //! [`doctor`] judges the machine against a config's budgets.
 
-pub mod doctor;
+pub(crate) mod doctor;
 
 use serde::Serialize;
 
