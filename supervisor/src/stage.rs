@@ -396,11 +396,12 @@ impl SupervisorStage {
             }
             a if a == OperatorAction::Reset as u32 => {
                 self.estop = false;
+                let latched = self.latch.trip().is_some();
                 match self.latch.reset(self.condition_now()) {
                     Ok(()) => {
                         self.pending = None;
                         self.operator_result = OPERATOR_DONE;
-                        let text = self.rearm("torque enabled");
+                        let text = self.rearm(latched);
                         self.operator_text = Text::new(&format!("{}reset: {text}", self.label));
                     }
                     Err(Trip::DriveFault { .. }) => {
@@ -574,7 +575,7 @@ impl SupervisorStage {
             None => {
                 self.pending = None;
                 self.operator_result = OPERATOR_DONE;
-                let text = self.rearm("torque enabled");
+                let text = self.rearm(true);
                 self.operator_text = Text::new(&format!("{}reset: {text} (the drive left Fault)", self.label));
             }
             Some(text) => {
@@ -640,15 +641,22 @@ impl SupervisorStage {
         condition
     }
 
-    /// After a successful reset: arm again (with arming on), and what that means.
-    fn rearm(&mut self, enabled: &str) -> String {
-        if self.arming == Arming::Armed && self.armed_seq.is_none() {
-            // Armed from the start: no arming at all (in process, lockstep).
-            return enabled.to_string();
+    /// After a successful reset (of a trip, if `latched`): arm again (with
+    /// arming on), and what the answer says. A reset with nothing latched
+    /// while arming leaves the arming as it is.
+    fn rearm(&mut self, latched: bool) -> String {
+        let arming_on = self.arming != Arming::Armed || self.armed_seq.is_some();
+        let start = arming_on && (latched || self.arming == Arming::AwaitingReset);
+        if start {
+            self.arming = Arming::Arming { since: None };
+            self.arm_wait = None;
         }
-        self.arming = Arming::Arming { since: None };
-        self.arm_wait = None;
-        format!("arming ({}: torque once every role has kept its deadlines for {:.0} ms)", enabled, self.arm_ms())
+        match self.arming {
+            // Armed from the start (in process, lockstep), or armed and nothing to clear.
+            Arming::Armed => "torque enabled".to_string(),
+            _ if start => format!("arming: torque once every role has kept its deadlines for {:.0} ms", self.arm_ms()),
+            _ => "nothing latched; arming goes on".to_string(),
+        }
     }
 
     /// The arming time, ms.

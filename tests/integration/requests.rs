@@ -97,17 +97,26 @@ fn a_nan_injected_into_a_prediction_trips_the_supervisor_until_reset() {
     let op = s.operator();
     let tripped = (0..2000).find_map(|_| {
         std::thread::sleep(Duration::from_millis(1));
-        op.safety(Duration::ZERO).unwrap().filter(|h| h.enable == 0)
+        op.safety(Duration::ZERO).unwrap().filter(|h| h.enable == 0 && h.trip_code != 0)
     });
     let h = tripped.expect("the supervisor trips");
     assert_eq!(h.trip_code, 1, "{}", h.text.as_string());
     assert_eq!(h.text.as_string(), "non-finite disturbance prediction");
     match op.request(OperatorAction::Reset, ANSWER).unwrap() {
-        Answer::Done(h) => assert_eq!(h.enable, 1, "the NaN is gone: reset accepted"),
+        Answer::Done(h) => {
+            assert!(
+                h.text.as_string().starts_with("reset: arming"),
+                "the NaN is gone: reset accepted: {}",
+                h.text.as_string()
+            )
+        }
         Answer::Refused(why) => panic!("reset refused: {why}"),
     }
     drop(tx);
     drop(injector);
+    // The reset arms the stack again: torque once every role has kept its deadlines.
+    s.wait_enabled(Duration::from_secs(5)).expect("armed again after the reset");
+    std::thread::sleep(Duration::from_millis(200));
     let (_, record) = s.finish().expect("finish");
     let run = &runs(&record)[0];
     // The record shows the trip, the safe state and the recovery.
@@ -134,7 +143,8 @@ fn estop_and_reset_from_the_sea_command() {
     assert!(s.operator().safety(ANSWER).unwrap().is_some_and(|h| h.enable == 0 && h.trip_code == 9));
     let out = sea(&["reset", "--prefix", &prefix]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    assert!(String::from_utf8_lossy(&out.stdout).contains("torque enabled"));
+    let said = String::from_utf8_lossy(&out.stdout);
+    assert!(said.contains("reset: arming") && said.contains("torque enabled"), "{said}");
     // `sea param` refuses an out-of-range bandwidth with the reason and exit code 1.
     let out = sea(&["param", "--prefix", &prefix, "--dob-bandwidth", "1e9"]);
     assert_eq!(out.status.code(), Some(1));

@@ -322,7 +322,7 @@ fn a_limit_trip_on_one_axis_stops_that_axis_or_every_axis_as_trip_scope_says() {
         let text = format!("[supervisor]\ntrip_scope = \"{scope}\"\n{robot}");
         let rec = robot_run(dir.path(), &text, "1", &prefix(&format!("scope{scope}")));
         let (knee, knee_states) = safety_of(&rec, "knee");
-        let trip = knee.iter().find(|h| h.enable == 0).expect("the knee trips");
+        let trip = knee.iter().find(|h| h.enable == 0 && h.trip_code != 0).expect("the knee trips");
         assert_eq!(trip.trip_code, 2, "a torque trip: {}", trip.text.as_string());
         assert!(trip.text.as_string().starts_with("knee: torque command"), "{}", trip.text.as_string());
         let last = knee_states.last().unwrap();
@@ -330,7 +330,7 @@ fn a_limit_trip_on_one_axis_stops_that_axis_or_every_axis_as_trip_scope_says() {
         let csvs = export_csvs(dir.path(), &rec);
         for name in ["hip", "ankle", "wrist"] {
             let (beats, states) = safety_of(&rec, name);
-            let off = beats.iter().find(|h| h.enable == 0);
+            let off = beats.iter().find(|h| h.enable == 0 && h.trip_code != 0);
             match scope {
                 "axis" => {
                     assert!(off.is_none(), "{name} was disabled with trip_scope axis: {off:?}");
@@ -410,7 +410,8 @@ fn killing_a_process_of_a_robot_puts_every_axis_in_the_safe_state() {
     let mut trips = Vec::new();
     for name in AXES {
         let (beats, states) = safety_of(&rec, name);
-        let trip = beats.iter().find(|h| h.enable == 0).unwrap_or_else(|| panic!("{name} never tripped"));
+        let trip =
+            beats.iter().find(|h| h.enable == 0 && h.trip_code != 0).unwrap_or_else(|| panic!("{name} never tripped"));
         let text = trip.text.as_string();
         assert_eq!(trip.trip_code, 7, "{name}: {text}");
         assert!(text.starts_with(&format!("{name}: controller silent")), "{name}: {text}");

@@ -1,6 +1,8 @@
 //! `sea estop`, `sea reset` and `sea param`: operator requests to a running
 //! stack, answered by the supervisor or the observer and controller.
 
+use std::time::Duration;
+
 use clap::Args;
 
 use super::args::{ConfigArgs, UsageError};
@@ -36,14 +38,33 @@ pub struct ParamArgs {
 /// How long `sea estop|reset|param` wait for an answer.
 const ANSWER_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(2);
 
+/// How long `sea reset` waits for the stack to arm again after an accepted reset.
+const ARM_TIMEOUT: Duration = Duration::from_secs(5);
+
 /// Send an e-stop or reset and print the supervisor's answer.
 pub fn run(args: &OperatorArgs, action: sea_core::msg::OperatorAction) -> anyhow::Result<()> {
     let mut op = crate::operator::Operator::connect(&args.prefix, &format!("operator{}", std::process::id()))?;
     match op.request(action, ANSWER_TIMEOUT)? {
         crate::operator::Answer::Done(h) => {
-            let state =
-                if h.enable == 1 { "torque enabled".to_string() } else { format!("tripped: {}", h.text.as_string()) };
+            let arming = h.flags & sea_core::msg::SAFETY_FLAG_ARMING != 0;
+            let state = match (h.enable, arming) {
+                (1, _) => "torque enabled".to_string(),
+                (_, true) => h.text.as_string(),
+                _ => format!("tripped: {}", h.text.as_string()),
+            };
             println!("{action:?} done at cycle {}: {state}", h.seq);
+            if arming {
+                // A reset arms the stack again: say when torque is back.
+                let armed =
+                    crate::operator::poll(ARM_TIMEOUT, || Ok(op.safety(Duration::ZERO)?.filter(|h| h.enable == 1)))?;
+                match armed {
+                    Some(h) => println!("armed at cycle {}: torque enabled", h.seq),
+                    None => {
+                        let now = op.safety(Duration::ZERO)?.map_or(String::new(), |h| h.text.as_string());
+                        println!("not armed within {ARM_TIMEOUT:?}: {now}");
+                    }
+                }
+            }
             Ok(())
         }
         crate::operator::Answer::Refused(why) => anyhow::bail!("{action:?} refused: {why}"),

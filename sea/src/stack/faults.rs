@@ -202,6 +202,12 @@ impl Session {
             if fresh.is_some_and(|h| h.enable == 1) {
                 return Ok(());
             }
+            // Reset, or arming after a reset: wait for it to arm.
+            let arming = fresh.is_some_and(|h| h.flags & sea_core::msg::SAFETY_FLAG_ARMING != 0);
+            if arming {
+                std::thread::sleep(Duration::from_millis(2));
+                continue;
+            }
             if let Answer::Done(h) = self.op.request(OperatorAction::Reset, Duration::from_millis(100))? {
                 if h.enable == 1 {
                     return Ok(());
@@ -225,14 +231,17 @@ impl Session {
     /// If the supervisor is tripped now, its reason, after resetting it
     /// (repeating until accepted, at most `timeout`).
     pub fn clear_trip(&mut self, timeout: Duration) -> anyhow::Result<Option<String>> {
-        let Some(h) = self.op.safety(Duration::from_millis(100))?.filter(|h| h.enable == 0) else {
+        let Some(h) = self.op.safety(Duration::from_millis(100))?.filter(|h| h.enable == 0 && h.trip_code != 0) else {
             return Ok(None);
         };
         let reason = h.text.as_string();
         let end = Instant::now() + timeout;
         while Instant::now() < end {
-            if let Answer::Done(h) = self.op.request(OperatorAction::Reset, Duration::from_millis(100))? {
-                if h.enable == 1 {
+            if let Answer::Done(_) = self.op.request(OperatorAction::Reset, Duration::from_millis(100))? {
+                // Accepted: the stack arms again.
+                let left = end.saturating_duration_since(Instant::now());
+                let enabled = poll(left, || Ok(self.op.safety(Duration::ZERO)?.filter(|h| h.enable == 1)))?;
+                if enabled.is_some() {
                     return Ok(Some(reason));
                 }
             }
