@@ -1,6 +1,9 @@
-//! The benchmarks (timing; results belong in the README, never in tests).
+//! The benchmarks (timing; results belong in docs/results/, never in tests).
 //! Here: `sea bench core|sim`, timing of the pure cores; the stack's in
-//! `faults`, `floor`, `ipc`, `pipeline` and `tracking`.
+//! `faults`, `floor`, `ipc`, `pipeline`, `tracking` and `soak`. Every
+//! benchmark reports the CPU steal of its own run (`sea bench` adds it), and
+//! one of the stack refuses a ratio from a run that is not comparable
+//! ([`refusal`]).
 
 pub(crate) mod faults;
 pub(crate) mod floor;
@@ -18,7 +21,52 @@ use sea_core::scenario::Scenario;
 use sea_core::{Config, State};
 use serde::Serialize;
 
+use crate::record::export::Cycles;
 use crate::sim::harness::Harness;
+
+/// The largest share of a run's cycles that may be lost to the safe state
+/// or to misses for its ratios to be compared with the floor or with the
+/// in-process run.
+pub(crate) const LOST_SHARE_MAX: f64 = 0.01;
+
+/// The supervisor's trips in a run, in order (each text once, as it settled).
+pub(crate) fn trips_of(cycles: &Cycles) -> Vec<String> {
+    let mut trips: Vec<String> = Vec::new();
+    let mut latched = 0;
+    for h in cycles.safeties.values() {
+        match (h.trip_code, latched) {
+            (0, _) => {}
+            (c, l) if c == l => {
+                if let Some(t) = trips.last_mut() {
+                    *t = h.text.as_string();
+                }
+            }
+            _ => trips.push(h.text.as_string()),
+        }
+        latched = h.trip_code;
+    }
+    trips
+}
+
+/// Why a run's ratios are not comparable (None: they are): it tripped, or
+/// it lost more than [`LOST_SHARE_MAX`] of its `cycles` to the safe state
+/// (`safe` periods after start-up) or to misses.
+pub(crate) fn refusal(trips: &[String], safe: u64, misses: u64, cycles: u64) -> Option<String> {
+    let share = |n: u64| n as f64 / cycles.max(1) as f64;
+    if let Some(first) = trips.first() {
+        Some(format!("the run tripped ({} trip(s); the first: {first})", trips.len()))
+    } else if share(safe) > LOST_SHARE_MAX {
+        Some(format!(
+            "{:.1} % of the cycles in the safe state (more than {:.0} %)",
+            100.0 * share(safe),
+            100.0 * LOST_SHARE_MAX
+        ))
+    } else if share(misses) > LOST_SHARE_MAX {
+        Some(format!("{:.1} % of the cycles missed (more than {:.0} %)", 100.0 * share(misses), 100.0 * LOST_SHARE_MAX))
+    } else {
+        None
+    }
+}
 
 /// Result of `sea bench core`.
 #[derive(Debug, Serialize)]
@@ -183,4 +231,17 @@ pub fn sim(config: &Config, axes: usize, runs: usize) -> anyhow::Result<SimBench
         ns_per_sample: wall * 1e9 / samples as f64,
         substeps: config.plant.substeps,
     })
+}
+
+#[cfg(test)]
+mod refusal_tests {
+    use super::*;
+
+    #[test]
+    fn a_run_that_tripped_or_lost_cycles_gives_no_ratio() {
+        assert_eq!(refusal(&[], 100, 100, 10_000), None, "1 % is still comparable");
+        assert!(refusal(&["observer silent".into()], 0, 0, 10_000).unwrap().contains("the run tripped"));
+        assert!(refusal(&[], 60_878, 0, 61_027).unwrap().starts_with("99.8 % of the cycles in the safe state"));
+        assert!(refusal(&[], 0, 101, 10_000).unwrap().contains("missed"));
+    }
 }

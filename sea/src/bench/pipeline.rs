@@ -16,6 +16,7 @@ use sea_ipc::process::ClockMode;
 use serde::Serialize;
 
 use crate::bench::floor::{measure, Floor, TimerThread};
+use crate::host::StealMeter;
 use crate::record::export::last_statuses;
 use crate::stack::role_name;
 
@@ -67,12 +68,20 @@ pub struct Pipeline {
     pub floor_p999_us: f64,
     /// Floor: fraction of cycles in which a timer woke later than the command deadline.
     pub floor_late_fraction: f64,
-    /// `e2e_p99_us / floor_p99_us`.
-    pub e2e_p99_to_floor: f64,
-    /// `e2e_p999_us / floor_p999_us`.
-    pub e2e_p999_to_floor: f64,
-    /// `miss_rate / floor_late_fraction`.
-    pub misses_to_floor: f64,
+    /// CPU steal over the floor's run, %.
+    pub floor_steal_pct: Option<f64>,
+    /// CPU steal over the stack's run, %.
+    pub steal_pct: Option<f64>,
+    /// The supervisor's trips, in order.
+    pub trips: Vec<String>,
+    /// Why the ratios below are not given (None: the run is comparable).
+    pub refused: Option<String>,
+    /// `e2e_p99_us / floor_p99_us` (None: refused).
+    pub e2e_p99_to_floor: Option<f64>,
+    /// `e2e_p999_us / floor_p999_us` (None: refused).
+    pub e2e_p999_to_floor: Option<f64>,
+    /// `miss_rate / floor_late_fraction` (None: refused).
+    pub misses_to_floor: Option<f64>,
 }
 
 fn us(h: &Histogram) -> [f64; 4] {
@@ -107,10 +116,14 @@ pub fn pipeline(
     let mut all = base.at_rate(rate_hz);
     all.extend_from_slice(sets);
     let config = base.with_sets(&all)?;
+    let steal = StealMeter::start();
     let floor = measure(rate_hz, duration_s, config.drive.deadline_fraction, &floor_threads(&config, realtime_setup));
+    let floor_steal_pct = steal.percent();
     let text = if axes > 1 { crate::stack::recorded_run::robot_toml(&config, axes) } else { config.to_toml() };
+    let steal = StealMeter::start();
     let records =
         crate::stack::recorded_run::run_text(&text, ClockMode::Realtime, duration_s, realtime_setup, "bench")?;
+    let steal_pct = steal.percent();
     let exported: Vec<_> = records.iter().map(crate::record::export::export).collect::<Result<_, _>>()?;
     let indexed: Vec<_> = records.iter().map(crate::record::export::cycles).collect();
     let states = &indexed[0].states;
@@ -154,7 +167,10 @@ pub fn pipeline(
     }
     let [p50, p99, p999, max] = us(&e2e);
     let miss_rate = misses as f64 / (cycles.max(1)) as f64;
-    let ratio = |a: f64, b: f64| if b > 0.0 { a / b } else { f64::INFINITY };
+    let trips: Vec<String> = indexed.iter().flat_map(super::trips_of).collect();
+    let safe_periods = exported.iter().map(|e| e.periods.safe).sum();
+    let refused = super::refusal(&trips, safe_periods, misses, cycles);
+    let ratio = |a: f64, b: f64| refused.is_none().then(|| if b > 0.0 { a / b } else { f64::INFINITY });
     Ok(Pipeline {
         rate_hz,
         axes,
@@ -168,7 +184,7 @@ pub fn pipeline(
         observer_hop_us: us(&obs),
         drive_late_us: us(&late),
         estimate_late_fraction: no_estimate as f64 / cycles.max(1) as f64,
-        safe_periods: exported.iter().map(|e| e.periods.safe).sum(),
+        safe_periods,
         safe_causes,
         horizon_periods: exported.iter().map(|e| e.periods.horizon).sum(),
         cpu_percent_total: cpu_percent.values().sum(),
@@ -180,6 +196,10 @@ pub fn pipeline(
         e2e_p99_to_floor: ratio(p99, floor.late_us[1]),
         e2e_p999_to_floor: ratio(p999, floor.late_us[2]),
         misses_to_floor: ratio(miss_rate, floor.late_fraction),
+        floor_steal_pct,
+        steal_pct,
+        trips,
+        refused,
         floor,
     })
 }

@@ -10,6 +10,7 @@ use sea_core::msg::{COMMAND_FLAG_NO_ESTIMATE, STATE_FLAG_FALLBACK};
 use sea_core::Config;
 use serde::Serialize;
 
+use crate::host::StealMeter;
 use crate::sim::harness::simulate;
 
 /// Result of one tracking comparison.
@@ -23,8 +24,15 @@ pub struct Tracking {
     pub in_process_rms_nm: f64,
     /// RMS force error on the realtime stack, N m.
     pub realtime_rms_nm: f64,
-    /// `realtime_rms_nm / in_process_rms_nm`.
-    pub rms_ratio: f64,
+    /// `realtime_rms_nm / in_process_rms_nm` (None: refused, see `refused`).
+    pub rms_ratio: Option<f64>,
+    /// Why no ratio is given (None: the run is comparable): a trip, or more
+    /// than 1 % of the cycles lost to the safe state or to misses.
+    pub refused: Option<String>,
+    /// The cycle the stack armed at: both RMS are taken from then on.
+    pub armed_at: Option<u64>,
+    /// CPU steal over the stack's run, %.
+    pub steal_pct: Option<f64>,
     /// Cycles the stack ran.
     pub cycles: u64,
     /// Periods the stack spent in the safe state after start-up.
@@ -50,29 +58,29 @@ pub struct Tracking {
     pub trips: Vec<String>,
 }
 
-/// RMS of `f_spring - f_des` over the samples, N m.
-fn rms(samples: &[crate::sim::harness::Sample]) -> f64 {
-    let n = samples.len().max(1) as f64;
-    (samples.iter().map(|s| (s.f_des_nm - s.f_spring_nm).powi(2)).sum::<f64>() / n).sqrt()
+/// RMS of `f_spring - f_des` over the samples from `from_s` on, N m.
+fn rms(samples: &[crate::sim::harness::Sample], from_s: f64) -> f64 {
+    let kept: Vec<_> = samples.iter().filter(|s| s.t_s >= from_s).collect();
+    let n = kept.len().max(1) as f64;
+    (kept.iter().map(|s| (s.f_des_nm - s.f_spring_nm).powi(2)).sum::<f64>() / n).sqrt()
 }
 
 /// Compare `config` (its scenario) over `duration_s` in-process and on the stack.
 pub fn tracking(config: &Config, duration_s: f64, realtime_setup: bool) -> anyhow::Result<Tracking> {
     let mut c = config.clone();
     c.scenario.duration_s = duration_s;
-    let in_process = rms(&simulate(&c)?);
+    let steal = StealMeter::start();
     let rec = crate::stack::recorded_run::run(&c, duration_s, realtime_setup, "track")?;
+    let steal_pct = steal.percent();
     let exported = crate::record::export::export(&rec)?;
-    let realtime = rms(&exported.samples);
     let cycles = crate::record::export::cycles(&rec);
+    // Torque from the arming on: both runs are compared from that cycle.
+    let armed_at = cycles.safeties.values().find(|h| h.enable == 1).map(|h| h.seq);
+    let from_s = armed_at.unwrap_or(0) as f64 * c.timing.sample_period_s;
+    let in_process = rms(&simulate(&c)?, from_s);
+    let realtime = rms(&exported.samples, from_s);
     let periods = &exported.periods;
-    let mut trips: Vec<String> = Vec::new();
-    for h in cycles.safeties.values().filter(|h| h.enable == 0 && h.trip_code != 0) {
-        let t = h.text.as_string();
-        if trips.last() != Some(&t) {
-            trips.push(t);
-        }
-    }
+    let trips = super::trips_of(&cycles);
     let mut longest_command_gap = 0;
     let mut gap = 0;
     for next in cycles.states.values() {
@@ -101,12 +109,19 @@ pub fn tracking(config: &Config, duration_s: f64, realtime_setup: bool) -> anyho
         .iter()
         .find(|s| s.role == sea_core::msg::Role::DriveIo as u32)
         .map_or(0, |s| s.misses);
+    let mut refused = super::refusal(&trips, periods.safe, misses, cycles.states.len() as u64);
+    if armed_at.is_none() {
+        refused = Some("the stack never armed".into());
+    }
     Ok(Tracking {
         scenario: c.scenario.name.name().into(),
         duration_s,
         in_process_rms_nm: in_process,
         realtime_rms_nm: realtime,
-        rms_ratio: realtime / in_process,
+        rms_ratio: refused.is_none().then_some(realtime / in_process),
+        refused,
+        armed_at,
+        steal_pct,
         cycles: cycles.states.len() as u64,
         safe_periods: periods.safe,
         safe_causes: periods.safe_causes.clone(),

@@ -1,4 +1,4 @@
-//! `sea bench`: the benchmarks (timing belongs in the README, never in tests).
+//! `sea bench`: the benchmarks (timing belongs in docs/results/, never in tests); each reports the CPU steal of its run.
 
 use clap::{Args, Subcommand};
 use sea_core::msg::Role;
@@ -130,11 +130,14 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
                 .map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string())
         })
         .unwrap_or_else(|| "unknown CPU".into());
+    // The host's steal over each benchmark's own run (a figure measured while
+    // the hypervisor took 40 % of the CPU is marked as such).
+    let steal = crate::host::StealMeter::start();
     match &args.which {
         BenchKind::Core { run } => {
             let b = crate::bench::core(&run.load()?, 15)?;
             if args.json {
-                println!("{}", serde_json::to_string(&b)?);
+                println!("{}", json_with_steal(&b, steal.percent())?);
             } else {
                 println!(
                     "machine: {cpu}, {} threads",
@@ -146,6 +149,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
                 );
                 println!("controller step (dfdob)  {:8.1} ns", b.controller_ns);
                 println!("observer + controller    {:8.1} ns", b.observer_plus_controller_ns);
+                println!("{}", steal_line(steal.percent()));
             }
         }
         BenchKind::Pipeline { rate, duration, axes, no_rt, config } => {
@@ -170,17 +174,28 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
                     f.threads, f.cycles, f.late_us[0], f.late_us[1], f.late_us[2], f.late_us[3], f.deadline_us, f.late_fraction, f.stalls
                 );
                 println!(
-                    "end to end (state -> command) us: p50 {:.1} p99 {:.1} p99.9 {:.1} max {:.1} (p99 {:.2}x, p99.9 {:.2}x the floor)",
-                    p.e2e_p50_us, p.e2e_p99_us, p.e2e_p999_us, p.e2e_max_us, p.e2e_p99_to_floor, p.e2e_p999_to_floor
+                    "CPU steal: {} over the floor, {} over the stack's run",
+                    pct(p.floor_steal_pct),
+                    pct(p.steal_pct)
                 );
                 println!(
-                    "misses {} ({:.2e}, {:.2}x the floor's late fraction); commands without a complete estimate {:.2e}; periods on the horizon {}, in the safe state {}",
-                    p.misses, p.miss_rate, p.misses_to_floor, p.estimate_late_fraction, p.horizon_periods, p.safe_periods
+                    "end to end (state -> command) us: p50 {:.1} p99 {:.1} p99.9 {:.1} max {:.1} (p99 {}, p99.9 {} the floor)",
+                    p.e2e_p50_us, p.e2e_p99_us, p.e2e_p999_us, p.e2e_max_us, times(p.e2e_p99_to_floor), times(p.e2e_p999_to_floor)
                 );
+                println!(
+                    "misses {} ({:.2e}, {} the floor's late fraction); commands without a complete estimate {:.2e}; periods on the horizon {}, in the safe state {}",
+                    p.misses, p.miss_rate, times(p.misses_to_floor), p.estimate_late_fraction, p.horizon_periods, p.safe_periods
+                );
+                for trip in &p.trips {
+                    println!("  trip: {trip}");
+                }
                 println!("drive-io wake-up lateness us (p50, p99, p99.9, max): {:?}", p.drive_late_us);
                 println!("observer: state k -> prediction k+1 us (p50, p99, p99.9, max): {:?}", p.observer_hop_us);
                 println!("CPU % of one core: {:?}, total {:.1}", p.cpu_percent, p.cpu_percent_total);
                 println!("RMS force error {:.4} mN m", p.rms_error_nm * 1e3);
+            }
+            if let Some(why) = &p.refused {
+                anyhow::bail!("no ratio to the floor: {why}");
             }
         }
         BenchKind::Tracking { scenario, duration, no_rt, config } => {
@@ -194,11 +209,13 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
             } else {
                 println!("machine: {cpu}; {} for {} s, {} cycles", t.scenario, t.duration_s, t.cycles);
                 println!(
-                    "RMS force error: in-process {:.4} mN m, realtime stack {:.4} mN m: {:.2}x",
+                    "RMS force error from the arming on (cycle {:?}): in-process {:.4} mN m, realtime stack {:.4} mN m: {}",
+                    t.armed_at,
                     t.in_process_rms_nm * 1e3,
                     t.realtime_rms_nm * 1e3,
-                    t.rms_ratio
+                    times(t.rms_ratio)
                 );
+                println!("{}", steal_line(t.steal_pct));
                 println!(
                     "safe-state periods {} (start-up {}), on the horizon {}, misses {}, commands without a complete estimate {:.2e}",
                     t.safe_periods, t.startup_periods, t.horizon_periods, t.misses, t.estimate_late_fraction
@@ -217,12 +234,15 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
                     println!("  trip: {trip}");
                 }
             }
+            if let Some(why) = &t.refused {
+                anyhow::bail!("no RMS ratio: {why}");
+            }
         }
         BenchKind::Ipc { samples, axes } => {
             let rows =
                 if *axes { crate::bench::ipc::robot_round_trips(*samples)? } else { crate::bench::ipc::ipc(*samples)? };
             if args.json {
-                println!("{}", serde_json::to_string(&rows)?);
+                println!("{}", json_with_steal(&rows, steal.percent())?);
             } else {
                 println!("machine: {cpu}; round trip, µs");
                 for r in rows {
@@ -231,6 +251,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
                         r.transport, r.samples, r.p50_us, r.p99_us, r.p999_us, r.max_us
                     );
                 }
+                println!("{}", steal_line(steal.percent()));
             }
         }
         BenchKind::Faults { kills, seed, no_rt, config } => {
@@ -243,8 +264,9 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
                 rows.push(crate::bench::faults::role(role, *kills, &config.sets, *seed, !no_rt)?);
             }
             if args.json {
-                println!("{}", serde_json::to_string(&rows)?);
+                println!("{}", json_with_steal(&rows, steal.percent())?);
             } else {
+                println!("{}", steal_line(steal.percent()));
                 println!("machine: {cpu}; {kills} kills per process (cycles of 0.5 ms; min / median / max)");
                 let f = |s: &Option<crate::bench::faults::Spread>, scale: f64| {
                     s.map_or("-".to_string(), |s| {
@@ -303,26 +325,57 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
         BenchKind::Dashboard { cols, rows } => {
             let b = crate::bench::dashboard(*cols, *rows, 300)?;
             if args.json {
-                println!("{}", serde_json::to_string(&b)?);
+                println!("{}", json_with_steal(&b, steal.percent())?);
             } else {
                 println!(
                     "machine: {cpu}; dashboard {}x{}: {:.2} ms per frame (median of 300, max {:.2}): {:.0} fps possible on one core (it runs at {})",
                     b.size.0, b.size.1, b.frame_ms, b.max_frame_ms, b.fps_possible, tui::run::FPS
                 );
+                println!("{}", steal_line(steal.percent()));
             }
         }
         BenchKind::Sim { run, axes } => {
             let b = crate::bench::sim(&run.load()?, usize::from(*axes), 15)?;
             if args.json {
-                println!("{}", serde_json::to_string(&b)?);
+                println!("{}", json_with_steal(&b, steal.percent())?);
             } else {
                 println!("machine: {cpu}");
                 println!(
                     "closed loop, {} axes: {:.1} s simulated in {:.4} s wall (median of 15): {:.0}x real time (best {:.0}x), {:.0} ns per cycle ({} RK4 substeps)",
                     b.axes, b.simulated_s, b.wall_s, b.realtime_factor, b.realtime_factor_best, b.ns_per_sample, b.substeps
                 );
+                println!("{}", steal_line(steal.percent()));
             }
         }
     }
     Ok(())
+}
+
+/// A percentage or `-` where it could not be measured.
+fn pct(p: Option<f64>) -> String {
+    p.map_or("-".into(), |p| format!("{p:.1} %"))
+}
+
+/// A ratio, or `no ratio` where the run was not comparable.
+fn times(r: Option<f64>) -> String {
+    r.map_or("no ratio".into(), |r| format!("{r:.2}x"))
+}
+
+/// The steal line every benchmark's printout ends with.
+fn steal_line(p: Option<f64>) -> String {
+    format!("CPU steal over the run: {}", pct(p))
+}
+
+/// `value` as JSON with the run's steal: a key of an object, or beside the
+/// rows of a list (`{"rows": [...], "steal_pct": S}`).
+fn json_with_steal<T: serde::Serialize>(value: &T, steal: Option<f64>) -> anyhow::Result<String> {
+    let v = serde_json::to_value(value)?;
+    let out = match v {
+        serde_json::Value::Object(mut o) => {
+            o.insert("steal_pct".into(), serde_json::json!(steal));
+            serde_json::Value::Object(o)
+        }
+        rows => serde_json::json!({ "rows": rows, "steal_pct": steal }),
+    };
+    Ok(serde_json::to_string(&out)?)
 }
