@@ -145,8 +145,17 @@ fn check(out: &Output, what: &str) {
 }
 
 fn up_args<'a>(p: &'a str, rec: &'a Path, extra: &[&'a str]) -> Vec<&'a str> {
-    let mut a =
-        vec!["--headless", "--prefix", p, "--record", rec.to_str().unwrap(), "--set", "scenario.name=\"sine-1hz\""];
+    // No preflight: these runs are about the bus, not the host.
+    let mut a = vec![
+        "--headless",
+        "--skip-doctor",
+        "--prefix",
+        p,
+        "--record",
+        rec.to_str().unwrap(),
+        "--set",
+        "scenario.name=\"sine-1hz\"",
+    ];
     a.extend_from_slice(extra);
     a
 }
@@ -175,6 +184,35 @@ fn spawn_up(link: &Link, prefix: &str, rec: &Path, duration: &str) -> Child {
 /// What `sea up` (started by [`spawn_up`] with `rec`) wrote to stderr.
 fn up_log(rec: &Path) -> String {
     std::fs::read_to_string(rec.with_extension("log")).unwrap_or_default()
+}
+
+/// Wait (at most 60 s) until the stack `prefix` has run `cycles` cycles: a
+/// fault comes after so much tracking however long the bring-up took on a
+/// loaded host (shared memory is not per network namespace, so the test
+/// watches the stack from here).
+fn wait_for_cycle(prefix: &str, cycles: u64) {
+    let t0 = Instant::now();
+    let within = Duration::from_secs(60);
+    let mut op = loop {
+        match sea::operator::Operator::connect(prefix, &format!("netnswatch{}", std::process::id())) {
+            Ok(op) => break op,
+            Err(e) => assert!(t0.elapsed() < within, "the stack {prefix} did not come up: {e:#}"),
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    while op.state(Duration::from_millis(50)).expect("state").is_none_or(|s| s.seq < cycles) {
+        assert!(t0.elapsed() < within, "the stack {prefix} did not reach cycle {cycles} within {within:?}");
+    }
+}
+
+/// Wait (at most 60 s) until the supervisor of `prefix` has latched a trip of `code`.
+fn wait_for_trip(prefix: &str, code: u32) {
+    let t0 = Instant::now();
+    let within = Duration::from_secs(60);
+    let op = sea::operator::Operator::connect(prefix, &format!("netnstrip{}", std::process::id())).expect("operator");
+    while op.safety(Duration::from_millis(50)).expect("safety").is_none_or(|h| h.trip_code != code) {
+        assert!(t0.elapsed() < within, "no trip {code} on {prefix} within {within:?}");
+    }
 }
 
 /// Wait for `child` to exit (at most 30 s, then it is killed and the test fails).
@@ -268,9 +306,9 @@ fn the_ethercat_stack_tracks_like_the_sim_backend_and_only_drive_io_config_diffe
     assert!(ec_rms <= 1.3 * sim_rms, "ethercat {ec_rms:.3e} vs sim {sim_rms:.3e} N m");
 }
 
-/// Run 5 s on EtherCAT, `fault` after 3 s (start-up and bring-up take
-/// 0.3-0.7 s here, more under load; the check wants 1 s of tracking before
-/// the fault); the states from then on.
+/// Run 5 s on EtherCAT, `fault` after 3000 cycles (1.5 s of tracking,
+/// however long the bring-up took; the check wants 1 s before the fault);
+/// the states from then on.
 fn run_and_break(tag: &str, fault: impl FnOnce(&Link, Child) -> Option<Child>) -> (Config, Vec<StateMsg>, String) {
     let _one = serial();
     let link = Link::create(tag);
@@ -279,7 +317,7 @@ fn run_and_break(tag: &str, fault: impl FnOnce(&Link, Child) -> Option<Child>) -
     let p = format!("e{}{tag}", std::process::id());
     let rec = dir.path().join("run.rec");
     let up = spawn_up(&link, &p, &rec, "5");
-    std::thread::sleep(Duration::from_millis(3000));
+    wait_for_cycle(&p, 3000);
     let device = fault(&link, device);
     let status = wait_bounded(up);
     if let Some(d) = device {
@@ -349,7 +387,10 @@ fn a_drive_fault_trips_with_its_code_and_one_reset_brings_torque_back() {
     let p = format!("e{}f", std::process::id());
     let rec = dir.path().join("run.rec");
     let up = spawn_up(&link, &p, &rec, "5");
-    std::thread::sleep(Duration::from_millis(3000));
+    // The reset 0.8 s after the fault tripped: its cause went away 100
+    // exchanges (50 ms) after it, so the drive stays in Fault only for lack of a reset.
+    wait_for_trip(&p, 12);
+    std::thread::sleep(Duration::from_millis(800));
     let reset = link.reset(&p);
     let status = wait_bounded(up);
     stop(device);
@@ -367,7 +408,7 @@ fn a_drive_fault_trips_with_its_code_and_one_reset_brings_torque_back() {
     assert_eq!(states[first].drive_error, 0x2310);
     let cleared =
         states[first..].iter().position(|s| s.flags & STATE_FLAG_DRIVE_FAULT == 0).expect("the fault cleared") + first;
-    // Not cleared by itself: the cause went away after 100 exchanges, the reset came ~1 s later.
+    // Not cleared by itself: the cause went away after 100 exchanges, the reset came 0.8 s after the trip.
     assert!(cleared - first > 1000, "the drive stayed in Fault until the reset ({} cycles)", cleared - first);
     assert!(states[cleared..].iter().any(|s| s.u_applied_nm != 0.0), "torque back after the one reset");
 }
@@ -563,10 +604,10 @@ fn killing_the_device_of_a_chain_of_four_puts_every_axis_in_the_safe_state() {
     let p = format!("e{}ck", std::process::id());
     let rec = dir.path().join("rec");
     let log = std::fs::File::create(dir.path().join("up.log")).unwrap();
-    // As in [`run_and_break`]: 5 s, the device killed after 3 s.
+    // As in [`run_and_break`]: 5 s, the device killed after 3000 cycles.
     let args = ["--duration", "5", "--backend", "ethercat", "--interface", &link.master_if, "--config", cfg];
     let up = link.up(&up_args(&p, &rec, &args)).stdout(Stdio::null()).stderr(log).spawn().expect("sea up");
-    std::thread::sleep(Duration::from_millis(3000));
+    wait_for_cycle(&p, 3000);
     device.kill().unwrap();
     device.wait().unwrap();
     let status = wait_bounded(up);
