@@ -14,5 +14,6 @@ mod degradation;
 mod ethercat_netns;
 mod faults;
 mod mcap_export;
+mod repository;
 mod requests;
 mod stack;
