@@ -422,3 +422,48 @@ fn killing_a_process_of_a_robot_puts_every_axis_in_the_safe_state() {
     assert!(trips.iter().all(|s| *s == trips[0]), "every axis trips in the same cycle: {trips:?}");
     no_files_left(&p);
 }
+
+/// `supervisor.arm = "on_reset"`: the stack waits for `sea reset` with
+/// torque off (the `--no-tui` status line says ARMING and why), then arms.
+#[test]
+fn arm_on_reset_waits_for_sea_reset_and_the_status_line_says_arming() {
+    let _one_at_a_time = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let p = prefix("onreset");
+    let rec = dir.path().join("run.rec");
+    let up = Command::new(sea_exe())
+        .args(["up", "--no-tui", "--skip-doctor", "--duration", "4", "--prefix", &p])
+        .args(["--record", rec.to_str().unwrap(), "--set", "supervisor.arm=\"on_reset\""])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    // The status line comes once a second; the reset after two of them.
+    std::thread::sleep(std::time::Duration::from_millis(2200));
+    let reset = sea(&["reset", "--prefix", &p]);
+    let said = String::from_utf8_lossy(&reset.stdout);
+    assert!(said.contains("reset: arming") && said.contains("armed at cycle"), "{said}");
+    let out = up.wait_with_output().unwrap();
+    assert!(out.status.success(), "sea up");
+    let lines = String::from_utf8_lossy(&out.stdout);
+    assert!(lines.contains("ARMING: arming: waiting for `sea reset`"), "{lines}");
+    assert!(lines.contains("ENABLED"), "armed after the reset: {lines}");
+    // Torque only after the reset: no enabling heartbeat before it, and no trip at all.
+    let record = sea::record::read(&rec).unwrap();
+    let beats: Vec<sea_core::msg::SafetyMsg> = record
+        .frames
+        .iter()
+        .filter_map(|f| match f {
+            sea::record::Frame::Safety(h) => Some(*h),
+            _ => None,
+        })
+        .collect();
+    let reset_at = beats.iter().find(|h| h.operator_request_id != 0).expect("the reset answered").seq;
+    let armed = beats.iter().find(|h| h.enable == 1).expect("armed").seq;
+    assert!(armed >= reset_at + 299, "armed at {armed}, the reset at {reset_at}: 300 clean cycles after it");
+    let before: Vec<_> = beats.iter().filter(|h| h.seq < reset_at && h.silent_cycles == 0).collect();
+    let waited = !before.is_empty() && before.iter().all(|h| h.flags & sea_core::msg::SAFETY_FLAG_ARMING != 0);
+    assert!(waited, "torque off and arming for each of the {} cycles before the reset", before.len());
+    assert!(beats.iter().all(|h| h.trip_code == 0), "no trip");
+    no_files_left(&p);
+}
