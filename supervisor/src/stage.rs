@@ -135,6 +135,9 @@ pub struct SupervisorStage {
     period_us: f64,
     /// The longest stall measured over the current miss streak, µs.
     streak_late_us: u64,
+    /// An operator answer not yet sent: the next heartbeat carries its text
+    /// whatever arming says meanwhile.
+    answer_due: bool,
 }
 
 /// Cycles a stall waits for the process's lateness report (a status period at 2 kHz).
@@ -186,6 +189,7 @@ impl SupervisorStage {
             armed_seq: None,
             period_us: config.timing.sample_period_s * 1e6,
             streak_late_us: 0,
+            answer_due: false,
         }
     }
 
@@ -387,6 +391,7 @@ impl SupervisorStage {
         self.reset_waiting = None;
         let previous = self.operator_request_id;
         self.operator_request_id = r.request_id;
+        self.answer_due = true;
         match r.action {
             a if a == OperatorAction::EStop as u32 => {
                 self.estop = true;
@@ -571,6 +576,7 @@ impl SupervisorStage {
         };
         self.reset_waiting = None;
         self.operator_request_id = id;
+        self.answer_due = true;
         match refusal {
             None => {
                 self.pending = None;
@@ -698,7 +704,9 @@ impl SupervisorStage {
         if trip.is_some_and(|t| self.explained(&t)) {
             flags |= SAFETY_FLAG_EXPLAINED;
         }
+        let answer = std::mem::take(&mut self.answer_due) && trip.is_none();
         let text = match (trip, self.arm_wait) {
+            _ if answer => self.operator_text,
             // A timing trip says the budget its stall is measured against.
             (Some(t), _) => match self.budget_ms(&t) {
                 Some(b) => Text::new(&format!("{}{t} (budget {b:.1} ms)", self.label)),
