@@ -193,7 +193,7 @@ fn up_log(rec: &Path) -> String {
 fn wait_for_cycle(prefix: &str, cycles: u64) {
     let t0 = Instant::now();
     let within = Duration::from_secs(60);
-    let mut op = loop {
+    let op = loop {
         match sea::operator::Operator::connect(prefix, &format!("netnswatch{}", std::process::id())) {
             Ok(op) => break op,
             Err(e) => assert!(t0.elapsed() < within, "the stack {prefix} did not come up: {e:#}"),

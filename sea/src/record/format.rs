@@ -544,6 +544,14 @@ mod tests {
                 Err(RecordError::NoHeader { .. }) => prop_assert!(both_headers || len < headers.end + 1),
                 Err(RecordError::Empty { .. }) => prop_assert_eq!(len, 0),
                 Err(RecordError::NotARecord { .. }) => prop_assert!(len < headers.end),
+                // The magic damaged into another version's, and the first frame
+                // after it damaged or cut too: nothing tells it from a record of
+                // that version.
+                Err(RecordError::Version { .. }) => {
+                    let magic_hit = flips.iter().any(|(at, _)| at.index(data.len()) < 8);
+                    let header_hit = flips.iter().any(|(at, _)| headers.contains(&at.index(data.len())));
+                    prop_assert!(magic_hit && (header_hit || len < headers.end), "a version error without cause")
+                }
                 Err(e) => prop_assert!(false, "unexpected error {e}"),
             }
         }
