@@ -89,14 +89,7 @@ fn a_realtime_run_exits_cleanly_with_a_complete_record() {
     // stall beyond its budget (the last heartbeat of a latched trip carries
     // the explanation once the stalled process has said how late it woke).
     let log = String::from_utf8_lossy(&up.stderr);
-    let beats: Vec<sea_core::msg::SafetyMsg> = record
-        .frames
-        .iter()
-        .filter_map(|f| match f {
-            sea::record::Frame::Safety(h) => Some(*h),
-            _ => None,
-        })
-        .collect();
+    let beats = heartbeats(&record);
     for (i, h) in beats.iter().enumerate() {
         let ends = beats.get(i + 1).is_none_or(|n| n.trip_code != h.trip_code);
         if h.trip_code != 0 && ends {
@@ -125,6 +118,18 @@ fn a_realtime_run_exits_cleanly_with_a_complete_record() {
         String::from_utf8_lossy(&out.stderr).trim()
     );
     no_files_left(&p);
+}
+
+/// Every heartbeat of a record, in order.
+fn heartbeats(record: &sea::record::Record) -> Vec<sea_core::msg::SafetyMsg> {
+    record
+        .frames
+        .iter()
+        .filter_map(|f| match f {
+            sea::record::Frame::Safety(h) => Some(*h),
+            _ => None,
+        })
+        .collect()
 }
 
 /// The processes whose parent is `pid`, with their names as `ps` shows them (/proc/PID/comm).
@@ -450,14 +455,7 @@ fn arm_on_reset_waits_for_sea_reset_and_the_status_line_says_arming() {
     assert!(lines.contains("ENABLED"), "armed after the reset: {lines}");
     // Torque only after the reset: no enabling heartbeat before it, and no trip at all.
     let record = sea::record::read(&rec).unwrap();
-    let beats: Vec<sea_core::msg::SafetyMsg> = record
-        .frames
-        .iter()
-        .filter_map(|f| match f {
-            sea::record::Frame::Safety(h) => Some(*h),
-            _ => None,
-        })
-        .collect();
+    let beats = heartbeats(&record);
     let reset_at = beats.iter().find(|h| h.operator_request_id != 0).expect("the reset answered").seq;
     let armed = beats.iter().find(|h| h.enable == 1).expect("armed").seq;
     assert!(armed >= reset_at + 299, "armed at {armed}, the reset at {reset_at}: 300 clean cycles after it");
