@@ -275,7 +275,7 @@ impl Latch {
 
     /// A timing trip learns how late `role` woke, µs: a silence of that
     /// role, or a miss streak (drive-io's own lateness or the controller's).
-    pub fn explain_silence(&mut self, role: Role, woke_late_us: u64) {
+    pub fn explain_stall(&mut self, role: Role, woke_late_us: u64) {
         match &mut self.trip {
             Some(Trip::Stale { role: r, woke_late_us: late, .. }) if *r == role => *late = (*late).max(woke_late_us),
             Some(Trip::MissStreak { woke_late_us: late, .. }) if matches!(role, Role::DriveIo | Role::Controller) => {

@@ -219,23 +219,24 @@ impl SupervisorStage {
     /// budget: a silence or a miss streak whose stall is at least the
     /// budget less the staleness detection's slack (`stale_cycles`).
     pub fn explained(&self, trip: &Trip) -> bool {
-        let budget = match trip {
-            Trip::Stale { role, .. } => watched(*role).map_or(0, |i| self.budgets[i]),
-            Trip::MissStreak { .. } => u64::from(self.limits.miss_streak_max),
-            _ => return false,
-        };
+        let Some(budget) = self.budget_cycles(trip) else { return false };
         let needed_us = budget.saturating_sub(u64::from(self.limits.stale_cycles)) as f64 * self.period_us;
         trip.stall_us().is_some_and(|us| us as f64 >= needed_us)
     }
 
     /// The budget a timing trip exceeded, ms (None: not a timing trip).
     pub fn budget_ms(&self, trip: &Trip) -> Option<f64> {
-        let cycles = match trip {
-            Trip::Stale { role, .. } => watched(*role).map(|i| self.budgets[i])?,
-            Trip::MissStreak { .. } => u64::from(self.limits.miss_streak_max),
-            _ => return None,
-        };
-        Some(cycles as f64 * self.period_us / 1e3)
+        self.budget_cycles(trip).map(|cycles| cycles as f64 * self.period_us / 1e3)
+    }
+
+    /// The budget a timing trip exceeded, cycles: the silent role's, or the
+    /// miss streak's (None: not a timing trip).
+    fn budget_cycles(&self, trip: &Trip) -> Option<u64> {
+        match trip {
+            Trip::Stale { role, .. } => watched(*role).map(|i| self.budgets[i]),
+            Trip::MissStreak { .. } => Some(u64::from(self.limits.miss_streak_max)),
+            _ => None,
+        }
     }
 
     /// The supervisor of axis `name` of a robot: its trips and answers say so.
@@ -373,12 +374,12 @@ impl SupervisorStage {
             self.streak_late_us = self.streak_late_us.max(late_us);
         }
         if streak_role && matches!(self.latch.trip(), Some(Trip::MissStreak { .. })) {
-            self.latch.explain_silence(WATCHED[i], late_us);
+            self.latch.explain_stall(WATCHED[i], late_us);
         }
         let tripped = self.latch.trip().is_some_and(|t| t.silent_role() == Some(WATCHED[i]));
         if self.stale_since[i] > 0 || tripped {
             self.late_us[i] = self.late_us[i].max(late_us);
-            self.latch.explain_silence(WATCHED[i], self.late_us[i]);
+            self.latch.explain_stall(WATCHED[i], self.late_us[i]);
         }
     }
 
@@ -451,7 +452,7 @@ impl SupervisorStage {
         for (role, age) in ages {
             let budget = self.budgets[watched(role).unwrap_or(0)];
             // The first cycles of a run: nobody can have answered yet.
-            if k < self.run_start + limit.max(1) {
+            if k < self.run_start + limit_of(&self.limits) {
                 continue;
             }
             if age > limit {

@@ -5,9 +5,12 @@
 //! Nothing else runs meanwhile, so what they see (timer latency, stalls of a
 //! vCPU) bounds what any process of the stack can do.
 
+use sea_core::Config;
 use sea_ipc::clock::{now_ns, sleep_until};
 use sea_ipc::histogram::Histogram;
 use serde::Serialize;
+
+use crate::host::StealMeter;
 
 /// One timer thread: where and at what priority it runs.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -80,4 +83,36 @@ pub fn measure(rate_hz: f64, duration_s: f64, deadline_fraction: f64, threads: &
         deadline_us: deadline_ns as f64 / 1e3,
         stalls: lates.iter().map(|l| l.iter().filter(|v| **v > period_ns).count() as u64).collect(),
     }
+}
+
+/// The timers of the floor: one per CPU of drive-io and the controller, at their priorities.
+pub fn floor_threads(config: &Config, realtime: bool) -> Vec<TimerThread> {
+    let (p, c) = (&config.stack.priority, &config.stack.cpu);
+    let cpu = |v: i32| usize::try_from(v).ok();
+    let prio = |v: i32| realtime.then_some(v);
+    let mut threads = vec![TimerThread { cpu: cpu(c.drive_io), priority: prio(p.drive_io) }];
+    if c.controller != c.drive_io || c.controller < 0 {
+        threads.push(TimerThread { cpu: cpu(c.controller), priority: prio(p.controller) });
+    }
+    threads
+}
+
+/// A floor and the CPU steal over the same time.
+#[derive(Debug, Clone, Serialize)]
+pub struct FloorRun {
+    /// The bare timer floor.
+    pub floor: Floor,
+    /// CPU steal over it, % (None: not measurable here).
+    pub steal_pct: Option<f64>,
+}
+
+/// The floor of `config`'s stack for `duration_s`: its rate, the timers of
+/// [`floor_threads`] (at their FIFO priorities if `realtime`), a wake-up
+/// later than `drive.deadline_fraction` counted late; and the steal meanwhile.
+pub fn of_stack(config: &Config, duration_s: f64, realtime: bool) -> FloorRun {
+    let rate_hz = 1.0 / config.timing.sample_period_s;
+    let threads = floor_threads(config, realtime);
+    let steal = StealMeter::start();
+    let floor = measure(rate_hz, duration_s, config.drive.deadline_fraction, &threads);
+    FloorRun { floor, steal_pct: steal.percent() }
 }

@@ -15,8 +15,7 @@ use sea_ipc::histogram::Histogram;
 use sea_ipc::process::ClockMode;
 use serde::Serialize;
 
-use crate::bench::floor::{measure, Floor, TimerThread};
-use crate::host::StealMeter;
+use crate::bench::floor::{of_stack, Floor};
 use crate::record::export::last_statuses;
 use crate::stack::role_name;
 
@@ -88,18 +87,6 @@ fn us(h: &Histogram) -> [f64; 4] {
     h.summary().map(|v| v as f64 / 1e3)
 }
 
-/// The timers of the floor: one per CPU of drive-io and the controller, at their priorities.
-pub fn floor_threads(config: &Config, realtime: bool) -> Vec<TimerThread> {
-    let (p, c) = (&config.stack.priority, &config.stack.cpu);
-    let cpu = |v: i32| usize::try_from(v).ok();
-    let prio = |v: i32| realtime.then_some(v);
-    let mut threads = vec![TimerThread { cpu: cpu(c.drive_io), priority: prio(p.drive_io) }];
-    if c.controller != c.drive_io || c.controller < 0 {
-        threads.push(TimerThread { cpu: cpu(c.controller), priority: prio(p.controller) });
-    }
-    threads
-}
-
 /// Run the floor, then the stack of `axes` copies of the config (one
 /// plain axis for 1) at `rate_hz` for `duration_s`, and measure both. With
 /// several axes a cycle's end to end runs from the sample to the last
@@ -116,11 +103,10 @@ pub fn pipeline(
     let mut all = base.at_rate(rate_hz);
     all.extend_from_slice(sets);
     let config = base.with_sets(&all)?;
-    let steal = StealMeter::start();
-    let floor = measure(rate_hz, duration_s, config.drive.deadline_fraction, &floor_threads(&config, realtime_setup));
-    let floor_steal_pct = steal.percent();
+    let floor_run = of_stack(&config, duration_s, realtime_setup);
+    let (floor, floor_steal_pct) = (floor_run.floor, floor_run.steal_pct);
     let text = if axes > 1 { crate::stack::recorded_run::robot_toml(&config, axes) } else { config.to_toml() };
-    let steal = StealMeter::start();
+    let steal = crate::host::StealMeter::start();
     let records =
         crate::stack::recorded_run::run_text(&text, ClockMode::Realtime, duration_s, realtime_setup, "bench")?;
     let steal_pct = steal.percent();

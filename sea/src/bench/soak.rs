@@ -24,9 +24,10 @@ use sea_ipc::process::ClockMode;
 use sea_ipc::stop::StopFlag;
 use serde::Serialize;
 
-use crate::bench::floor::{measure, Floor};
+use crate::bench::floor::{of_stack, FloorRun};
 use crate::host::StealMeter;
 use crate::record::Frame;
+use crate::stack::recorded_run::{prepare, Prepared};
 
 /// One role's resident memory, KiB.
 #[derive(Debug, Clone, Serialize, PartialEq)]
@@ -54,15 +55,6 @@ pub struct TripReport {
     pub text: String,
     /// Explained by a measured stall beyond its budget.
     pub explained: bool,
-}
-
-/// A floor and the steal over it.
-#[derive(Debug, Clone, Serialize)]
-pub struct FloorRun {
-    /// The bare timer floor.
-    pub floor: Floor,
-    /// CPU steal over it, %.
-    pub steal_pct: Option<f64>,
 }
 
 /// The record's condition.
@@ -120,14 +112,6 @@ pub fn rss_kib(pid: u32) -> Option<u64> {
     line.split_whitespace().nth(1)?.parse().ok()
 }
 
-/// The floor at the stack's rate, CPUs and priorities for `seconds`, and the steal over it.
-fn floor_run(config: &Config, seconds: f64, realtime: bool) -> FloorRun {
-    let threads = crate::bench::pipeline::floor_threads(config, realtime);
-    let steal = StealMeter::start();
-    let floor = measure(1.0 / config.timing.sample_period_s, seconds, config.drive.deadline_fraction, &threads);
-    FloorRun { floor, steal_pct: steal.percent() }
-}
-
 /// The roles' pids as their statuses say, newest first wins.
 fn note_pids(op: &mut Operator, pids: &mut BTreeMap<u32, u32>) -> anyhow::Result<()> {
     while let Some(s) = op.next_status()? {
@@ -139,27 +123,9 @@ fn note_pids(op: &mut Operator, pids: &mut BTreeMap<u32, u32>) -> anyhow::Result
 /// Soak `config` on the realtime stack for `duration_s`, with the floor run
 /// for `floor_s` before and after; `rearm`: reset after each explained trip.
 pub fn soak(config: &Config, duration_s: f64, floor_s: f64, rearm: bool, realtime: bool) -> anyhow::Result<Soak> {
-    let before = floor_run(config, floor_s, realtime);
-    let prefix = format!("soak{}", std::process::id());
-    let dir = std::env::temp_dir().join(format!("sea-{prefix}"));
-    std::fs::create_dir_all(&dir)?;
-    let record = dir.join("soak.rec");
-    let config_file = dir.join("config.toml");
-    std::fs::write(&config_file, config.to_toml())?;
-    let opts = crate::stack::UpOptions {
-        prefix: prefix.clone(),
-        clock: ClockMode::Realtime,
-        headless: true,
-        no_tui: true,
-        duration_s: Some(duration_s),
-        record: Some(record.clone()),
-        config_file: Some(config_file),
-        sets: Vec::new(),
-        realtime_setup: realtime,
-        exe: crate::stack::this_exe()?,
-        restart: Vec::new(),
-        skip_doctor: true,
-    };
+    let before = of_stack(config, floor_s, realtime);
+    let Prepared { dir, record, opts } = prepare(&config.to_toml(), ClockMode::Realtime, duration_s, realtime, "soak")?;
+    let prefix = opts.prefix.clone();
     let stop = StopFlag::manual();
     let robot = Robot::one(config.clone());
     let steal = StealMeter::start();
@@ -174,7 +140,7 @@ pub fn soak(config: &Config, duration_s: f64, floor_s: f64, rearm: bool, realtim
     }
     let outcome = launcher.join().map_err(|_| anyhow::anyhow!("the launcher thread panicked"))??;
     let watched = watched?;
-    let after = floor_run(config, floor_s, realtime);
+    let after = of_stack(config, floor_s, realtime);
     let check = check_record(&record, config);
     let _ = std::fs::remove_dir_all(&dir);
     let (check, trips, armed_at, cycles) = check?;

@@ -10,8 +10,8 @@ use sea_core::msg::Role;
 use sea_core::Config;
 use serde::Serialize;
 
-use super::{capabilities, Capabilities, StealMeter};
-use crate::bench::floor::{measure, Floor};
+use super::{capabilities, Capabilities};
+use crate::bench::floor::{of_stack, Floor, FloorRun};
 
 /// How a budget fares against the stalls seen.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -175,12 +175,12 @@ pub const PROFILES: [(&str, &str); 2] = [
     ("shared-vm", include_str!("../../../config/profiles/shared-vm.toml")),
 ];
 
-/// Each profile and whether a machine whose worst stall is `worst_stall_ms` holds it.
-pub fn profile_fits(base: &Config, worst_stall_ms: f64) -> Vec<ProfileFit> {
+/// Each profile (the defaults with its keys) and whether a machine whose
+/// worst stall is `worst_stall_ms` holds it.
+pub fn profile_fits(worst_stall_ms: f64) -> Vec<ProfileFit> {
     PROFILES
         .iter()
         .filter_map(|(name, text)| {
-            let _ = base;
             let config = Config::load(Some(text), &[]).ok()?;
             let period_ms = config.timing.sample_period_s * 1e3;
             let smallest = budgets(&config).iter().map(|b| f64::from(b.2) * period_ms).fold(f64::INFINITY, f64::min);
@@ -205,15 +205,11 @@ pub fn run(config: &Config, duration_s: f64, realtime: bool) -> Report {
     .collect();
     let mut missing_cpus: Vec<usize> = pinned.iter().map(|p| p.1).filter(|c| *c >= machine.cpus).collect();
     missing_cpus.dedup();
-    let rate_hz = 1.0 / config.timing.sample_period_s;
-    let threads = crate::bench::pipeline::floor_threads(config, realtime && machine.rt_priority);
-    let steal = StealMeter::start();
-    let floor = measure(rate_hz, duration_s, config.drive.deadline_fraction, &threads);
-    let steal_pct = steal.percent();
+    let FloorRun { floor, steal_pct } = of_stack(config, duration_s, realtime && machine.rt_priority);
     let worst_ms = floor.late_us[3] / 1e3;
     Report {
         verdicts: verdicts(config, worst_ms),
-        profiles: profile_fits(config, worst_ms),
+        profiles: profile_fits(worst_ms),
         machine,
         pinned,
         missing_cpus,
@@ -245,14 +241,13 @@ mod tests {
 
     #[test]
     fn the_profiles_load_and_the_tighter_needs_a_quieter_machine() {
-        let c = Config::default();
-        let fits = profile_fits(&c, 3.0);
+        let fits = profile_fits(3.0);
         assert_eq!(fits.len(), PROFILES.len(), "every profile is a valid config");
         assert_eq!(
             fits.iter().map(|f| (f.name, f.supported)).collect::<Vec<_>>(),
             [("quiet-rt", false), ("shared-vm", true)]
         );
-        assert!(profile_fits(&c, 0.3).iter().all(|f| f.supported));
-        assert!(profile_fits(&c, 50.0).iter().all(|f| !f.supported));
+        assert!(profile_fits(0.3).iter().all(|f| f.supported));
+        assert!(profile_fits(50.0).iter().all(|f| !f.supported));
     }
 }

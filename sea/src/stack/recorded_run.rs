@@ -49,6 +49,38 @@ pub fn run_text(
     prefix: &str,
 ) -> anyhow::Result<Vec<Record>> {
     let robot = Robot::load(Some(text), &[])?;
+    let Prepared { dir, record, opts } = prepare(text, clock, duration_s, realtime_setup, prefix)?;
+    let outcome = up_robot(&opts, &robot, &StopFlag::manual());
+    let records = outcome.and_then(|o| {
+        if !o.clean() {
+            anyhow::bail!("the stack did not exit cleanly: {:?}", o.exits);
+        }
+        record_paths(&record, &robot).iter().map(|p| Ok(read(p)?)).collect()
+    });
+    let _ = std::fs::remove_dir_all(&dir);
+    records
+}
+
+/// The files and options of one headless recorded run of the stack.
+pub(crate) struct Prepared {
+    /// A folder of its own in the temp dir (remove it when done).
+    pub dir: std::path::PathBuf,
+    /// The record (a plain config's file; a robot's folder).
+    pub record: std::path::PathBuf,
+    /// `sea up`'s options: headless, no preflight, the config from the folder.
+    pub opts: UpOptions,
+}
+
+/// Write the config `text` into a folder of its own and give the options of
+/// a headless run of it for `duration_s` on `clock`, recorded, under the
+/// stack prefix `prefix` and this process's id.
+pub(crate) fn prepare(
+    text: &str,
+    clock: ClockMode,
+    duration_s: f64,
+    realtime_setup: bool,
+    prefix: &str,
+) -> anyhow::Result<Prepared> {
     let dir = std::env::temp_dir().join(format!("sea-{prefix}-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
     let record = dir.join("run.rec");
@@ -68,15 +100,7 @@ pub fn run_text(
         restart: Vec::new(),
         skip_doctor: true,
     };
-    let outcome = up_robot(&opts, &robot, &StopFlag::manual());
-    let records = outcome.and_then(|o| {
-        if !o.clean() {
-            anyhow::bail!("the stack did not exit cleanly: {:?}", o.exits);
-        }
-        record_paths(&record, &robot).iter().map(|p| Ok(read(p)?)).collect()
-    });
-    let _ = std::fs::remove_dir_all(&dir);
-    records
+    Ok(Prepared { dir, record, opts })
 }
 
 /// Where a run happens.
