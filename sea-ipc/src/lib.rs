@@ -6,6 +6,7 @@
 pub mod clock;
 pub mod histogram;
 pub mod iox_log;
+pub mod log;
 pub mod operator;
 pub mod process;
 pub mod rt;

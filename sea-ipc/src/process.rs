@@ -1,11 +1,11 @@
-//! What every role's process (`sea node ROLE`, `sea tui`) does before its loop: parse the common
-//! flags, load and validate the config, set up logging, real time and the
-//! stop flag.
+//! What every role's process (`sea node ROLE`, `sea tui`) does before its
+//! loop: load and validate the config, set up logging, real time and the
+//! stop flag. The flags that ask for it are the `sea` executable's (clap);
+//! here they arrive as plain [`ProcessOptions`].
 
 use std::path::PathBuf;
 
 use anyhow::Context;
-use clap::{Args, ValueEnum};
 use sea_core::config::Robot;
 use sea_core::msg::Role;
 use sea_core::Config;
@@ -14,7 +14,7 @@ use crate::rt::{apply, RtRequest};
 use crate::stop::StopFlag;
 
 /// How the cycle is clocked.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum ClockMode {
     /// Wall clock: drive-io samples on absolute deadlines.
     Realtime,
@@ -22,32 +22,48 @@ pub enum ClockMode {
     Lockstep,
 }
 
-/// Flags every process of the stack takes.
-#[derive(Debug, Clone, Args)]
-pub struct ProcessArgs {
-    /// Stack prefix: processes with the same prefix form one stack.
-    #[arg(long, default_value = "default")]
-    pub prefix: String,
+impl ClockMode {
+    /// Every mode, in the order the help lists them.
+    pub const ALL: [ClockMode; 2] = [ClockMode::Realtime, ClockMode::Lockstep];
+
+    /// The name on the command line (`--clock NAME`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Realtime => "realtime",
+            Self::Lockstep => "lockstep",
+        }
+    }
+}
+
+impl std::fmt::Display for ClockMode {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// A name that is no [`ClockMode`].
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("`{0}` is no clock mode (realtime or lockstep)")]
+pub struct UnknownClockMode(pub String);
+
+impl std::str::FromStr for ClockMode {
+    type Err = UnknownClockMode;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Self::ALL.into_iter().find(|m| m.name() == s).ok_or_else(|| UnknownClockMode(s.to_string()))
+    }
+}
+
+/// What a process of the stack is set up with (the flags every role takes).
+#[derive(Debug, Clone, Default)]
+pub struct ProcessOptions {
     /// A TOML file whose keys override the built-in defaults.
-    #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
-    /// Override one key, e.g. `--set observer.bandwidth_rad_s=300` (repeatable).
-    #[arg(long = "set", value_name = "KEY=VALUE")]
+    /// `KEY=VALUE` overrides, applied in order.
     pub sets: Vec<String>,
-    /// Cycle clock.
-    #[arg(long, value_enum, default_value = "realtime")]
-    pub clock: ClockMode,
-    /// SCHED_FIFO priority (1-99) for this process; 0 = keep the default scheduler.
-    #[arg(long, default_value_t = 0)]
-    pub rt_priority: i32,
-    /// Pin this process to one CPU.
-    #[arg(long)]
-    pub cpu: Option<usize>,
-    /// Lock memory (mlockall).
-    #[arg(long)]
-    pub lock_memory: bool,
+    /// SCHED_FIFO priority, memory locking, CPU.
+    pub rt: RtRequest,
     /// Write logs to this file instead of stderr.
-    #[arg(long, value_name = "FILE")]
     pub log: Option<PathBuf>,
 }
 
@@ -63,7 +79,7 @@ pub struct Setup {
     pub stop: StopFlag,
 }
 
-impl ProcessArgs {
+impl ProcessOptions {
     /// Load the config, init tracing, apply the real-time requests, install the stop flag.
     pub fn setup(&self, role: Role) -> anyhow::Result<Setup> {
         let text = match &self.config {
@@ -74,15 +90,13 @@ impl ProcessArgs {
         };
         let robot = Robot::load(text.as_deref(), &self.sets).context("invalid configuration")?;
         let config = robot.axes[0].config.clone();
-        init_tracing(self.log.as_ref())?;
-        crate::iox_log::route_to_tracing();
+        match &self.log {
+            Some(path) => crate::log::init_file(path),
+            None => crate::log::init_stderr(),
+        }?;
         // `sea-drive-io`, ... in `ps` and `top` (every role runs the one `sea` executable).
         crate::rt::set_process_name(&format!("sea-{}", role.name()));
-        let rt = apply(&RtRequest {
-            fifo_priority: (self.rt_priority > 0).then_some(self.rt_priority),
-            lock_memory: self.lock_memory,
-            cpu: self.cpu,
-        });
+        let rt = apply(&self.rt);
         for line in rt.lines {
             if line.starts_with("not") {
                 tracing::warn!(process = role.name(), "{line}");
@@ -100,24 +114,4 @@ impl ProcessArgs {
         }
         Ok(Setup { config, robot, stop })
     }
-}
-
-fn init_tracing(log: Option<&PathBuf>) -> anyhow::Result<()> {
-    // ethercrab logs every late reply to a frame whose exchange already timed
-    // out; drive-io counts those cycles itself, so that target is quiet by default.
-    let filter = tracing_subscriber::EnvFilter::try_from_env("SEA_LOG")
-        .unwrap_or_else(|_| "warn,ethercrab::pdu_loop::frame_element=off".into());
-    let builder = tracing_subscriber::fmt().with_env_filter(filter);
-    let result = match log {
-        Some(path) => {
-            let file = std::fs::OpenOptions::new()
-                .create(true)
-                .append(true)
-                .open(path)
-                .with_context(|| format!("opening log file {}", path.display()))?;
-            builder.with_ansi(false).with_writer(std::sync::Mutex::new(file)).try_init()
-        }
-        None => builder.with_writer(std::io::stderr).try_init(),
-    };
-    result.map_err(|e| anyhow::anyhow!("tracing: {e}"))
 }

@@ -122,6 +122,7 @@ fn bad_flags_are_refused_with_one_line() {
     refused(&["sim", "--out", o, "--frobnicate"], "--frobnicate");
     refused(&["sim"], "--out");
     refused(&["gains", "--poles=1,2,3,4"], "poles");
+    refused(&["up", "--clock", "wall"], "[possible values: realtime, lockstep]");
     assert!(!Path::new(o).exists(), "nothing may be written for refused input");
 }
 

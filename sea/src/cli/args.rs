@@ -4,9 +4,11 @@
 
 use std::path::PathBuf;
 
+use clap::builder::TypedValueParser;
 use clap::Args;
 use sea_core::config::Robot;
 use sea_core::{Config, ConfigError};
+use sea_ipc::process::ClockMode;
 
 /// Config file and overrides shared by every subcommand.
 #[derive(Debug, Args, Clone, Default)]
@@ -40,6 +42,13 @@ pub struct LoopArgs {
     /// Config file and overrides.
     #[command(flatten)]
     pub config: ConfigArgs,
+}
+
+/// The parser of `--clock`: the names of [`ClockMode`] (listed in the help
+/// and in the error for any other name).
+pub fn clock_parser() -> impl TypedValueParser<Value = ClockMode> {
+    clap::builder::PossibleValuesParser::new(ClockMode::ALL.map(ClockMode::name))
+        .try_map(|name| name.parse::<ClockMode>())
 }
 
 /// Input the user got wrong (exit code 2).

@@ -37,7 +37,7 @@ pub struct BodeArgs {
     #[arg(long)]
     pub stack: bool,
     /// With `--stack`: the cycle clock (realtime: the stack's latencies count; lockstep: deterministic).
-    #[arg(long, value_enum, default_value = "realtime", requires = "stack")]
+    #[arg(long, value_parser = super::args::clock_parser(), default_value = "realtime", requires = "stack")]
     pub clock: sea_ipc::process::ClockMode,
     /// With `--stack`: no SCHED_FIFO priorities or locked memory.
     #[arg(long, requires = "stack")]

@@ -40,7 +40,7 @@ pub struct IdentifyArgs {
     #[arg(long, conflicts_with_all = ["clock", "no_rt"])]
     pub in_process: bool,
     /// The stack's cycle clock.
-    #[arg(long, value_enum, default_value = "realtime")]
+    #[arg(long, value_parser = super::args::clock_parser(), default_value = "realtime")]
     pub clock: sea_ipc::process::ClockMode,
     /// No SCHED_FIFO priorities or locked memory.
     #[arg(long)]

@@ -117,7 +117,8 @@ pub fn main() -> ExitCode {
         Command::Node(n) => format!("{}: error", n.role.role().name()),
         Command::Tui(_) => "tui: error".to_string(),
         _ => {
-            init_tracing();
+            // Only fails if a subscriber is set already: then that one logs.
+            let _ = sea_ipc::log::init_stderr();
             "error".to_string()
         }
     };
@@ -155,10 +156,4 @@ pub fn exit_code(who: &str, result: anyhow::Result<()>) -> ExitCode {
             ExitCode::from(if is_usage(&e) { 2 } else { 1 })
         }
     }
-}
-
-fn init_tracing() {
-    let filter = tracing_subscriber::EnvFilter::try_from_env("SEA_LOG").unwrap_or_else(|_| "warn".into());
-    let _ = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).try_init();
-    sea_ipc::iox_log::route_to_tracing();
 }

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 
 use clap::Args;
 use sea_core::msg::Role;
-use sea_ipc::process::{ClockMode, ProcessArgs};
+use sea_ipc::process::ProcessOptions;
 
 use super::args::ConfigArgs;
 
@@ -27,17 +27,13 @@ pub struct TuiArgs {
 pub fn run(args: &TuiArgs) -> anyhow::Result<()> {
     args.config.load_robot(&[])?;
     let log = args.log.clone().unwrap_or_else(|| std::env::temp_dir().join(format!("sea-tui-{}.log", args.prefix)));
-    let common = ProcessArgs {
-        prefix: args.prefix.clone(),
+    let options = ProcessOptions {
         config: args.config.config.clone(),
         sets: args.config.sets.clone(),
-        clock: ClockMode::Realtime,
-        rt_priority: 0,
-        cpu: None,
-        lock_memory: false,
+        rt: Default::default(),
         log: Some(log),
     };
-    let setup = common.setup(Role::Tui)?;
+    let setup = options.setup(Role::Tui)?;
     match tui::run::run(&args.prefix, &setup.robot, &setup.stop)? {
         tui::run::Exit::Quit => Ok(()),
         // Under `sea up`, this exit code asks the launcher to stop the stack.

@@ -15,7 +15,7 @@ pub struct UpArgs {
     #[arg(long, default_value = "default")]
     pub prefix: String,
     /// Cycle clock: realtime (wall clock) or lockstep (deterministic).
-    #[arg(long, value_enum, default_value = "realtime")]
+    #[arg(long, value_parser = super::args::clock_parser(), default_value = "realtime")]
     pub clock: sea_ipc::process::ClockMode,
     /// No dashboard and no status line (scripted runs).
     #[arg(long)]

@@ -284,10 +284,7 @@ impl<'a> Launcher<'a> {
             // The dashboard owns the terminal: every process logs to a file.
             cmd.arg("--log").arg(log_file(&self.opts.prefix, role));
         }
-        cmd.arg("--clock").arg(match self.opts.clock {
-            ClockMode::Realtime => "realtime",
-            ClockMode::Lockstep => "lockstep",
-        });
+        cmd.arg("--clock").arg(self.opts.clock.name());
         self.config_args(&mut cmd);
         if self.opts.realtime_setup {
             // `[stack.priority]` and `[stack.cpu]` (see config/default.toml).
