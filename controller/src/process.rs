@@ -20,7 +20,7 @@
 //! complete estimate are logged once each, when they end.
 
 use sea_core::msg::{
-    names_axis, AckMsg, Axes, CommandMsg, HorizonMsg, ParamsMsg, PredictionMsg, Role, SetpointMsg, StateMsg,
+    answer_on_axes, AckMsg, Axes, CommandMsg, HorizonMsg, ParamsMsg, PredictionMsg, Role, SetpointMsg, StateMsg,
     COMMAND_FLAG_NO_ESTIMATE,
 };
 use sea_ipc::clock::{now_ns, sleep_until};
@@ -80,16 +80,10 @@ impl Ports {
     /// they take effect in cycle `seq`.
     fn requests(&self, stages: &mut [ControllerStage], seq: u64) -> anyhow::Result<()> {
         while let Some(p) = self.params.try_next()? {
-            for (i, stage) in stages.iter_mut().enumerate().filter(|(i, _)| names_axis(p.axis, *i)) {
-                let ack = stage.on_params(&p, seq, now_ns());
-                self.send_answer(AckMsg { axis: i as u32, ..ack })?;
-            }
+            answer_on_axes(stages, p.axis, |stage| stage.on_params(&p, seq, now_ns()), |a| self.send_answer(a))?;
         }
         while let Some(s) = self.setpoint.try_next()? {
-            for (i, stage) in stages.iter_mut().enumerate().filter(|(i, _)| names_axis(s.axis, *i)) {
-                let ack = stage.on_setpoint(&s, seq, now_ns());
-                self.send_answer(AckMsg { axis: i as u32, ..ack })?;
-            }
+            answer_on_axes(stages, s.axis, |stage| stage.on_setpoint(&s, seq, now_ns()), |a| self.send_answer(a))?;
         }
         Ok(())
     }

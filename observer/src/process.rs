@@ -18,7 +18,7 @@
 //! a request names its axis or all, and each axis answers it.
 
 use sea_core::config::WaitMode;
-use sea_core::msg::{names_axis, AckMsg, Axes, CommandMsg, ParamsMsg, PredictionMsg, Role, StateMsg};
+use sea_core::msg::{answer_on_axes, AckMsg, Axes, CommandMsg, ParamsMsg, PredictionMsg, Role, StateMsg};
 use sea_ipc::clock::now_ns;
 use sea_ipc::process::{ClockMode, Setup};
 use sea_ipc::services::{Stack, STAGE_BUFFER};
@@ -80,14 +80,17 @@ pub fn run(setup: &Setup, prefix: &str, clock: ClockMode) -> anyhow::Result<()> 
             prediction_tx.send(published)?;
         }
         while let Some(p) = params_rx.try_next()? {
-            for (i, stage) in stages.iter_mut().enumerate().filter(|(i, _)| names_axis(p.axis, *i)) {
-                let mut ack = stage.on_params(&p, seq, now_ns());
-                ack.axis = i as u32;
-                if ack.accepted == 0 {
-                    tracing::warn!("parameter request {} refused: {}", p.request_id, ack.text.as_string());
-                }
-                ack_tx.send(ack)?;
-            }
+            answer_on_axes(
+                &mut stages,
+                p.axis,
+                |stage| stage.on_params(&p, seq, now_ns()),
+                |ack| {
+                    if ack.accepted == 0 {
+                        tracing::warn!("parameter request {} refused: {}", p.request_id, ack.text.as_string());
+                    }
+                    ack_tx.send(ack)
+                },
+            )?;
         }
         let mut command = commands.take(seq)?;
         if let Some(ms) = wait_for_command {

@@ -27,6 +27,22 @@ pub fn names_axis(axis: u32, i: usize) -> bool {
     axis == AXIS_ALL || u32::try_from(i).is_ok_and(|i| i == axis)
 }
 
+/// Answer a request naming `axis` (an index, or [`AXIS_ALL`]) on every
+/// stage it names: `apply` applies it to one stage and returns the answer,
+/// which goes to `send` stamped with the stage's axis index. Stops at the
+/// first error of `send`.
+pub fn answer_on_axes<S, E>(
+    stages: &mut [S],
+    axis: u32,
+    mut apply: impl FnMut(&mut S) -> AckMsg,
+    mut send: impl FnMut(AckMsg) -> Result<(), E>,
+) -> Result<(), E> {
+    for (i, stage) in stages.iter_mut().enumerate().filter(|(i, _)| names_axis(axis, *i)) {
+        send(AckMsg { axis: i as u32, ..apply(stage) })?;
+    }
+    Ok(())
+}
+
 /// A per-axis message of a per-cycle topic: it travels in [`Axes`], every
 /// axis's in one message per cycle.
 pub trait AxisMessage: ZeroCopySend + Copy + Default + std::fmt::Debug + 'static {
@@ -696,6 +712,29 @@ mod tests {
     fn a_request_names_one_axis_or_all() {
         assert!(names_axis(2, 2) && !names_axis(2, 1) && !names_axis(0, 1));
         assert!((0..AXES_MAX).all(|i| names_axis(AXIS_ALL, i)));
+    }
+
+    #[test]
+    fn a_request_is_answered_on_the_axes_it_names() {
+        let mut stages = [10_u64, 20, 30];
+        let mut answers = Vec::new();
+        let apply = |s: &mut u64| {
+            *s += 1;
+            AckMsg { seq: *s, ..Default::default() }
+        };
+        let sent = answer_on_axes(&mut stages, 1, apply, |a| {
+            answers.push((a.axis, a.seq));
+            Ok::<_, ()>(())
+        });
+        assert_eq!((sent, answers.as_slice(), stages), (Ok(()), &[(1, 21)][..], [10, 21, 30]));
+        answers.clear();
+        let _ = answer_on_axes(&mut stages, AXIS_ALL, apply, |a| {
+            answers.push((a.axis, a.seq));
+            Ok::<_, ()>(())
+        });
+        assert_eq!(answers, [(0, 11), (1, 22), (2, 31)]);
+        assert_eq!(answer_on_axes(&mut stages, AXIS_ALL, apply, |_| Err("full")), Err("full"));
+        assert_eq!(stages, [12, 22, 31], "stopped at the first failed send");
     }
 
     #[test]
