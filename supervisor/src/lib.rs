@@ -200,15 +200,12 @@ pub struct Inputs {
     pub x: State,
     /// Torque command, N m.
     pub u_nm: f64,
-    /// Disturbance estimate, if the observer delivered one.
-    pub disturbance: Option<DisturbanceTorques>,
 }
 
-/// The first limit `inputs` violate, if any.
+/// The first limit `inputs` violate, if any (the disturbance estimate is
+/// checked on its own, when it comes: [`check_disturbance`]).
 pub fn check(limits: &SupervisorConfig, inputs: &Inputs) -> Option<Trip> {
-    check_state(limits, &inputs.x)
-        .or_else(|| check_torque(limits, inputs.u_nm))
-        .or_else(|| inputs.disturbance.and_then(|d| check_disturbance(limits, &d)))
+    check_state(limits, &inputs.x).or_else(|| check_torque(limits, inputs.u_nm))
 }
 
 /// The first limit the measured state violates (non-finite, deflection, link
@@ -321,11 +318,7 @@ mod tests {
     }
 
     fn ok_inputs() -> Inputs {
-        Inputs {
-            x: State { q1_rad: 0.05, dq1_rad_s: 1.0, q2_rad: 0.01, dq2_rad_s: 0.5 },
-            u_nm: 0.01,
-            disturbance: Some(DisturbanceTorques::default()),
-        }
+        Inputs { x: State { q1_rad: 0.05, dq1_rad_s: 1.0, q2_rad: 0.01, dq2_rad_s: 0.5 }, u_nm: 0.01 }
     }
 
     #[test]
@@ -363,24 +356,31 @@ mod tests {
                     l.link_position_min_rad, l.link_position_max_rad
                 ),
             ),
-            (
-                Inputs { disturbance: Some(DisturbanceTorques { d2_nm: 0.25, ..Default::default() }), ..ok_inputs() },
-                6,
-                "disturbance estimate 2.5000e-1 N m beyond".into(),
-            ),
-            (
-                Inputs {
-                    disturbance: Some(DisturbanceTorques { d2_dot_nm_s: f64::NAN, ..Default::default() }),
-                    ..ok_inputs()
-                },
-                1,
-                "non-finite disturbance estimate".into(),
-            ),
         ];
         for (inputs, code, text) in cases {
             let t = check(&l, &inputs).expect("trip");
             assert_eq!(t.code(), code, "{t}");
             assert!(t.to_string().starts_with(&text), "{t:?} says {t}, expected it to start with {text:?}");
+        }
+    }
+
+    #[test]
+    fn a_bad_disturbance_estimate_trips_with_its_reason() {
+        let l = limits();
+        assert_eq!(check_disturbance(&l, &DisturbanceTorques::default()), None);
+        let cases = [
+            (DisturbanceTorques { d2_nm: 0.25, ..Default::default() }, 6, "disturbance estimate 2.5000e-1 N m beyond"),
+            (
+                DisturbanceTorques { d1_nm: -0.25, ..Default::default() },
+                6,
+                "disturbance estimate -2.5000e-1 N m beyond",
+            ),
+            (DisturbanceTorques { d2_dot_nm_s: f64::NAN, ..Default::default() }, 1, "non-finite disturbance estimate"),
+        ];
+        for (d, code, text) in cases {
+            let t = check_disturbance(&l, &d).expect("trip");
+            assert_eq!(t.code(), code, "{t}");
+            assert!(t.to_string().starts_with(text), "{t:?} says {t}, expected it to start with {text:?}");
         }
     }
 
@@ -410,9 +410,10 @@ mod tests {
             let inputs = Inputs {
                 x: State { q1_rad: q2 + defl, dq1_rad_s: 3.0, q2_rad: q2, dq2_rad_s: dq2 },
                 u_nm: u,
-                disturbance: Some(DisturbanceTorques { d1_nm: d, d2_nm: -d, ..Default::default() }),
             };
             proptest::prop_assert_eq!(check(&limits(), &inputs), None);
+            let d = DisturbanceTorques { d1_nm: d, d2_nm: -d, ..Default::default() };
+            proptest::prop_assert_eq!(check_disturbance(&limits(), &d), None);
         }
     }
 }

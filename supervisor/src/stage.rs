@@ -473,7 +473,7 @@ impl SupervisorStage {
         }
         let state = self.last_state?;
         let u_nm = self.commands[0].map_or(0.0, |(_, u)| u);
-        let inputs = Inputs { x: state.state(), u_nm, disturbance: None };
+        let inputs = Inputs { x: state.state(), u_nm };
         check(&self.limits, &inputs).or(drive_fault(&state)).or(self.stale_now(state.seq).0)
     }
 
@@ -523,7 +523,7 @@ impl SupervisorStage {
         // How late drive-io woke for this cycle (its sample instant after its due time), µs.
         let late_us = state.t_ns.saturating_sub(state.due_ns) / 1000;
         self.streak_late_us = if missed { self.streak_late_us.max(late_us) } else { 0 };
-        let inputs = Inputs { x: state.state(), u_nm: self.command_before(k), disturbance: None };
+        let inputs = Inputs { x: state.state(), u_nm: self.command_before(k) };
         let mut condition = self.take_pending(k);
         if !state.u_applied_nm.is_finite() {
             condition = condition.or(Some(Trip::NonFinite("applied torque")));
