@@ -76,6 +76,42 @@ pub fn check_stable(poles: &[f64; 4]) -> Result<(), ModelError> {
     }
 }
 
+/// A pole set typed by the operator (the dashboard, `sea param --poles`) that is refused.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum PolesInputError {
+    /// Something between the commas is not a number.
+    #[error("`{0}` is not four numbers separated by commas")]
+    NotNumbers(String),
+    /// Numbers, but not four.
+    #[error("`{0}`: four poles are needed, e.g. -75,-75,-100,-100")]
+    NotFour(String),
+    /// A pole outside the range of [`crate::limits::pole_ok`].
+    #[error("pole {value} rad/s is out of range: must be < 0 and >= -{max} rad/s")]
+    OutOfRange {
+        /// The pole, rad/s.
+        value: f64,
+        /// The fastest allowed `|p|`, rad/s.
+        max: f64,
+    },
+}
+
+/// Four comma-separated poles, rad/s (`-75,-75,-100,-100`; spaces allowed).
+/// The range is not checked: see [`check_poles_range`].
+pub fn parse_poles(text: &str) -> Result<[f64; 4], PolesInputError> {
+    let values: Result<Vec<f64>, _> = text.split(',').map(|v| v.trim().parse::<f64>()).collect();
+    let values = values.map_err(|_| PolesInputError::NotNumbers(text.to_string()))?;
+    values.try_into().map_err(|_| PolesInputError::NotFour(text.to_string()))
+}
+
+/// The first pole outside the range allowed at sample period `period_s`
+/// ([`crate::limits::pole_ok`]), as an error.
+pub fn check_poles_range(poles: &[f64; 4], period_s: f64) -> Result<(), PolesInputError> {
+    match poles.iter().find(|p| !crate::limits::pole_ok(**p, period_s)) {
+        Some(&value) => Err(PolesInputError::OutOfRange { value, max: crate::limits::rate_max_rad_s(period_s) }),
+        None => Ok(()),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -163,6 +199,29 @@ mod tests {
             c[4 - k] = -(a * m).trace() / k as f64;
         }
         [c[0], c[1], c[2], c[3]]
+    }
+
+    #[test]
+    fn typed_poles_are_four_numbers_in_range() {
+        assert_eq!(parse_poles("-80, -80, -120,-120"), Ok([-80.0, -80.0, -120.0, -120.0]));
+        assert_eq!(
+            parse_poles("a,b,c,d").unwrap_err().to_string(),
+            "`a,b,c,d` is not four numbers separated by commas"
+        );
+        assert_eq!(parse_poles("").unwrap_err(), PolesInputError::NotNumbers(String::new()));
+        assert_eq!(
+            parse_poles("-80,-80,-120").unwrap_err().to_string(),
+            "`-80,-80,-120`: four poles are needed, e.g. -75,-75,-100,-100"
+        );
+        assert_eq!(check_poles_range(&[-80.0, -80.0, -120.0, -2000.0], 0.0005), Ok(()));
+        for bad in [5.0, 0.0, -2001.0, f64::NAN] {
+            let e = check_poles_range(&[-80.0, bad, -120.0, -120.0], 0.0005).unwrap_err();
+            assert!(matches!(e, PolesInputError::OutOfRange { max: 2000.0, .. }), "{bad}: {e}");
+        }
+        assert_eq!(
+            check_poles_range(&[-3000.0; 4], 0.0005).unwrap_err().to_string(),
+            "pole -3000 rad/s is out of range: must be < 0 and >= -2000 rad/s"
+        );
     }
 
     #[test]

@@ -122,6 +122,9 @@ fn bad_flags_are_refused_with_one_line() {
     refused(&["sim", "--out", o, "--frobnicate"], "--frobnicate");
     refused(&["sim"], "--out");
     refused(&["gains", "--poles=1,2,3,4"], "poles");
+    // `sea param` parses its poles as the dashboard does (refused before anything is sent).
+    refused(&["param", "--poles=-75,-75,-100"], "`-75,-75,-100`: four poles are needed");
+    refused(&["param", "--poles=-75,x,-100,-100"], "is not four numbers separated by commas");
     refused(&["up", "--clock", "wall"], "[possible values: realtime, lockstep]");
     assert!(!Path::new(o).exists(), "nothing may be written for refused input");
 }

@@ -7,11 +7,11 @@ use std::collections::VecDeque;
 use crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
 use sea_core::config::Robot;
 use sea_core::config::{ControllerKind, ScenarioName};
-use sea_core::limits;
 use sea_core::msg::{
     AckMsg, Axes, CommandMsg, OperatorAction, ParamsMsg, PredictionMsg, Role, SafetyMsg, SetpointMsg, StateMsg,
     StatusMsg, AXIS_ALL, OPERATOR_REFUSED, REPEAT_OFF, REPEAT_ON, SAFETY_FLAG_DEGRADED, SETPOINT_KEEP,
 };
+use sea_core::poles::{check_poles_range, parse_poles};
 use sea_core::Config;
 
 use crate::input::{parse_bandwidth, step_bandwidth};
@@ -656,14 +656,8 @@ impl App {
             let g = parse_bandwidth(text, self.max_bandwidth_rad_s).map_err(|e| e.to_string())?;
             return Ok(ParamsMsg { request_id: 0, t_ns: 0, dob_bandwidth_rad_s: g, ..*self.params() });
         }
-        let values: Result<Vec<f64>, _> = text.split(',').map(|v| v.trim().parse::<f64>()).collect();
-        let values = values.map_err(|_| format!("`{text}` is not four numbers separated by commas"))?;
-        let poles: [f64; 4] =
-            values.try_into().map_err(|_| format!("`{text}`: four poles are needed, e.g. -75,-75,-100,-100"))?;
-        let pmax = limits::rate_max_rad_s(self.period_s);
-        if let Some(p) = poles.iter().find(|p| !limits::pole_ok(**p, self.period_s)) {
-            return Err(format!("pole {p} rad/s is out of range: must be < 0 and >= -{pmax} rad/s"));
-        }
+        let poles = parse_poles(text).map_err(|e| e.to_string())?;
+        check_poles_range(&poles, self.period_s).map_err(|e| e.to_string())?;
         Ok(ParamsMsg { request_id: 0, t_ns: 0, poles_rad_s: poles, ..*self.params() })
     }
 }

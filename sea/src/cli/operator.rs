@@ -4,6 +4,7 @@
 use std::time::Duration;
 
 use clap::Args;
+use sea_core::poles::parse_poles;
 
 use super::args::{ConfigArgs, UsageError};
 
@@ -25,8 +26,8 @@ pub struct ParamArgs {
     #[arg(long, allow_hyphen_values = true)]
     pub dob_bandwidth: Option<f64>,
     /// Closed-loop poles, rad/s, e.g. `--poles=-75,-75,-100,-100` (default: from the config).
-    #[arg(long, value_delimiter = ',', allow_hyphen_values = true, num_args = 1)]
-    pub poles: Option<Vec<f64>>,
+    #[arg(long, value_parser = parse_poles, allow_hyphen_values = true)]
+    pub poles: Option<[f64; 4]>,
     /// A robot (`[[axis]]`): the axis the request is for, by name, or `all` (default: the first).
     #[arg(long)]
     pub axis: Option<String>,
@@ -88,11 +89,7 @@ pub fn param(args: &ParamArgs) -> anyhow::Result<()> {
         },
     };
     let config = &robot.axes.get(axis as usize).unwrap_or(&robot.axes[0]).config;
-    let poles = match &args.poles {
-        Some(p) if p.len() == 4 => [p[0], p[1], p[2], p[3]],
-        Some(p) => return Err(UsageError(format!("--poles: 4 values needed, got {}", p.len())).into()),
-        None => config.controller.poles_rad_s,
-    };
+    let poles = args.poles.unwrap_or(config.controller.poles_rad_s);
     let request = sea_core::msg::ParamsMsg {
         dob_bandwidth_rad_s: args.dob_bandwidth.unwrap_or(config.observer.bandwidth_rad_s),
         poles_rad_s: poles,
