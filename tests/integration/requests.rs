@@ -149,6 +149,16 @@ fn estop_and_reset_from_the_sea_command() {
     let out = sea(&["param", "--prefix", &prefix, "--dob-bandwidth", "1e9"]);
     assert_eq!(out.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&out.stdout).contains("observer: refused: dob_bandwidth_rad_s = 1000000000"));
+    // An accepted one: each role says what it applied, in the fields it holds.
+    let out = sea(&["param", "--prefix", &prefix, "--dob-bandwidth", "800"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let said = String::from_utf8_lossy(&out.stdout);
+    let line =
+        |role: &str| said.lines().find(|l| l.starts_with(&format!("{role}: applied at cycle "))).map(str::to_string);
+    let observer = line("observer").unwrap_or_else(|| panic!("no observer answer: {said}"));
+    assert!(observer.ends_with("(g = 800 rad/s)"), "{observer}");
+    let controller = line("controller").unwrap_or_else(|| panic!("no controller answer: {said}"));
+    assert!(controller.ends_with("(poles [-75.0, -75.0, -100.0, -100.0], controller dfdob)"), "{controller}");
     drop(s);
 }
 

@@ -4,6 +4,8 @@
 use std::time::Duration;
 
 use clap::Args;
+use sea_core::config::ControllerKind;
+use sea_core::msg::{AckMsg, Role};
 use sea_core::poles::parse_poles;
 
 use super::args::{ConfigArgs, UsageError};
@@ -106,10 +108,10 @@ pub fn param(args: &ParamArgs) -> anyhow::Result<()> {
             None => role.to_string(),
         };
         if a.accepted == 1 {
-            println!(
-                "{who}: applied at cycle {} (g = {} rad/s, poles {:?})",
-                a.seq, a.dob_bandwidth_rad_s, a.poles_rad_s
-            );
+            match applied(a) {
+                Some(what) => println!("{who}: applied at cycle {} ({what})", a.seq),
+                None => println!("{who}: applied at cycle {}", a.seq),
+            }
         } else {
             refused = true;
             println!("{who}: refused: {}", a.text.as_string());
@@ -119,4 +121,17 @@ pub fn param(args: &ParamArgs) -> anyhow::Result<()> {
         anyhow::bail!("the request was refused; nothing changed");
     }
     Ok(())
+}
+
+/// What an accepted answer's role applied, in the fields that role holds:
+/// the observer the DOb bandwidth, the controller the poles and its kind.
+fn applied(a: &AckMsg) -> Option<String> {
+    match Role::from_u32(a.role)? {
+        Role::Observer => Some(format!("g = {} rad/s", a.dob_bandwidth_rad_s)),
+        Role::Controller => {
+            let kind = ControllerKind::ALL.get(a.controller as usize).map_or("?", |k| k.name());
+            Some(format!("poles {:?}, controller {kind}", a.poles_rad_s))
+        }
+        _ => None,
+    }
 }
