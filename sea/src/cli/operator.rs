@@ -4,6 +4,9 @@
 use std::time::Duration;
 
 use clap::Args;
+use sea_core::config::ControllerKind;
+use sea_core::msg::{AckMsg, Role};
+use sea_core::poles::parse_poles;
 
 use super::args::{ConfigArgs, UsageError};
 
@@ -25,8 +28,8 @@ pub struct ParamArgs {
     #[arg(long, allow_hyphen_values = true)]
     pub dob_bandwidth: Option<f64>,
     /// Closed-loop poles, rad/s, e.g. `--poles=-75,-75,-100,-100` (default: from the config).
-    #[arg(long, value_delimiter = ',', allow_hyphen_values = true, num_args = 1)]
-    pub poles: Option<Vec<f64>>,
+    #[arg(long, value_parser = parse_poles, allow_hyphen_values = true)]
+    pub poles: Option<[f64; 4]>,
     /// A robot (`[[axis]]`): the axis the request is for, by name, or `all` (default: the first).
     #[arg(long)]
     pub axis: Option<String>,
@@ -88,11 +91,7 @@ pub fn param(args: &ParamArgs) -> anyhow::Result<()> {
         },
     };
     let config = &robot.axes.get(axis as usize).unwrap_or(&robot.axes[0]).config;
-    let poles = match &args.poles {
-        Some(p) if p.len() == 4 => [p[0], p[1], p[2], p[3]],
-        Some(p) => return Err(UsageError(format!("--poles: 4 values needed, got {}", p.len())).into()),
-        None => config.controller.poles_rad_s,
-    };
+    let poles = args.poles.unwrap_or(config.controller.poles_rad_s);
     let request = sea_core::msg::ParamsMsg {
         dob_bandwidth_rad_s: args.dob_bandwidth.unwrap_or(config.observer.bandwidth_rad_s),
         poles_rad_s: poles,
@@ -109,10 +108,10 @@ pub fn param(args: &ParamArgs) -> anyhow::Result<()> {
             None => role.to_string(),
         };
         if a.accepted == 1 {
-            println!(
-                "{who}: applied at cycle {} (g = {} rad/s, poles {:?})",
-                a.seq, a.dob_bandwidth_rad_s, a.poles_rad_s
-            );
+            match applied(a) {
+                Some(what) => println!("{who}: applied at cycle {} ({what})", a.seq),
+                None => println!("{who}: applied at cycle {}", a.seq),
+            }
         } else {
             refused = true;
             println!("{who}: refused: {}", a.text.as_string());
@@ -122,4 +121,17 @@ pub fn param(args: &ParamArgs) -> anyhow::Result<()> {
         anyhow::bail!("the request was refused; nothing changed");
     }
     Ok(())
+}
+
+/// What an accepted answer's role applied, in the fields that role holds:
+/// the observer the DOb bandwidth, the controller the poles and its kind.
+fn applied(a: &AckMsg) -> Option<String> {
+    match Role::from_u32(a.role)? {
+        Role::Observer => Some(format!("g = {} rad/s", a.dob_bandwidth_rad_s)),
+        Role::Controller => {
+            let kind = ControllerKind::ALL.get(a.controller as usize).map_or("?", |k| k.name());
+            Some(format!("poles {:?}, controller {kind}", a.poles_rad_s))
+        }
+        _ => None,
+    }
 }
