@@ -6,6 +6,9 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use clap::{Args, ValueEnum};
+use tracing_subscriber::filter::{LevelFilter, Targets};
+use tracing_subscriber::layer::SubscriberExt;
+use tracing_subscriber::util::SubscriberInitExt;
 use sea_core::config::Robot;
 use sea_core::msg::Role;
 use sea_core::Config;
@@ -102,12 +105,22 @@ impl ProcessArgs {
     }
 }
 
+/// The log filter: `SEA_LOG` if it is set and parses, otherwise `default`.
+/// Either is a default level and levels per target, comma separated
+/// (`warn,drive_io=debug,ethercrab=off`); the target filter of
+/// `tracing-subscriber`, without the regex engine behind its `EnvFilter`.
+pub fn log_filter(default: &str) -> Targets {
+    std::env::var("SEA_LOG")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or_else(|| default.parse().unwrap_or_else(|_| Targets::new().with_default(LevelFilter::WARN)))
+}
+
 fn init_tracing(log: Option<&PathBuf>) -> anyhow::Result<()> {
     // ethercrab logs every late reply to a frame whose exchange already timed
     // out; drive-io counts those cycles itself, so that target is quiet by default.
-    let filter = tracing_subscriber::EnvFilter::try_from_env("SEA_LOG")
-        .unwrap_or_else(|_| "warn,ethercrab::pdu_loop::frame_element=off".into());
-    let builder = tracing_subscriber::fmt().with_env_filter(filter);
+    let filter = log_filter("warn,ethercrab::pdu_loop::frame_element=off");
+    let registry = tracing_subscriber::registry().with(filter);
     let result = match log {
         Some(path) => {
             let file = std::fs::OpenOptions::new()
@@ -115,9 +128,10 @@ fn init_tracing(log: Option<&PathBuf>) -> anyhow::Result<()> {
                 .append(true)
                 .open(path)
                 .with_context(|| format!("opening log file {}", path.display()))?;
-            builder.with_ansi(false).with_writer(std::sync::Mutex::new(file)).try_init()
+            let layer = tracing_subscriber::fmt::layer().with_ansi(false).with_writer(std::sync::Mutex::new(file));
+            registry.with(layer).try_init()
         }
-        None => builder.with_writer(std::io::stderr).try_init(),
+        None => registry.with(tracing_subscriber::fmt::layer().with_writer(std::io::stderr)).try_init(),
     };
     result.map_err(|e| anyhow::anyhow!("tracing: {e}"))
 }
