@@ -11,6 +11,9 @@
 use std::path::{Path, PathBuf};
 
 use thiserror::Error;
+use tracing_subscriber::filter::{LevelFilter, Targets};
+use tracing_subscriber::layer::SubscriberExt;
+use tracing_subscriber::util::SubscriberInitExt;
 
 /// The filter without `SEA_LOG`. ethercrab logs every late reply to a frame
 /// whose exchange already timed out; drive-io counts those cycles itself, so
@@ -43,9 +46,19 @@ pub fn init_file(path: &Path) -> Result<(), LogError> {
     init(Some(path))
 }
 
+/// The filter: `SEA_LOG` if it is set and parses, otherwise
+/// [`DEFAULT_FILTER`]. Either is a default level and levels per target, comma
+/// separated (`warn,drive_io=debug,ethercrab=off`): the target filter of
+/// `tracing-subscriber`, without the regex engine behind its `EnvFilter`.
+pub fn filter() -> Targets {
+    std::env::var("SEA_LOG")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or_else(|| DEFAULT_FILTER.parse().unwrap_or_else(|_| Targets::new().with_default(LevelFilter::WARN)))
+}
+
 fn init(file: Option<&Path>) -> Result<(), LogError> {
-    let filter = tracing_subscriber::EnvFilter::try_from_env("SEA_LOG").unwrap_or_else(|_| DEFAULT_FILTER.into());
-    let builder = tracing_subscriber::fmt().with_env_filter(filter);
+    let registry = tracing_subscriber::registry().with(filter());
     let result = match file {
         Some(path) => {
             let file = std::fs::OpenOptions::new()
@@ -53,9 +66,10 @@ fn init(file: Option<&Path>) -> Result<(), LogError> {
                 .append(true)
                 .open(path)
                 .map_err(|source| LogError::Open { path: path.to_path_buf(), source })?;
-            builder.with_ansi(false).with_writer(std::sync::Mutex::new(file)).try_init()
+            let layer = tracing_subscriber::fmt::layer().with_ansi(false).with_writer(std::sync::Mutex::new(file));
+            registry.with(layer).try_init()
         }
-        None => builder.with_writer(std::io::stderr).try_init(),
+        None => registry.with(tracing_subscriber::fmt::layer().with_writer(std::io::stderr)).try_init(),
     };
     result.map_err(|e| LogError::Init(e.to_string()))?;
     crate::iox_log::route_to_tracing();
