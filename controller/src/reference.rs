@@ -94,9 +94,13 @@ impl Reference {
     }
 
     /// Resume from force `f_nm` (the measured one): blend from it to the
-    /// current reference over `blend_s` from cycle `seq` on.
-    pub fn resume_from(&mut self, f_nm: f64, seq: u64, blend_s: f64) {
+    /// current reference over `blend_s` from cycle `seq` on. With `restart`,
+    /// a scenario starts again from its beginning at `seq` (a constant stays).
+    pub fn resume_from(&mut self, f_nm: f64, seq: u64, blend_s: f64, restart: bool) {
         self.generation += 1;
+        if let (true, Source::Scenario { start_seq, .. }) = (restart, &mut self.current) {
+            *start_seq = seq;
+        }
         let cycles = (blend_s / self.period_s).round() as u64;
         self.blend = (cycles > 0 && f_nm.is_finite()).then_some((Source::Constant(f_nm), seq, cycles));
     }
@@ -222,5 +226,27 @@ mod tests {
             let slope = (m.f_nm - a.f_nm) / (2.0 * t);
             assert!((slope - b.df_nm_s).abs() < 1e-3 * (1.0 + b.df_nm_s.abs()), "k {k}: {slope} vs {}", b.df_nm_s);
         }
+    }
+
+    #[test]
+    fn a_resume_with_restart_starts_the_scenario_again_and_one_without_keeps_its_time() {
+        let c = Config::default();
+        let t = c.timing.sample_period_s;
+        let scenario = Scenario::from_config(&c.scenario);
+        let (at, blend_s) = (20_000, 0.2);
+        let after = at + (blend_s / t) as u64 + 100;
+        let mut kept = Reference::new(&c.scenario, t);
+        kept.resume_from(0.004, at, blend_s, false);
+        let mut restarted = Reference::new(&c.scenario, t);
+        restarted.resume_from(0.004, at, blend_s, true);
+        // Both start at the measured force.
+        assert!((kept.sample(at).f_nm - 0.004).abs() < 1e-12 && (restarted.sample(at).f_nm - 0.004).abs() < 1e-12);
+        assert_eq!(kept.sample(after), scenario.sample(after as f64 * t), "on the scenario's own time");
+        assert_eq!(restarted.sample(after), scenario.sample((after - at) as f64 * t), "from its beginning");
+        // A constant stays a constant.
+        let mut constant = Reference::new(&c.scenario, t);
+        constant.set(&SetpointMsg { scenario: SETPOINT_CONSTANT, f_nm: 0.002, ..Default::default() }, 0);
+        constant.resume_from(0.0, at, blend_s, true);
+        assert_eq!(constant.sample(after).f_nm, 0.002);
     }
 }

@@ -28,6 +28,9 @@
 //! Whenever it seeds after cycle 0 (torque back, a restart, a gap in the
 //! states) its reference blends from the measured spring torque to the
 //! scenario over `controller.resume_blend_s`: torque comes back without a kick.
+//! After the safe state a built-in scenario also starts again from its
+//! beginning: the link swung free while torque was off, and the first levels
+//! bring it back to its load gently.
 //! Commands without a complete estimate are flagged
 //! [`COMMAND_FLAG_NO_ESTIMATE`]; an episode away from `Normal` is reported
 //! once, when it ends ([`ControllerStage::take_episode`]).
@@ -222,6 +225,8 @@ pub struct ControllerStage {
     budget_cycles: u64,
     /// Consecutive cycles drive-io reported its safe state.
     safe_streak: u32,
+    /// Torque comes back after the safe state: the scenario starts again from its beginning at the seed.
+    restart_reference: bool,
     last_seq: Option<u64>,
     /// This cycle's compensation and state (for the horizon).
     last_disturbance: DisturbanceTorques,
@@ -253,6 +258,7 @@ impl ControllerStage {
             fade_cycles: (config.controller.observer_loss_fade_s / period).round() as u64,
             budget_cycles: u64::from(config.controller.extrapolation_cycles),
             safe_streak: 0,
+            restart_reference: false,
             last_seq: None,
             last_disturbance: DisturbanceTorques::default(),
             last_u_nm: 0.0,
@@ -434,13 +440,15 @@ impl ControllerStage {
         let reseeding = self.safe_streak > RESEED_AFTER_SAFE_CYCLES;
         if reseeding {
             self.reseed();
+            self.restart_reference = true;
         }
         if !self.seeded && x.is_finite() {
             self.controller.reset(&x);
             self.seeded = true;
             if k > 0 {
                 let f = self.model.spring_torque_nm(&x);
-                self.reference.resume_from(f, k, self.config.controller.resume_blend_s);
+                let restart = std::mem::take(&mut self.restart_reference);
+                self.reference.resume_from(f, k, self.config.controller.resume_blend_s, restart);
             }
         }
         let reference = self.reference.sample(k);

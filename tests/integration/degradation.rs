@@ -197,12 +197,13 @@ fn the_fit_extrapolates_the_disturbance_far_better_than_the_derivatives() {
 /// Impacts on the metal stop (sine-1hz, sponge and stop): the command
 /// stays off the torque clamp and the force error bounded.
 /// - The resume blend: the observer stopped for 1 s (the trip), the link
-///   drifted free, 0.19 rad from the sponge; the reset's resume blend
-///   accelerates it into the metal stop at over 10 rad/s. Before the
-///   controller capped the feed-forward's share of following the link
-///   (`controller::dfdob::FOLLOW_SHARE`) this hit the clamp (u within
-///   3 ms from -30 to +28 mN m on the stack); measured now: max |u|
-///   23 mN m, force error 1.6 mN m at the impact.
+///   drifted free, 0.19 rad from the sponge; the reset starts the sine again
+///   (its fade-in from the measured force), which brings the link into the
+///   metal stop at 7.4 rad/s (at over 10 rad/s when the sine went on at the
+///   phase it had reached). Before the controller capped the feed-forward's
+///   share of following the link (`controller::dfdob::FOLLOW_SHARE`) this
+///   hit the clamp (u within 3 ms from -30 to +28 mN m on the stack);
+///   measured now: max |u| 16 mN m, force error 0.9 mN m at the impact.
 /// - The scenario's fade-in at twice its rate (`onset_s` halved), through the
 ///   sponge onto the stop: max |u| 11 mN m, error 0.08 mN m.
 #[test]
@@ -218,6 +219,7 @@ fn impacts_on_the_metal_stop_stay_off_the_torque_clamp_with_a_bounded_force_erro
         let u = t.iter().map(|s| s.u_nm.abs()).fold(0.0, f64::max);
         assert!(t.iter().all(|s| !s.saturated) && u <= u_bound * u_max, "{name}: max |u| {u:e} N m");
         let e = worst(t, 0..t.len());
+        eprintln!("{name}: arrives at {fastest:.1} rad/s, max |u| {u:.2e} N m, force error {e:.2e} N m");
         assert!(e <= error_bound, "{name}: force error {e:e} N m");
     };
     // The resume blend.
@@ -236,10 +238,51 @@ fn impacts_on_the_metal_stop_stay_off_the_torque_clamp_with_a_bounded_force_erro
     let after = &t[reset_at as usize..];
     assert!(after[10..].iter().all(|s| !s.tripped), "the reset enables torque");
     assert!(after[0].q2_rad < -0.15, "the link drifted free: {}", after[0].q2_rad);
-    check("resume blend", after, 0.85, 2.0e-3, 8.0);
+    check("resume blend", after, 0.85, 2.0e-3, 5.0);
     // The fade-in at twice its rate.
     let mut fast = c.clone();
     fast.scenario.onset_s *= 0.5;
     let t = run(&fast, Drops::default(), 1500);
     check("fade-in at twice the rate", &t, 0.5, 0.15e-3, 0.0);
+}
+
+/// Torque back after the safe state starts a built-in scenario again from its
+/// beginning. While torque was off the link swung off its stop; resumed at
+/// the level the steps had reached (up to 15 mN m) it came back at up to
+/// 70 rad/s and the impact bent the spring past its limit (0.37 rad against
+/// 0.15) after 92 of 300 resets over the sequence. From the first level
+/// (0.25 mN m) it comes back gently: no reset trips, and the deflection
+/// stays at what the sequence reaches without a trip (0.107 rad).
+#[test]
+fn torque_back_after_a_trip_starts_the_steps_again_and_the_link_comes_back_to_its_stop_gently() {
+    let _g = shared();
+    use sea_core::msg::{OperatorAction, OperatorMsg, Role};
+    let c = config("steps");
+    let limit = c.supervisor.deflection_max_rad;
+    let deflection = |s: &Sample| (s.q1_meas_rad - s.q2_meas_rad).abs();
+    let mut h = Harness::new(&c).unwrap();
+    let mut nominal = 0.0f64;
+    let mut snapshots = Vec::new();
+    for k in 0..30_000u64 {
+        if k >= 4_000 && k % 1_300 == 0 {
+            snapshots.push((k, h.clone()));
+        }
+        nominal = nominal.max(deflection(&h.cycle()));
+    }
+    assert!(nominal < 0.11, "the sequence without a trip: {nominal} rad");
+    for (k, mut h) in snapshots {
+        h.spread_trip_at(k, supervisor::Trip::Stale { role: Role::Controller, cycles: 41, woke_late_us: 30_000 });
+        let mut worst = 0.0f64;
+        for j in 0..20_000u64 {
+            if j == 100 {
+                h.operator(&OperatorMsg { request_id: k, action: OperatorAction::Reset as u32, ..Default::default() });
+            }
+            let s = h.cycle();
+            if j > 200 {
+                assert!(!s.tripped, "trip at {k}: tripped again {j} cycles on: {:?}", h.trip());
+            }
+            worst = worst.max(deflection(&s));
+        }
+        assert!(worst <= nominal + 1e-3 && worst < limit, "trip at {k}: deflection up to {worst} rad");
+    }
 }

@@ -13,7 +13,7 @@
 //! arms again and goes on (for the soak only, never by default).
 
 use std::collections::BTreeMap;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use sea_core::config::Robot;
@@ -95,13 +95,23 @@ pub struct Soak {
     pub armed_at: Option<u64>,
     /// The record.
     pub record: RecordCheck,
+    /// Where the record was kept because the run was not sound (to export or
+    /// replay; None: sound, and the record was removed with the run).
+    pub kept_record: Option<PathBuf>,
 }
 
 impl Soak {
     /// Whether the run shows the stack sound: no unexplained trip, a complete
     /// record without lost frames.
     pub fn sound(&self) -> bool {
-        self.unexplained_trips == 0 && self.record.complete && self.record.lost.values().all(|n| *n == 0)
+        self.unexplained_trips == 0 && self.record.sound()
+    }
+}
+
+impl RecordCheck {
+    /// Complete, and no cycle lost a message.
+    pub fn sound(&self) -> bool {
+        self.complete && self.lost.values().all(|n| *n == 0)
     }
 }
 
@@ -142,6 +152,8 @@ pub fn soak(config: &Config, duration_s: f64, floor_s: f64, rearm: bool, realtim
     let watched = watched?;
     let after = of_stack(config, floor_s, realtime);
     let check = check_record(&record, config);
+    let unsound = check.as_ref().map_or(true, |(c, trips, ..)| !c.sound() || trips.iter().any(|t| !t.explained));
+    let kept_record = unsound.then(|| keep(&record)).flatten();
     let _ = std::fs::remove_dir_all(&dir);
     let (check, trips, armed_at, cycles) = check?;
     if !outcome.clean() {
@@ -160,7 +172,15 @@ pub fn soak(config: &Config, duration_s: f64, floor_s: f64, rearm: bool, realtim
         rearms: watched.rearms,
         armed_at,
         record: check,
+        kept_record,
     })
+}
+
+/// Move the record of a run that was not sound out of the run's folder, to
+/// `sea-soak-<pid>.rec` in the temp dir; its path (None: it could not be moved).
+fn keep(record: &Path) -> Option<PathBuf> {
+    let kept = std::env::temp_dir().join(format!("sea-soak-{}.rec", std::process::id()));
+    std::fs::rename(record, &kept).ok().map(|()| kept)
 }
 
 /// What watching the live stack gave.
@@ -342,6 +362,9 @@ pub fn lines(s: &Soak) -> Vec<String> {
         lost.join(", "),
         if s.record.condition.is_empty() { "no damage" } else { &s.record.condition }
     ));
+    if let Some(p) = &s.kept_record {
+        out.push(format!("record kept for a look: {} (sea export, sea replay)", p.display()));
+    }
     out
 }
 
