@@ -269,7 +269,7 @@ impl ExtendedStateObserver {
     }
 
     fn output_of(&self, zeta: &V10) -> Estimate {
-        crate::unstack16(&(self.m.out * zeta), true)
+        crate::split::unstack16(&(self.m.out * zeta), true)
     }
 
     /// Spectral radius of the undriven update: `exp(-g T)` when the

@@ -6,7 +6,7 @@ use sea_core::config::{ObserverConfig, ObserverKind, StateHold};
 use sea_core::{NominalModel, State};
 
 use super::{poly, ExtendedStateObserver};
-use crate::tests::{config, excitation, plant_step, T};
+use crate::dob::tests::{config, excitation, plant_step, T};
 use crate::{Observer, ObserverError};
 
 fn eso_config(g: f64, ratio: f64) -> ObserverConfig {

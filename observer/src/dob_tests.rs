@@ -3,6 +3,10 @@
 #![allow(clippy::needless_range_loop)]
 
 use super::*;
+use crate::split::V12;
+use nalgebra::Vector4;
+use sea_core::config::ObserverKind;
+use sea_core::config::StateHold;
 use sea_core::Config;
 
 pub(crate) const T: f64 = 5e-4;
