@@ -364,8 +364,8 @@ impl SoftDevice {
         };
         let dict = Dictionary::new(dict_identity, values, rx, tx);
         let mut regs = DeviceRegisters::new(identity.clone(), dict.rx.bytes() as u16, dict.tx.bytes() as u16);
-        let period_s = config.timing.sample_period_s;
-        regs.require_sync0(e.distributed_clocks.then_some((period_s * 1e9).round() as u32));
+        let period_ns = u32::try_from(config.timing.period_ns()).unwrap_or(u32::MAX);
+        regs.require_sync0(e.distributed_clocks.then_some(period_ns));
         let mut esc = Esc::new();
         regs.power_up(esc.memory_mut());
         DcClock::power_up(esc.memory_mut());
@@ -381,7 +381,7 @@ impl SoftDevice {
             dict,
             drive,
             drive_quick_stop_option: e.quick_stop_option,
-            plant: SimPlant::new(&config.plant, period_s),
+            plant: SimPlant::new(&config.plant, config.timing.sample_period_s),
             scaling: Scaling {
                 rated_nm: e.rated_torque_nm,
                 motor_counts_per_rev: e.motor_counts_per_rev,

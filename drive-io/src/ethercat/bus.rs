@@ -20,7 +20,7 @@ use ethercrab::{
     DcSync, DefaultLock, MainDevice, MainDeviceConfig, PduRx, PduStorage, PduTx, RetryBehaviour, SubDeviceGroup,
     Timeouts,
 };
-use sea_core::config::EthercatConfig;
+use sea_core::config::{whole_ns, EthercatConfig};
 use sea_ipc::clock::{now_ns, sleep_until};
 use thiserror::Error;
 
@@ -268,12 +268,12 @@ impl<T: Transport> Bus<T> {
             link,
             group,
             images,
-            exchange_timeout_ns: (config.exchange_timeout_fraction * period_s * 1e9) as u64,
+            exchange_timeout_ns: whole_ns(config.exchange_timeout_fraction * period_s),
         };
         let zeros = vec![Outputs::default(); configs.len()];
         let mut inputs = vec![Inputs::default(); configs.len()];
         // OP is reached while process data flows (as a real drive's SM watchdog wants).
-        let period_ns = (period_s * 1e9) as u64;
+        let period_ns = whole_ns(period_s);
         let until = now_ns() + step_timeout.as_nanos() as u64;
         let mut due = now_ns();
         loop {

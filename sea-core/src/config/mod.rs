@@ -40,7 +40,7 @@ pub use plant::{EncoderConfig, EnvironmentConfig, EnvironmentKind, PlantConfig, 
 pub use scenario::{ScenarioConfig, ScenarioName};
 pub use stack::{RoleCpus, RolePriorities, StackConfig, WaitMode};
 pub use supervisor::{Arm, ObserverLoss, SupervisorConfig, TripScope};
-pub use timing::TimingConfig;
+pub use timing::{whole_ns, TimingConfig};
 
 /// The longest `controller.fit_window_cycles` (the extrapolation's fixed history);
 /// defined in [`crate::limits`].

@@ -13,10 +13,16 @@ pub struct TimingConfig {
     pub sample_period_s: f64,
 }
 
+/// A duration in whole nanoseconds (rounded), ns: every conversion of a
+/// period or a budget from seconds goes through here, so none truncates.
+pub fn whole_ns(seconds: f64) -> u64 {
+    (seconds * 1e9).round() as u64
+}
+
 impl TimingConfig {
     /// The sample period in whole nanoseconds (rounded), ns.
     pub fn period_ns(&self) -> u64 {
-        (self.sample_period_s * 1e9).round() as u64
+        whole_ns(self.sample_period_s)
     }
 
     /// Check `timing.sample_period_s`: > 0 and <= 0.1 s.

@@ -41,7 +41,7 @@ pub struct Floor {
 /// Run `threads` timers at `rate_hz` for `duration_s`; a wake-up later than
 /// `deadline_fraction` of the period counts as late.
 pub fn measure(rate_hz: f64, duration_s: f64, deadline_fraction: f64, threads: &[TimerThread]) -> Floor {
-    let period_ns = (1e9 / rate_hz).round() as u64;
+    let period_ns = sea_core::config::whole_ns(1.0 / rate_hz);
     let n = (duration_s * rate_hz).round().max(1.0) as usize;
     let t0 = now_ns() + 50_000_000;
     let handles: Vec<_> = threads

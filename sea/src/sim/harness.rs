@@ -294,7 +294,7 @@ impl Harness {
 
     /// The time stamp of cycle `k`, ns.
     fn t_ns(&self, k: u64) -> u64 {
-        k * (self.config.timing.sample_period_s * 1e9).round() as u64
+        k * self.config.timing.period_ns()
     }
 
     /// Run one cycle and return its sample.

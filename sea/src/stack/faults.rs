@@ -225,7 +225,7 @@ impl Session {
     fn reaction_ns(&self, role: Role) -> u64 {
         let budget = self.config.budget_cycles(role).unwrap_or(0);
         let cycles = u64::from(budget) + u64::from(self.config.supervisor.stale_cycles) + 10;
-        (cycles as f64 * self.config.timing.sample_period_s * 1e9) as u64
+        cycles * self.config.timing.period_ns()
     }
 
     /// If the supervisor is tripped now, its reason, after resetting it
@@ -404,7 +404,7 @@ fn last_before<V>(m: &BTreeMap<u64, V>, from: u64, t_ns: u64, stamp: impl Fn(&V)
 /// back at the first normal period after it answers on time again.
 pub fn analyse(runs: &[Run], kill: &Kill, config: &Config) -> anyhow::Result<KillReport> {
     let period_ms = config.timing.sample_period_s * 1e3;
-    let period_ns = (config.timing.sample_period_s * 1e9).round() as u64;
+    let period_ns = config.timing.period_ns();
     let run = runs.get(kill.run).context("the fault's run is not in the record")?;
     // The run's messages before the fault instant (`until` below) are the candidates.
     let from = 0;
