@@ -14,7 +14,9 @@ use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
 use sea::record::{read, Frame, Record};
-use sea_core::msg::{StateMsg, STATE_FLAG_BUS_FAULT, STATE_FLAG_DRIVE_FAULT, STATE_FLAG_SAFE};
+use sea_core::msg::{
+    SafetyMsg, StateMsg, SAFETY_FLAG_EXPLAINED, STATE_FLAG_BUS_FAULT, STATE_FLAG_DRIVE_FAULT, STATE_FLAG_SAFE,
+};
 use sea_core::Config;
 
 use crate::support::{self, sea_exe, serial};
@@ -205,14 +207,38 @@ fn wait_for_cycle(prefix: &str, cycles: u64) {
     }
 }
 
-/// Wait (at most 60 s) until the supervisor of `prefix` has latched a trip of `code`.
-fn wait_for_trip(prefix: &str, code: u32) {
+/// Wait (at most 60 s) until the supervisor of `prefix` has latched a trip
+/// of `code`; `other` is called once for each other trip that latches
+/// meanwhile (a host stall beyond its budget, for instance).
+fn wait_for_trip_or(prefix: &str, code: u32, mut other: impl FnMut(&SafetyMsg)) {
     let t0 = Instant::now();
     let within = Duration::from_secs(60);
     let op = sea::operator::Operator::connect(prefix, &format!("netnstrip{}", std::process::id())).expect("operator");
-    while op.safety(Duration::from_millis(50)).expect("safety").is_none_or(|h| h.trip_code != code) {
-        assert!(t0.elapsed() < within, "no trip {code} on {prefix} within {within:?}");
+    let mut last: Option<SafetyMsg> = None;
+    let mut seen: Option<u64> = None;
+    loop {
+        let h = op.safety(Duration::from_millis(50)).expect("safety");
+        if let Some(h) = h {
+            if h.trip_code == code {
+                return;
+            }
+            if h.trip_code != 0 && seen != Some(h.trip_seq) {
+                seen = Some(h.trip_seq);
+                other(&h);
+            }
+        }
+        last = h.or(last);
+        let latched = last.map(|h| (h.trip_code, h.text.as_string()));
+        assert!(t0.elapsed() < within, "no trip {code} on {prefix} within {within:?}; the last heartbeat: {latched:?}");
     }
+}
+
+/// Stop `child` (a `sea up`) as the terminal's Ctrl-C would.
+fn interrupt(child: &Child) {
+    // SAFETY: kill() only sends a signal, to a child this test started and has not reaped.
+    #[allow(unsafe_code)]
+    let sent = unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGINT) };
+    assert_eq!(sent, 0, "SIGINT to sea up");
 }
 
 /// Wait for `child` to exit (at most 30 s, then it is killed and the test fails).
@@ -379,19 +405,26 @@ fn a_drive_fault_trips_with_its_code_and_one_reset_brings_torque_back() {
     let link = Link::create("f");
     let dir = tempfile::tempdir().unwrap();
     // The fault after 1 s of exchanges; its cause is gone 50 ms later, the
-    // drive stays in Fault. The reset 3 s after the start: start-up and
-    // bring-up take 0.3-0.7 s here, so the fault (1 s after bring-up) comes
-    // well before it, with room for a slower bring-up under load.
+    // drive stays in Fault until a reset. The stack runs until the test has
+    // seen torque come back, however long the bring-up took under load.
     let device =
         link.device_with(&["--drive-fault-after", "2000", "--drive-fault-for", "100", "--drive-fault-code", "0x2310"]);
     let p = format!("e{}f", std::process::id());
     let rec = dir.path().join("run.rec");
-    let up = spawn_up(&link, &p, &rec, "5");
+    let up = spawn_up(&link, &p, &rec, "60");
+    // A host stall beyond its budget may trip first (explained); reset it, as
+    // an operator would, and the drive fault trips when it comes.
+    wait_for_trip_or(&p, 12, |h| {
+        assert!(h.flags & SAFETY_FLAG_EXPLAINED != 0, "an unexplained trip: {}", h.text.as_string());
+        check(&link.reset(&p), "sea reset of a host stall");
+    });
     // The reset 0.8 s after the fault tripped: its cause went away 100
-    // exchanges (50 ms) after it, so the drive stays in Fault only for lack of a reset.
-    wait_for_trip(&p, 12);
+    // exchanges (50 ms) after it, so the drive stays in Fault only for lack of
+    // a reset. `sea reset` returns once the stack has armed again.
     std::thread::sleep(Duration::from_millis(800));
     let reset = link.reset(&p);
+    std::thread::sleep(Duration::from_millis(500));
+    interrupt(&up);
     let status = wait_bounded(up);
     stop(device);
     assert!(status.success());
