@@ -233,6 +233,22 @@ fn wait_for_trip_or(prefix: &str, code: u32, mut other: impl FnMut(&SafetyMsg)) 
     }
 }
 
+/// Wait (at most 60 s) until the stack `prefix` applies torque again, out
+/// of its safe state: however long the arming takes on a throttled host.
+fn wait_for_torque(prefix: &str) {
+    let t0 = Instant::now();
+    let within = Duration::from_secs(60);
+    let op = sea::operator::Operator::connect(prefix, &format!("netnstorque{}", std::process::id())).expect("operator");
+    let mut applied = 0;
+    while applied < 200 {
+        let s = op.state(Duration::from_millis(50)).expect("state");
+        if s.is_some_and(|s| s.flags & STATE_FLAG_SAFE == 0 && s.u_applied_nm != 0.0) {
+            applied += 1;
+        }
+        assert!(t0.elapsed() < within, "no torque on {prefix} within {within:?} of the reset");
+    }
+}
+
 /// Stop `child` (a `sea up`) as the terminal's Ctrl-C would.
 fn interrupt(child: &Child) {
     // SAFETY: kill() only sends a signal, to a child this test started and has not reaped.
@@ -420,10 +436,10 @@ fn a_drive_fault_trips_with_its_code_and_one_reset_brings_torque_back() {
     });
     // The reset 0.8 s after the fault tripped: its cause went away 100
     // exchanges (50 ms) after it, so the drive stays in Fault only for lack of
-    // a reset. `sea reset` returns once the stack has armed again.
+    // a reset. The stack runs on until torque is back, then stops.
     std::thread::sleep(Duration::from_millis(800));
     let reset = link.reset(&p);
-    std::thread::sleep(Duration::from_millis(500));
+    wait_for_torque(&p);
     interrupt(&up);
     let status = wait_bounded(up);
     stop(device);
