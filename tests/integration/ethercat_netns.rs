@@ -209,27 +209,38 @@ fn wait_for_cycle(prefix: &str, cycles: u64) {
 
 /// Wait (at most 60 s) until the supervisor of `prefix` has latched a trip
 /// of `code`; `other` is called once for each other trip that latches
-/// meanwhile (a host stall beyond its budget, for instance).
+/// meanwhile (a host stall beyond its budget, for instance), with its
+/// heartbeat half a second after it latched: a silent role reports how late
+/// it woke only once it is back, and the trip's text and flags settle then.
 fn wait_for_trip_or(prefix: &str, code: u32, mut other: impl FnMut(&SafetyMsg)) {
+    const SETTLE: Duration = Duration::from_millis(500);
     let t0 = Instant::now();
     let within = Duration::from_secs(60);
     let op = sea::operator::Operator::connect(prefix, &format!("netnstrip{}", std::process::id())).expect("operator");
     let mut last: Option<SafetyMsg> = None;
-    let mut seen: Option<u64> = None;
+    // The other trip latched now, when it was first seen, and whether `other` had it.
+    let mut latched: Option<(u64, Instant, bool)> = None;
     loop {
         let h = op.safety(Duration::from_millis(50)).expect("safety");
         if let Some(h) = h {
             if h.trip_code == code {
                 return;
             }
-            if h.trip_code != 0 && seen != Some(h.trip_seq) {
-                seen = Some(h.trip_seq);
-                other(&h);
+            if h.trip_code != 0 {
+                match &mut latched {
+                    Some((seq, since, done)) if *seq == h.trip_seq => {
+                        if !*done && since.elapsed() >= SETTLE {
+                            *done = true;
+                            other(&h);
+                        }
+                    }
+                    _ => latched = Some((h.trip_seq, Instant::now(), false)),
+                }
             }
         }
         last = h.or(last);
-        let latched = last.map(|h| (h.trip_code, h.text.as_string()));
-        assert!(t0.elapsed() < within, "no trip {code} on {prefix} within {within:?}; the last heartbeat: {latched:?}");
+        let seen = last.map(|h| (h.trip_code, h.text.as_string()));
+        assert!(t0.elapsed() < within, "no trip {code} on {prefix} within {within:?}; the last heartbeat: {seen:?}");
     }
 }
 
