@@ -87,6 +87,10 @@ pub enum Trip {
         /// The longest stall measured over the streak, µs: how late drive-io
         /// woke for a cycle, or how late the controller reported waking (0: none).
         woke_late_us: u64,
+        /// How late drive-io woke over all the streak's cycles together, µs:
+        /// a throttled host makes it late a little every cycle, with no one
+        /// stall as long as the budget.
+        late_total_us: u64,
     },
     /// The operator pressed e-stop.
     EStop,
@@ -127,8 +131,9 @@ impl Trip {
     /// The stall a timing trip names, µs (None: not a timing trip, or no stall reported).
     pub fn stall_us(&self) -> Option<u64> {
         match self {
-            Trip::Stale { woke_late_us, .. } | Trip::MissStreak { woke_late_us, .. } if *woke_late_us > 0 => {
-                Some(*woke_late_us)
+            Trip::Stale { woke_late_us, .. } if *woke_late_us > 0 => Some(*woke_late_us),
+            Trip::MissStreak { woke_late_us, late_total_us, .. } if (*woke_late_us).max(*late_total_us) > 0 => {
+                Some((*woke_late_us).max(*late_total_us))
             }
             _ => None,
         }
@@ -174,10 +179,16 @@ impl std::fmt::Display for Trip {
                 role.name(),
                 *woke_late_us as f64 / 1e3
             ),
-            Trip::MissStreak { count, woke_late_us: 0 } => {
+            Trip::MissStreak { count, woke_late_us: 0, late_total_us: 0 } => {
                 write!(f, "drive-io missed {count} deadlines in a row (no stall reported)")
             }
-            Trip::MissStreak { count, woke_late_us } => write!(
+            Trip::MissStreak { count, woke_late_us, late_total_us } if late_total_us > woke_late_us => write!(
+                f,
+                "drive-io missed {count} deadlines in a row: it woke {:.1} ms late in all (longest stall {:.1} ms)",
+                *late_total_us as f64 / 1e3,
+                *woke_late_us as f64 / 1e3
+            ),
+            Trip::MissStreak { count, woke_late_us, .. } => write!(
                 f,
                 "drive-io missed {count} deadlines in a row: a stall of {:.1} ms (a late wake of drive-io or the controller)",
                 *woke_late_us as f64 / 1e3

@@ -135,6 +135,8 @@ pub struct SupervisorStage {
     period_us: f64,
     /// The longest stall measured over the current miss streak, µs.
     streak_late_us: u64,
+    /// How late drive-io woke over the current miss streak together, µs.
+    streak_late_sum_us: u64,
     /// An operator answer not yet sent: the next heartbeat carries its text
     /// whatever arming says meanwhile.
     answer_due: bool,
@@ -189,6 +191,7 @@ impl SupervisorStage {
             armed_seq: None,
             period_us: config.timing.sample_period_s * 1e6,
             streak_late_us: 0,
+            streak_late_sum_us: 0,
             answer_due: false,
         }
     }
@@ -529,6 +532,7 @@ impl SupervisorStage {
         // How late drive-io woke for this cycle (its sample instant after its due time), µs.
         let late_us = state.t_ns.saturating_sub(state.due_ns) / 1000;
         self.streak_late_us = if missed { self.streak_late_us.max(late_us) } else { 0 };
+        self.streak_late_sum_us = if missed { self.streak_late_sum_us + late_us } else { 0 };
         let inputs = Inputs { x: state.state(), u_nm: self.command_before(k) };
         let mut condition = self.take_pending(k);
         if !state.u_applied_nm.is_finite() {
@@ -538,7 +542,11 @@ impl SupervisorStage {
         let (stale, stale_roles, degraded) = self.stale_now(k);
         condition = condition.or(stale);
         if self.miss_streak >= self.limits.miss_streak_max {
-            let trip = Trip::MissStreak { count: self.miss_streak, woke_late_us: self.streak_late_us };
+            let trip = Trip::MissStreak {
+                count: self.miss_streak,
+                woke_late_us: self.streak_late_us,
+                late_total_us: self.streak_late_sum_us,
+            };
             condition = condition.or(Some(trip));
         }
         let ages = [silence, self.age(self.prediction_seq, k), self.age(self.command_seq, k.saturating_sub(1))];
@@ -1161,6 +1169,34 @@ mod tests {
         assert_eq!((h.enable, h.trip_code), (0, 8));
         assert_ne!(h.flags & SAFETY_FLAG_EXPLAINED, 0, "a 40 ms stall is beyond the streak's budget");
         assert!(h.text.as_string().contains("a stall of 40.0 ms"), "{}", h.text.as_string());
+    }
+
+    #[test]
+    fn a_streak_of_misses_on_a_throttled_host_is_explained_by_the_late_wakes_together() {
+        let c = config();
+        let streak = u64::from(c.supervisor.miss_streak_max);
+        let budget_us = (streak - u64::from(c.supervisor.stale_cycles)) * 500;
+        for (late_us, explained) in [(budget_us / streak + 10, true), (budget_us / streak / 2, false)] {
+            let mut s = SupervisorStage::new(&c);
+            run(&mut s, 0, 5, true, true);
+            let mut h = SafetyMsg::default();
+            for k in 5..5 + streak {
+                // Late every cycle, by far less than the budget.
+                let st = StateMsg {
+                    flags: STATE_FLAG_FALLBACK,
+                    t_ns: k * 500_000 + late_us * 1000,
+                    due_ns: k * 500_000,
+                    ..state(k)
+                };
+                h = s.on_state(&st, 0);
+                s.on_prediction(&prediction_after(k));
+                s.on_command(&command(k));
+            }
+            let text = h.text.as_string();
+            assert_eq!((h.enable, h.trip_code), (0, 8), "{text}");
+            assert_eq!(h.flags & SAFETY_FLAG_EXPLAINED != 0, explained, "late {late_us} us a cycle: {text}");
+            assert!(text.contains("ms late in all (longest stall"), "{text}");
+        }
     }
 
     /// Arming on, 10 clean cycles to arm.
