@@ -188,20 +188,28 @@ fn up_log(rec: &Path) -> String {
     std::fs::read_to_string(rec.with_extension("log")).unwrap_or_default()
 }
 
+/// How long a test waits for the stack to get somewhere.
+const WITHIN: Duration = Duration::from_secs(60);
+
+/// An operator on the stack `prefix`, named `name`, once the stack is up
+/// (at most [`WITHIN`] after `t0`).
+fn watch(prefix: &str, name: &str, t0: Instant) -> sea::operator::Operator {
+    loop {
+        match sea::operator::Operator::connect(prefix, &format!("{name}{}", std::process::id())) {
+            Ok(op) => return op,
+            Err(e) => assert!(t0.elapsed() < WITHIN, "the stack {prefix} did not come up: {e:#}"),
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
 /// Wait (at most 60 s) until the stack `prefix` has run `cycles` cycles: a
 /// fault comes after so much tracking however long the bring-up took on a
 /// loaded host (shared memory is not per network namespace, so the test
 /// watches the stack from here).
 fn wait_for_cycle(prefix: &str, cycles: u64) {
-    let t0 = Instant::now();
-    let within = Duration::from_secs(60);
-    let op = loop {
-        match sea::operator::Operator::connect(prefix, &format!("netnswatch{}", std::process::id())) {
-            Ok(op) => break op,
-            Err(e) => assert!(t0.elapsed() < within, "the stack {prefix} did not come up: {e:#}"),
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    };
+    let (t0, within) = (Instant::now(), WITHIN);
+    let op = watch(prefix, "netnswatch", t0);
     while op.state(Duration::from_millis(50)).expect("state").is_none_or(|s| s.seq < cycles) {
         assert!(t0.elapsed() < within, "the stack {prefix} did not reach cycle {cycles} within {within:?}");
     }
@@ -214,9 +222,8 @@ fn wait_for_cycle(prefix: &str, cycles: u64) {
 /// it woke only once it is back, and the trip's text and flags settle then.
 fn wait_for_trip_or(prefix: &str, code: u32, mut other: impl FnMut(&SafetyMsg)) {
     const SETTLE: Duration = Duration::from_millis(500);
-    let t0 = Instant::now();
-    let within = Duration::from_secs(60);
-    let op = sea::operator::Operator::connect(prefix, &format!("netnstrip{}", std::process::id())).expect("operator");
+    let (t0, within) = (Instant::now(), WITHIN);
+    let op = watch(prefix, "netnstrip", t0);
     let mut last: Option<SafetyMsg> = None;
     // The other trip latched now, when it was first seen, and whether `other` had it.
     let mut latched: Option<(u64, Instant, bool)> = None;
@@ -247,9 +254,8 @@ fn wait_for_trip_or(prefix: &str, code: u32, mut other: impl FnMut(&SafetyMsg)) 
 /// Wait (at most 60 s) until the stack `prefix` applies torque again, out
 /// of its safe state: however long the arming takes on a throttled host.
 fn wait_for_torque(prefix: &str) {
-    let t0 = Instant::now();
-    let within = Duration::from_secs(60);
-    let op = sea::operator::Operator::connect(prefix, &format!("netnstorque{}", std::process::id())).expect("operator");
+    let (t0, within) = (Instant::now(), WITHIN);
+    let op = watch(prefix, "netnstorque", t0);
     let mut applied = 0;
     while applied < 200 {
         let s = op.state(Duration::from_millis(50)).expect("state");

@@ -151,29 +151,34 @@ pub fn soak(config: &Config, duration_s: f64, floor_s: f64, rearm: bool, realtim
     let outcome = launcher.join().map_err(|_| anyhow::anyhow!("the launcher thread panicked"))??;
     let watched = watched?;
     let after = of_stack(config, floor_s, realtime);
-    let check = check_record(&record, config);
-    let unsound = check.as_ref().map_or(true, |(c, trips, ..)| !c.sound() || trips.iter().any(|t| !t.explained));
-    let kept_record = unsound.then(|| keep(&record)).flatten();
+    let soak = check_record(&record, config).and_then(|(check, trips, armed_at, cycles)| {
+        if !outcome.clean() {
+            anyhow::bail!("the stack did not exit cleanly: {:?}", outcome.exits);
+        }
+        let unexplained_trips = trips.iter().filter(|t| !t.explained).count();
+        Ok(Soak {
+            duration_s,
+            cycles,
+            before,
+            after,
+            steal_during_pct,
+            rss: watched.rss,
+            trips,
+            unexplained_trips,
+            rearms: watched.rearms,
+            armed_at,
+            record: check,
+            kept_record: None,
+        })
+    });
+    let soak = soak.map(|mut s| {
+        if !s.sound() {
+            s.kept_record = keep(&record);
+        }
+        s
+    });
     let _ = std::fs::remove_dir_all(&dir);
-    let (check, trips, armed_at, cycles) = check?;
-    if !outcome.clean() {
-        anyhow::bail!("the stack did not exit cleanly: {:?}", outcome.exits);
-    }
-    let unexplained_trips = trips.iter().filter(|t| !t.explained).count();
-    Ok(Soak {
-        duration_s,
-        cycles,
-        before,
-        after,
-        steal_during_pct,
-        rss: watched.rss,
-        trips,
-        unexplained_trips,
-        rearms: watched.rearms,
-        armed_at,
-        record: check,
-        kept_record,
-    })
+    soak
 }
 
 /// Move the record of a run that was not sound out of the run's folder, to
