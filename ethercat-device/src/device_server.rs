@@ -4,6 +4,8 @@
 //! answers). Faults can be scheduled: dropped frames, working-counter
 //! errors, a drive fault after some exchanges.
 
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 use std::time::Duration;
 
 use sea_core::Config;
@@ -16,15 +18,25 @@ use ethercat_wire::link::{Answer, LinkError, RawLink, Transport};
 /// How long one receive waits before the stop flag is looked at again.
 const RECV_WAIT: Duration = Duration::from_millis(20);
 
+/// When the device raises its drive fault.
+#[derive(Debug, Clone)]
+pub enum FaultTrigger {
+    /// After this many process-data exchanges.
+    After(u64),
+    /// Once this flag is set (a signal to the device, at an instant of the
+    /// caller's choosing: once the stack is armed, for instance).
+    Flag(Arc<AtomicBool>),
+}
+
 /// What the device injects.
-#[derive(Debug, Clone, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Default)]
 pub struct Schedule {
     /// Faults in effect from the start.
     pub faults: Faults,
-    /// Raise a drive fault with this error code after this many process-data exchanges.
-    pub drive_fault_after: Option<(u64, u16)>,
-    /// Its cause goes away after this many more exchanges (None: it stays);
-    /// the drive stays in Fault until the master's fault reset.
+    /// Raise a drive fault with this error code when the trigger says.
+    pub drive_fault: Option<(FaultTrigger, u16)>,
+    /// Its cause goes away this many exchanges after it was raised (None:
+    /// it stays); the drive stays in Fault until the master's fault reset.
     pub drive_fault_for: Option<u64>,
 }
 
@@ -62,7 +74,8 @@ pub fn serve(
     *device.faults_mut() = schedule.faults.clone();
     let mut buf = Vec::with_capacity(1536);
     let mut served = Served::default();
-    let mut fault_raised = false;
+    // The exchange count the drive fault was raised at.
+    let mut raised_at: Option<u64> = None;
     while !stop.requested() {
         let Some(frame) = link.recv()? else { continue };
         buf.clear();
@@ -74,14 +87,18 @@ pub fn serve(
             served.unanswered += 1;
         }
         served.exchanges = device.exchanges();
-        if let Some((after, code)) = schedule.drive_fault_after {
-            if !fault_raised && served.exchanges >= after {
-                tracing::warn!("injecting drive fault {code:#06x} after {after} exchanges");
-                device.faults_mut().drive_fault = Some(code);
-                fault_raised = true;
+        if let Some((trigger, code)) = &schedule.drive_fault {
+            let due = match trigger {
+                FaultTrigger::After(n) => served.exchanges >= *n,
+                FaultTrigger::Flag(f) => f.load(Ordering::Relaxed),
+            };
+            if raised_at.is_none() && due {
+                tracing::warn!("injecting drive fault {code:#06x} after {} exchanges", served.exchanges);
+                device.faults_mut().drive_fault = Some(*code);
+                raised_at = Some(served.exchanges);
             }
-            let cleared = schedule.drive_fault_for.is_some_and(|n| served.exchanges >= after + n);
-            if fault_raised && cleared && device.faults().drive_fault.is_some() {
+            let cleared = raised_at.zip(schedule.drive_fault_for).is_some_and(|(at, n)| served.exchanges >= at + n);
+            if cleared && device.faults().drive_fault.is_some() {
                 tracing::warn!("the drive fault's cause is gone (the drive stays in Fault until reset)");
                 device.faults_mut().drive_fault = None;
             }

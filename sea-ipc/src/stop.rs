@@ -34,3 +34,11 @@ impl StopFlag {
         self.0.load(Ordering::Relaxed)
     }
 }
+
+/// A flag that SIGUSR1 sets: a cue from outside, at an instant of the
+/// sender's choosing (the software drive's fault on request).
+pub fn on_sigusr1() -> std::io::Result<Arc<AtomicBool>> {
+    let flag = Arc::new(AtomicBool::new(false));
+    signal_hook::flag::register(signal_hook::consts::SIGUSR1, Arc::clone(&flag))?;
+    Ok(flag)
+}

@@ -87,9 +87,10 @@ pub enum Trip {
         /// The longest stall measured over the streak, µs: how late drive-io
         /// woke for a cycle, or how late the controller reported waking (0: none).
         woke_late_us: u64,
-        /// How late drive-io woke over all the streak's cycles together, µs:
-        /// a throttled host makes it late a little every cycle, with no one
-        /// stall as long as the budget.
+        /// How late drive-io woke over all the streak's cycles together, and
+        /// the controller reported waking meanwhile, µs: a throttled host
+        /// makes them late a little every cycle, with no one stall as long
+        /// as the budget.
         late_total_us: u64,
     },
     /// The operator pressed e-stop.
@@ -184,15 +185,13 @@ impl std::fmt::Display for Trip {
             }
             Trip::MissStreak { count, woke_late_us, late_total_us } if late_total_us > woke_late_us => write!(
                 f,
-                "drive-io missed {count} deadlines in a row: it woke {:.1} ms late in all (longest stall {:.1} ms)",
+                "drive-io missed {count} deadlines in a row: {:.1} ms late in all, longest {:.1} ms",
                 *late_total_us as f64 / 1e3,
                 *woke_late_us as f64 / 1e3
             ),
-            Trip::MissStreak { count, woke_late_us, .. } => write!(
-                f,
-                "drive-io missed {count} deadlines in a row: a stall of {:.1} ms (a late wake of drive-io or the controller)",
-                *woke_late_us as f64 / 1e3
-            ),
+            Trip::MissStreak { count, woke_late_us, .. } => {
+                write!(f, "drive-io missed {count} deadlines in a row: a stall of {:.1} ms", *woke_late_us as f64 / 1e3)
+            }
             Trip::EStop => write!(f, "operator e-stop"),
             Trip::ControllerFault => write!(f, "controller refused its input"),
             Trip::StartedMidRun { seq } => write!(f, "supervisor started mid-run (cycle {seq}): reset to enable"),
@@ -279,6 +278,14 @@ impl Latch {
     /// The latched trip.
     pub fn trip(&self) -> Option<Trip> {
         self.trip
+    }
+
+    /// A latched miss streak learns of more lateness over it, µs (the
+    /// controller's, reported after the streak latched).
+    pub fn add_streak_lateness(&mut self, late_us: u64) {
+        if let Some(Trip::MissStreak { late_total_us, .. }) = &mut self.trip {
+            *late_total_us += late_us;
+        }
     }
 
     /// A timing trip learns how late `role` woke, µs: a silence of that

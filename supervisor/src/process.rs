@@ -24,7 +24,7 @@
 use sea_core::config::{Arm, TripScope};
 use sea_core::msg::{
     Axes, CommandMsg, OperatorMsg, PredictionMsg, Role, SafetyMsg, StateMsg, StatusMsg, Text, OPERATOR_REFUSED,
-    SAFETY_FLAG_ARMING,
+    SAFETY_FLAG_ARMING, SAFETY_FLAG_EXPLAINED,
 };
 use sea_ipc::clock::{now_ns, sleep_until};
 use sea_ipc::process::{ClockMode, Setup};
@@ -245,7 +245,9 @@ fn log_transition(latched: &mut Option<(u32, Text)>, h: &SafetyMsg, axis: &str) 
     if now != *latched {
         match (now, *latched) {
             (Some((code, _)), Some((was, _))) if code == was => {
-                tracing::warn!(seq = h.seq, code, axis, "trip explained: {}", h.text.as_string())
+                let explained = h.flags & SAFETY_FLAG_EXPLAINED != 0;
+                let how = if explained { "explained" } else { "not explained" };
+                tracing::warn!(seq = h.seq, code, axis, "trip text settled ({how}): {}", h.text.as_string())
             }
             (Some((code, _)), _) => tracing::warn!(seq = h.seq, code, axis, "trip: {}", h.text.as_string()),
             (None, _) => tracing::warn!(seq = h.seq, axis, "trip cleared: {}", h.text.as_string()),

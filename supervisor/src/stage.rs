@@ -135,8 +135,12 @@ pub struct SupervisorStage {
     period_us: f64,
     /// The longest stall measured over the current miss streak, µs.
     streak_late_us: u64,
-    /// How late drive-io woke over the current miss streak together, µs.
+    /// How late drive-io woke over the current miss streak together, and
+    /// how late the controller reported waking meanwhile, µs.
     streak_late_sum_us: u64,
+    /// The last cycle a controller's report still explains a latched miss
+    /// streak in (a streak's length after it latched).
+    streak_explain_until: u64,
     /// An operator answer not yet sent: the next heartbeat carries its text
     /// whatever arming says meanwhile.
     answer_due: bool,
@@ -192,6 +196,7 @@ impl SupervisorStage {
             period_us: config.timing.sample_period_s * 1e6,
             streak_late_us: 0,
             streak_late_sum_us: 0,
+            streak_explain_until: 0,
             answer_due: false,
         }
     }
@@ -373,11 +378,18 @@ impl SupervisorStage {
             w.woke_late_us = w.woke_late_us.max(late_us);
         }
         let streak_role = matches!(WATCHED[i], Role::DriveIo | Role::Controller);
+        // The controller's late wakes add to drive-io's over a streak (drive-io's
+        // own are counted cycle by cycle from its states).
+        let controller_late = if WATCHED[i] == Role::Controller { late_us } else { 0 };
         if streak_role && self.miss_streak > 0 {
             self.streak_late_us = self.streak_late_us.max(late_us);
+            self.streak_late_sum_us += controller_late;
         }
         if streak_role && matches!(self.latch.trip(), Some(Trip::MissStreak { .. })) {
             self.latch.explain_stall(WATCHED[i], late_us);
+            if self.last_state.is_some_and(|st| st.seq <= self.streak_explain_until) {
+                self.latch.add_streak_lateness(controller_late);
+            }
         }
         let tripped = self.latch.trip().is_some_and(|t| t.silent_role() == Some(WATCHED[i]));
         if self.stale_since[i] > 0 || tripped {
@@ -547,6 +559,9 @@ impl SupervisorStage {
                 woke_late_us: self.streak_late_us,
                 late_total_us: self.streak_late_sum_us,
             };
+            if self.latch.trip().is_none() {
+                self.streak_explain_until = k + u64::from(self.limits.miss_streak_max);
+            }
             condition = condition.or(Some(trip));
         }
         let ages = [silence, self.age(self.prediction_seq, k), self.age(self.command_seq, k.saturating_sub(1))];
@@ -1195,7 +1210,50 @@ mod tests {
             let text = h.text.as_string();
             assert_eq!((h.enable, h.trip_code), (0, 8), "{text}");
             assert_eq!(h.flags & SAFETY_FLAG_EXPLAINED != 0, explained, "late {late_us} us a cycle: {text}");
-            assert!(text.contains("ms late in all (longest stall"), "{text}");
+            assert!(text.contains("ms late in all, longest"), "{text}");
+        }
+    }
+
+    #[test]
+    fn the_controllers_late_wakes_over_a_streak_add_to_drive_ios() {
+        let c = config();
+        let streak = u64::from(c.supervisor.miss_streak_max);
+        // drive-io 10 ms late in all; the controller reports a stall of 30 ms
+        // during the streak, or (as a late report) just after it latched.
+        for (during, after, explained) in [(30_000, 0, true), (0, 30_000, true), (0, 0, false)] {
+            let mut s = SupervisorStage::new(&c);
+            run(&mut s, 0, 5, true, true);
+            let report = |s: &mut SupervisorStage, late_us: u64| {
+                let worst_late_ns = late_us * 1000;
+                s.on_status(&StatusMsg { role: Role::Controller as u32, worst_late_ns, ..Default::default() });
+            };
+            for k in 5..5 + streak {
+                let late_ns = 10_000_000 / streak;
+                let st = StateMsg {
+                    flags: STATE_FLAG_FALLBACK,
+                    t_ns: k * 500_000 + late_ns,
+                    due_ns: k * 500_000,
+                    ..state(k)
+                };
+                s.on_state(&st, 0);
+                s.on_prediction(&prediction_after(k));
+                s.on_command(&command(k));
+                if k == 40 {
+                    report(&mut s, during);
+                }
+            }
+            report(&mut s, after);
+            let k = 5 + streak;
+            let h = s.on_state(
+                &StateMsg { flags: STATE_FLAG_FALLBACK, t_ns: k * 500_000, due_ns: k * 500_000, ..state(k) },
+                0,
+            );
+            let text = h.text.as_string();
+            assert_eq!(h.trip_code, 8, "{text}");
+            assert_eq!(h.flags & SAFETY_FLAG_EXPLAINED != 0, explained, "{during} {after}: {text}");
+            if explained {
+                assert!(text.contains("40.0 ms late in all, longest 30.0 ms (budget 40.0 ms)"), "{text}");
+            }
         }
     }
 

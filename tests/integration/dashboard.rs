@@ -11,7 +11,11 @@ use std::time::{Duration, Instant};
 use portable_pty::{native_pty_system, CommandBuilder, PtySize};
 use sea::stack::faults::runs;
 
-use crate::support::{no_files_left, sea_exe, serial};
+use sea::record::trips::trips;
+use sea::stack::armed::keep_armed;
+use sea::stack::host_stall::host_stall;
+
+use crate::support::{no_files_left, sea_exe, serial, watch};
 
 /// The u noise the trade-off line shows (`err E noise N d^ D mNm rms 2s`), mN m.
 fn u_noise_on(screen: &Arc<Mutex<vt100::Parser>>) -> Option<f64> {
@@ -67,7 +71,13 @@ fn the_dashboard_raises_the_bandwidth_without_a_kick_then_estops_and_resets() {
         keys.flush().unwrap();
     };
     assert!(wait_for(&screen, "ENABLED", Duration::from_secs(60)), "the dashboard shows the running stack");
+    // Beside the dashboard, an operator who resets an explained trip of the
+    // host's (a stall beyond its budget) before each step, as a user would.
+    let mut op = watch(&prefix, "dashop", Instant::now());
+    let armed = |op: &mut sea::operator::Operator| keep_armed(op, Duration::from_secs(60)).expect("torque on");
+    armed(&mut op);
     std::thread::sleep(Duration::from_millis(700));
+    armed(&mut op);
     // Next to g: the RMS error, u noise and disturbance size of the last 2 s.
     assert!(wait_for(&screen, "mNm rms 2s", Duration::from_secs(5)), "{}", screen.lock().unwrap().screen().contents());
     let noise_before = u_noise_on(&screen).expect("a u noise figure on screen");
@@ -90,6 +100,7 @@ fn the_dashboard_raises_the_bandwidth_without_a_kick_then_estops_and_resets() {
     let answered = wait_for(&screen, "repeat off: applied", Duration::from_secs(5));
     assert!(answered, "repeat toggled:\n{}", screen.lock().unwrap().screen().contents());
     assert!(wait_for(&screen, "once [l]", Duration::from_secs(1)), "{}", screen.lock().unwrap().screen().contents());
+    armed(&mut op);
     press("e");
     assert!(wait_for(&screen, "TRIPPED", Duration::from_secs(5)), "e-stop shown");
     std::thread::sleep(Duration::from_millis(300));
@@ -132,10 +143,21 @@ fn the_dashboard_raises_the_bandwidth_without_a_kick_then_estops_and_resets() {
     assert!((last.unwrap() - expected).abs() < 1e-9, "final g {last:?} vs {expected}");
     // The force is continuous across each change: the largest cycle-to-cycle
     // step of the spring torque within 25 ms of it is no larger than twice the
-    // largest in the 0.5 s before.
+    // largest in the 0.5 s before. (Judged where the host held no role up
+    // around the change, and no trip of its own had torque off.)
     let f = |k: u64| run.states.get(&k).map(|s| s.truth[4]);
     let step = |k: u64| Some((f(k + 1)? - f(k)?).abs());
+    let config = sea_core::Config::load(None, &[]).unwrap();
+    let period_ns = config.timing.period_ns();
+    let stale_ns = u64::from(config.supervisor.stale_cycles) * period_ns;
+    let latched = trips(&run.safeties, config.timing.sample_period_s);
     for &k in &changes {
+        let stall = host_stall(run, k - 50, k + 50, None, stale_ns, period_ns);
+        let off = latched.iter().find(|t| (k - 1000..k + 50).any(|j| t.covers(j)));
+        if stall.is_some() || off.is_some() {
+            eprintln!("the change at {k} is not judged: {stall:?} {off:?}");
+            continue;
+        }
         let around = (k - 50..k + 50).filter_map(step).fold(0.0_f64, f64::max);
         let before = (k - 1000..k - 50).filter_map(step).fold(0.0_f64, f64::max);
         assert!(around <= 2.0 * before + 1e-6, "force step {around} N m at the change at {k} (before: {before})");

@@ -14,12 +14,13 @@ use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
 use sea::record::{read, Frame, Record};
+use sea::stack::armed::keep_armed;
 use sea_core::msg::{
     SafetyMsg, StateMsg, SAFETY_FLAG_EXPLAINED, STATE_FLAG_BUS_FAULT, STATE_FLAG_DRIVE_FAULT, STATE_FLAG_SAFE,
 };
 use sea_core::Config;
 
-use crate::support::{self, sea_exe, serial};
+use crate::support::{self, sea_exe, serial, watch, WITHIN};
 
 /// Both ends of a veth pair, each in its own namespace; removed on drop.
 struct Link {
@@ -119,6 +120,21 @@ impl Link {
             .expect("sea reset")
     }
 
+    /// `sea reset` on the stack `prefix` until it is accepted (at most
+    /// [`WITHIN`]): a reset is refused while a condition still holds, and on
+    /// a loaded host that can be a stall of the moment, as an operator sees.
+    fn reset_accepted(&self, prefix: &str) -> Output {
+        let t0 = Instant::now();
+        loop {
+            let out = self.reset(prefix);
+            let refused = String::from_utf8_lossy(&out.stderr).contains("refused");
+            if out.status.success() || !refused || t0.elapsed() > WITHIN {
+                return out;
+            }
+            std::thread::sleep(Duration::from_millis(100));
+        }
+    }
+
     fn cut(&self) {
         assert!(ip(&["netns", "exec", &self.master_ns, "ip", "link", "set", &self.master_if, "down"]));
     }
@@ -186,21 +202,6 @@ fn spawn_up(link: &Link, prefix: &str, rec: &Path, duration: &str) -> Child {
 /// What `sea up` (started by [`spawn_up`] with `rec`) wrote to stderr.
 fn up_log(rec: &Path) -> String {
     std::fs::read_to_string(rec.with_extension("log")).unwrap_or_default()
-}
-
-/// How long a test waits for the stack to get somewhere.
-const WITHIN: Duration = Duration::from_secs(60);
-
-/// An operator on the stack `prefix`, named `name`, once the stack is up
-/// (at most [`WITHIN`] after `t0`).
-fn watch(prefix: &str, name: &str, t0: Instant) -> sea::operator::Operator {
-    loop {
-        match sea::operator::Operator::connect(prefix, &format!("{name}{}", std::process::id())) {
-            Ok(op) => return op,
-            Err(e) => assert!(t0.elapsed() < WITHIN, "the stack {prefix} did not come up: {e:#}"),
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
 }
 
 /// Wait (at most 60 s) until the stack `prefix` has run `cycles` cycles: a
@@ -437,25 +438,37 @@ fn a_drive_fault_trips_with_its_code_and_one_reset_brings_torque_back() {
     let _one = serial();
     let link = Link::create("f");
     let dir = tempfile::tempdir().unwrap();
-    // The fault after 1 s of exchanges; its cause is gone 50 ms later, the
-    // drive stays in Fault until a reset. The stack runs until the test has
-    // seen torque come back, however long the bring-up took under load.
+    // The fault once the stack is armed and tracking (SIGUSR1 to the device);
+    // its cause is gone 50 ms later, the drive stays in Fault until a reset.
+    // The stack runs until the test has seen torque come back, however long
+    // the bring-up took under load.
     let device =
-        link.device_with(&["--drive-fault-after", "2000", "--drive-fault-for", "100", "--drive-fault-code", "0x2310"]);
+        link.device_with(&["--drive-fault-on-signal", "--drive-fault-for", "100", "--drive-fault-code", "0x2310"]);
     let p = format!("e{}f", std::process::id());
     let rec = dir.path().join("run.rec");
     let up = spawn_up(&link, &p, &rec, "60");
+    // Torque on first (an explained trip of the host's on the way is reset,
+    // and the stack tracks half a second after): a trip latched before the
+    // fault would hide it (the first trip is the one latched).
+    let mut op = watch(&p, "netnsarm", Instant::now());
+    keep_armed(&mut op, WITHIN).expect("armed");
+    std::thread::sleep(Duration::from_millis(500));
+    keep_armed(&mut op, WITHIN).expect("armed");
+    // SAFETY: kill() only sends a signal, to a child this test started and has not reaped.
+    #[allow(unsafe_code)]
+    let cued = unsafe { libc::kill(device.id() as libc::pid_t, libc::SIGUSR1) };
+    assert_eq!(cued, 0, "SIGUSR1 to the device");
     // A host stall beyond its budget may trip first (explained); reset it, as
     // an operator would, and the drive fault trips when it comes.
     wait_for_trip_or(&p, 12, |h| {
         assert!(h.flags & SAFETY_FLAG_EXPLAINED != 0, "an unexplained trip: {}", h.text.as_string());
-        check(&link.reset(&p), "sea reset of a host stall");
+        check(&link.reset_accepted(&p), "sea reset of a host stall");
     });
     // The reset 0.8 s after the fault tripped: its cause went away 100
     // exchanges (50 ms) after it, so the drive stays in Fault only for lack of
     // a reset. The stack runs on until torque is back, then stops.
     std::thread::sleep(Duration::from_millis(800));
-    let reset = link.reset(&p);
+    let reset = link.reset_accepted(&p);
     wait_for_torque(&p);
     interrupt(&up);
     let status = wait_bounded(up);

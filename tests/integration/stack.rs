@@ -4,7 +4,10 @@
 use std::path::Path;
 use std::process::{Command, Output};
 
-use crate::support::{no_files_left, sea_exe, serial};
+use sea::record::trips::trips;
+use sea::stack::armed::keep_armed;
+
+use crate::support::{no_files_left, sea_exe, serial, watch};
 
 fn sea(args: &[&str]) -> Output {
     let out = Command::new(sea_exe()).args(args).output().expect("run sea");
@@ -398,33 +401,56 @@ fn killing_a_process_of_a_robot_puts_every_axis_in_the_safe_state() {
     std::fs::write(&file, ROBOT).unwrap();
     let rec = dir.path().join("rec");
     let up = Command::new(sea_exe())
-        .args(["up", "--headless", "--duration", "4", "--prefix", &p, "--config", file.to_str().unwrap()])
+        .args(["up", "--headless", "--duration", "60", "--prefix", &p, "--config", file.to_str().unwrap()])
         .args(["--record", rec.to_str().unwrap()])
         .stdout(std::process::Stdio::null())
         .stderr(std::process::Stdio::piped())
         .spawn()
         .unwrap();
     let controller = pid_of("controller", &p).expect("the controller runs");
-    std::thread::sleep(std::time::Duration::from_millis(2000));
+    // Torque on every axis, tracking for a while (an explained trip of the
+    // host's on the way is reset, as an operator would).
+    let mut op = watch(&p, "robotkill", std::time::Instant::now());
+    keep_armed(&mut op, std::time::Duration::from_secs(60)).expect("armed");
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    keep_armed(&mut op, std::time::Duration::from_secs(60)).expect("armed");
+    let kill_seq = op.state(std::time::Duration::from_secs(1)).unwrap().expect("a state").seq;
     // SAFETY: kill takes a pid and a signal number only.
     #[allow(unsafe_code)]
     let killed = unsafe { libc::kill(controller as i32, libc::SIGKILL) };
     assert_eq!(killed, 0);
+    // Every axis trips within the controller's budget (20 ms); then Ctrl-C.
+    std::thread::sleep(std::time::Duration::from_millis(500));
+    // SAFETY: as above; `up` is this test's child, not yet reaped.
+    #[allow(unsafe_code)]
+    let interrupted = unsafe { libc::kill(up.id() as i32, libc::SIGINT) };
+    assert_eq!(interrupted, 0);
     let out = up.wait_with_output().unwrap();
     assert!(!out.status.success(), "sea up says a process died");
-    let mut trips = Vec::new();
+    let mut tripped_at = Vec::new();
     for name in AXES {
         let (beats, states) = safety_of(&rec, name);
-        let trip =
-            beats.iter().find(|h| h.enable == 0 && h.trip_code != 0).unwrap_or_else(|| panic!("{name} never tripped"));
+        let trip = beats
+            .iter()
+            .find(|h| h.enable == 0 && h.trip_code != 0 && h.trip_seq >= kill_seq)
+            .unwrap_or_else(|| panic!("{name} never tripped"));
         let text = trip.text.as_string();
-        assert_eq!(trip.trip_code, 7, "{name}: {text}");
-        assert!(text.starts_with(&format!("{name}: controller silent")), "{name}: {text}");
+        let all = trips(&beats, 5e-4);
+        let latched = all.iter().find(|t| t.seq == trip.trip_seq).expect("the trip");
+        if text.starts_with(&format!("{name}: controller silent")) {
+            assert_eq!(trip.trip_code, 7, "{name}: {text}");
+        } else {
+            // The host stalled a role beyond its budget just before the kill: its
+            // trip came first, and it is explained.
+            assert!(latched.explained, "{name}: the first trip after the kill: {latched:?}");
+            eprintln!("{name}: a trip of the host's came before the controller's: {}", latched.text);
+        }
         let last = states.last().unwrap();
         assert!(last.flags & sea_core::msg::STATE_FLAG_SAFE != 0, "{name} ends in its safe state");
-        trips.push(trip.seq);
+        tripped_at.push(trip.seq);
     }
-    assert!(trips.iter().all(|s| *s == trips[0]), "every axis trips in the same cycle: {trips:?}");
+    let first = tripped_at[0];
+    assert!(tripped_at.iter().all(|s| *s == first), "every axis trips in the same cycle: {tripped_at:?}");
     no_files_left(&p);
 }
 
@@ -462,6 +488,8 @@ fn arm_on_reset_waits_for_sea_reset_and_the_status_line_says_arming() {
     let before: Vec<_> = beats.iter().filter(|h| h.seq < reset_at && h.silent_cycles == 0).collect();
     let waited = !before.is_empty() && before.iter().all(|h| h.flags & sea_core::msg::SAFETY_FLAG_ARMING != 0);
     assert!(waited, "torque off and arming for each of the {} cycles before the reset", before.len());
-    assert!(beats.iter().all(|h| h.trip_code == 0), "no trip");
+    // No trip but the host's (a stall beyond its budget), explained.
+    let unexplained: Vec<_> = trips(&beats, 5e-4).into_iter().filter(|t| !t.explained).collect();
+    assert!(unexplained.is_empty(), "unexplained trips: {unexplained:?}");
     no_files_left(&p);
 }

@@ -63,3 +63,18 @@ pub fn no_files_left(prefix: &str) {
         }
     }
 }
+
+/// How long a test waits for a stack to get somewhere.
+pub const WITHIN: std::time::Duration = std::time::Duration::from_secs(60);
+
+/// An operator on the stack `prefix`, named `name`, once the stack is up
+/// (at most [`WITHIN`] after `t0`).
+pub fn watch(prefix: &str, name: &str, t0: std::time::Instant) -> sea::operator::Operator {
+    loop {
+        match sea::operator::Operator::connect(prefix, &format!("{name}{}", std::process::id())) {
+            Ok(op) => return op,
+            Err(e) => assert!(t0.elapsed() < WITHIN, "the stack {prefix} did not come up: {e:#}"),
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+}

@@ -26,6 +26,7 @@ use serde::Serialize;
 
 use crate::bench::floor::{of_stack, FloorRun};
 use crate::host::StealMeter;
+use crate::record::trips::{TripLog, TripReport};
 use crate::record::Frame;
 use crate::stack::recorded_run::{prepare, Prepared};
 
@@ -40,21 +41,6 @@ pub struct Rss {
     pub end_kib: u64,
     /// Growth, % of the start.
     pub growth_pct: f64,
-}
-
-/// One trip of the run.
-#[derive(Debug, Clone, Serialize, PartialEq)]
-pub struct TripReport {
-    /// The cycle it latched at.
-    pub seq: u64,
-    /// Its time into the run, s.
-    pub t_s: f64,
-    /// Its code.
-    pub code: u32,
-    /// What it says (the stall and the budget, for a silence or a miss streak).
-    pub text: String,
-    /// Explained by a measured stall beyond its budget.
-    pub explained: bool,
 }
 
 /// The record's condition.
@@ -263,8 +249,7 @@ fn watch(
 fn check_record(path: &Path, config: &Config) -> anyhow::Result<(RecordCheck, Vec<TripReport>, Option<u64>, u64)> {
     const KINDS: [&str; 4] = ["state", "prediction", "command", "safety"];
     let mut seen: Vec<u8> = Vec::new();
-    let mut trips: Vec<TripReport> = Vec::new();
-    let mut latched: Option<u32> = None;
+    let mut trips = TripLog::default();
     let mut armed_at = None;
     let mut frames = 0u64;
     let period = config.timing.sample_period_s;
@@ -288,7 +273,7 @@ fn check_record(path: &Path, config: &Config) -> anyhow::Result<(RecordCheck, Ve
                 if h.enable == 1 && armed_at.is_none() {
                     armed_at = Some(h.seq);
                 }
-                on_heartbeat(&h, &mut latched, &mut trips, period);
+                trips.on_heartbeat(&h, period);
             }
             _ => {}
         }
@@ -307,31 +292,7 @@ fn check_record(path: &Path, config: &Config) -> anyhow::Result<(RecordCheck, Ve
         }
     }
     let check = RecordCheck { condition: record.condition(), complete: record.complete && !record.torn, frames, lost };
-    Ok((check, trips, armed_at, last as u64))
-}
-
-/// Follow the trips in the heartbeats: a new one when a code latches, its
-/// text and explanation as they settle (a silent process reports its
-/// lateness after it comes back).
-fn on_heartbeat(h: &SafetyMsg, latched: &mut Option<u32>, trips: &mut Vec<TripReport>, period_s: f64) {
-    let code = (h.trip_code != 0).then_some(h.trip_code);
-    match (code, *latched) {
-        (Some(c), None) => trips.push(TripReport {
-            seq: h.trip_seq,
-            t_s: h.trip_seq as f64 * period_s,
-            code: c,
-            text: h.text.as_string(),
-            explained: h.flags & SAFETY_FLAG_EXPLAINED != 0,
-        }),
-        (Some(_), Some(_)) => {
-            if let Some(t) = trips.last_mut() {
-                t.text = h.text.as_string();
-                t.explained |= h.flags & SAFETY_FLAG_EXPLAINED != 0;
-            }
-        }
-        _ => {}
-    }
-    *latched = code;
+    Ok((check, trips.trips, armed_at, last as u64))
 }
 
 /// The soak's lines for people.
@@ -376,34 +337,6 @@ pub fn lines(s: &Soak) -> Vec<String> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use sea_core::msg::Text;
-
-    #[test]
-    fn a_trip_is_followed_until_its_explanation_settles() {
-        let mut trips = Vec::new();
-        let mut latched = None;
-        let beat = |code, flags, text: &str| SafetyMsg {
-            trip_code: code,
-            trip_seq: 100,
-            flags,
-            text: Text::new(text),
-            ..Default::default()
-        };
-        on_heartbeat(&beat(0, 0, ""), &mut latched, &mut trips, 5e-4);
-        on_heartbeat(&beat(7, 0, "observer silent for 41 cycles"), &mut latched, &mut trips, 5e-4);
-        on_heartbeat(
-            &beat(7, SAFETY_FLAG_EXPLAINED, "observer silent: it woke 28.8 ms late"),
-            &mut latched,
-            &mut trips,
-            5e-4,
-        );
-        on_heartbeat(&beat(0, 0, ""), &mut latched, &mut trips, 5e-4);
-        on_heartbeat(&beat(2, 0, "torque"), &mut latched, &mut trips, 5e-4);
-        assert_eq!(trips.len(), 2);
-        assert!(trips[0].explained && trips[0].text.contains("28.8 ms"));
-        assert!((trips[0].t_s - 0.05).abs() < 1e-12);
-        assert!(!trips[1].explained);
-    }
 
     #[test]
     fn this_process_has_a_resident_set() {

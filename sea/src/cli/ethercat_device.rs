@@ -17,9 +17,12 @@ pub struct EthercatDeviceArgs {
     #[arg(long, value_name = "N", default_value_t = 0)]
     pub wkc_error_every: u32,
     /// Raise a drive fault after this many process-data exchanges.
-    #[arg(long, value_name = "N")]
+    #[arg(long, value_name = "N", conflicts_with = "drive_fault_on_signal")]
     pub drive_fault_after: Option<u64>,
-    /// The fault's cause goes away after this many more exchanges (default: it stays).
+    /// Raise the drive fault when this process gets SIGUSR1 (at an instant of your choosing).
+    #[arg(long)]
+    pub drive_fault_on_signal: bool,
+    /// The fault's cause goes away this many exchanges after it was raised (default: it stays).
     #[arg(long, value_name = "N")]
     pub drive_fault_for: Option<u64>,
     /// Error code (0x603F) of that drive fault.
@@ -43,7 +46,8 @@ fn parse_u16(s: &str) -> Result<u16, String> {
 
 /// Serve frames until Ctrl-C.
 pub fn run(args: &EthercatDeviceArgs) -> anyhow::Result<()> {
-    use ethercat_device::device_server::{serve, Schedule};
+    use anyhow::Context;
+    use ethercat_device::device_server::{serve, FaultTrigger, Schedule};
     use ethercat_device::soft_drive::Faults;
     // A robot's config ([[axis]]): one SubDevice per axis, in order, on one line.
     let robot = args.config.load_robot(&[])?;
@@ -54,9 +58,18 @@ pub fn run(args: &EthercatDeviceArgs) -> anyhow::Result<()> {
             tracing::warn!("{line}");
         }
     }
+    let trigger = match (args.drive_fault_after, args.drive_fault_on_signal) {
+        (Some(n), _) => Some(FaultTrigger::After(n)),
+        (None, true) => {
+            let flag =
+                sea_ipc::stop::on_sigusr1().context("installing the SIGUSR1 handler of --drive-fault-on-signal")?;
+            Some(FaultTrigger::Flag(flag))
+        }
+        (None, false) => None,
+    };
     let schedule = Schedule {
         faults: Faults { drop_every: args.drop_every, wkc_error_every: args.wkc_error_every, ..Faults::default() },
-        drive_fault_after: args.drive_fault_after.map(|n| (n, args.drive_fault_code)),
+        drive_fault: trigger.map(|t| (t, args.drive_fault_code)),
         drive_fault_for: args.drive_fault_for,
     };
     let stop = sea_ipc::stop::StopFlag::install()?;

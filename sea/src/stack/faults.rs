@@ -21,8 +21,11 @@ use sea_ipc::process::ClockMode;
 use sea_ipc::stop::StopFlag;
 use serde::Serialize;
 
+use super::armed::keep_armed;
+use super::host_stall::{host_stall, HostStall};
 use super::signal;
 use crate::operator::{poll, Answer, Operator};
+use crate::record::trips::{trips, TripReport};
 use crate::record::{Frame, Record};
 use crate::stack::{up, UpOptions, UpOutcome};
 
@@ -81,6 +84,8 @@ pub struct Session {
     drive_runs: usize,
     /// The config every process runs.
     pub config: Config,
+    /// The texts of the explained trips (the host's) reset on the way to a fault.
+    pub host_resets: Vec<String>,
 }
 
 /// Wait until `f` gives Some (see [`poll`]), or fail naming `what`.
@@ -115,32 +120,38 @@ impl Session {
         let (c, s) = (config.clone(), stop.clone());
         let handle = std::thread::spawn(move || up(&opts, &c, &s));
         let op = Operator::connect(&o.prefix, "faults")?;
-        let mut session = Self { stop, up: Some(handle), op, dir, record, drive_runs: 0, config };
+        let mut session =
+            Self { stop, up: Some(handle), op, dir, record, drive_runs: 0, config, host_resets: Vec::new() };
         session.wait_enabled(Duration::from_secs(60))?;
         Ok(session)
     }
 
-    /// Wait until the loop runs with torque enabled (a heartbeat enables and states flow).
+    /// Wait until the loop runs with torque enabled (a heartbeat enables and
+    /// states flow), resetting a trip on the way only if it is explained
+    /// (see [`keep_armed`]); the texts of those are kept in `host_resets`.
     pub fn wait_enabled(&mut self, timeout: Duration) -> anyhow::Result<()> {
+        let end = Instant::now() + timeout;
+        let reset = keep_armed(&mut self.op, timeout)?;
+        self.host_resets.extend(reset);
         let op = &self.op;
-        let mut seen: (Option<SafetyMsg>, Option<StateMsg>) = (None, None);
-        let running = poll(timeout, || {
-            if let Some(h) = op.safety(Duration::ZERO)? {
-                seen.0 = Some(h);
+        let left = end.saturating_duration_since(Instant::now());
+        let running = poll(left, || Ok(op.state(Duration::ZERO)?.filter(|s| s.seq > 100)))?;
+        running.map(|_| ()).with_context(|| format!("timed out after {timeout:?} waiting for the stack's states"))
+    }
+
+    /// Before a fault: torque on, and kept on for `quiet` since the last
+    /// explained trip the host caused was reset (at most 60 s in all).
+    pub fn armed(&mut self, quiet: Duration) -> anyhow::Result<()> {
+        let end = Instant::now() + Duration::from_secs(60);
+        loop {
+            let left = end.saturating_duration_since(Instant::now());
+            let reset = keep_armed(&mut self.op, left)?;
+            if reset.is_empty() {
+                return Ok(());
             }
-            if let Some(s) = op.state(Duration::ZERO)? {
-                seen.1 = Some(s);
-            }
-            let enabled = seen.0.is_some_and(|h| h.enable == 1);
-            Ok((enabled && seen.1.is_some_and(|s| s.seq > 100)).then_some(()))
-        })?;
-        running.with_context(|| {
-            let beat = seen.0.map_or("none".to_string(), |h| {
-                format!("seq {} enable {} trip {} \"{}\"", h.seq, h.enable, h.trip_code, h.text.as_string())
-            });
-            let state = seen.1.map_or("none".to_string(), |s| format!("seq {} flags {:#x}", s.seq, s.flags));
-            format!("timed out after {timeout:?} waiting for an enabled, running stack (newest heartbeat: {beat}; newest state: {state})")
-        })
+            self.host_resets.extend(reset);
+            std::thread::sleep(quiet);
+        }
     }
 
     /// The operator connection.
@@ -158,7 +169,10 @@ impl Session {
         self.fault(role, FaultKind::Stop(hang))
     }
 
+    /// Fault `role`, once torque is on (an explained trip of the host's is
+    /// reset first, and the stack left to track for half a second after).
     fn fault(&mut self, role: Role, kind: FaultKind) -> anyhow::Result<Kill> {
+        self.armed(Duration::from_millis(500))?;
         let op = &mut self.op;
         let pid = until(Duration::from_secs(5), "the process's status", || Ok(op.status_of(role)?.map(|s| s.pid)))?;
         let seq_at_kill = self.op.state(Duration::from_secs(1))?.context("no state")?.seq;
@@ -221,11 +235,9 @@ impl Session {
     }
 
     /// How long after a fault of `role` every reaction of the stack to it
-    /// (within its budget and the detection) has happened, ns.
+    /// has happened, ns (see [`reaction_cycles`]).
     fn reaction_ns(&self, role: Role) -> u64 {
-        let budget = self.config.budget_cycles(role).unwrap_or(0);
-        let cycles = u64::from(budget) + u64::from(self.config.supervisor.stale_cycles) + 10;
-        cycles * self.config.timing.period_ns()
+        reaction_cycles(&self.config, role) * self.config.timing.period_ns()
     }
 
     /// If the supervisor is tripped now, its reason, after resetting it
@@ -282,6 +294,20 @@ pub struct Run {
     pub commands: BTreeMap<u64, CommandMsg>,
     /// Heartbeats, in arrival order.
     pub safeties: Vec<SafetyMsg>,
+}
+
+/// How many cycles after a fault of `role` every reaction of the stack to
+/// it has happened: its budget, the detection (`stale_cycles`), the lease of
+/// the last enabling heartbeat, and 10 cycles of slack.
+pub fn reaction_cycles(config: &Config, role: Role) -> u64 {
+    let s = &config.supervisor;
+    u64::from(config.budget_cycles(role).unwrap_or(0)) + u64::from(s.stale_cycles) + u64::from(s.lease_cycles) + 10
+}
+
+/// Whether trip `t` is the fault of `role`'s own: the silence (or miss
+/// streak) it names, or a restarted supervisor's "started mid-run".
+pub fn own_trip(t: &TripReport, role: Role) -> bool {
+    t.text.starts_with(role.name()) || (role == Role::Supervisor && t.code == 11)
 }
 
 /// Split a record into drive-io runs: a state whose seq does not grow starts a new run.
@@ -355,11 +381,34 @@ pub struct KillReport {
     /// plant was already in over the 10 ms before (the spring rings while
     /// the torque is off; the controller damps it but cannot undo it), N m.
     pub kick_nm: Option<f64>,
+    /// The longest stall of another role than the faulted one beyond
+    /// `supervisor.stale_cycles`, from 20 cycles before the fault to the end
+    /// of every reaction to it: the host's, which the reaction's bounds do
+    /// not cover.
+    pub host_stall: Option<HostStall>,
+    /// Trips in that stretch that are not the fault's own (a host stall
+    /// beyond its budget, for instance).
+    pub host_trips: Vec<TripReport>,
+    /// The longest stall of any role beyond `stale_cycles` over the kick's
+    /// window after torque came back (the kick is then the host's too).
+    pub kick_host_stall: Option<HostStall>,
     /// Cycles of the survivors' messages missing from the record outside the
     /// outage (within 0.5 s of it).
     pub lost_messages: u64,
     /// Which ones (kind and cycle; the first ten).
     pub lost: Vec<String>,
+}
+
+impl KillReport {
+    /// Whether the host stalled another role, or tripped, while the stack
+    /// reacted to the fault: its timing bounds then say nothing about the fault.
+    pub fn disturbed(&self) -> Option<String> {
+        match (&self.host_stall, self.host_trips.first()) {
+            (_, Some(t)) => Some(format!("a trip of the host's: {}", t.text)),
+            (Some(s), None) => Some(format!("a stall of the host's: {s}")),
+            (None, None) => None,
+        }
+    }
 }
 
 fn normal(s: &StateMsg) -> bool {
@@ -421,6 +470,14 @@ pub fn analyse(runs: &[Run], kill: &Kill, config: &Config) -> anyhow::Result<Kil
         Role::Tui => None,
     }
     .context("the faulted process's last message is not in the record")?;
+    // The host's doing from shortly before the fault to the end of every reaction to it.
+    let stale_ns = u64::from(config.supervisor.stale_cycles) * period_ns;
+    let (lo, hi) = (last_seq.saturating_sub(20), last_seq + reaction_cycles(config, kill.role));
+    let stall_of_host = host_stall(run, lo, hi, Some(kill.role), stale_ns, period_ns);
+    let host_trips: Vec<TripReport> = trips(&run.safeties, config.timing.sample_period_s)
+        .into_iter()
+        .filter(|t| t.seq >= lo && t.seq <= hi && !own_trip(t, kill.role))
+        .collect();
     // Messages published in their own cycle (before the next state is due).
     let on_time = |seq: u64, t_ns: u64| run.states.get(&seq).is_some_and(|s| t_ns < s.t_ns + period_ns);
     let bit = kill.role.bit();
@@ -519,6 +576,7 @@ pub fn analyse(runs: &[Run], kill: &Kill, config: &Config) -> anyhow::Result<Kil
     };
     let error_growth_nm = back.and_then(|(r, p)| error_growth(r, p, window));
     let kick_nm = back.zip(error_growth_nm).map(|((r, p), g)| (g - oscillation(r, p, before)).max(0.0));
+    let kick_host_stall = back.and_then(|(r, p)| host_stall(r, p, p + window, Some(kill.role), stale_ns, period_ns));
     // Around this fault only (0.5 s either side), so other faults' outages do not count.
     let margin = (0.5 / (period_ms / 1e3)) as u64;
     let outage_end = recovered.filter(|(r, _)| std::ptr::eq(*r, run)).map_or(last_state, |(_, p)| p + 1);
@@ -548,6 +606,9 @@ pub fn analyse(runs: &[Run], kill: &Kill, config: &Config) -> anyhow::Result<Kil
         outage_ms,
         error_growth_nm,
         kick_nm,
+        host_stall: stall_of_host,
+        host_trips,
+        kick_host_stall,
         lost_messages,
         lost,
     })

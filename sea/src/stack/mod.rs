@@ -1,9 +1,12 @@
 //! The real stack as processes: the launcher (`sea up`, `launcher`),
 //! headless recorded runs of it for the measuring commands
-//! (`recorded_run`) and fault injection against a running stack
-//! ([`faults`]).
+//! (`recorded_run`), fault injection against a running stack ([`faults`]),
+//! the host's stalls in a recorded run ([`host_stall`]) and an operator
+//! that keeps a scripted stack armed ([`armed`]).
 
+pub mod armed;
 pub mod faults;
+pub mod host_stall;
 pub(crate) mod launcher;
 pub(crate) mod recorded_run;
 
