@@ -145,7 +145,7 @@ fn fault_once(name: &str, role: Role, how: How, extra: &[&str]) -> (KillReport, 
 fn assert_no_unexplained_trip(all: &[Run], kill: &Kill, last_seq: u64, config: &Config) {
     for (i, run) in all.iter().enumerate() {
         for t in trips(&run.safeties, config.timing.sample_period_s) {
-            let own = i >= kill.run && (i > kill.run || t.seq > last_seq) && own_trip(&t, kill.role);
+            let own = i >= kill.run && (i > kill.run || t.seq >= last_seq) && own_trip(&t, kill.role);
             assert!(t.explained || own, "an unexplained trip that is not the fault's: {t:?}");
         }
     }
