@@ -11,6 +11,7 @@ pub mod extrapolate;
 pub mod process;
 pub mod reference;
 pub mod stage;
+pub mod stream;
 
 pub use baselines::{Cascade, Pid, VelocityDob};
 pub use dfdob::DfDob;

@@ -15,13 +15,15 @@
 //! the states of every axis come in one message, the commands go out in one,
 //! then the horizons in one; a request names its axis or all.
 //!
-//! Parameter and setpoint requests are applied between cycles and answered
-//! on the ack topic (refused requests change nothing). Spells without a
+//! Parameter and setpoint requests, and applications' streamed references
+//! (`controller::stream`), are applied between cycles; requests are
+//! answered on the ack topic, references only when refused (refused ones
+//! change nothing; an application's silence is logged once). Spells without a
 //! complete estimate are logged once each, when they end.
 
 use sea_core::msg::{
-    answer_on_axes, AckMsg, Axes, CommandMsg, HorizonMsg, ParamsMsg, PredictionMsg, Role, SetpointMsg, StateMsg,
-    COMMAND_FLAG_NO_ESTIMATE,
+    answer_on_axes, AckMsg, Axes, CommandMsg, HorizonMsg, ParamsMsg, PredictionMsg, ReferenceMode, ReferenceMsg, Role,
+    SetpointMsg, StateMsg, COMMAND_FLAG_NO_ESTIMATE,
 };
 use sea_ipc::clock::{now_ns, sleep_until};
 use sea_ipc::process::{ClockMode, Setup};
@@ -43,6 +45,7 @@ struct Ports {
     horizon: Sender<Axes<HorizonMsg>>,
     params: Receiver<ParamsMsg>,
     setpoint: Receiver<SetpointMsg>,
+    reference: Receiver<Axes<ReferenceMsg>>,
     ack: Sender<AckMsg>,
 }
 
@@ -85,6 +88,21 @@ impl Ports {
         while let Some(s) = self.setpoint.try_next()? {
             answer_on_axes(stages, s.axis, |stage| stage.on_setpoint(&s, seq, now_ns()), |a| self.send_answer(a))?;
         }
+        while let Some(refs) = self.reference.try_next()? {
+            for (i, r) in refs.as_slice().iter().enumerate().filter(|(_, r)| r.mode != ReferenceMode::None as u32) {
+                let now = now_ns();
+                let result = match stages.get_mut(i) {
+                    Some(stage) => stage.on_reference(r, now).map_err(|e| e.to_string()),
+                    None => Err(format!("axis {i}: the stack has {} axes", stages.len())),
+                };
+                // Only a refusal is answered (an accepted reference shows in the command).
+                if let Err(reason) = result {
+                    let mut ack = AckMsg::answer(Role::Controller, r.seq, seq, now, Err(reason));
+                    ack.axis = i as u32;
+                    self.send_answer(ack)?;
+                }
+            }
+        }
         Ok(())
     }
 
@@ -111,6 +129,7 @@ pub fn run(setup: &Setup, prefix: &str, clock: ClockMode) -> anyhow::Result<()> 
         horizon: stack.sender()?,
         params: stack.receiver(4)?,
         setpoint: stack.receiver(4)?,
+        reference: stack.receiver(STAGE_BUFFER)?,
         ack: stack.sender()?,
     };
     let period_ns = setup.config.timing.period_ns();
@@ -147,6 +166,11 @@ pub fn run(setup: &Setup, prefix: &str, clock: ClockMode) -> anyhow::Result<()> 
             stage.horizon(state.seq, now_ns(), &mut horizons.axes[i]);
             if let Some(episode) = stage.take_episode() {
                 tracing::warn!(axis = %setup.robot.axes[i].name, "ran degraded {episode}");
+            }
+            if let Some((app, silent_ns)) = stage.stream().take_silence() {
+                let action = setup.robot.axes[i].config.reference.on_silence;
+                let ms = silent_ns as f64 / 1e6;
+                tracing::warn!(axis = %setup.robot.axes[i].name, "application `{app}` silent for {ms:.0} ms: {}", action.doing());
             }
         }
         ports.horizon.send(horizons)?;

@@ -40,14 +40,15 @@ use sea_core::config::{ControllerKind, FeedbackState};
 use sea_core::model::DisturbanceTorques;
 use sea_core::msg::Role;
 use sea_core::msg::{
-    AckMsg, CommandMsg, ControllerMode, HorizonMsg, ParamsMsg, PredictionMsg, SetpointMsg, StateMsg,
-    COMMAND_FLAG_NO_ESTIMATE, HORIZON_CAPACITY, STATE_FLAG_SAFE,
+    AckMsg, CommandMsg, ControllerMode, HorizonMsg, ParamsMsg, PredictionMsg, ReferenceMsg, SetpointMsg, StateMsg,
+    COMMAND_FLAG_DISABLE, COMMAND_FLAG_NO_ESTIMATE, HORIZON_CAPACITY, STATE_FLAG_SAFE,
 };
 use sea_core::request::{validate_params, validate_setpoint, RequestError};
-use sea_core::{Config, Estimate, ModelError, NominalModel, State};
+use sea_core::{Config, Estimate, ForceRef, ModelError, NominalModel, State};
 
 use crate::extrapolate::DisturbanceHistory;
 use crate::reference::Reference;
+use crate::stream::{Refusal, Stream};
 use crate::{AnyController, ControlInput, ForceController};
 
 /// Consecutive safe-state cycles after which the controller re-seeds.
@@ -234,6 +235,13 @@ pub struct ControllerStage {
     episode: Option<Episode>,
     ended: Option<Episode>,
     ahead: ReferencesAhead,
+    /// An application's streamed reference (it drives the axis while engaged).
+    stream: Stream,
+    /// The first state's sample instant, ns: a reference from before it is of an old run.
+    run_start_ns: Option<u64>,
+    /// The reference and the measured state of the last cycle (a stream takes over from them).
+    last_reference: ForceRef,
+    last_x: State,
 }
 
 impl ControllerStage {
@@ -265,7 +273,23 @@ impl ControllerStage {
             episode: None,
             ended: None,
             ahead: ReferencesAhead::new(),
+            stream: Stream::new(&config.reference, &config.supervisor, period),
+            run_start_ns: None,
+            last_reference: ForceRef::default(),
+            last_x: State::default(),
         })
+    }
+
+    /// Offer an application's reference received at `now_ns`: taken, or
+    /// refused with the reason (nothing applied).
+    pub fn on_reference(&mut self, r: &ReferenceMsg, now_ns: u64) -> Result<(), Refusal> {
+        let start = self.run_start_ns.unwrap_or(0);
+        self.stream.offer(r, now_ns, start, self.last_reference, &self.last_x)
+    }
+
+    /// The axis's streamed reference: its owner, counts and silences.
+    pub fn stream(&mut self) -> &mut Stream {
+        &mut self.stream
     }
 
     /// Re-seed from the next state.
@@ -435,6 +459,7 @@ impl ControllerStage {
             self.reseed();
         }
         self.last_seq = Some(k);
+        self.run_start_ns.get_or_insert(state.t_ns);
         let x = state.state();
         self.safe_streak = if state.flags & STATE_FLAG_SAFE != 0 { self.safe_streak + 1 } else { 0 };
         let reseeding = self.safe_streak > RESEED_AFTER_SAFE_CYCLES;
@@ -449,9 +474,15 @@ impl ControllerStage {
                 let f = self.model.spring_torque_nm(&x);
                 let restart = std::mem::take(&mut self.restart_reference);
                 self.reference.resume_from(f, k, self.config.controller.resume_blend_s, restart);
+                self.stream.resume_from(f);
             }
         }
-        let reference = self.reference.sample(k);
+        let scenario = self.reference.sample(k);
+        let streamed = self.stream.sample(state.t_ns, &x, self.model.spring_torque_nm(&x));
+        let reference = streamed.map_or(scenario, |s| s.reference);
+        let disable = streamed.is_some_and(|s| s.disable);
+        self.last_reference = reference;
+        self.last_x = x;
         let fresh = self.complete(state, prediction);
         let invalid = fresh.is_none() && prediction.is_some_and(|p| p.seq == k && p.estimate().is_none());
         if let Some(e) = fresh {
@@ -490,7 +521,8 @@ impl ControllerStage {
             disturbance: [d.d1_nm, d.d2_nm, d.d2_dot_nm_s, d.d2_ddot_nm_s2],
             saturated: u32::from(saturated),
             fault: u32::from(fault),
-            flags: if fresh.is_some() { 0 } else { COMMAND_FLAG_NO_ESTIMATE },
+            flags: if fresh.is_some() { 0 } else { COMMAND_FLAG_NO_ESTIMATE }
+                | if disable { COMMAND_FLAG_DISABLE } else { 0 },
             mode: mode as u32,
         }
     }
@@ -519,9 +551,15 @@ impl ControllerStage {
         };
         match &self.controller {
             AnyController::DfDob(c) if self.seeded && self.last_u_nm.is_finite() => {
-                self.ahead.update(&self.reference, seq + 1, len);
+                // A streamed reference is not known ahead: its newest value is held.
+                let held =
+                    self.stream.engaged().then_some(ForceRef { f_nm: self.last_reference.f_nm, ..Default::default() });
+                if held.is_none() {
+                    self.ahead.update(&self.reference, seq + 1, len);
+                }
                 for i in 0..len {
-                    let (g, u_ff) = c.deflection_law(&self.ahead.at(seq + 1 + i as u64), d1(i));
+                    let r = held.unwrap_or_else(|| self.ahead.at(seq + 1 + i as u64));
+                    let (g, u_ff) = c.deflection_law(&r, d1(i));
                     out.gain = g;
                     out.u_ff_nm[i] = u_ff;
                     out.x_ref[i] = [0.0; 4];

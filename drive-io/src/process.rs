@@ -87,6 +87,8 @@ struct Axis<A> {
     drive: DriveStage<A>,
     /// This cycle's command (torque, arrival fraction), once in.
     command: Option<(f64, f64)>,
+    /// Its `COMMAND_FLAG_*` bits.
+    command_flags: u32,
     /// How this cycle ends, once decided.
     finish: Option<Finish>,
 }
@@ -113,7 +115,7 @@ fn run_on<A: Actuator>(
     let period_ns = setup.config.timing.period_ns();
     let mut status = StatusReporter::new(&stack, Role::DriveIo, period_ns)?;
     let mut axes: Vec<Axis<A>> =
-        make_drives()?.into_iter().map(|drive| Axis { drive, command: None, finish: None }).collect();
+        make_drives()?.into_iter().map(|drive| Axis { drive, command: None, command_flags: 0, finish: None }).collect();
     let mut states = Axes::<StateMsg>::new(axes.len());
     let deadline_ns = (setup.config.drive.deadline_fraction * period_ns as f64) as u64;
     let spin_ns = ((setup.config.stack.drive_spin_us * 1e3) as u64).min(deadline_ns);
@@ -158,6 +160,7 @@ fn run_on<A: Actuator>(
         for (a, s) in axes.iter_mut().zip(states.axes.iter_mut()) {
             *s = a.drive.sample(start, due);
             a.command = None;
+            a.command_flags = 0;
             // No valid measurement this cycle: whatever comes back is not for it.
             a.finish = (s.flags & STATE_FLAG_BUS_FAULT != 0).then_some(Finish::Missed);
         }
@@ -276,10 +279,12 @@ fn wait_realtime<A: Actuator>(
         let mut open = 0;
         for (i, a) in axes.iter_mut().enumerate().filter(|(_, a)| a.finish.is_none()) {
             if a.command.is_none() {
-                a.command = command.as_ref().and_then(|c| c.get(i)).map(|c| (c.u_nm, arrived));
+                let c = command.as_ref().and_then(|c| c.get(i));
+                a.command = c.map(|c| (c.u_nm, arrived));
+                a.command_flags = c.map_or(0, |c| c.flags);
             }
             if a.command.is_some() && a.drive.enabled_by(safety.of(i)) {
-                a.finish = Some(a.drive.decide(a.command, safety.of(i)));
+                a.finish = Some(a.drive.decide(a.command, safety.of(i)).unless_disabled(a.command_flags));
             } else {
                 open += 1;
             }
@@ -290,7 +295,7 @@ fn wait_realtime<A: Actuator>(
         }
         if now >= w.deadline {
             for (i, a) in axes.iter_mut().enumerate().filter(|(_, a)| a.finish.is_none()) {
-                a.finish = Some(a.drive.decide(a.command, safety.of(i)));
+                a.finish = Some(a.drive.decide(a.command, safety.of(i)).unless_disabled(a.command_flags));
             }
             return Ok(());
         }
@@ -321,7 +326,8 @@ fn wait_lockstep<A: Actuator>(
         if let (Some(c), true) = (command, heartbeat_in) {
             for (i, a) in axes.iter_mut().enumerate().filter(|(_, a)| a.finish.is_none()) {
                 let u = c.get(i).map(|c| (c.u_nm, 0.0));
-                a.finish = Some(a.drive.decide(u, safety.of(i)));
+                let flags = c.get(i).map_or(0, |c| c.flags);
+                a.finish = Some(a.drive.decide(u, safety.of(i)).unless_disabled(flags));
             }
             return Ok(true);
         }

@@ -18,8 +18,8 @@
 
 use sea_core::config::{SafeState, SupervisorConfig};
 use sea_core::msg::{
-    HorizonMsg, SafetyMsg, StateMsg, STATE_FLAG_CLAMPED, STATE_FLAG_DISABLED, STATE_FLAG_FALLBACK, STATE_FLAG_HORIZON,
-    STATE_FLAG_LIMIT, STATE_FLAG_SAFE, STATE_FLAG_TRUTH,
+    HorizonMsg, SafetyMsg, StateMsg, COMMAND_FLAG_DISABLE, STATE_FLAG_CLAMPED, STATE_FLAG_DISABLED,
+    STATE_FLAG_FALLBACK, STATE_FLAG_HORIZON, STATE_FLAG_LIMIT, STATE_FLAG_SAFE, STATE_FLAG_TRUTH,
 };
 use sea_core::Config;
 
@@ -86,8 +86,21 @@ pub enum Finish {
     },
     /// No command in time: the horizon for up to the budget, then the safe state.
     Missed,
-    /// No valid lease from the supervisor, or a limit violated: the safe state.
+    /// No valid lease from the supervisor, or a limit violated, or the
+    /// axis's application asked for torque off: the safe state.
     Disabled,
+}
+
+impl Finish {
+    /// The same end, or the safe state when the command (flags
+    /// `command_flags`) says its application asked for torque off
+    /// ([`COMMAND_FLAG_DISABLE`]).
+    pub fn unless_disabled(self, command_flags: u32) -> Finish {
+        match self {
+            Finish::Command { .. } if command_flags & COMMAND_FLAG_DISABLE != 0 => Finish::Disabled,
+            f => f,
+        }
+    }
 }
 
 /// drive-io's cycle logic around an actuator (the simulated plant by default).

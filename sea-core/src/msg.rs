@@ -132,7 +132,8 @@ axis_messages!(
     PredictionMsg = "sea::Predictions.v6",
     CommandMsg = "sea::Commands.v6",
     HorizonMsg = "sea::Horizons.v6",
-    SafetyMsg = "sea::Safeties.v6"
+    SafetyMsg = "sea::Safeties.v6",
+    ReferenceMsg = "sea::References.v6"
 );
 
 /// `truth` is valid (simulated plant).
@@ -260,6 +261,9 @@ pub struct CommandMsg {
 /// late, missing or invalid): the estimates are extrapolated or, beyond the
 /// budget, the controller runs as a deflection controller.
 pub const COMMAND_FLAG_NO_ESTIMATE: u32 = 1;
+/// The axis's application asked for torque off ([`ReferenceMode::Disable`]):
+/// drive-io applies its safe state on the axis.
+pub const COMMAND_FLAG_DISABLE: u32 = 2;
 
 /// What the controller's disturbance compensation does in a cycle.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -541,6 +545,89 @@ pub struct AckMsg {
     pub text: Text,
 }
 
+/// What an application's reference asks of its axis ([`ReferenceMsg::mode`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[repr(u32)]
+pub enum ReferenceMode {
+    /// Nothing for this axis in this message (the other axes' slots carry it).
+    None = 0,
+    /// Torque off: drive-io's safe state on this axis.
+    Disable = 1,
+    /// Impedance about the link position at the switch, with the configured
+    /// gentle gains (`reference.hold_k_nm_per_rad`, `hold_d_nms_per_rad`).
+    Hold = 2,
+    /// A spring force: `f_nm` (F_des, and with [`REFERENCE_FLAG_DERIVATIVES`]
+    /// F_des' and F_des'').
+    Force = 3,
+    /// F_des = `f_nm[0]` + K (q_des - q2) + D (q2'_des - q2'), every cycle
+    /// from the newest estimate of the link.
+    Impedance = 4,
+}
+
+impl ReferenceMode {
+    /// Every mode, in `as u32` order.
+    pub const ALL: [ReferenceMode; 5] = [
+        ReferenceMode::None,
+        ReferenceMode::Disable,
+        ReferenceMode::Hold,
+        ReferenceMode::Force,
+        ReferenceMode::Impedance,
+    ];
+
+    /// The mode with this number, if any.
+    pub fn from_u32(v: u32) -> Option<ReferenceMode> {
+        Self::ALL.get(v as usize).copied()
+    }
+
+    /// Its name in answers, records and exports.
+    pub fn name(self) -> &'static str {
+        match self {
+            ReferenceMode::None => "none",
+            ReferenceMode::Disable => "disable",
+            ReferenceMode::Hold => "hold",
+            ReferenceMode::Force => "force",
+            ReferenceMode::Impedance => "impedance",
+        }
+    }
+}
+
+/// [`ReferenceMsg::flags`]: `f_nm[1]` and `f_nm[2]` are F_des' and F_des''
+/// (otherwise the prefilter makes them).
+pub const REFERENCE_FLAG_DERIVATIVES: u32 = 1;
+
+/// application → controller: one axis's reference, streamed (the
+/// `sea/reference` topic carries every axis's slot of one message; a slot
+/// with [`ReferenceMode::None`] says nothing for its axis). One application
+/// owns an axis at a time; a reference stays valid for `valid_s`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
+#[type_name("sea::Reference.v6")]
+#[repr(C)]
+pub struct ReferenceMsg {
+    /// The application's name (it owns the axis while it streams).
+    pub app: Text,
+    /// The application's reference number (increasing; answers name it).
+    pub seq: u64,
+    /// Publish instant, monotonic ns.
+    pub t_ns: u64,
+    /// How long it stays valid, s (0: `reference.timeout_ms`).
+    pub valid_s: f64,
+    /// [`ReferenceMode`] as u32.
+    pub mode: u32,
+    /// `REFERENCE_FLAG_*` bits.
+    pub flags: u32,
+    /// Force: F_des, F_des', F_des'' (N m, N m/s, N m/s^2); impedance: the
+    /// feed-forward force in `f_nm[0]`, N m.
+    pub f_nm: [f64; 3],
+    /// Impedance: the link's desired angle, rad.
+    pub q_rad: f64,
+    /// Impedance: the link's desired speed, rad/s.
+    pub qd_rad_s: f64,
+    /// Impedance: stiffness K, N m/rad.
+    pub k_nm_per_rad: f64,
+    /// Impedance: damping D, N m s/rad.
+    pub d_nms_per_rad: f64,
+}
+
 /// Status of one process, published about ten times per second.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[type_name("sea::Status.v6")]
@@ -604,6 +691,7 @@ const _: () = assert!(std::mem::size_of::<OperatorMsg>() == 8 * 2 + 4 * 2);
 const _: () = assert!(std::mem::size_of::<SetpointMsg>() == 8 * 2 + 4 * 2 + 8 * 2 + 4 * 2);
 const _: () = assert!(std::mem::size_of::<AckMsg>() == 8 * 3 + 4 * 2 + 8 * 5 + 4 * 2 + Text::CAPACITY);
 const _: () = assert!(std::mem::size_of::<ParamsMsg>() == 8 * 3 + 8 * 4 + 4 * 2);
+const _: () = assert!(std::mem::size_of::<ReferenceMsg>() == Text::CAPACITY + 8 * 3 + 4 * 2 + 8 * 7);
 const _: () = assert!(std::mem::size_of::<StatusMsg>() == 4 * 2 + 8 * 3 + 8 * 4 + 8 * 3);
 
 impl Role {

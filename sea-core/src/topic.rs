@@ -13,8 +13,8 @@ use iceoryx2::prelude::ZeroCopySend;
 use serde::{Deserialize, Serialize};
 
 use crate::msg::{
-    AckMsg, Axes, AxisMessage, CommandMsg, HorizonMsg, OperatorMsg, ParamsMsg, PredictionMsg, SafetyMsg, SetpointMsg,
-    StateMsg, StatusMsg,
+    AckMsg, Axes, AxisMessage, CommandMsg, HorizonMsg, OperatorMsg, ParamsMsg, PredictionMsg, ReferenceMsg, SafetyMsg,
+    SetpointMsg, StateMsg, StatusMsg,
 };
 
 /// A message of the contract (one axis's, or the robot's): its type names its topic.
@@ -178,6 +178,8 @@ topics! {
     Setpoint(SetpointMsg) = "sea/setpoint", recorded, single;
     /// observer, controller → all: answers to parameter and setpoint requests (naming their axis).
     Ack(AckMsg) = "sea/ack", recorded, single;
+    /// applications → controller: streamed references (every axis's slot).
+    Reference(ReferenceMsg) = "sea/reference", recorded, batched;
 }
 
 #[cfg(test)]
@@ -221,7 +223,9 @@ mod tests {
     #[test]
     fn per_cycle_topics_carry_every_axis_and_requests_travel_alone() {
         let batched: Vec<Topic> = Topic::ALL.iter().copied().filter(|t| t.batched()).collect();
-        assert_eq!(batched, [Topic::State, Topic::Prediction, Topic::Command, Topic::Horizon, Topic::Safety]);
+        let per_cycle =
+            [Topic::State, Topic::Prediction, Topic::Command, Topic::Horizon, Topic::Safety, Topic::Reference];
+        assert_eq!(batched, per_cycle);
         assert_eq!(<Axes<StateMsg> as Transported>::TOPIC, Topic::State);
         assert_eq!(<ParamsMsg as Transported>::TOPIC, Topic::Params);
         assert_eq!(Topic::State.service_name(0), "sea/state");

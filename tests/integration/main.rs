@@ -7,6 +7,7 @@
 
 mod support;
 
+mod client;
 mod closed_loop;
 mod cross_check;
 mod dashboard;

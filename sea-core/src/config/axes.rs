@@ -1,7 +1,7 @@
 //! `[[axis]]`: many actuators in one config. Each axis has a `name` and may
 //! override the per-actuator sections as sub-tables (`[axis.nominal]`,
 //! `[axis.plant.model]`, `[axis.observer]`, `[axis.controller]`,
-//! `[axis.scenario]`, `[axis.supervisor]`, `[axis.drive.ethercat]`: the
+//! `[axis.scenario]`, `[axis.reference]`, `[axis.supervisor]`, `[axis.drive.ethercat]`: the
 //! drive's interface, identity and scaling); what it
 //! does not override comes from the top-level sections. `timing` and `stack`
 //! are the robot's. Layering: defaults, the user file, `--set` overrides (of
@@ -15,7 +15,8 @@ use crate::ConfigError;
 pub use crate::msg::AXES_MAX;
 
 /// The sections an axis may override.
-const PER_AXIS: [&str; 7] = ["nominal", "plant", "observer", "controller", "scenario", "supervisor", "drive"];
+const PER_AXIS: [&str; 8] =
+    ["nominal", "plant", "observer", "controller", "scenario", "reference", "supervisor", "drive"];
 
 /// One actuator: its name and its whole config.
 #[derive(Debug, Clone, PartialEq)]

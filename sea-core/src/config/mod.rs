@@ -24,6 +24,7 @@ mod drive;
 mod layering;
 mod observer;
 mod plant;
+mod reference;
 mod scenario;
 mod stack;
 mod supervisor;
@@ -37,6 +38,7 @@ pub use controller::{
 pub use drive::{DriveBackend, DriveConfig, EthercatConfig, SafeState};
 pub use observer::{ObserverConfig, ObserverKind, StateHold, ESO_RATIO_MAX};
 pub use plant::{EncoderConfig, EnvironmentConfig, EnvironmentKind, PlantConfig, VelocitySource};
+pub use reference::{OnSilence, ReferenceConfig};
 pub use scenario::{ScenarioConfig, ScenarioName};
 pub use stack::{RoleCpus, RolePriorities, StackConfig, WaitMode};
 pub use supervisor::{Arm, ObserverLoss, SupervisorConfig, TripScope};
@@ -68,6 +70,8 @@ pub struct Config {
     pub plant: PlantConfig,
     /// The force reference.
     pub scenario: ScenarioConfig,
+    /// References an application streams.
+    pub reference: ReferenceConfig,
     /// Safety limits (latched trips, safe state = zero torque).
     pub supervisor: SupervisorConfig,
     /// The cycle owner's fallback and deadline.
@@ -196,7 +200,8 @@ impl Config {
         )?;
         self.drive.validate(t)?;
         self.stack.validate()?;
-        self.scenario.validate(t)
+        self.scenario.validate(t)?;
+        self.reference.validate(t)
     }
 }
 

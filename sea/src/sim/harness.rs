@@ -321,7 +321,7 @@ impl Harness {
             self.torque_delay.pop_front().unwrap_or(0.0)
         };
         let delivered = (!dropped(&self.drops.commands, k)).then_some((u_nm, 0.0));
-        let finish = self.drive.decide(delivered, self.heartbeat.as_ref());
+        let finish = self.drive.decide(delivered, self.heartbeat.as_ref()).unless_disabled(command.flags);
         let applied = self.drive.finish(finish);
         let tripped = safety.enable == 0;
         let period = self.config.timing.sample_period_s;

@@ -1,0 +1,160 @@
+//! An application on a running stack through `sea-client`: it streams
+//! force, impedance, hold and disable references to the axis, bad ones are
+//! refused with their reason and never applied, and its silence takes up the
+//! hold (logged once, no trip). A lockstep stack (its cycles wait for
+//! nothing but the processes), one prefix, bounded waits, `sea up` reaps
+//! every process.
+
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use sea::record::Frame;
+use sea_client::{Client, Reference};
+use sea_core::msg::{CommandMsg, ReferenceMsg, StateMsg, COMMAND_FLAG_DISABLE, STATE_FLAG_SAFE};
+
+use crate::support::{no_files_left, sea_exe, serial};
+
+/// Connect to stack `prefix` once it is up (at most 60 s).
+fn connect(prefix: &str, app: &str) -> Client {
+    let t0 = Instant::now();
+    loop {
+        match Client::connect(prefix, app) {
+            Ok(c) => return c,
+            Err(e) => assert!(t0.elapsed() < Duration::from_secs(60), "the stack did not come up: {e}"),
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+/// Stream `reference` for `cycles` cycles of the stack, one per state it sees.
+fn stream(client: &mut Client, reference: Reference, cycles: u64) -> u64 {
+    let first = client.next_state(Duration::from_secs(10)).expect("state")[0].seq;
+    let mut last = first;
+    while last < first + cycles {
+        client.command(0, reference).expect("send");
+        last = client.next_state(Duration::from_secs(10)).expect("state")[0].seq;
+    }
+    last
+}
+
+#[test]
+fn an_application_streams_force_and_impedance_its_bad_references_are_refused_and_its_silence_holds() {
+    let _one_at_a_time = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let p = format!("cl{}", std::process::id());
+    let rec = dir.path().join("run.rec");
+    let up = Command::new(sea_exe())
+        .args(["up", "--clock", "lockstep", "--headless", "--duration", "60", "--prefix", &p])
+        .args(["--record", rec.to_str().unwrap(), "--set", "scenario.name=\"sine-1hz\""])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut app = connect(&p, "test-app");
+    assert_eq!(app.axes(), 1);
+    // Force: 5 mN m held for 2000 cycles.
+    let force_end = stream(&mut app, Reference::force(0.005), 2000);
+    // Bad references: each refused, none applied.
+    let bad = [
+        Reference::force(f64::NAN),
+        Reference::force(1.0),
+        Reference::impedance(0.1, -0.01, 0.0),
+        Reference::impedance(0.1, 10.0, 0.0),
+        Reference::impedance(0.1, 0.01, -1e-4),
+        Reference::impedance(0.1, 0.01, 1.0),
+        Reference::impedance(f64::INFINITY, 0.01, 0.0),
+        Reference::impedance(100.0, 0.01, 0.0),
+        Reference::Impedance { q_rad: 0.1, qd_rad_s: 1e4, k_nm_per_rad: 0.01, d_nms_per_rad: 0.0, f_ff_nm: 0.0 },
+    ];
+    let mut sent = Vec::new();
+    for r in bad {
+        sent.push(app.command(0, r).unwrap());
+    }
+    let mut other = Client::connect(&p, "intruder").unwrap();
+    sent.push(other.command(0, Reference::force(0.001)).unwrap());
+    assert!(app.command(1, Reference::force(0.001)).is_err(), "an axis the stack does not have");
+    // Impedance about 0.2 rad (the link is at its stop near 0; the spring pulls it).
+    let impedance_end = stream(&mut app, Reference::impedance(0.2, 0.02, 2e-4), 3000);
+    let mut refusals = app.refusals().unwrap();
+    refusals.extend(other.refusals().unwrap());
+    // Silence: the hold takes over after the validity (50 ms).
+    std::thread::sleep(Duration::from_millis(400));
+    let silent_from = app.next_state(Duration::from_secs(10)).unwrap()[0].seq;
+    // Disable, then force again.
+    let disable_end = stream(&mut app, Reference::Disable, 400);
+    stream(&mut app, Reference::force(0.003), 1000);
+    drop(app);
+    drop(other);
+    // SAFETY: kill() only sends a signal, to a child this test started and has not reaped.
+    #[allow(unsafe_code)]
+    let sent_int = unsafe { libc::kill(up.id() as libc::pid_t, libc::SIGINT) };
+    assert_eq!(sent_int, 0);
+    let out = up.wait_with_output().unwrap();
+    let log = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "sea up: {log}");
+    no_files_left(&p);
+
+    // Every bad reference refused with its reason.
+    for seq in &sent {
+        let r = refusals.iter().find(|r| r.seq == *seq);
+        assert!(r.is_some(), "reference {seq} not refused: {refusals:?}");
+    }
+    let reasons: Vec<&str> = refusals.iter().map(|r| r.reason.as_str()).collect();
+    for needle in [
+        "not finite",
+        "supervisor.torque_max_nm",
+        "k_max_nm_per_rad",
+        "d_max_nms_per_rad",
+        "link_position",
+        "link_speed_max",
+        "owned by application `test-app`",
+    ] {
+        assert!(reasons.iter().any(|r| r.contains(needle)), "no refusal says {needle:?}: {reasons:?}");
+    }
+    let record = sea::record::read(&rec).unwrap();
+    let mut states = std::collections::BTreeMap::<u64, StateMsg>::new();
+    let mut commands = std::collections::BTreeMap::<u64, CommandMsg>::new();
+    let mut references: Vec<ReferenceMsg> = Vec::new();
+    for f in &record.frames {
+        match f {
+            Frame::State(s) => {
+                states.insert(s.seq, *s);
+            }
+            Frame::Command(c) => {
+                commands.insert(c.seq, *c);
+            }
+            Frame::Reference(r) => references.push(*r),
+            _ => {}
+        }
+    }
+    // The references are recorded, the refused ones too (and their answers, as acks).
+    for seq in &sent {
+        assert!(references.iter().any(|r| r.seq == *seq), "reference {seq} not in the record");
+    }
+    let answers = record.frames.iter().filter(|f| matches!(f, Frame::Ack(a) if sent.contains(&a.request_id))).count();
+    assert_eq!(answers, sent.len(), "every refusal recorded");
+    // Force: F_des reached 5 mN m and the spring follows it.
+    let c = &commands[&force_end];
+    assert!((c.f_des[0] - 0.005).abs() < 1e-6, "F_des {} at the end of the force stream", c.f_des[0]);
+    let spring = states[&force_end].truth[4];
+    assert!((spring - 0.005).abs() < 3e-4, "spring torque {spring} for 5 mN m");
+    // No refused value was ever applied: F_des stayed within the soft force limit.
+    let worst = commands.values().map(|c| c.f_des[0].abs()).fold(0.0, f64::max);
+    assert!(worst <= 0.02 + 1e-12, "F_des {worst} beyond reference.force_max_nm");
+    // Impedance: F_des = K (q_des - q2) + D (0 - q2') through the prefilter, and the link settles near it.
+    let s = &states[&impedance_end];
+    let expected = 0.02 * (0.2 - s.x[2]) - 2e-4 * s.x[3];
+    let f = commands[&impedance_end].f_des[0];
+    assert!((f - expected).abs() < 1e-4 + 0.05 * expected.abs(), "impedance F_des {f} vs K (q_des - q2) = {expected}");
+    // Each silence (the pause, then the end of the stream) logged once, no
+    // trip, and the hold keeps the link where it was.
+    assert_eq!(log.matches("application `test-app` silent for").count(), 2, "{log}");
+    assert!(log.contains("silent for 50 ms: holding"), "{log}");
+    assert!(!log.contains("trip:"), "{log}");
+    let q_hold = states[&silent_from].x[2];
+    let q_later = states[&(silent_from + 200)].x[2];
+    assert!((q_later - q_hold).abs() < 0.05, "held about {q_hold} rad, at {q_later} rad 0.1 s later");
+    // Disable: torque off (drive-io's safe state) while asked.
+    assert_ne!(commands[&disable_end].flags & COMMAND_FLAG_DISABLE, 0);
+    assert_ne!(states[&(disable_end + 1)].flags & STATE_FLAG_SAFE, 0, "the safe state while disabled");
+}
