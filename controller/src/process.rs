@@ -23,7 +23,7 @@
 
 use sea_core::msg::{
     answer_on_axes, AckMsg, Axes, CommandMsg, HorizonMsg, ParamsMsg, PredictionMsg, ReferenceMode, ReferenceMsg, Role,
-    SetpointMsg, StateMsg, COMMAND_FLAG_NO_ESTIMATE,
+    SetpointMsg, StateMsg, StreamMsg, Text, COMMAND_FLAG_NO_ESTIMATE,
 };
 use sea_ipc::clock::{now_ns, sleep_until};
 use sea_ipc::process::{ClockMode, Setup};
@@ -37,6 +37,8 @@ use crate::stage::ControllerStage;
 const LOCKSTEP_WAIT_MS: u64 = 50;
 /// Realtime: look for a late prediction this often, ns.
 const POLL_STEP_NS: u64 = 5_000;
+/// What drives each axis is published this often (and when its owner changes), ns.
+const STREAM_STATUS_NS: u64 = 100_000_000;
 
 struct Ports {
     state: Receiver<Axes<StateMsg>>,
@@ -47,6 +49,7 @@ struct Ports {
     setpoint: Receiver<SetpointMsg>,
     reference: Receiver<Axes<ReferenceMsg>>,
     ack: Sender<AckMsg>,
+    stream: Sender<StreamMsg>,
 }
 
 impl Ports {
@@ -131,6 +134,7 @@ pub fn run(setup: &Setup, prefix: &str, clock: ClockMode) -> anyhow::Result<()> 
         setpoint: stack.receiver(4)?,
         reference: stack.receiver(STAGE_BUFFER)?,
         ack: stack.sender()?,
+        stream: stack.sender()?,
     };
     let period_ns = setup.config.timing.period_ns();
     let mut status = StatusReporter::new(&stack, Role::Controller, period_ns)?;
@@ -141,6 +145,8 @@ pub fn run(setup: &Setup, prefix: &str, clock: ClockMode) -> anyhow::Result<()> 
     let mut commands = Axes::<CommandMsg>::new(n);
     let mut next_due: Option<u64> = None;
     let mut last: Option<(u64, u64)> = None;
+    // What drives each axis: sent every STREAM_STATUS_NS and when its owner changes.
+    let mut stream_sent: Vec<(u64, Option<Text>)> = vec![(0, None); n];
     while !setup.stop.requested() {
         let Some(states) = next_message(&ports.state, next_due, clock, wait, period_ns, setup)? else {
             continue;
@@ -174,6 +180,16 @@ pub fn run(setup: &Setup, prefix: &str, clock: ClockMode) -> anyhow::Result<()> 
             }
         }
         ports.horizon.send(horizons)?;
+        for (i, stage) in stages.iter_mut().enumerate() {
+            let now = now_ns();
+            let owner = stage.stream().owner_text();
+            let (at, was) = &mut stream_sent[i];
+            if now >= *at + STREAM_STATUS_NS || *was != owner {
+                ports.stream.send(stage.stream_status(i as u32, now))?;
+                *at = now;
+                *was = owner;
+            }
+        }
         if no_estimate {
             status.miss();
         }

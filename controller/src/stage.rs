@@ -287,6 +287,11 @@ impl ControllerStage {
         self.stream.offer(r, now_ns, start, self.last_reference, &self.last_x)
     }
 
+    /// What drives axis `axis` at `now_ns` (the scenario or an application).
+    pub fn stream_status(&self, axis: u32, now_ns: u64) -> sea_core::msg::StreamMsg {
+        self.stream.status(axis, now_ns)
+    }
+
     /// The axis's streamed reference: its owner, counts and silences.
     pub fn stream(&mut self) -> &mut Stream {
         &mut self.stream

@@ -10,7 +10,7 @@
 
 use nalgebra::{Matrix3, Vector3};
 use sea_core::config::{OnSilence, ReferenceConfig, SupervisorConfig};
-use sea_core::msg::{ReferenceMode, ReferenceMsg, Text, REFERENCE_FLAG_DERIVATIVES};
+use sea_core::msg::{ReferenceMode, ReferenceMsg, StreamMsg, Text, REFERENCE_FLAG_DERIVATIVES};
 use sea_core::{ForceRef, State};
 
 /// A third-order critically damped state-variable filter, w^3 / (s + w)^3,
@@ -139,6 +139,11 @@ pub struct Stream {
     disabled: bool,
     /// The target is a hold (about the link's angle when it began).
     holding: bool,
+    /// The owner's reference rate: the window's start (ns) and count, and the last full window's rate, Hz.
+    window: (u64, u64),
+    rate_hz: f64,
+    /// What drives the axis, for its status.
+    mode: ReferenceMode,
 }
 
 /// The reference of one cycle, from the stream.
@@ -172,12 +177,20 @@ impl Stream {
             silence: None,
             disabled: false,
             holding: false,
+            window: (0, 0),
+            rate_hz: 0.0,
+            mode: ReferenceMode::None,
         }
     }
 
     /// The application that owns the axis, if any.
     pub fn owner(&self) -> Option<String> {
         self.owner.map(|t| t.as_string())
+    }
+
+    /// The owner's name as the messages carry it (no allocation).
+    pub fn owner_text(&self) -> Option<Text> {
+        self.owner
     }
 
     /// References accepted and refused so far, and the first refusal's reason.
@@ -208,13 +221,45 @@ impl Stream {
     ) -> Result<(), Refusal> {
         let result = self.check(r, now_ns, run_start_ns).map(|valid_ns| self.take(r, valid_ns, current, x));
         match &result {
-            Ok(()) => self.accepted += 1,
+            Ok(()) => {
+                self.accepted += 1;
+                self.count_rate(now_ns);
+            }
             Err(e) => {
                 self.refused += 1;
                 self.first_refusal.get_or_insert_with(|| e.0.clone());
             }
         }
         result
+    }
+
+    /// Count an accepted reference into the rate (over windows of a second).
+    fn count_rate(&mut self, now_ns: u64) {
+        let (start, count) = &mut self.window;
+        *count += 1;
+        let elapsed = now_ns.saturating_sub(*start);
+        if elapsed >= 250_000_000 {
+            self.rate_hz = *count as f64 / (elapsed as f64 / 1e9);
+        }
+        if elapsed >= 1_000_000_000 {
+            self.window = (now_ns, 0);
+        }
+    }
+
+    /// What drives the axis `axis` at `now_ns`, for the dashboard and the applications.
+    pub fn status(&self, axis: u32, now_ns: u64) -> StreamMsg {
+        let age_ms = self.newest.map_or(0.0, |(_, t, _)| now_ns.saturating_sub(t) as f64 / 1e6);
+        StreamMsg {
+            t_ns: now_ns,
+            accepted: self.accepted,
+            refused: self.refused,
+            rate_hz: if self.owner.is_some() { self.rate_hz } else { 0.0 },
+            age_ms,
+            axis,
+            mode: if self.engaged() { self.mode as u32 } else { ReferenceMode::None as u32 },
+            owner: self.owner.unwrap_or_default(),
+            first_refusal: self.first_refusal.as_deref().map(Text::new).unwrap_or_default(),
+        }
     }
 
     /// The validity of `r`, ns, or why it is refused.
@@ -309,6 +354,11 @@ impl Stream {
         if !self.engaged() {
             self.prefilter.reset(current);
         }
+        if self.owner != Some(r.app) {
+            // A new owner: its rate counts from now.
+            self.window = (r.t_ns, 0);
+            self.rate_hz = 0.0;
+        }
         self.owner = Some(r.app);
         self.newest = Some((r.seq, r.t_ns, valid_ns));
         let mode = ReferenceMode::from_u32(r.mode).unwrap_or(ReferenceMode::None);
@@ -316,6 +366,9 @@ impl Stream {
         // for, however many hold references follow.
         if mode == ReferenceMode::Hold && self.holding {
             return;
+        }
+        if mode != ReferenceMode::None {
+            self.mode = mode;
         }
         self.holding = mode == ReferenceMode::Hold;
         let target = match mode {
@@ -367,6 +420,11 @@ impl Stream {
                 self.owner = None;
                 self.newest = None;
                 self.holding = self.config.on_silence == OnSilence::Hold;
+                self.mode = match self.config.on_silence {
+                    OnSilence::Hold => ReferenceMode::Hold,
+                    OnSilence::ZeroForce => ReferenceMode::Force,
+                    OnSilence::Disable => ReferenceMode::Disable,
+                };
                 self.drive = Drive::Stream(match self.config.on_silence {
                     OnSilence::Hold => self.hold_at(x),
                     OnSilence::ZeroForce => Target::Force { f: [0.0; 3], derivatives: false },

@@ -628,6 +628,33 @@ pub struct ReferenceMsg {
     pub d_nms_per_rad: f64,
 }
 
+/// controller → dashboard, applications: what drives an axis, about ten
+/// times per second and whenever its owner changes.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
+#[type_name("sea::Stream.v6")]
+#[repr(C)]
+pub struct StreamMsg {
+    /// Publish instant, monotonic ns.
+    pub t_ns: u64,
+    /// References from the owner accepted so far.
+    pub accepted: u64,
+    /// References refused so far (every application's).
+    pub refused: u64,
+    /// The owner's reference rate over the last second, Hz.
+    pub rate_hz: f64,
+    /// The age of the owner's newest reference, ms (0 without an owner).
+    pub age_ms: f64,
+    /// The axis (0-based).
+    pub axis: u32,
+    /// What drives it: [`ReferenceMode`] as u32 of the application's (or of
+    /// the silence action), [`ReferenceMode::None`] for the scenario.
+    pub mode: u32,
+    /// The application that owns it (empty: none).
+    pub owner: Text,
+    /// The first refusal's reason (empty: none yet).
+    pub first_refusal: Text,
+}
+
 /// Status of one process, published about ten times per second.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[type_name("sea::Status.v6")]
@@ -692,6 +719,7 @@ const _: () = assert!(std::mem::size_of::<SetpointMsg>() == 8 * 2 + 4 * 2 + 8 * 
 const _: () = assert!(std::mem::size_of::<AckMsg>() == 8 * 3 + 4 * 2 + 8 * 5 + 4 * 2 + Text::CAPACITY);
 const _: () = assert!(std::mem::size_of::<ParamsMsg>() == 8 * 3 + 8 * 4 + 4 * 2);
 const _: () = assert!(std::mem::size_of::<ReferenceMsg>() == Text::CAPACITY + 8 * 3 + 4 * 2 + 8 * 7);
+const _: () = assert!(std::mem::size_of::<StreamMsg>() == 8 * 3 + 8 * 2 + 4 * 2 + 2 * Text::CAPACITY);
 const _: () = assert!(std::mem::size_of::<StatusMsg>() == 4 * 2 + 8 * 3 + 8 * 4 + 8 * 3);
 
 impl Role {

@@ -14,7 +14,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::msg::{
     AckMsg, Axes, AxisMessage, CommandMsg, HorizonMsg, OperatorMsg, ParamsMsg, PredictionMsg, ReferenceMsg, SafetyMsg,
-    SetpointMsg, StateMsg, StatusMsg,
+    SetpointMsg, StateMsg, StatusMsg, StreamMsg,
 };
 
 /// A message of the contract (one axis's, or the robot's): its type names its topic.
@@ -138,6 +138,7 @@ macro_rules! topics {
                     Frame::Params(p) => Some(p.axis),
                     Frame::Setpoint(s) => Some(s.axis),
                     Frame::Ack(a) => Some(a.axis),
+                    Frame::Stream(s) => Some(s.axis),
                     _ => None,
                 }
             }
@@ -180,6 +181,8 @@ topics! {
     Ack(AckMsg) = "sea/ack", recorded, single;
     /// applications → controller: streamed references (every axis's slot).
     Reference(ReferenceMsg) = "sea/reference", recorded, batched;
+    /// controller → tui, applications: what drives each axis (naming its axis).
+    Stream(StreamMsg) = "sea/stream", recorded, single;
 }
 
 #[cfg(test)]

@@ -10,7 +10,7 @@ use std::time::{Duration, Instant};
 
 use sea::record::Frame;
 use sea_client::{Client, Reference};
-use sea_core::msg::{CommandMsg, ReferenceMsg, StateMsg, COMMAND_FLAG_DISABLE, STATE_FLAG_SAFE};
+use sea_core::msg::{CommandMsg, ReferenceMsg, StateMsg, StreamMsg, COMMAND_FLAG_DISABLE, STATE_FLAG_SAFE};
 
 use crate::support::{no_files_left, sea_exe, serial};
 
@@ -52,6 +52,9 @@ fn an_application_streams_force_and_impedance_its_bad_references_are_refused_and
         .unwrap();
     let mut app = connect(&p, "test-app");
     assert_eq!(app.axes(), 1);
+    let mut other = Client::connect(&p, "intruder").unwrap();
+    // Valid for half a second each: a loaded host's hiccup is no silence.
+    app.set_validity(0.5);
     // Force: 5 mN m held for 2000 cycles.
     let force_end = stream(&mut app, Reference::force(0.005), 2000);
     // Bad references: each refused, none applied.
@@ -70,21 +73,23 @@ fn an_application_streams_force_and_impedance_its_bad_references_are_refused_and
     for r in bad {
         sent.push(app.command(0, r).unwrap());
     }
-    let mut other = Client::connect(&p, "intruder").unwrap();
+    app.command(0, Reference::force(0.005)).unwrap();
     sent.push(other.command(0, Reference::force(0.001)).unwrap());
     assert!(app.command(1, Reference::force(0.001)).is_err(), "an axis the stack does not have");
     // Impedance about 0.2 rad (the link is at its stop near 0; the spring pulls it).
     let impedance_end = stream(&mut app, Reference::impedance(0.2, 0.02, 2e-4), 3000);
     let mut refusals = app.refusals().unwrap();
     refusals.extend(other.refusals().unwrap());
-    // Silence: the hold takes over after the validity (50 ms).
-    std::thread::sleep(Duration::from_millis(400));
+    // Silence: the hold takes over after the validity (0.5 s).
+    std::thread::sleep(Duration::from_millis(1500));
     let silent_from = app.next_state(Duration::from_secs(10)).unwrap()[0].seq;
     // Disable, then force again.
     let disable_end = stream(&mut app, Reference::Disable, 400);
     stream(&mut app, Reference::force(0.003), 1000);
     drop(app);
     drop(other);
+    // The end of the stream is a silence too (logged before the stop).
+    std::thread::sleep(Duration::from_millis(1000));
     // SAFETY: kill() only sends a signal, to a child this test started and has not reaped.
     #[allow(unsafe_code)]
     let sent_int = unsafe { libc::kill(up.id() as libc::pid_t, libc::SIGINT) };
@@ -115,6 +120,7 @@ fn an_application_streams_force_and_impedance_its_bad_references_are_refused_and
     let mut states = std::collections::BTreeMap::<u64, StateMsg>::new();
     let mut commands = std::collections::BTreeMap::<u64, CommandMsg>::new();
     let mut references: Vec<ReferenceMsg> = Vec::new();
+    let mut streams: Vec<StreamMsg> = Vec::new();
     for f in &record.frames {
         match f {
             Frame::State(s) => {
@@ -124,6 +130,7 @@ fn an_application_streams_force_and_impedance_its_bad_references_are_refused_and
                 commands.insert(c.seq, *c);
             }
             Frame::Reference(r) => references.push(*r),
+            Frame::Stream(m) => streams.push(*m),
             _ => {}
         }
     }
@@ -149,11 +156,19 @@ fn an_application_streams_force_and_impedance_its_bad_references_are_refused_and
     // Each silence (the pause, then the end of the stream) logged once, no
     // trip, and the hold keeps the link where it was.
     assert_eq!(log.matches("application `test-app` silent for").count(), 2, "{log}");
-    assert!(log.contains("silent for 50 ms: holding"), "{log}");
+    assert!(log.contains("silent for 500 ms: holding"), "{log}");
     assert!(!log.contains("trip:"), "{log}");
     let q_hold = states[&silent_from].x[2];
     let q_later = states[&(silent_from + 200)].x[2];
     assert!((q_later - q_hold).abs() < 0.05, "held about {q_hold} rad, at {q_later} rad 0.1 s later");
+    // What drives the axis, as the dashboard shows it: the application, its rate, the refusals.
+    let owned: Vec<&StreamMsg> = streams.iter().filter(|m| m.owner.as_string() == "test-app").collect();
+    assert!(!owned.is_empty(), "the stream status names the owner");
+    let fastest = owned.iter().map(|m| m.rate_hz).fold(0.0, f64::max);
+    assert!(fastest > 100.0, "its reference rate: {fastest} Hz");
+    let last = streams.last().unwrap();
+    assert!(last.refused >= sent.len() as u64 && !last.first_refusal.as_string().is_empty(), "{last:?}");
+    assert!(tui::ui::source_line(Some(owned[owned.len() / 2])).starts_with("source: app `test-app`"));
     // Disable: torque off (drive-io's safe state) while asked.
     assert_ne!(commands[&disable_end].flags & COMMAND_FLAG_DISABLE, 0);
     assert_ne!(states[&(disable_end + 1)].flags & STATE_FLAG_SAFE, 0, "the safe state while disabled");

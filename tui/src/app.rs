@@ -8,7 +8,7 @@ use sea_core::config::Robot;
 use sea_core::config::{ControllerKind, ScenarioName};
 use sea_core::msg::{
     AckMsg, Axes, CommandMsg, OperatorAction, ParamsMsg, PredictionMsg, Role, SafetyMsg, SetpointMsg, StateMsg,
-    StatusMsg, AXIS_ALL, OPERATOR_REFUSED, REPEAT_ON, SAFETY_FLAG_DEGRADED, SETPOINT_KEEP,
+    StatusMsg, StreamMsg, AXIS_ALL, OPERATOR_REFUSED, REPEAT_ON, SAFETY_FLAG_DEGRADED, SETPOINT_KEEP,
 };
 use sea_core::Config;
 
@@ -142,6 +142,8 @@ pub struct AxisRow {
     pub state_flags: u32,
     /// The newest heartbeat.
     pub safety: Option<SafetyMsg>,
+    /// What drives the axis, as the controller last said (None: nothing said yet).
+    pub stream: Option<StreamMsg>,
     model: sea_core::NominalModel,
     last_trip: Option<u32>,
 }
@@ -156,6 +158,7 @@ impl AxisRow {
             u_nm: f64::NAN,
             state_flags: 0,
             safety: None,
+            stream: None,
             model: config.nominal,
             last_trip: None,
         }
@@ -434,6 +437,13 @@ impl App {
                 });
                 self.pending = None;
             }
+        }
+    }
+
+    /// What drives an axis (the scenario or an application), from the controller.
+    pub fn on_stream(&mut self, m: &StreamMsg) {
+        if let Some(a) = self.axes.get_mut(m.axis as usize) {
+            a.stream = Some(*m);
         }
     }
 

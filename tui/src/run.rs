@@ -7,7 +7,7 @@ use std::time::{Duration, Instant};
 
 use crossterm::event::{self, Event, KeyEventKind};
 use sea_core::config::Robot;
-use sea_core::msg::{Axes, CommandMsg, PredictionMsg, StateMsg};
+use sea_core::msg::{Axes, CommandMsg, PredictionMsg, StateMsg, StreamMsg};
 use sea_ipc::clock::now_ns;
 use sea_ipc::operator::Operator;
 use sea_ipc::services::{Receiver, Stack, MAX_BUFFER};
@@ -25,6 +25,7 @@ struct Feed {
     state: Receiver<Axes<StateMsg>>,
     prediction: Receiver<Axes<PredictionMsg>>,
     command: Receiver<Axes<CommandMsg>>,
+    stream: Receiver<StreamMsg>,
 }
 
 impl Feed {
@@ -34,6 +35,7 @@ impl Feed {
             state: stack.receiver(MAX_BUFFER)?,
             prediction: stack.receiver(MAX_BUFFER)?,
             command: stack.receiver(MAX_BUFFER)?,
+            stream: stack.receiver(64)?,
             _stack: stack,
         })
     }
@@ -48,6 +50,9 @@ impl Feed {
         }
         while let Some(m) = self.command.try_next()? {
             app.on_commands(&m);
+        }
+        while let Some(m) = self.stream.try_next()? {
+            app.on_stream(&m);
         }
         while let Some(m) = op.next_status()? {
             app.on_status(&m);

@@ -9,7 +9,7 @@ use ratatui::text::{Line, Span};
 use ratatui::widgets::{Axis, Block, Chart, Clear, Dataset, GraphType, Paragraph, Row, Table, Wrap};
 use ratatui::Frame;
 use sea_core::config::ScenarioName;
-use sea_core::msg::{Role, SAFETY_FLAG_ARMING};
+use sea_core::msg::{ReferenceMode, Role, StreamMsg, SAFETY_FLAG_ARMING};
 
 use crate::app::{controller_name, App, Series, Typing, HISTORY_S};
 
@@ -155,10 +155,27 @@ fn draw_safety(f: &mut Frame, app: &App, area: Rect) {
             lines.push(Line::styled(format!("stale: {}", stale.join(", ")), Style::new().fg(Color::Yellow)));
         }
     }
+    lines.push(Line::from(source_line(app.shown().stream.as_ref())));
+    if let Some(m) = app.shown().stream.filter(|m| m.refused > 0) {
+        let line = format!("refused {} (first: {})", m.refused, m.first_refusal.as_string());
+        lines.push(Line::styled(line, Style::new().fg(Color::Yellow)));
+    }
     lines.push(Line::from(format!("cycle {}  t = {:.2} s", app.seq, app.seq as f64 * app.period_s)));
     let title = if app.axes.len() > 1 { format!(" safety: {} ", app.shown().name) } else { " safety ".into() };
     let p = Paragraph::new(lines).wrap(Wrap { trim: true }).block(Block::bordered().title(title));
     f.render_widget(p, area);
+}
+
+/// What drives the axis: `source: scenario`, or the application, its mode,
+/// its rate and the age of its newest reference.
+pub fn source_line(m: Option<&StreamMsg>) -> String {
+    let Some(m) = m else { return "source: scenario".into() };
+    let mode = ReferenceMode::from_u32(m.mode).unwrap_or(ReferenceMode::None);
+    match (m.owner.as_string(), mode) {
+        (_, ReferenceMode::None) => "source: scenario".into(),
+        (owner, mode) if owner.is_empty() => format!("source: {} (its application fell silent)", mode.name()),
+        (owner, mode) => format!("source: app `{owner}` {} {:.0} Hz, {:.0} ms old", mode.name(), m.rate_hz, m.age_ms),
+    }
 }
 
 fn bounds(series: &[&[(f64, f64)]]) -> [f64; 2] {
