@@ -5,7 +5,9 @@
 
 use sea_core::config::{ScenarioConfig, ScenarioName};
 use sea_core::filter::smoothstep5;
-use sea_core::msg::{SetpointMsg, REPEAT_OFF, REPEAT_ON, SETPOINT_CONSTANT, SETPOINT_KEEP};
+use sea_core::msg::{
+    SetpointMsg, REPEAT_OFF, REPEAT_ON, SETPOINT_CONSTANT, SETPOINT_KEEP, SETPOINT_RELEASE, SETPOINT_TAKE_BACK,
+};
 use sea_core::scenario::Scenario;
 use sea_core::ForceRef;
 
@@ -78,7 +80,8 @@ impl Reference {
             REPEAT_OFF => self.repeat = false,
             _ => {}
         }
-        if s.scenario == SETPOINT_KEEP {
+        // The operator's hold on an axis (taken back, released) is the stream's business.
+        if matches!(s.scenario, SETPOINT_KEEP | SETPOINT_TAKE_BACK | SETPOINT_RELEASE) {
             return;
         }
         let next = if s.scenario == SETPOINT_CONSTANT {

@@ -41,7 +41,8 @@ use sea_core::model::DisturbanceTorques;
 use sea_core::msg::Role;
 use sea_core::msg::{
     AckMsg, CommandMsg, ControllerMode, HorizonMsg, ParamsMsg, PredictionMsg, ReferenceMsg, SetpointMsg, StateMsg,
-    COMMAND_FLAG_DISABLE, COMMAND_FLAG_NO_ESTIMATE, HORIZON_CAPACITY, STATE_FLAG_SAFE,
+    COMMAND_FLAG_DISABLE, COMMAND_FLAG_NO_ESTIMATE, HORIZON_CAPACITY, SETPOINT_KEEP, SETPOINT_RELEASE,
+    SETPOINT_TAKE_BACK, STATE_FLAG_SAFE,
 };
 use sea_core::request::{validate_params, validate_setpoint, RequestError};
 use sea_core::{Config, Estimate, ForceRef, ModelError, NominalModel, State};
@@ -351,9 +352,30 @@ impl ControllerStage {
     }
 
     /// Switch the force reference from cycle `seq` on (checked first).
+    /// The operator's word is above an application's: a scenario or a
+    /// constant force, or [`SETPOINT_TAKE_BACK`], takes the axis back from
+    /// its application (blended from the streamed reference over
+    /// `controller.resume_blend_s` at least) until [`SETPOINT_RELEASE`].
     pub fn set_reference(&mut self, setpoint: &SetpointMsg, seq: u64) -> Result<(), ApplyError> {
         validate_setpoint(&self.config, setpoint)?;
-        self.reference.set(setpoint, seq);
+        let streamed = self.stream.engaged();
+        match setpoint.scenario {
+            SETPOINT_RELEASE => {
+                self.stream.release();
+                return Ok(());
+            }
+            SETPOINT_KEEP => {}
+            _ => {
+                self.stream.take_back();
+            }
+        }
+        if setpoint.scenario != SETPOINT_TAKE_BACK {
+            self.reference.set(setpoint, seq);
+        }
+        if streamed && setpoint.scenario != SETPOINT_KEEP {
+            let blend_s = setpoint.blend_s.max(self.config.controller.resume_blend_s);
+            self.reference.resume_from(self.last_reference.f_nm, seq, blend_s, false);
+        }
         Ok(())
     }
 

@@ -144,6 +144,8 @@ pub struct Stream {
     rate_hz: f64,
     /// What drives the axis, for its status.
     mode: ReferenceMode,
+    /// The operator took the axis back: applications are refused until it releases it.
+    operator: bool,
 }
 
 /// The reference of one cycle, from the stream.
@@ -180,6 +182,7 @@ impl Stream {
             window: (0, 0),
             rate_hz: 0.0,
             mode: ReferenceMode::None,
+            operator: false,
         }
     }
 
@@ -257,6 +260,8 @@ impl Stream {
             age_ms,
             axis,
             mode: if self.engaged() { self.mode as u32 } else { ReferenceMode::None as u32 },
+            operator: u32::from(self.operator),
+            reserved: 0,
             owner: self.owner.unwrap_or_default(),
             first_refusal: self.first_refusal.as_deref().map(Text::new).unwrap_or_default(),
         }
@@ -339,6 +344,9 @@ impl Stream {
                 valid_ns as f64 / 1e6
             ));
         }
+        if self.operator {
+            return refuse("the operator took the axis back (dashboard `b` gives it back)".into());
+        }
         match (self.owner, self.newest) {
             (Some(owner), _) if owner != r.app => refuse(format!("axis owned by application `{}`", owner.as_string())),
             (Some(_), Some((seq, _, _))) if r.seq <= seq => {
@@ -396,6 +404,25 @@ impl Stream {
             k: self.config.hold_k_nm_per_rad,
             d: self.config.hold_d_nms_per_rad,
         }
+    }
+
+    /// The operator takes the axis back (the dashboard, a setpoint): the
+    /// scenario drives it again and applications are refused until
+    /// [`Self::release`]. Returns whether an application's reference drove it.
+    pub fn take_back(&mut self) -> bool {
+        let was = self.engaged();
+        self.operator = true;
+        self.owner = None;
+        self.newest = None;
+        self.holding = false;
+        self.disabled = false;
+        self.drive = Drive::Scenario;
+        was
+    }
+
+    /// The operator gives the axis to applications again.
+    pub fn release(&mut self) {
+        self.operator = false;
     }
 
     /// Torque comes back after drive-io's safe state: start from the measured force `f_nm`.
@@ -549,6 +576,20 @@ mod tests {
         assert_eq!(s.counts().0, 2);
         assert_eq!(s.counts().1, 3);
         assert!(s.counts().2.is_some_and(|r| r.contains("owned by")), "the first refusal is kept");
+    }
+
+    #[test]
+    fn the_operator_takes_an_axis_back_and_applications_are_refused_until_it_gives_it_back() {
+        let mut s = stream();
+        let x = State::default();
+        s.offer(&force("gait", 1, 0, 0.005), 0, 0, ForceRef::default(), &x).unwrap();
+        assert!(s.take_back(), "an application drove it");
+        assert!(!s.engaged() && s.owner().is_none() && s.status(0, MS).operator == 1);
+        let e = s.offer(&force("gait", 2, MS, 0.005), MS, 0, ForceRef::default(), &x).unwrap_err();
+        assert!(e.0.contains("the operator took the axis back"), "{e}");
+        s.release();
+        s.offer(&force("gait", 3, 2 * MS, 0.005), 2 * MS, 0, ForceRef::default(), &x).unwrap();
+        assert!(s.engaged() && s.status(0, 2 * MS).operator == 0);
     }
 
     #[test]

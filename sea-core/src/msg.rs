@@ -511,6 +511,13 @@ pub struct SetpointMsg {
 pub const SETPOINT_CONSTANT: u32 = u32::MAX;
 /// [`SetpointMsg::scenario`]: keep the reference as it is (a request that only changes [`SetpointMsg::repeat`]).
 pub const SETPOINT_KEEP: u32 = u32::MAX - 1;
+/// [`SetpointMsg::scenario`]: the operator takes the axis back from its
+/// application (the scenario drives it again, blended from the reference in
+/// use) and keeps it until [`SETPOINT_RELEASE`].
+pub const SETPOINT_TAKE_BACK: u32 = u32::MAX - 2;
+/// [`SetpointMsg::scenario`]: the operator gives a taken-back axis to
+/// applications again (the reference stays as it is until one streams).
+pub const SETPOINT_RELEASE: u32 = u32::MAX - 3;
 /// [`SetpointMsg::repeat`]: leave the repeat as it is.
 pub const REPEAT_UNCHANGED: u32 = 0;
 /// [`SetpointMsg::repeat`]: restart the scenario when it finishes.
@@ -649,6 +656,10 @@ pub struct StreamMsg {
     /// What drives it: [`ReferenceMode`] as u32 of the application's (or of
     /// the silence action), [`ReferenceMode::None`] for the scenario.
     pub mode: u32,
+    /// 1 while the operator holds the axis (taken back: applications are refused).
+    pub operator: u32,
+    /// Padding.
+    pub reserved: u32,
     /// The application that owns it (empty: none).
     pub owner: Text,
     /// The first refusal's reason (empty: none yet).
@@ -719,7 +730,7 @@ const _: () = assert!(std::mem::size_of::<SetpointMsg>() == 8 * 2 + 4 * 2 + 8 * 
 const _: () = assert!(std::mem::size_of::<AckMsg>() == 8 * 3 + 4 * 2 + 8 * 5 + 4 * 2 + Text::CAPACITY);
 const _: () = assert!(std::mem::size_of::<ParamsMsg>() == 8 * 3 + 8 * 4 + 4 * 2);
 const _: () = assert!(std::mem::size_of::<ReferenceMsg>() == Text::CAPACITY + 8 * 3 + 4 * 2 + 8 * 7);
-const _: () = assert!(std::mem::size_of::<StreamMsg>() == 8 * 3 + 8 * 2 + 4 * 2 + 2 * Text::CAPACITY);
+const _: () = assert!(std::mem::size_of::<StreamMsg>() == 8 * 3 + 8 * 2 + 4 * 4 + 2 * Text::CAPACITY);
 const _: () = assert!(std::mem::size_of::<StatusMsg>() == 4 * 2 + 8 * 3 + 8 * 4 + 8 * 3);
 
 impl Role {

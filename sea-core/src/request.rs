@@ -9,7 +9,7 @@ use crate::config::{Config, ControllerKind, ScenarioName};
 use crate::limits::{self, BLEND_MAX_S, RATE_T_MAX};
 use crate::msg::{
     AckMsg, ParamsMsg, Role, SetpointMsg, Text, REPEAT_OFF, REPEAT_ON, REPEAT_UNCHANGED, SETPOINT_CONSTANT,
-    SETPOINT_KEEP,
+    SETPOINT_KEEP, SETPOINT_RELEASE, SETPOINT_TAKE_BACK,
 };
 
 /// Why a request was refused (the previous values stay).
@@ -85,12 +85,14 @@ impl ParamsMsg {
 /// Check a setpoint request.
 pub fn validate_setpoint(config: &Config, s: &SetpointMsg) -> Result<(), RequestError> {
     let n = ScenarioName::ALL.len();
-    if s.scenario != SETPOINT_CONSTANT && s.scenario != SETPOINT_KEEP && s.scenario as usize >= n {
+    let special = [SETPOINT_CONSTANT, SETPOINT_KEEP, SETPOINT_TAKE_BACK, SETPOINT_RELEASE];
+    if !special.contains(&s.scenario) && s.scenario as usize >= n {
         return Err(RequestError {
             field: "scenario".into(),
             value: s.scenario.to_string(),
             allowed: format!(
-                "0..{n} (a scenario), {SETPOINT_CONSTANT} (a constant force) or {SETPOINT_KEEP} (keep the reference)"
+                "0..{n} (a scenario), {SETPOINT_CONSTANT} (a constant force), {SETPOINT_KEEP} (keep the reference), \
+                 {SETPOINT_TAKE_BACK} (take the axis back from its application) or {SETPOINT_RELEASE} (release it)"
             ),
         });
     }

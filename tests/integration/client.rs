@@ -10,7 +10,10 @@ use std::time::{Duration, Instant};
 
 use sea::record::Frame;
 use sea_client::{Client, Reference};
-use sea_core::msg::{CommandMsg, ReferenceMsg, StateMsg, StreamMsg, COMMAND_FLAG_DISABLE, STATE_FLAG_SAFE};
+use sea_core::msg::{
+    CommandMsg, ReferenceMsg, SetpointMsg, StateMsg, StreamMsg, COMMAND_FLAG_DISABLE, SETPOINT_RELEASE,
+    SETPOINT_TAKE_BACK, STATE_FLAG_SAFE,
+};
 
 use crate::support::{no_files_left, sea_exe, serial};
 
@@ -85,7 +88,17 @@ fn an_application_streams_force_and_impedance_its_bad_references_are_refused_and
     let silent_from = app.next_state(Duration::from_secs(10)).unwrap()[0].seq;
     // Disable, then force again.
     let disable_end = stream(&mut app, Reference::Disable, 400);
-    stream(&mut app, Reference::force(0.003), 1000);
+    // The operator takes the axis back (the dashboard's `b`): the application is refused until it gives it back.
+    let mut op = sea::operator::Operator::connect(&p, &format!("clop{}", std::process::id())).unwrap();
+    let take_back = SetpointMsg { scenario: SETPOINT_TAKE_BACK, blend_s: 0.5, ..Default::default() };
+    assert_eq!(op.setpoint(take_back, Duration::from_secs(10)).unwrap().accepted, 1);
+    app.refusals().unwrap();
+    let held_end = stream(&mut app, Reference::force(0.003), 200);
+    let held: Vec<_> = app.refusals().unwrap();
+    assert!(held.iter().any(|r| r.reason.contains("the operator took the axis back")), "{held:?}");
+    let release = SetpointMsg { scenario: SETPOINT_RELEASE, ..Default::default() };
+    assert_eq!(op.setpoint(release, Duration::from_secs(10)).unwrap().accepted, 1);
+    let back_end = stream(&mut app, Reference::force(0.003), 1000);
     drop(app);
     drop(other);
     // The end of the stream is a silence too (logged before the stop).
@@ -169,6 +182,10 @@ fn an_application_streams_force_and_impedance_its_bad_references_are_refused_and
     let last = streams.last().unwrap();
     assert!(last.refused >= sent.len() as u64 && !last.first_refusal.as_string().is_empty(), "{last:?}");
     assert!(tui::ui::source_line(Some(owned[owned.len() / 2])).starts_with("source: app `test-app`"));
+    // Taken back: the scenario drove the axis (no application's F_des); given back: the application's 3 mN m.
+    assert!(streams.iter().any(|m| m.operator == 1), "the stream status says the operator holds the axis");
+    assert!((commands[&back_end].f_des[0] - 0.003).abs() < 1e-6, "the application has the axis again");
+    assert!(commands[&held_end].f_des[0] != 0.003, "while taken back the application's reference was not applied");
     // Disable: torque off (drive-io's safe state) while asked.
     assert_ne!(commands[&disable_end].flags & COMMAND_FLAG_DISABLE, 0);
     assert_ne!(states[&(disable_end + 1)].flags & STATE_FLAG_SAFE, 0, "the safe state while disabled");

@@ -8,7 +8,8 @@ use sea_core::config::Robot;
 use sea_core::config::{ControllerKind, ScenarioName};
 use sea_core::msg::{
     AckMsg, Axes, CommandMsg, OperatorAction, ParamsMsg, PredictionMsg, Role, SafetyMsg, SetpointMsg, StateMsg,
-    StatusMsg, StreamMsg, AXIS_ALL, OPERATOR_REFUSED, REPEAT_ON, SAFETY_FLAG_DEGRADED, SETPOINT_KEEP,
+    StatusMsg, StreamMsg, AXIS_ALL, OPERATOR_REFUSED, REPEAT_ON, SAFETY_FLAG_DEGRADED, SETPOINT_KEEP, SETPOINT_RELEASE,
+    SETPOINT_TAKE_BACK,
 };
 use sea_core::Config;
 
@@ -558,6 +559,8 @@ pub fn controller_name(i: u32) -> &'static str {
 fn describe_setpoint(s: &SetpointMsg) -> String {
     match (s.scenario, ScenarioName::ALL.get(s.scenario as usize)) {
         (SETPOINT_KEEP, _) => format!("repeat {}", if s.repeat == REPEAT_ON { "on" } else { "off" }),
+        (SETPOINT_TAKE_BACK, _) => "axis taken back from its application".into(),
+        (SETPOINT_RELEASE, _) => "axis given back to applications".into(),
         (_, Some(n)) => format!("scenario {}", n.name()),
         (_, None) => format!("constant {:.2} mN m", s.f_nm * 1e3),
     }

@@ -5,7 +5,9 @@
 
 use crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
 use sea_core::config::{ControllerKind, ScenarioName};
-use sea_core::msg::{OperatorAction, ParamsMsg, SetpointMsg, REPEAT_OFF, REPEAT_ON, SETPOINT_KEEP};
+use sea_core::msg::{
+    OperatorAction, ParamsMsg, SetpointMsg, REPEAT_OFF, REPEAT_ON, SETPOINT_KEEP, SETPOINT_RELEASE, SETPOINT_TAKE_BACK,
+};
 use sea_core::poles::{check_poles_range, parse_poles};
 use thiserror::Error;
 
@@ -100,6 +102,12 @@ impl App {
                 self.repeat = !self.repeat;
                 let repeat = if self.repeat { REPEAT_ON } else { REPEAT_OFF };
                 Action::Setpoint(SetpointMsg { scenario: SETPOINT_KEEP, repeat, ..Default::default() })
+            }
+            KeyCode::Char('b') => {
+                // Take the axis back from its application, or give it back.
+                let held = self.shown().stream.is_some_and(|m| m.operator == 1);
+                let scenario = if held { SETPOINT_RELEASE } else { SETPOINT_TAKE_BACK };
+                Action::Setpoint(SetpointMsg { scenario, blend_s: 0.5, ..Default::default() })
             }
             KeyCode::Char('e') | KeyCode::Char(' ') => Action::Operator(OperatorAction::EStop),
             KeyCode::Char('r') => Action::Operator(OperatorAction::Reset),
@@ -222,6 +230,17 @@ mod key_tests {
             assert_eq!(a.on_key(key(KeyCode::Char(ch))), Action::None);
         }
         a.on_key(key(KeyCode::Enter))
+    }
+
+    #[test]
+    fn b_takes_the_axis_back_from_its_application_and_then_gives_it_back() {
+        let mut a = app();
+        let Action::Setpoint(s) = a.on_key(key(KeyCode::Char('b'))) else { panic!("setpoint") };
+        assert_eq!(s.scenario, SETPOINT_TAKE_BACK);
+        a.on_stream(&sea_core::msg::StreamMsg { operator: 1, ..Default::default() });
+        assert_eq!(crate::ui::source_line(a.shown().stream.as_ref()), "source: operator (taken back; b gives it back)");
+        let Action::Setpoint(s) = a.on_key(key(KeyCode::Char('b'))) else { panic!("setpoint") };
+        assert_eq!(s.scenario, SETPOINT_RELEASE);
     }
 
     #[test]

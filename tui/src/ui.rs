@@ -22,6 +22,7 @@ pub const HELP: &[(&str, &str)] = &[
     ("c", "next controller (dfdob, pid, cascade, vdob)"),
     ("s", "next scenario (blended in over 0.5 s)"),
     ("l", "repeat the scenario when it finishes: on / off"),
+    ("b", "take the axis back from its application / give it back"),
     ("e / Space", "E-STOP: trip the supervisor (latched)"),
     ("r", "reset: clear the trip if every condition is clear (then arming)"),
     ("Tab / S-Tab", "a robot: show the next / previous axis (charts, safety, parameters)"),
@@ -170,6 +171,9 @@ fn draw_safety(f: &mut Frame, app: &App, area: Rect) {
 /// its rate and the age of its newest reference.
 pub fn source_line(m: Option<&StreamMsg>) -> String {
     let Some(m) = m else { return "source: scenario".into() };
+    if m.operator == 1 {
+        return "source: operator (taken back; b gives it back)".into();
+    }
     let mode = ReferenceMode::from_u32(m.mode).unwrap_or(ReferenceMode::None);
     match (m.owner.as_string(), mode) {
         (_, ReferenceMode::None) => "source: scenario".into(),
