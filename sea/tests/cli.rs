@@ -604,3 +604,61 @@ fn sim_runs_every_axis_and_each_trace_is_that_axis_alone() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success() && err.contains("5 axes") && err.contains("runs one axis"), "{err}");
 }
+
+/// `sea sim --references FILE`: an application's stream in process. A force
+/// stream at 100 Hz takes the axis over from the scenario and holds 4 mN m;
+/// an impedance stream follows; a bad row (K beyond its maximum) is refused
+/// and counted; its silence at the end takes up the hold. A malformed file is
+/// refused before anything runs.
+#[test]
+fn sim_streams_references_from_a_csv_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let csv = dir.path().join("refs.csv");
+    let mut text = String::from("t_s,mode,f_nm,q_rad,k_nm_per_rad,d_nms_per_rad\n");
+    for i in 50..150 {
+        text.push_str(&format!("{:.2},force,0.004,,,\n", f64::from(i) * 0.01));
+    }
+    text.push_str("1.50,impedance,0,0.2,10.0,0\n");
+    for i in 151..250 {
+        text.push_str(&format!("{:.2},impedance,0,0.2,0.02,0.0002\n", f64::from(i) * 0.01));
+    }
+    std::fs::write(&csv, text).unwrap();
+    let out = dir.path().join("run");
+    let o = sea(&["sim", "--scenario", "sine-1hz", "--duration", "3", "--out", out.to_str().unwrap()]);
+    assert!(o.status.success());
+    let o = sea(&[
+        "sim",
+        "--scenario",
+        "sine-1hz",
+        "--duration",
+        "3",
+        "--references",
+        csv.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let said = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{said}{}", String::from_utf8_lossy(&o.stderr));
+    assert!(said.contains("references: 200 streamed, 1 refused (first: k_nm_per_rad = 10"), "{said}");
+    let trace = std::fs::read_to_string(out.join("trace.csv")).unwrap();
+    let rows: Vec<Vec<f64>> =
+        trace.lines().skip(1).map(|l| l.split(',').map(|v| v.parse().unwrap_or(f64::NAN)).collect()).collect();
+    let at = |t: f64| &rows[(t / 5e-4).round() as usize];
+    // Before the stream: the scenario (7 + 3 sin mN m, fading in).
+    assert!((at(0.4)[1] - 0.004).abs() > 1e-4, "the scenario before the stream");
+    // The force stream: 4 mN m, reached by the spring.
+    assert!((at(1.45)[1] - 0.004).abs() < 1e-6, "F_des {} at 1.45 s", at(1.45)[1]);
+    assert!((at(1.45)[2] - 0.004).abs() < 2e-4, "spring {} at 1.45 s", at(1.45)[2]);
+    // The impedance stream: F_des = K (q_des - q2) - D q2' (through the prefilter, settled).
+    let r = at(2.45);
+    let expected = 0.02 * (0.2 - r[8]) - 2e-4 * r[10];
+    assert!((r[1] - expected).abs() < 2e-4, "impedance F_des {} vs {expected}", r[1]);
+    // Silent after 2.49 s + 50 ms: held about where the link was, no trip.
+    assert!(rows.iter().all(|r| r[15] == 0.0), "no trip");
+    assert!((at(2.99)[8] - at(2.6)[8]).abs() < 0.05, "held");
+    std::fs::write(&csv, "t_s,mode\n0.1,push\n").unwrap();
+    refused(
+        &["sim", "--references", csv.to_str().unwrap(), "--out", out.to_str().unwrap()],
+        "line 2, `mode` = `push`: one of disable, hold, force, impedance",
+    );
+}

@@ -87,6 +87,7 @@ fn is_usage(e: &anyhow::Error) -> bool {
             || c.is::<ConfigError>()
             || c.is::<sea_core::ModelError>()
             || c.is::<crate::lab::identify_run::Refused>()
+            || c.is::<crate::sim::references::ReferenceCsvError>()
     })
 }
 

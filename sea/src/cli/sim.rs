@@ -19,14 +19,31 @@ pub struct SimArgs {
     /// Output directory.
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
+    /// Stream the references of this CSV file to the controller as an
+    /// application would (`t_s,mode,f_nm,q_rad,qd_rad_s,k_nm_per_rad,d_nms_per_rad,valid_s`; one axis).
+    #[arg(long, value_name = "FILE")]
+    pub references: Option<PathBuf>,
 }
 
 /// Run it and write the outputs.
 pub fn run(args: &SimArgs) -> anyhow::Result<()> {
     let robot = args.run.load_robot()?;
+    let references = match &args.references {
+        Some(path) => {
+            let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+            crate::sim::references::parse(&text).with_context(|| format!("reading {}", path.display()))?
+        }
+        None => Vec::new(),
+    };
+    if robot.declared && !references.is_empty() {
+        return Err(super::args::UsageError(
+            "--references streams to one axis; the config declares a robot ([[axis]])".into(),
+        )
+        .into());
+    }
     if !robot.declared {
         let config = &robot.axes[0].config;
-        let run = crate::sim::run::run(config)?;
+        let run = crate::sim::run::run_streamed(config, &references)?;
         crate::sim::run::write_run(&args.out, config, &run)
             .with_context(|| format!("writing {}", args.out.display()))?;
         report("", &run, &args.out);
@@ -45,6 +62,13 @@ fn report(prefix: &str, run: &Run, dir: &std::path::Path) {
     let m = &run.summary.metrics;
     if let Some(t) = &run.summary.trip {
         println!("{prefix}supervisor tripped at t = {:.4} s: {} (safe state from then on)", t.t_s, t.reason);
+    }
+    if run.summary.references > 0 {
+        let first = run.summary.first_refusal.as_deref().map(|r| format!(" (first: {r})")).unwrap_or_default();
+        println!(
+            "{prefix}references: {} streamed, {} refused{first}",
+            run.summary.references, run.summary.references_refused
+        );
     }
     println!(
         "{prefix}{} / {}: rms error {:.4} mN m, max error {:.4} mN m, u noise {:.4} mN m -> {}",

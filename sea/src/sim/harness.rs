@@ -12,7 +12,7 @@
 use controller::stage::ControllerStage;
 use drive_io::stage::DriveStage;
 use observer::stage::ObserverStage;
-use sea_core::msg::{CommandMsg, HorizonMsg, ParamsMsg, PredictionMsg, SafetyMsg, StateMsg};
+use sea_core::msg::{CommandMsg, HorizonMsg, ParamsMsg, PredictionMsg, ReferenceMsg, SafetyMsg, StateMsg};
 use sea_core::scenario::Scenario;
 use sea_core::Config;
 
@@ -85,6 +85,11 @@ pub struct Harness {
     /// Another axis's trip, latched in this cycle's heartbeat round
     /// (`supervisor.trip_scope = "all"`, [`Harness::spread_trip_at`]).
     spread: Option<(u64, supervisor::Trip)>,
+    /// An application's references still to come, in the order they were
+    /// sent, each offered to the controller at the first cycle at or after its `t_ns`.
+    references: std::collections::VecDeque<ReferenceMsg>,
+    /// Its references refused so far, and the first refusal's reason.
+    refusals: (u64, Option<String>),
 }
 
 /// Messages the harness loses or delays on their way, by cycle: a stalled
@@ -218,6 +223,8 @@ impl Harness {
             drops: Drops::default(),
             torque_delay: std::collections::VecDeque::new(),
             spread: None,
+            references: std::collections::VecDeque::new(),
+            refusals: (0, None),
         })
     }
 
@@ -297,6 +304,17 @@ impl Harness {
         k * self.config.timing.period_ns()
     }
 
+    /// Stream `references` (sent at their `t_ns`, in order) to the
+    /// controller as an application would, from the cycle each is due.
+    pub fn stream_references(&mut self, references: &[ReferenceMsg]) {
+        self.references.extend(references.iter().copied());
+    }
+
+    /// The streamed references refused so far, and the first refusal's reason.
+    pub fn refusals(&self) -> (u64, Option<&str>) {
+        (self.refusals.0, self.refusals.1.as_deref())
+    }
+
     /// Run one cycle and return its sample.
     pub fn cycle(&mut self) -> Sample {
         let (state, safety, command) = self.exchange();
@@ -350,6 +368,13 @@ impl Harness {
             self.supervisor.on_prediction(p);
         }
         let prediction = self.prediction.as_ref().filter(|_| !dropped(&self.drops.predictions, state.seq));
+        while let Some(r) = self.references.front().filter(|r| r.t_ns <= t_ns).copied() {
+            self.references.pop_front();
+            if let Err(e) = self.controller.on_reference(&r, t_ns) {
+                self.refusals.0 += 1;
+                self.refusals.1.get_or_insert(e.to_string());
+            }
+        }
         let command = self.controller.on_inputs(&state, prediction, t_ns);
         self.supervisor.on_command(&command);
         // drive-io runs on a horizon only in a cycle whose command is lost,

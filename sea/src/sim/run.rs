@@ -29,6 +29,12 @@ pub struct RunSummary {
     pub duration_s: f64,
     /// The supervisor trip, if the run tripped (then the rest ran in the safe state).
     pub trip: Option<TripSummary>,
+    /// References streamed to the controller (`sea sim --references`).
+    pub references: u64,
+    /// Of those, refused (never applied).
+    pub references_refused: u64,
+    /// The first refusal's reason.
+    pub first_refusal: Option<String>,
     /// Metrics.
     #[serde(flatten)]
     pub metrics: Summary,
@@ -56,9 +62,22 @@ pub struct Run {
 
 /// Run `config` in process.
 pub fn run(config: &Config) -> anyhow::Result<Run> {
+    run_streamed(config, &[])
+}
+
+/// Run `config` in process with an application's `references` streamed to
+/// the controller (each from the cycle it is due); refused ones are counted
+/// in the summary.
+pub fn run_streamed(config: &Config, references: &[sea_core::msg::ReferenceMsg]) -> anyhow::Result<Run> {
     let mut h = Harness::new(config).context("assembling the closed loop")?;
+    h.stream_references(references);
     let trace = h.run();
-    Ok(summarised(config, &h, trace))
+    let mut run = summarised(config, &h, trace);
+    let (refused, first) = h.refusals();
+    run.summary.references = references.len() as u64;
+    run.summary.references_refused = refused;
+    run.summary.first_refusal = first.map(str::to_string);
+    Ok(run)
 }
 
 /// A run's trace with its summary (`h` ran it on `config`).
@@ -71,6 +90,9 @@ pub fn summarised(config: &Config, h: &Harness, trace: Vec<Sample>) -> Run {
         poles_rad_s: config.controller.poles_rad_s,
         duration_s: h.duration_s(),
         trip: h.trip().map(|(t_s, trip)| TripSummary { t_s, code: trip.code(), reason: trip.to_string() }),
+        references: 0,
+        references_refused: 0,
+        first_refusal: None,
         metrics,
     };
     Run { trace, summary }
