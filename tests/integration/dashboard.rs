@@ -271,3 +271,57 @@ fn ctrl_c_in_the_dashboard_stops_every_process() {
     finished_in_order(&record);
     no_files_left(&prefix);
 }
+
+/// The dashboard shows what drives the axis (an application, its mode and
+/// rate) and `b` takes the axis back from it (the application is refused
+/// until `b` gives it back).
+#[test]
+fn the_dashboard_shows_the_application_driving_the_axis_and_b_takes_it_back() {
+    let _g = serial();
+    let prefix = format!("src{}", std::process::id());
+    let dir = tempfile::tempdir().unwrap();
+    let record = dir.path().join("src.rec");
+    let Terminal { master, mut child, screen, drain, let_go: _ } = sea_up_in_a_terminal(&prefix, &record);
+    assert!(wait_for(&screen, "ENABLED", Duration::from_secs(60)), "{}", screen.lock().unwrap().screen().contents());
+    assert!(wait_for(&screen, "source: scenario", Duration::from_secs(5)), "{}", screen.lock().unwrap().screen().contents());
+    // An application streams 5 mN m from another thread (references valid for half a second).
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let (p, halt) = (prefix.clone(), stop.clone());
+    let app = std::thread::spawn(move || {
+        let mut c = sea_client::Client::connect(&p, "pty-app").expect("connect");
+        c.set_validity(0.5);
+        let mut refused = Vec::new();
+        while !halt.load(std::sync::atomic::Ordering::Relaxed) {
+            c.command(0, sea_client::Reference::force(0.005)).expect("send");
+            refused.extend(c.refusals().expect("answers"));
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        refused
+    });
+    let shown = wait_for(&screen, "source: app `pty-app` force", Duration::from_secs(10));
+    assert!(shown, "{}", screen.lock().unwrap().screen().contents());
+    let mut keys = master.take_writer().unwrap();
+    keys.write_all(b"b").unwrap();
+    keys.flush().unwrap();
+    let taken = wait_for(&screen, "source: operator (taken back", Duration::from_secs(10));
+    assert!(taken, "{}", screen.lock().unwrap().screen().contents());
+    std::thread::sleep(Duration::from_millis(300));
+    keys.write_all(b"b").unwrap();
+    keys.flush().unwrap();
+    let again = wait_for(&screen, "source: app `pty-app`", Duration::from_secs(10));
+    assert!(again, "{}", screen.lock().unwrap().screen().contents());
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    let refused = app.join().unwrap();
+    keys.write_all(b"\x03").unwrap();
+    keys.flush().unwrap();
+    let status = exit_of(&mut child, Duration::from_secs(20));
+    drop(keys);
+    drop(master);
+    let _ = drain.join();
+    assert!(status.success(), "sea up: {status:?}");
+    assert!(
+        refused.iter().any(|r| r.reason.contains("the operator took the axis back")),
+        "the application was refused while the axis was taken back: {refused:?}"
+    );
+    no_files_left(&prefix);
+}
