@@ -190,3 +190,109 @@ fn an_application_streams_force_and_impedance_its_bad_references_are_refused_and
     assert_ne!(commands[&disable_end].flags & COMMAND_FLAG_DISABLE, 0);
     assert_ne!(states[&(disable_end + 1)].flags & STATE_FLAG_SAFE, 0, "the safe state while disabled");
 }
+
+/// The `virtual_wall` example of `sea-client`, built by `cargo test` beside this binary.
+fn example(name: &str) -> std::path::PathBuf {
+    let exe = std::env::current_exe().unwrap();
+    exe.parent().and_then(|deps| deps.parent()).unwrap().join("examples").join(name)
+}
+
+/// kill -9 of a client mid-stream: the axis takes up `on_silence` (hold)
+/// once its last reference's validity is over, logged once, no trip, no
+/// kick; a restarted client takes the axis over again.
+#[test]
+fn killing_a_client_mid_stream_holds_the_axis_and_a_restarted_client_resumes() {
+    let _one_at_a_time = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let p = format!("ck{}", std::process::id());
+    let rec = dir.path().join("run.rec");
+    let up = Command::new(sea_exe())
+        .args(["up", "--clock", "lockstep", "--headless", "--duration", "120", "--prefix", &p])
+        .args(["--record", rec.to_str().unwrap(), "--set", "scenario.name=\"sine-1hz\""])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let wall = example("virtual_wall");
+    assert!(wall.exists(), "{} (cargo test builds the examples)", wall.display());
+    // Watch what drives the axis (the controller's sea/stream).
+    let t0 = Instant::now();
+    let stack = loop {
+        match sea_ipc::Stack::join(&p, &format!("ckwatch{}", std::process::id())) {
+            Ok(s) => break s,
+            Err(e) => assert!(t0.elapsed() < Duration::from_secs(60), "the stack did not come up: {e}"),
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    let streams = stack.receiver::<StreamMsg>(256).unwrap();
+    let owned_by = |who: &str| {
+        let t0 = Instant::now();
+        loop {
+            if let Some(m) = streams.try_next().unwrap() {
+                if m.owner.as_string() == who {
+                    return;
+                }
+            }
+            assert!(t0.elapsed() < Duration::from_secs(60), "the axis never went to `{who}`");
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    };
+    let mut first = Command::new(&wall).args(["--prefix", &p]).stderr(Stdio::null()).spawn().unwrap();
+    owned_by("virtual-wall");
+    std::thread::sleep(Duration::from_millis(500));
+    first.kill().unwrap();
+    let killed_ns = sea_ipc::clock::now_ns();
+    first.wait().unwrap();
+    owned_by("");
+    let second = Command::new(&wall).args(["--prefix", &p, "--seconds", "1"]).stderr(Stdio::null()).output().unwrap();
+    assert!(second.status.success(), "the restarted client: {second:?}");
+    std::thread::sleep(Duration::from_millis(500));
+    drop(streams);
+    drop(stack);
+    // SAFETY: kill() only sends a signal, to a child this test started and has not reaped.
+    #[allow(unsafe_code)]
+    let sent = unsafe { libc::kill(up.id() as libc::pid_t, libc::SIGINT) };
+    assert_eq!(sent, 0);
+    let out = up.wait_with_output().unwrap();
+    let log = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "sea up: {log}");
+    no_files_left(&p);
+
+    // One line per silence (the kill, then the restarted client's end), each
+    // taken up within the validity (200 ms) and a cycle.
+    let lines: Vec<&str> = log.lines().filter(|l| l.contains("application `virtual-wall` silent for")).collect();
+    assert_eq!(lines.len(), 2, "{log}");
+    for l in &lines {
+        let ms: f64 = l.split("silent for ").nth(1).and_then(|r| r.split(" ms").next()).unwrap().parse().unwrap();
+        assert!((200.0..=201.0).contains(&ms), "taken up after {ms} ms: {l}");
+        assert!(l.contains(": holding"), "{l}");
+    }
+    assert!(!log.contains("trip:"), "no trip: {log}");
+    // No kick: around the switch to the hold, the true spring torque follows F_des as before it.
+    let record = sea::record::read(&rec).unwrap();
+    let mut states = std::collections::BTreeMap::<u64, StateMsg>::new();
+    let mut commands = std::collections::BTreeMap::<u64, CommandMsg>::new();
+    let mut last_ref = 0;
+    let mut resumed = false;
+    for f in &record.frames {
+        match f {
+            Frame::State(s) => {
+                states.insert(s.seq, *s);
+            }
+            Frame::Command(c) => {
+                commands.insert(c.seq, *c);
+            }
+            Frame::Reference(r) if r.t_ns < killed_ns => last_ref = last_ref.max(r.t_ns),
+            Frame::Stream(m) if m.t_ns > killed_ns + 300_000_000 && m.owner.as_string() == "virtual-wall" => {
+                resumed = true
+            }
+            _ => {}
+        }
+    }
+    assert!(resumed, "the restarted client took the axis over again");
+    let switch = states.values().find(|s| s.t_ns >= last_ref + 200_000_000).expect("the hold's cycle").seq;
+    let error = |k: u64| Some((states.get(&k)?.truth[4] - commands.get(&k)?.f_des[0]).abs());
+    let before = (switch - 100..switch).filter_map(error).fold(0.0_f64, f64::max);
+    let after = (switch..switch + 50).filter_map(error).fold(0.0_f64, f64::max);
+    assert!(after - before <= 0.5e-3, "force error {after:e} N m after the switch, {before:e} before");
+}

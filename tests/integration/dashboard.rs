@@ -283,7 +283,11 @@ fn the_dashboard_shows_the_application_driving_the_axis_and_b_takes_it_back() {
     let record = dir.path().join("src.rec");
     let Terminal { master, mut child, screen, drain, let_go: _ } = sea_up_in_a_terminal(&prefix, &record);
     assert!(wait_for(&screen, "ENABLED", Duration::from_secs(60)), "{}", screen.lock().unwrap().screen().contents());
-    assert!(wait_for(&screen, "source: scenario", Duration::from_secs(5)), "{}", screen.lock().unwrap().screen().contents());
+    assert!(
+        wait_for(&screen, "source: scenario", Duration::from_secs(5)),
+        "{}",
+        screen.lock().unwrap().screen().contents()
+    );
     // An application streams 5 mN m from another thread (references valid for half a second).
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     let (p, halt) = (prefix.clone(), stop.clone());
