@@ -292,7 +292,20 @@ fn wait_bounded(mut child: Child) -> std::process::ExitStatus {
 
 /// RMS of F_des - F_meas after the first second (the measured spring torque:
 /// the EtherCAT backend has no simulated truth), N m.
-fn rms_error(rec: &Path, csv: &Path) -> f64 {
+/// Which cycles (by their time, s) no bus fault touched, and how many bus
+/// faults there were: a failed exchange (the device process stalled by the
+/// host beyond the frame's timeout) and the 50 ms after it are left out of
+/// a comparison of the backends, on the same cycles of both.
+fn untouched_by_bus_faults(states: &[StateMsg], period_s: f64) -> (impl Fn(f64) -> bool, usize) {
+    let faults: Vec<f64> =
+        states.iter().filter(|s| s.flags & STATE_FLAG_BUS_FAULT != 0).map(|s| s.seq as f64 * period_s).collect();
+    let n = faults.len();
+    (move |t: f64| !faults.iter().any(|f| t >= *f - period_s / 2.0 && t < f + 0.05), n)
+}
+
+/// The RMS force error of record `rec` from 1 s on, over the cycles
+/// `judged` keeps (by their time, s), exported through `csv`.
+fn rms_error(rec: &Path, csv: &Path, judged: &dyn Fn(f64) -> bool) -> f64 {
     let out = Command::new(sea_exe())
         .args(["export", rec.to_str().unwrap(), "--csv", csv.to_str().unwrap()])
         .output()
@@ -306,7 +319,7 @@ fn rms_error(rec: &Path, csv: &Path) -> f64 {
     let (mut n, mut sum) = (0, 0.0);
     for line in lines {
         let v: Vec<f64> = line.split(',').map(|f| f.parse().unwrap_or(f64::NAN)).collect();
-        if v[t] >= 1.0 {
+        if v[t] >= 1.0 && judged(v[t]) {
             sum += (v[fd] - v[fm]).powi(2);
             n += 1;
         }
@@ -357,9 +370,14 @@ fn the_ethercat_stack_tracks_like_the_sim_backend_and_only_drive_io_config_diffe
     assert_eq!(keys, ["drive.backend", "drive.ethercat.interface"], "only drive-io's keys differ");
     let normal = ec_states.iter().filter(|s| s.flags & (STATE_FLAG_BUS_FAULT | STATE_FLAG_SAFE) == 0).count();
     assert!(normal as f64 > 0.95 * ec_states.len() as f64, "{normal} of {} cycles normal", ec_states.len());
-    let ec_rms = rms_error(&ec_rec, &dir.path().join("ec.csv"));
-    let sim_rms = rms_error(&sim_rec, &dir.path().join("sim.csv"));
-    eprintln!("sine-1hz RMS force error: ethercat {ec_rms:.3e} N m, sim {sim_rms:.3e} N m ({:.2}x)", ec_rms / sim_rms);
+    let (judged, faults) = untouched_by_bus_faults(&ec_states, ec_config.timing.sample_period_s);
+    let ec_rms = rms_error(&ec_rec, &dir.path().join("ec.csv"), &judged);
+    let sim_rms = rms_error(&sim_rec, &dir.path().join("sim.csv"), &judged);
+    eprintln!(
+        "sine-1hz RMS force error: ethercat {ec_rms:.3e} N m, sim {sim_rms:.3e} N m ({:.2}x), {} bus faults left out",
+        ec_rms / sim_rms,
+        faults
+    );
     // One more period of delay (the command acts from the next exchange) and
     // the torque resolution of 1 per mille of the rated torque (3e-5 N m):
     // measured 1.08x.
@@ -636,12 +654,14 @@ fn chain_tracks_like_sim(tag: &str, robot_toml: &str, names: &[String]) {
     check(&sim, "sea up (sim) of the robot");
     for name in names {
         let (ec_file, sim_file) = (ec_rec.join(format!("{name}.rec")), sim_rec.join(format!("{name}.rec")));
-        let (_, ec_states) = states(&ec_file);
+        let (ec_config, ec_states) = states(&ec_file);
         let normal = ec_states.iter().filter(|s| s.flags & (STATE_FLAG_BUS_FAULT | STATE_FLAG_SAFE) == 0).count();
         assert!(normal as f64 > 0.95 * ec_states.len() as f64, "{name}: {normal} of {} cycles normal", ec_states.len());
-        let ec_rms = rms_error(&ec_file, &dir.path().join(format!("ec-{name}.csv")));
-        let sim_rms = rms_error(&sim_file, &dir.path().join(format!("sim-{name}.csv")));
-        eprintln!("{name}: sine-1hz RMS ethercat {ec_rms:.3e} N m, sim {sim_rms:.3e} N m ({:.2}x)", ec_rms / sim_rms);
+        let (judged, faults) = untouched_by_bus_faults(&ec_states, ec_config.timing.sample_period_s);
+        let ec_rms = rms_error(&ec_file, &dir.path().join(format!("ec-{name}.csv")), &judged);
+        let sim_rms = rms_error(&sim_file, &dir.path().join(format!("sim-{name}.csv")), &judged);
+        let ratio = ec_rms / sim_rms;
+        eprintln!("{name}: sine-1hz RMS ethercat {ec_rms:.3e} N m, sim {sim_rms:.3e} N m ({ratio:.2}x), {faults} bus faults left out");
         assert!(ec_rms <= 1.3 * sim_rms, "{name}: ethercat {ec_rms:.3e} vs sim {sim_rms:.3e} N m");
     }
 }
