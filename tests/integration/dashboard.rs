@@ -45,7 +45,7 @@ fn the_dashboard_raises_the_bandwidth_without_a_kick_then_estops_and_resets() {
     let record = dir.path().join("dash.rec");
     let pty = native_pty_system().openpty(PtySize { rows: 30, cols: 100, pixel_width: 0, pixel_height: 0 }).unwrap();
     let mut cmd = CommandBuilder::new(sea_exe());
-    for a in ["up", "--prefix", &prefix, "--duration", "7", "--no-rt", "--record"] {
+    for a in ["up", "--prefix", &prefix, "--duration", "60", "--no-rt", "--record"] {
         cmd.arg(a);
     }
     cmd.arg(&record);
@@ -70,12 +70,12 @@ fn the_dashboard_raises_the_bandwidth_without_a_kick_then_estops_and_resets() {
         keys.write_all(k.as_bytes()).unwrap();
         keys.flush().unwrap();
     };
-    assert!(wait_for(&screen, "ENABLED", Duration::from_secs(60)), "the dashboard shows the running stack");
     // Beside the dashboard, an operator who resets an explained trip of the
     // host's (a stall beyond its budget) before each step, as a user would.
     let mut op = watch(&prefix, "dashop", Instant::now());
     let armed = |op: &mut sea::operator::Operator| keep_armed(op, Duration::from_secs(60)).expect("torque on");
     armed(&mut op);
+    assert!(wait_for(&screen, "ENABLED", Duration::from_secs(60)), "the dashboard shows the running stack");
     std::thread::sleep(Duration::from_millis(700));
     armed(&mut op);
     // Next to g: the RMS error, u noise and disturbance size of the last 2 s.
@@ -108,8 +108,8 @@ fn the_dashboard_raises_the_bandwidth_without_a_kick_then_estops_and_resets() {
     let answered = wait_for(&screen, "Reset: done", Duration::from_secs(5));
     assert!(answered, "reset answered:\n{}", screen.lock().unwrap().screen().contents());
     std::thread::sleep(Duration::from_millis(500));
-    press("q");
-    // `sea up` runs on to the end of its duration, then stops everything.
+    // Ctrl-C in the dashboard stops every process.
+    press("\x03");
     let end = Instant::now() + Duration::from_secs(60);
     let status = loop {
         if let Some(s) = child.try_wait().unwrap() {
