@@ -37,7 +37,7 @@ use sea::stack::faults::{
     analyse, degraded_after, own_trip, reaction_cycles, runs, Kill, KillReport, Run, Session, SessionOptions,
 };
 use sea::stack::host_stall::host_stall;
-use sea_core::msg::{Role, StateMsg, STATE_FLAG_DISABLED, STATE_FLAG_SAFE};
+use sea_core::msg::{Role, SafetyMsg, StateMsg, STATE_FLAG_DISABLED, STATE_FLAG_SAFE};
 use sea_core::Config;
 
 use crate::support::{sea_exe, serial};
@@ -170,9 +170,12 @@ fn assert_recovered(r: &KillReport) {
     assert!(r.recovery_ms.is_some(), "recovery measured");
 }
 
-/// A silence trip of `role` latched, and once the process was back it said how late it woke.
-fn assert_silence_explained(run: &Run, role: Role) {
-    let mut texts: Vec<String> = run.safeties.iter().filter(|h| h.trip_code == 7).map(|h| h.text.as_string()).collect();
+/// A silence trip of `role` latched from its last message (cycle `last_seq`)
+/// on, and once the process was back it said how late it woke.
+fn assert_silence_explained(run: &Run, role: Role, last_seq: u64) {
+    // The fault's own trip (an explained one of the host's before it may name the role too).
+    let own = |h: &&SafetyMsg| h.trip_code == 7 && h.trip_seq >= last_seq;
+    let mut texts: Vec<String> = run.safeties.iter().filter(own).map(|h| h.text.as_string()).collect();
     texts.dedup();
     let name = role.name();
     assert!(texts.iter().any(|t| t.starts_with(&format!("{name} silent for"))), "silence trip of {name}: {texts:?}");
@@ -185,7 +188,7 @@ fn controller_reaction(how: How, name: &str) {
     if judged(&r, name) {
         controller_bounds(&r, &run, &c);
         if matches!(how, How::Hang) {
-            assert_silence_explained(&run, Role::Controller);
+            assert_silence_explained(&run, Role::Controller, r.last_seq);
         }
     }
     assert_recovered(&r);
@@ -236,7 +239,7 @@ fn observer_reaction(how: How, name: &str) {
     if judged(&r, name) {
         observer_bounds(&r, &run, &c);
         if matches!(how, How::Hang) {
-            assert_silence_explained(&run, Role::Observer);
+            assert_silence_explained(&run, Role::Observer, r.last_seq);
         }
     }
     assert_recovered(&r);
@@ -255,7 +258,7 @@ fn observer_bounds(r: &KillReport, run: &Run, c: &Config) {
     let trip = run
         .safeties
         .iter()
-        .find(|h| h.trip_code == 7 && h.text.as_string().starts_with("observer"))
+        .find(|h| h.trip_code == 7 && h.trip_seq >= r.last_seq && h.text.as_string().starts_with("observer"))
         .expect("silence trip");
     let tripped_after = trip.trip_seq.saturating_sub(r.last_seq);
     assert!(
@@ -276,7 +279,7 @@ fn drive_io_reaction(how: How, name: &str) {
     assert_eq!(r.commands_without_state, 0, "commands for cycles that were never sampled");
     if matches!(how, How::Hang) {
         if judged(&r, name) {
-            assert_silence_explained(&run, Role::DriveIo);
+            assert_silence_explained(&run, Role::DriveIo, r.last_seq);
         }
         // The hang froze the simulated plant: drive-io goes on from where it stopped.
         assert!(run.states.range(kill.seq_at_kill..).count() > 1000, "drive-io went on after the hang");
