@@ -34,7 +34,8 @@ use std::time::Duration;
 
 use sea::record::trips::trips;
 use sea::stack::faults::{
-    analyse, degraded_after, own_trip, reaction_cycles, runs, Kill, KillReport, Run, Session, SessionOptions,
+    analyse, degraded_after, error_growth_from, own_trip, reaction_cycles, runs, Kill, KillReport, Run, Session,
+    SessionOptions,
 };
 use sea::stack::host_stall::host_stall;
 use sea_core::msg::{Role, SafetyMsg, StateMsg, STATE_FLAG_DISABLED, STATE_FLAG_SAFE};
@@ -406,7 +407,7 @@ fn stalls_within_the_budgets_cost_no_safe_state_and_no_trip() {
         let window = r.last_seq.saturating_sub(20)..=r.last_seq + reaction_cycles(&config, f.role);
         let safe = run.states.range(window.clone()).filter(|(_, s)| s.flags & STATE_FLAG_SAFE != 0).count();
         assert_eq!(safe, 0, "{}: periods in the safe state in cycles {window:?}", f.role.name());
-        let growth = r.error_growth_nm.expect("error measured");
+        let growth = error_growth_from(run, r.last_seq, &config).expect("error measured");
         assert!(growth <= 1e-3, "{}: force error grew {growth} N m during the stall", f.role.name());
     }
     eprintln!("{judged} of {} stalls judged", faults.len());

@@ -420,6 +420,13 @@ fn force_error(run: &Run, k: u64) -> Option<f64> {
     Some((run.states.get(&k)?.truth[4] - run.commands.get(&k)?.f_des[0]).abs())
 }
 
+/// The force error's largest growth over the 25 ms from cycle `seq` on,
+/// beyond the error at `seq`, N m (a stall within its budget: from its
+/// faulted process's last message).
+pub fn error_growth_from(run: &Run, seq: u64, config: &Config) -> Option<f64> {
+    error_growth(run, seq, (0.025 / config.timing.sample_period_s) as u64)
+}
+
 /// Largest error growth over `window` cycles from `p` on, beyond the error at `p`.
 fn error_growth(run: &Run, p: u64, window: u64) -> Option<f64> {
     let e0 = force_error(run, p)?;
