@@ -29,6 +29,25 @@ fn connect(prefix: &str, app: &str) -> Client {
     }
 }
 
+/// `sea up --clock lockstep` on sine-1hz, recording into `rec`, until [`interrupt`] (at most 2 min).
+fn lockstep_up(prefix: &str, rec: &std::path::Path) -> std::process::Child {
+    Command::new(sea_exe())
+        .args(["up", "--clock", "lockstep", "--headless", "--duration", "120", "--prefix", prefix])
+        .args(["--record", rec.to_str().unwrap(), "--set", "scenario.name=\"sine-1hz\""])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
+/// Stop `up` (a `sea up`) as Ctrl-C on its terminal would.
+fn interrupt(up: &std::process::Child) {
+    // SAFETY: kill() only sends a signal, to a child this test started and has not reaped.
+    #[allow(unsafe_code)]
+    let sent = unsafe { libc::kill(up.id() as libc::pid_t, libc::SIGINT) };
+    assert_eq!(sent, 0, "SIGINT to sea up");
+}
+
 /// Stream `reference` for `cycles` cycles of the stack, one per state it sees.
 fn stream(client: &mut Client, reference: Reference, cycles: u64) -> u64 {
     let first = client.next_state(Duration::from_secs(10)).expect("state")[0].seq;
@@ -46,13 +65,7 @@ fn an_application_streams_force_and_impedance_its_bad_references_are_refused_and
     let dir = tempfile::tempdir().unwrap();
     let p = format!("cl{}", std::process::id());
     let rec = dir.path().join("run.rec");
-    let up = Command::new(sea_exe())
-        .args(["up", "--clock", "lockstep", "--headless", "--duration", "60", "--prefix", &p])
-        .args(["--record", rec.to_str().unwrap(), "--set", "scenario.name=\"sine-1hz\""])
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let up = lockstep_up(&p, &rec);
     let mut app = connect(&p, "test-app");
     assert_eq!(app.axes(), 1);
     let mut other = Client::connect(&p, "intruder").unwrap();
@@ -103,10 +116,7 @@ fn an_application_streams_force_and_impedance_its_bad_references_are_refused_and
     drop(other);
     // The end of the stream is a silence too (logged before the stop).
     std::thread::sleep(Duration::from_millis(1000));
-    // SAFETY: kill() only sends a signal, to a child this test started and has not reaped.
-    #[allow(unsafe_code)]
-    let sent_int = unsafe { libc::kill(up.id() as libc::pid_t, libc::SIGINT) };
-    assert_eq!(sent_int, 0);
+    interrupt(&up);
     let out = up.wait_with_output().unwrap();
     let log = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "sea up: {log}");
@@ -206,13 +216,7 @@ fn killing_a_client_mid_stream_holds_the_axis_and_a_restarted_client_resumes() {
     let dir = tempfile::tempdir().unwrap();
     let p = format!("ck{}", std::process::id());
     let rec = dir.path().join("run.rec");
-    let up = Command::new(sea_exe())
-        .args(["up", "--clock", "lockstep", "--headless", "--duration", "120", "--prefix", &p])
-        .args(["--record", rec.to_str().unwrap(), "--set", "scenario.name=\"sine-1hz\""])
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let up = lockstep_up(&p, &rec);
     let wall = example("virtual_wall");
     assert!(wall.exists(), "{} (cargo test builds the examples)", wall.display());
     // Watch what drives the axis (the controller's sea/stream).
@@ -249,10 +253,7 @@ fn killing_a_client_mid_stream_holds_the_axis_and_a_restarted_client_resumes() {
     std::thread::sleep(Duration::from_millis(500));
     drop(streams);
     drop(stack);
-    // SAFETY: kill() only sends a signal, to a child this test started and has not reaped.
-    #[allow(unsafe_code)]
-    let sent = unsafe { libc::kill(up.id() as libc::pid_t, libc::SIGINT) };
-    assert_eq!(sent, 0);
+    interrupt(&up);
     let out = up.wait_with_output().unwrap();
     let log = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "sea up: {log}");
