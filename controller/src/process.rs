@@ -95,14 +95,19 @@ impl Ports {
             for (i, r) in refs.as_slice().iter().enumerate().filter(|(_, r)| r.mode != ReferenceMode::None as u32) {
                 let now = now_ns();
                 let result = match stages.get_mut(i) {
-                    Some(stage) => stage.on_reference(r, now).map_err(|e| e.to_string()),
-                    None => Err(format!("axis {i}: the stack has {} axes", stages.len())),
+                    Some(stage) => stage.on_reference(r, now).map_err(|e| (e.to_string(), stage.stream().counts().1)),
+                    None => Err((format!("axis {i}: the stack has {} axes", stages.len()), 1)),
                 };
-                // Only a refusal is answered (an accepted reference shows in the command).
-                if let Err(reason) = result {
+                // Only a refusal is answered (an accepted reference shows in
+                // the command); the log says the 1st, 10th, 100th, ... (an
+                // application that streams refused references does not flood it).
+                if let Err((reason, refused)) = result {
+                    if is_power_of_ten(refused) {
+                        tracing::warn!("reference {} refused ({refused} so far): {reason}", r.seq);
+                    }
                     let mut ack = AckMsg::answer(Role::Controller, r.seq, seq, now, Err(reason));
                     ack.axis = i as u32;
-                    self.send_answer(ack)?;
+                    self.ack.send(ack)?;
                 }
             }
         }
@@ -116,6 +121,18 @@ impl Ports {
         self.ack.send(ack)?;
         Ok(())
     }
+}
+
+/// 1, 10, 100, ...
+fn is_power_of_ten(n: u64) -> bool {
+    let mut p: u64 = 1;
+    while p < n {
+        match p.checked_mul(10) {
+            Some(q) => p = q,
+            None => return false,
+        }
+    }
+    p == n
 }
 
 /// Run until stopped, every axis of the robot in the same cycles.
@@ -198,4 +215,16 @@ pub fn run(setup: &Setup, prefix: &str, clock: ClockMode) -> anyhow::Result<()> 
     }
     status.maybe_publish(now_ns(), true)?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::is_power_of_ten;
+
+    #[test]
+    fn refusals_are_logged_at_one_ten_a_hundred_and_so_on() {
+        let logged: Vec<u64> = (0..2000).filter(|&n| is_power_of_ten(n)).collect();
+        assert_eq!(logged, [1, 10, 100, 1000]);
+        assert!(!is_power_of_ten(u64::MAX));
+    }
 }

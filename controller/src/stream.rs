@@ -273,7 +273,7 @@ impl Stream {
         let Some(mode) = ReferenceMode::from_u32(r.mode) else {
             return refuse(format!("mode {} unknown (0..=4: none, disable, hold, force, impedance)", r.mode));
         };
-        if r.app.as_string().is_empty() {
+        if r.app.is_empty() {
             return refuse("app: empty (an application names itself)".into());
         }
         let fields = [

@@ -401,6 +401,11 @@ impl Text {
         t
     }
 
+    /// Whether it holds no text (no allocation).
+    pub fn is_empty(&self) -> bool {
+        self.0[0][0] == 0
+    }
+
     /// The text (empty if none).
     pub fn as_string(&self) -> String {
         let bytes: Vec<u8> = self.0.iter().flatten().copied().take_while(|&b| b != 0).collect();
