@@ -50,6 +50,8 @@ struct Ports {
     reference: Receiver<Axes<ReferenceMsg>>,
     ack: Sender<AckMsg>,
     stream: Sender<StreamMsg>,
+    /// References refused for an axis the stack does not have (counted for the log).
+    unknown_axis_refused: u64,
 }
 
 impl Ports {
@@ -84,7 +86,7 @@ impl Ports {
 
     /// Apply and answer the pending requests, each on the axes it names;
     /// they take effect in cycle `seq`.
-    fn requests(&self, stages: &mut [ControllerStage], seq: u64) -> anyhow::Result<()> {
+    fn requests(&mut self, stages: &mut [ControllerStage], seq: u64) -> anyhow::Result<()> {
         while let Some(p) = self.params.try_next()? {
             answer_on_axes(stages, p.axis, |stage| stage.on_params(&p, seq, now_ns()), |a| self.send_answer(a))?;
         }
@@ -96,7 +98,10 @@ impl Ports {
                 let now = now_ns();
                 let result = match stages.get_mut(i) {
                     Some(stage) => stage.on_reference(r, now).map_err(|e| (e.to_string(), stage.stream().counts().1)),
-                    None => Err((format!("axis {i}: the stack has {} axes", stages.len()), 1)),
+                    None => {
+                        self.unknown_axis_refused += 1;
+                        Err((format!("axis {i}: the stack has {} axes", stages.len()), self.unknown_axis_refused))
+                    }
                 };
                 // Only a refusal is answered (an accepted reference shows in
                 // the command); the log says the 1st, 10th, 100th, ... (an
@@ -152,6 +157,7 @@ pub fn run(setup: &Setup, prefix: &str, clock: ClockMode) -> anyhow::Result<()> 
         reference: stack.receiver(STAGE_BUFFER)?,
         ack: stack.sender()?,
         stream: stack.sender()?,
+        unknown_axis_refused: 0,
     };
     let period_ns = setup.config.timing.period_ns();
     let mut status = StatusReporter::new(&stack, Role::Controller, period_ns)?;
@@ -197,12 +203,12 @@ pub fn run(setup: &Setup, prefix: &str, clock: ClockMode) -> anyhow::Result<()> 
             }
         }
         ports.horizon.send(horizons)?;
+        let now = now_ns();
         for (i, stage) in stages.iter_mut().enumerate() {
-            let now = now_ns();
-            let owner = stage.stream().owner_text();
+            let owner = stage.stream().owner();
             let (at, was) = &mut stream_sent[i];
             if now >= *at + STREAM_STATUS_NS || *was != owner {
-                ports.stream.send(stage.stream_status(i as u32, now))?;
+                ports.stream.send(stage.stream().status(i as u32, now))?;
                 *at = now;
                 *was = owner;
             }

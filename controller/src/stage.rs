@@ -41,8 +41,7 @@ use sea_core::model::DisturbanceTorques;
 use sea_core::msg::Role;
 use sea_core::msg::{
     AckMsg, CommandMsg, ControllerMode, HorizonMsg, ParamsMsg, PredictionMsg, ReferenceMsg, SetpointMsg, StateMsg,
-    COMMAND_FLAG_DISABLE, COMMAND_FLAG_NO_ESTIMATE, HORIZON_CAPACITY, SETPOINT_KEEP, SETPOINT_RELEASE,
-    SETPOINT_TAKE_BACK, STATE_FLAG_SAFE,
+    COMMAND_FLAG_DISABLE, COMMAND_FLAG_NO_ESTIMATE, HORIZON_CAPACITY, SETPOINT_KEEP, SETPOINT_RELEASE, STATE_FLAG_SAFE,
 };
 use sea_core::request::{validate_params, validate_setpoint, RequestError};
 use sea_core::{Config, Estimate, ForceRef, ModelError, NominalModel, State};
@@ -288,12 +287,7 @@ impl ControllerStage {
         self.stream.offer(r, now_ns, start, self.last_reference, &self.last_x)
     }
 
-    /// What drives axis `axis` at `now_ns` (the scenario or an application).
-    pub fn stream_status(&self, axis: u32, now_ns: u64) -> sea_core::msg::StreamMsg {
-        self.stream.status(axis, now_ns)
-    }
-
-    /// The axis's streamed reference: its owner, counts and silences.
+    /// The axis's streamed reference: its owner, counts, silences and status.
     pub fn stream(&mut self) -> &mut Stream {
         &mut self.stream
     }
@@ -353,7 +347,7 @@ impl ControllerStage {
 
     /// Switch the force reference from cycle `seq` on (checked first).
     /// The operator's word is above an application's: a scenario or a
-    /// constant force, or [`SETPOINT_TAKE_BACK`], takes the axis back from
+    /// constant force, or [`sea_core::msg::SETPOINT_TAKE_BACK`], takes the axis back from
     /// its application (blended from the streamed reference over
     /// `controller.resume_blend_s` at least) until [`SETPOINT_RELEASE`].
     pub fn set_reference(&mut self, setpoint: &SetpointMsg, seq: u64) -> Result<(), ApplyError> {
@@ -365,13 +359,10 @@ impl ControllerStage {
                 return Ok(());
             }
             SETPOINT_KEEP => {}
-            _ => {
-                self.stream.take_back();
-            }
+            _ => self.stream.take_back(),
         }
-        if setpoint.scenario != SETPOINT_TAKE_BACK {
-            self.reference.set(setpoint, seq);
-        }
+        // (A take-back leaves the scenario's reference as it is: `Reference::set` ignores it.)
+        self.reference.set(setpoint, seq);
         if streamed && setpoint.scenario != SETPOINT_KEEP {
             let blend_s = setpoint.blend_s.max(self.config.controller.resume_blend_s);
             self.reference.resume_from(self.last_reference.f_nm, seq, blend_s, false);

@@ -137,8 +137,6 @@ pub struct Stream {
     silence: Option<(Text, u64)>,
     /// The axis is disabled by its application (the command carries the flag).
     disabled: bool,
-    /// The target is a hold (about the link's angle when it began).
-    holding: bool,
     /// The owner's reference rate: the window's start (ns) and count, and the last full window's rate, Hz.
     window: (u64, u64),
     rate_hz: f64,
@@ -178,7 +176,6 @@ impl Stream {
             first_refusal: None,
             silence: None,
             disabled: false,
-            holding: false,
             window: (0, 0),
             rate_hz: 0.0,
             mode: ReferenceMode::None,
@@ -186,14 +183,14 @@ impl Stream {
         }
     }
 
-    /// The application that owns the axis, if any.
-    pub fn owner(&self) -> Option<String> {
-        self.owner.map(|t| t.as_string())
+    /// The application that owns the axis, if any (its name as the messages carry it).
+    pub fn owner(&self) -> Option<Text> {
+        self.owner
     }
 
-    /// The owner's name as the messages carry it (no allocation).
-    pub fn owner_text(&self) -> Option<Text> {
-        self.owner
+    /// Whether a hold drives the axis (about the link's angle when it began).
+    fn holding(&self) -> bool {
+        self.engaged() && self.mode == ReferenceMode::Hold
     }
 
     /// References accepted and refused so far, and the first refusal's reason.
@@ -372,13 +369,10 @@ impl Stream {
         let mode = ReferenceMode::from_u32(r.mode).unwrap_or(ReferenceMode::None);
         // A hold stays about where the link was when hold was first asked
         // for, however many hold references follow.
-        if mode == ReferenceMode::Hold && self.holding {
+        if mode == ReferenceMode::None || (mode == ReferenceMode::Hold && self.holding()) {
             return;
         }
-        if mode != ReferenceMode::None {
-            self.mode = mode;
-        }
-        self.holding = mode == ReferenceMode::Hold;
+        self.mode = mode;
         let target = match mode {
             ReferenceMode::None => return,
             ReferenceMode::Disable => Target::Disable,
@@ -408,16 +402,13 @@ impl Stream {
 
     /// The operator takes the axis back (the dashboard, a setpoint): the
     /// scenario drives it again and applications are refused until
-    /// [`Self::release`]. Returns whether an application's reference drove it.
-    pub fn take_back(&mut self) -> bool {
-        let was = self.engaged();
+    /// [`Self::release`].
+    pub fn take_back(&mut self) {
         self.operator = true;
         self.owner = None;
         self.newest = None;
-        self.holding = false;
         self.disabled = false;
         self.drive = Drive::Scenario;
-        was
     }
 
     /// The operator gives the axis to applications again.
@@ -446,17 +437,13 @@ impl Stream {
                 self.silence = Some((owner, silent_ns));
                 self.owner = None;
                 self.newest = None;
-                self.holding = self.config.on_silence == OnSilence::Hold;
-                self.mode = match self.config.on_silence {
-                    OnSilence::Hold => ReferenceMode::Hold,
-                    OnSilence::ZeroForce => ReferenceMode::Force,
-                    OnSilence::Disable => ReferenceMode::Disable,
+                let (mode, target) = match self.config.on_silence {
+                    OnSilence::Hold => (ReferenceMode::Hold, self.hold_at(x)),
+                    OnSilence::ZeroForce => (ReferenceMode::Force, Target::Force { f: [0.0; 3], derivatives: false }),
+                    OnSilence::Disable => (ReferenceMode::Disable, Target::Disable),
                 };
-                self.drive = Drive::Stream(match self.config.on_silence {
-                    OnSilence::Hold => self.hold_at(x),
-                    OnSilence::ZeroForce => Target::Force { f: [0.0; 3], derivatives: false },
-                    OnSilence::Disable => Target::Disable,
-                });
+                self.mode = mode;
+                self.drive = Drive::Stream(target);
             }
         }
         let Drive::Stream(target) = self.drive else { return None };
@@ -544,7 +531,7 @@ mod tests {
         let on = current.f_nm + current.df_nm_s * T;
         assert!((first.f_nm - on).abs() < 1e-6, "continues from {on}: {}", first.f_nm);
         assert!((first.df_nm_s - current.df_nm_s).abs() < 0.05, "and its slope: {}", first.df_nm_s);
-        assert_eq!(s.owner().as_deref(), Some("app"));
+        assert_eq!(s.owner(), Some(Text::new("app")));
     }
 
     #[test]
@@ -572,7 +559,7 @@ mod tests {
         let stale = s.offer(&force("other", 3, 0, 0.001), 60 * MS, 0, ForceRef::default(), &x).unwrap_err();
         assert!(stale.0.starts_with("stale"), "{stale}");
         s.offer(&force("other", 4, 60 * MS, 0.001), 60 * MS, 0, ForceRef::default(), &x).unwrap();
-        assert_eq!(s.owner().as_deref(), Some("other"));
+        assert_eq!(s.owner(), Some(Text::new("other")));
         assert_eq!(s.counts().0, 2);
         assert_eq!(s.counts().1, 3);
         assert!(s.counts().2.is_some_and(|r| r.contains("owned by")), "the first refusal is kept");
@@ -583,7 +570,8 @@ mod tests {
         let mut s = stream();
         let x = State::default();
         s.offer(&force("gait", 1, 0, 0.005), 0, 0, ForceRef::default(), &x).unwrap();
-        assert!(s.take_back(), "an application drove it");
+        assert!(s.engaged(), "an application drives it");
+        s.take_back();
         assert!(!s.engaged() && s.owner().is_none() && s.status(0, MS).operator == 1);
         let e = s.offer(&force("gait", 2, MS, 0.005), MS, 0, ForceRef::default(), &x).unwrap_err();
         assert!(e.0.contains("the operator took the axis back"), "{e}");
