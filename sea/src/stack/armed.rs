@@ -35,33 +35,30 @@ pub fn keep_armed(op: &mut Operator, timeout: Duration) -> anyhow::Result<Vec<St
         if !beats.is_empty() && beats.iter().all(|h| h.enable == 1) {
             return Ok(reset);
         }
-        // The trips of the axes that tripped on their own: (cycle, code, text, explained).
-        let own: Vec<(u64, u32, String, bool)> = beats
-            .iter()
-            .filter(|h| h.trip_code != 0 && h.trip_code != OTHER_AXIS)
-            .map(|h| (h.trip_seq, h.trip_code, h.text.as_string(), h.flags & SAFETY_FLAG_EXPLAINED != 0))
-            .collect();
-        let seen: Vec<String> = beats
-            .iter()
-            .map(|h| format!("enable {} trip {} \"{}\"", h.enable, h.trip_code, h.text.as_string()))
-            .collect();
-        if let Some((seq, _, text, _)) = own.first() {
+        // The first axis that tripped on its own (the others may only follow it).
+        let own = |h: &&SafetyMsg| h.trip_code != 0 && h.trip_code != OTHER_AXIS;
+        if let Some(first) = beats.iter().find(own).copied() {
             let since = match latched {
-                Some((s, since)) if s == *seq => since,
-                _ => latched.insert((*seq, Instant::now())).1,
+                Some((s, since)) if s == first.trip_seq => since,
+                _ => latched.insert((first.trip_seq, Instant::now())).1,
             };
             if since.elapsed() >= SETTLE {
-                if let Some((_, code, text, _)) = own.iter().find(|t| !t.3) {
-                    bail!("an unexplained trip (code {code}): {text}");
+                if let Some(h) = beats.iter().filter(own).find(|h| h.flags & SAFETY_FLAG_EXPLAINED == 0) {
+                    bail!("an unexplained trip (code {}): {}", h.trip_code, h.text.as_string());
                 }
                 if let Answer::Done(_) = op.request(OperatorAction::Reset, Duration::from_millis(100))? {
-                    reset.push(text.clone());
+                    reset.push(first.text.as_string());
                     latched = None;
                     newest = None;
                 }
             }
         }
         if Instant::now() >= end {
+            let seen: Vec<String> = newest
+                .iter()
+                .flat_map(|b| b.as_slice())
+                .map(|h| format!("enable {} trip {} \"{}\"", h.enable, h.trip_code, h.text.as_string()))
+                .collect();
             bail!("no torque within {timeout:?} (the newest heartbeats: {seen:?})");
         }
         std::thread::sleep(Duration::from_millis(2));

@@ -30,8 +30,8 @@ impl std::fmt::Display for HostStall {
 /// How late each role was for cycle `k`, ns: drive-io against its due
 /// instant (and the periods it skipped before it), the observer's
 /// prediction of k after the state of k-1, the controller's command and the
-/// supervisor's heartbeat of k after the state of k.
-fn lateness(run: &Run, k: u64, period_ns: u64) -> [(Role, u64); 4] {
+/// supervisor's heartbeat of k (sent at `beat_ns`) after the state of k.
+fn lateness(run: &Run, k: u64, beat_ns: Option<u64>, period_ns: u64) -> [(Role, u64); 4] {
     let state = run.states.get(&k);
     let before = k.checked_sub(1).and_then(|j| run.states.get(&j));
     let after = |t: Option<u64>, s: Option<&sea_core::msg::StateMsg>| match (t, s) {
@@ -43,12 +43,11 @@ fn lateness(run: &Run, k: u64, period_ns: u64) -> [(Role, u64); 4] {
         let skipped = before.map_or(0, |b| s.due_ns.saturating_sub(b.due_ns + period_ns));
         woke.max(skipped)
     });
-    let beat = run.safeties.iter().find(|h| h.seq == k && h.silent_cycles == 0).map(|h| h.t_ns);
     [
         (Role::DriveIo, drive),
         (Role::Observer, after(run.predictions.get(&k).map(|p| p.t_ns), before)),
         (Role::Controller, after(run.commands.get(&k).map(|c| c.t_ns), state)),
-        (Role::Supervisor, after(beat, state)),
+        (Role::Supervisor, after(beat_ns, state)),
     ]
 }
 
@@ -63,9 +62,14 @@ pub fn host_stall(
     allowance_ns: u64,
     period_ns: u64,
 ) -> Option<HostStall> {
+    // Each cycle's heartbeat (the first one; not those sent while drive-io was silent).
+    let mut beats = std::collections::BTreeMap::new();
+    for h in run.safeties.iter().filter(|h| h.silent_cycles == 0 && (lo..=hi).contains(&h.seq)) {
+        beats.entry(h.seq).or_insert(h.t_ns);
+    }
     let mut worst: Option<HostStall> = None;
     for k in lo..=hi {
-        for (role, late) in lateness(run, k, period_ns) {
+        for (role, late) in lateness(run, k, beats.get(&k).copied(), period_ns) {
             let late_ms = late as f64 / 1e6;
             if Some(role) != faulted && late > allowance_ns && worst.is_none_or(|w| late_ms > w.late_ms) {
                 worst = Some(HostStall { seq: k, role, late_ms });
