@@ -160,6 +160,27 @@ pub struct AxisState {
     pub flags: u32,
 }
 
+/// Every axis's state of one message, in plain numbers.
+fn plain(s: &Axes<StateMsg>) -> Vec<AxisState> {
+    s.as_slice()
+        .iter()
+        .map(|m| {
+            let x = m.state();
+            AxisState {
+                seq: m.seq,
+                t_ns: m.t_ns,
+                q1_rad: x.q1_rad,
+                dq1_rad_s: x.dq1_rad_s,
+                q2_rad: x.q2_rad,
+                dq2_rad_s: x.dq2_rad_s,
+                deflection_rad: x.q1_rad - x.q2_rad,
+                u_applied_nm: m.u_applied_nm,
+                flags: m.flags,
+            }
+        })
+        .collect()
+}
+
 /// A reference the stack refused: nothing of it was applied.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Refusal {
@@ -260,7 +281,7 @@ impl Client {
 
     /// The newest state (every axis's), if one came since the last call.
     pub fn state(&mut self) -> Result<Option<Vec<AxisState>>, ClientError> {
-        Ok(self.state.latest()?.map(|s| self.plain(&s)))
+        Ok(self.state.latest()?.map(|s| plain(&s)))
     }
 
     /// The newest state (every axis's) that came since the last call,
@@ -269,7 +290,7 @@ impl Client {
         let end = Instant::now() + timeout;
         loop {
             if let Some(s) = self.state.latest()? {
-                return Ok(self.plain(&s));
+                return Ok(plain(&s));
             }
             let left = end.saturating_duration_since(Instant::now());
             if left.is_zero() {
@@ -277,23 +298,6 @@ impl Client {
             }
             self.state.wait(left.min(Duration::from_millis(10)))?;
         }
-    }
-
-    fn plain(&self, s: &Axes<StateMsg>) -> Vec<AxisState> {
-        s.as_slice()
-            .iter()
-            .map(|m| AxisState {
-                seq: m.seq,
-                t_ns: m.t_ns,
-                q1_rad: m.x[0],
-                dq1_rad_s: m.x[1],
-                q2_rad: m.x[2],
-                dq2_rad_s: m.x[3],
-                deflection_rad: m.x[0] - m.x[2],
-                u_applied_nm: m.u_applied_nm,
-                flags: m.flags,
-            })
-            .collect()
     }
 
     /// The refusals of this client's references since the last call.
