@@ -5,10 +5,12 @@
 //! nothing but the processes), one prefix, bounded waits, `sea up` reaps
 //! every process.
 
+use std::collections::BTreeMap;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use sea::record::Frame;
+use sea::stack::faults::runs;
 use sea_client::{Client, Reference};
 use sea_core::msg::{
     CommandMsg, ReferenceMsg, SetpointMsg, StateMsg, StreamMsg, COMMAND_FLAG_DISABLE, SETPOINT_RELEASE,
@@ -46,6 +48,14 @@ fn interrupt(up: &std::process::Child) {
     #[allow(unsafe_code)]
     let sent = unsafe { libc::kill(up.id() as libc::pid_t, libc::SIGINT) };
     assert_eq!(sent, 0, "SIGINT to sea up");
+}
+
+/// The states and commands of a record of one drive-io run, by cycle.
+fn one_run(record: &sea::record::Record) -> (BTreeMap<u64, StateMsg>, BTreeMap<u64, CommandMsg>) {
+    let mut all = runs(record);
+    assert_eq!(all.len(), 1, "one drive-io run");
+    let run = all.remove(0);
+    (run.states, run.commands)
 }
 
 /// Stream `reference` for `cycles` cycles of the stack, one per state it sees.
@@ -140,18 +150,11 @@ fn an_application_streams_force_and_impedance_its_bad_references_are_refused_and
         assert!(reasons.iter().any(|r| r.contains(needle)), "no refusal says {needle:?}: {reasons:?}");
     }
     let record = sea::record::read(&rec).unwrap();
-    let mut states = std::collections::BTreeMap::<u64, StateMsg>::new();
-    let mut commands = std::collections::BTreeMap::<u64, CommandMsg>::new();
+    let (states, commands) = one_run(&record);
     let mut references: Vec<ReferenceMsg> = Vec::new();
     let mut streams: Vec<StreamMsg> = Vec::new();
     for f in &record.frames {
         match f {
-            Frame::State(s) => {
-                states.insert(s.seq, *s);
-            }
-            Frame::Command(c) => {
-                commands.insert(c.seq, *c);
-            }
             Frame::Reference(r) => references.push(*r),
             Frame::Stream(m) => streams.push(*m),
             _ => {}
@@ -271,18 +274,11 @@ fn killing_a_client_mid_stream_holds_the_axis_and_a_restarted_client_resumes() {
     assert!(!log.contains("trip:"), "no trip: {log}");
     // No kick: around the switch to the hold, the true spring torque follows F_des as before it.
     let record = sea::record::read(&rec).unwrap();
-    let mut states = std::collections::BTreeMap::<u64, StateMsg>::new();
-    let mut commands = std::collections::BTreeMap::<u64, CommandMsg>::new();
+    let (states, commands) = one_run(&record);
     let mut last_ref = 0;
     let mut resumed = false;
     for f in &record.frames {
         match f {
-            Frame::State(s) => {
-                states.insert(s.seq, *s);
-            }
-            Frame::Command(c) => {
-                commands.insert(c.seq, *c);
-            }
             Frame::Reference(r) if r.t_ns < killed_ns => last_ref = last_ref.max(r.t_ns),
             Frame::Stream(m) if m.t_ns > killed_ns + 300_000_000 && m.owner.as_string() == "virtual-wall" => {
                 resumed = true

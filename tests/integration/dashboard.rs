@@ -204,6 +204,22 @@ fn sea_up_in_a_terminal(prefix: &str, record: &std::path::Path) -> Terminal {
     Terminal { master: pty.master, child, screen, drain, let_go }
 }
 
+/// `sea up` in a terminal on a prefix of its own (`tag` and this process's
+/// id), recording into a temporary directory, once the dashboard shows
+/// ENABLED: the prefix, the directory (kept while it lives), the record.
+fn enabled_terminal(tag: &str) -> (String, tempfile::TempDir, std::path::PathBuf, Terminal) {
+    let prefix = format!("{tag}{}", std::process::id());
+    let dir = tempfile::tempdir().unwrap();
+    let record = dir.path().join(format!("{tag}.rec"));
+    let t = sea_up_in_a_terminal(&prefix, &record);
+    assert!(
+        wait_for(&t.screen, "ENABLED", Duration::from_secs(60)),
+        "{}",
+        t.screen.lock().unwrap().screen().contents()
+    );
+    (prefix, dir, record, t)
+}
+
 /// Wait (bounded) for `child` to exit.
 fn exit_of(child: &mut Box<dyn portable_pty::Child + Send + Sync>, within: Duration) -> portable_pty::ExitStatus {
     let end = Instant::now() + within;
@@ -234,11 +250,8 @@ fn finished_in_order(record: &std::path::Path) {
 #[test]
 fn closing_the_terminal_of_sea_up_is_an_orderly_stop_that_leaves_nothing() {
     let _g = serial();
-    let prefix = format!("hup{}", std::process::id());
-    let dir = tempfile::tempdir().unwrap();
-    let record = dir.path().join("hup.rec");
-    let Terminal { master, mut child, screen, drain, let_go } = sea_up_in_a_terminal(&prefix, &record);
-    assert!(wait_for(&screen, "ENABLED", Duration::from_secs(60)), "{}", screen.lock().unwrap().screen().contents());
+    let (prefix, _dir, record, t) = enabled_terminal("hup");
+    let Terminal { master, mut child, screen: _, drain, let_go } = t;
     // The terminal goes away, every end of it (the dashboard draws every
     // frame, so the drain's read returns and it lets go): the kernel hangs
     // the terminal up and sends SIGHUP to its processes.
@@ -254,11 +267,8 @@ fn closing_the_terminal_of_sea_up_is_an_orderly_stop_that_leaves_nothing() {
 #[test]
 fn ctrl_c_in_the_dashboard_stops_every_process() {
     let _g = serial();
-    let prefix = format!("cc{}", std::process::id());
-    let dir = tempfile::tempdir().unwrap();
-    let record = dir.path().join("cc.rec");
-    let Terminal { master, mut child, screen, drain, let_go: _ } = sea_up_in_a_terminal(&prefix, &record);
-    assert!(wait_for(&screen, "ENABLED", Duration::from_secs(60)), "{}", screen.lock().unwrap().screen().contents());
+    let (prefix, _dir, record, t) = enabled_terminal("cc");
+    let Terminal { master, mut child, screen: _, drain, let_go: _ } = t;
     let mut keys = master.take_writer().unwrap();
     // The dashboard's terminal is raw: Ctrl-C is a key, 0x03, not a signal.
     keys.write_all(b"\x03").unwrap();
@@ -278,11 +288,8 @@ fn ctrl_c_in_the_dashboard_stops_every_process() {
 #[test]
 fn the_dashboard_shows_the_application_driving_the_axis_and_b_takes_it_back() {
     let _g = serial();
-    let prefix = format!("src{}", std::process::id());
-    let dir = tempfile::tempdir().unwrap();
-    let record = dir.path().join("src.rec");
-    let Terminal { master, mut child, screen, drain, let_go: _ } = sea_up_in_a_terminal(&prefix, &record);
-    assert!(wait_for(&screen, "ENABLED", Duration::from_secs(60)), "{}", screen.lock().unwrap().screen().contents());
+    let (prefix, _dir, _record, t) = enabled_terminal("src");
+    let Terminal { master, mut child, screen, drain, let_go: _ } = t;
     assert!(
         wait_for(&screen, "source: scenario", Duration::from_secs(5)),
         "{}",

@@ -13,7 +13,7 @@ use std::time::{Duration, Instant};
 use anyhow::{bail, Context};
 use sea_core::msg::{
     CommandMsg, OperatorAction, PredictionMsg, Role, SafetyMsg, StateMsg, SAFETY_FLAG_DEGRADED, STATE_FLAG_DISABLED,
-    STATE_FLAG_FALLBACK, STATE_FLAG_SAFE,
+    STATE_FLAG_END, STATE_FLAG_FALLBACK, STATE_FLAG_SAFE,
 };
 use sea_core::Config;
 use sea_ipc::clock::now_ns;
@@ -310,12 +310,18 @@ pub fn own_trip(t: &TripReport, role: Role) -> bool {
     t.text.starts_with(role.name()) || (role == Role::Supervisor && t.code == 11)
 }
 
-/// Split a record into drive-io runs: a state whose seq does not grow starts a new run.
+/// Split a record into drive-io runs: a state whose seq does not grow starts
+/// a new run. (A lockstep drive-io stopped while it waited for cycle k's
+/// inputs sends its end state with cycle k again: that closes the run, it
+/// neither starts one nor replaces the state of k.)
 pub fn runs(record: &Record) -> Vec<Run> {
     let mut runs = vec![Run::default()];
     let mut last_state: Option<u64> = None;
     for f in &record.frames {
         if let Frame::State(s) = f {
+            if s.flags & STATE_FLAG_END != 0 && last_state == Some(s.seq) {
+                continue;
+            }
             if last_state.is_some_and(|l| s.seq <= l) {
                 runs.push(Run::default());
             }
@@ -624,4 +630,38 @@ pub fn analyse(runs: &[Run], kill: &Kill, config: &Config) -> anyhow::Result<Kil
 /// Whether the supervisor reported the observer loss as degraded operation.
 pub fn degraded_after(run: &Run, seq: u64) -> bool {
     run.safeties.iter().any(|h| h.seq > seq && h.flags & SAFETY_FLAG_DEGRADED != 0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::record::Header;
+
+    fn record(seqs: &[(u64, u32)]) -> Record {
+        let frames =
+            seqs.iter().map(|&(seq, flags)| Frame::State(StateMsg { seq, flags, ..Default::default() })).collect();
+        Record {
+            version: 2,
+            header: Header {
+                contract_version: sea_core::msg::CONTRACT_VERSION,
+                prefix: "t".into(),
+                clock: "lockstep".into(),
+                config_toml: String::new(),
+            },
+            frames,
+            torn: false,
+            complete: true,
+            damage: Vec::new(),
+            header_repaired: false,
+        }
+    }
+
+    #[test]
+    fn a_restart_starts_a_run_and_an_end_state_repeating_the_last_cycle_does_not() {
+        let r = runs(&record(&[(0, 0), (1, 0), (2, 0), (2, STATE_FLAG_END)]));
+        assert_eq!(r.len(), 1);
+        assert_eq!(r[0].states[&2].flags, 0, "the state of cycle 2 is kept");
+        let r = runs(&record(&[(0, 0), (1, 0), (2, STATE_FLAG_END), (0, 0), (1, 0)]));
+        assert_eq!(r.len(), 2, "drive-io restarted");
+    }
 }
